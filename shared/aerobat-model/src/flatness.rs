@@ -59,6 +59,22 @@ pub fn attitude_from_force(f_i: &Vec3, sigma: f64, yaw: f64) -> Option<Quat> {
     Some(if sigma < 0.0 { ROLL_PI * q } else { q })
 }
 
+/// Eqs. 17-19: body rates `Omega_d^b` (rad/s) of the attitude `q_d` that
+/// [`attitude_from_force`] gives for force `f_i` (N, non-zero) with rate of change
+/// `f_dot` (N/s) and yaw rate `yaw_rate` (rad/s); exact, including the twist term of the
+/// module docs. The controller (with a numerically differentiated `f_dot`) and
+/// [`invert`] both use it.
+#[inline]
+pub fn body_rates(q_d: &Quat, f_i: &Vec3, f_dot: &Vec3, yaw_rate: f64) -> Vec3 {
+    let norm = f_i.norm();
+    let n = f_i / norm;
+    // Eq. 19
+    let nd = (f_dot - n * n.dot(f_dot)) / norm;
+    let tau = -Vec3::z().cross(&n).dot(&nd) / (1.0 + n.z);
+    // Eq. 17 (thrust-axis rotation) plus the spin about n (Eq. 18), into the body frame
+    q_d.inertial_to_body(&(n.cross(&nd) + n * (yaw_rate + tau)))
+}
+
 /// Everything needed to fly one reference sample exactly (no feedback): the result of
 /// inverting the dynamics along the reference.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -124,6 +140,7 @@ pub fn invert(s: &FlatOutput, p: &VehicleParams, min_force: f64) -> Result<FlatS
     let w_i = n.cross(&nd) + n * spin;
     let wd_i = n.cross(&ndd) + nd * spin + n * (s.yaw_acc + tau_dot);
     let omega = rt * w_i;
+    debug_assert!((omega - body_rates(&q, &f, &fd, s.yaw_rate)).norm() <= 1e-9 * (1.0 + omega.norm()));
     let omega_dot = rt * wd_i;
     let j = p.inertia_matrix();
     let moments = j * omega_dot + omega.cross(&(j * omega));
