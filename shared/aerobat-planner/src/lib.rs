@@ -19,11 +19,13 @@
 #![warn(missing_docs)]
 
 pub mod band;
+pub mod mission;
 pub mod poly;
 pub mod solve;
 mod spec;
 mod trajectory;
 
+pub use mission::{Mission, MissionError, Timing, TimingMode};
 pub use spec::{AttitudeConstraint, Node, PathSpec, Waypoint};
 pub use trajectory::{Segment, Trajectory, YAW};
 
