@@ -1,0 +1,540 @@
+//! The position loop of Sec. III: Eqs. 6-7, the attitude map (Eqs. 9-13), the body rates
+//! (Eqs. 16-19) and the free-fall hold.
+
+use crate::{
+    check_reference, diag, finite, finite1, unit, AttitudeCommand, ControlError, PositionGains,
+    StateEstimate,
+};
+use aerobat_math::{FlatOutput, Quat, Vec3};
+use aerobat_model::flatness::{attitude_from_force, body_rates};
+use aerobat_model::VehicleParams;
+use serde::{Deserialize, Serialize};
+
+/// Everything the position loop remembers between steps (serde, for replays that start
+/// mid-flight).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct OuterState {
+    /// Integral of the position error `e_i = int e_p dt` (Eq. 6), m s, per axis; always
+    /// within `+-integral_limit`.
+    pub integral: Vec3,
+    /// Feedback acceleration `r_ddot_fb` of the previous step (Eq. 6), m/s^2; `None`
+    /// before the first step.
+    pub prev_feedback: Option<Vec3>,
+    /// Low-passed backward difference of `r_ddot_fb`, m/s^3 (enters `F_dot`, Eq. 19).
+    pub feedback_rate: Vec3,
+    /// Attitude command of the previous step (sign continuity and the free-fall hold);
+    /// `None` before the first step.
+    pub prev_q_d: Option<Quat>,
+    /// Body-rate command of the previous step, rad/s (the free-fall hold).
+    pub prev_omega_d: Vec3,
+}
+
+/// The 100 Hz position loop of Sec. III (see the crate docs for the equations).
+///
+/// **Anti-windup.** Each component of `e_i` is clamped to `+-integral_limit`. In
+/// addition, on a step whose command is *saturated* (`||F||` above what the four motors
+/// can give with the commanded sigma, `4 f_max` upright or `4 |f_min|` inverted) or
+/// *held* (free fall or singular attitude map), an axis integrates only when that
+/// shrinks `|e_i|` on that axis (conditional integration): the integral never grows while
+/// its growth cannot act.
+///
+/// **Derivative of the feedback.** `d/dt r_ddot_fb` is the backward difference of the
+/// feedback acceleration over the step's `dt`, passed through a first-order low-pass of
+/// time constant `feedback_rate_filter` (`alpha = dt / (tau + dt)`); zero on the first
+/// step. It only shapes the feed-forward body rates `Omega_d`.
+///
+/// **Hold.** While `||F|| < free_fall_force`, or when the attitude map has no answer
+/// (`F` straight down relative to sigma), `q_d` and `Omega_d` keep their previous values
+/// and [`AttitudeCommand::held`] is set; on a first step with nothing to hold, the
+/// estimated attitude and zero rates are used. The thrust is then the component of `F`
+/// along the held body z axis, `f_total = F . b3(q_d)`.
+#[derive(Clone, Debug)]
+pub struct OuterLoop {
+    gains: PositionGains,
+    mass: f64,
+    gravity: Vec3,
+    /// Largest `||F||` the motors can give upright (`4 f_max`), N.
+    capacity_up: f64,
+    /// Largest `||F||` the motors can give with reversed thrust (`4 max(-f_min, 0)`), N.
+    capacity_down: f64,
+    state: OuterState,
+}
+
+impl OuterLoop {
+    /// New position loop for `vehicle` with `gains`; both are validated first.
+    pub fn new(vehicle: &VehicleParams, gains: &PositionGains) -> Result<Self, ControlError> {
+        vehicle.validate()?;
+        gains.validate()?;
+        Ok(Self {
+            gains: *gains,
+            mass: vehicle.mass,
+            gravity: vehicle.gravity_vector(),
+            capacity_up: 4.0 * vehicle.actuator.f_max,
+            capacity_down: 4.0 * (-vehicle.actuator.f_min).max(0.0),
+            state: OuterState::default(),
+        })
+    }
+
+    /// The gains in use.
+    pub fn gains(&self) -> &PositionGains {
+        &self.gains
+    }
+
+    /// A copy of the loop's memory (for replays).
+    pub fn state(&self) -> OuterState {
+        self.state
+    }
+
+    /// Restores a saved memory. Refused, leaving the loop untouched, when a value is not
+    /// finite, a saved attitude is no quaternion, or the integral exceeds its limit.
+    pub fn restore(&mut self, s: &OuterState) -> Result<(), ControlError> {
+        finite(&s.integral, "state.integral")?;
+        for k in 0..3 {
+            if s.integral[k].abs() > self.gains.integral_limit[k] {
+                return Err(ControlError::InvalidState(
+                    "state.integral exceeds integral_limit",
+                ));
+            }
+        }
+        if let Some(fb) = &s.prev_feedback {
+            finite(fb, "state.prev_feedback")?;
+        }
+        finite(&s.feedback_rate, "state.feedback_rate")?;
+        let prev_q_d = match &s.prev_q_d {
+            Some(q) => Some(unit(q, "state.prev_q_d")?),
+            None => None,
+        };
+        finite(&s.prev_omega_d, "state.prev_omega_d")?;
+        self.state = OuterState { prev_q_d, ..*s };
+        Ok(())
+    }
+
+    /// Forgets all memory (integral, derivative, previous command).
+    pub fn reset(&mut self) {
+        self.state = OuterState::default();
+    }
+
+    /// Feedback acceleration of Eq. 6 for the errors and the integral `e_i`, m/s^2.
+    #[inline]
+    fn feedback(&self, e_p: &Vec3, e_i: &Vec3, e_d: &Vec3) -> Vec3 {
+        let g = &self.gains;
+        -diag(&g.kp, e_p) - diag(&g.ki, e_i) - diag(&g.kd, e_d) + self.gravity
+    }
+
+    /// One step of the position loop: `estimate` now, the reference sample `reference`
+    /// for now, and `dt` (s) since the previous step (the integration and differentiation
+    /// step). On `Err` the state is untouched.
+    pub fn update(
+        &mut self,
+        estimate: &StateEstimate,
+        reference: &FlatOutput,
+        dt: f64,
+    ) -> Result<AttitudeCommand, ControlError> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(ControlError::InvalidDt(dt));
+        }
+        finite(&estimate.pos, "estimate.pos")?;
+        finite(&estimate.vel, "estimate.vel")?;
+        let q_est = unit(&estimate.q, "estimate.q")?;
+        finite(&estimate.omega, "estimate.omega")?;
+        check_reference(reference)?;
+        let sigma = reference.sigma;
+        let gains = &self.gains;
+        let st = &self.state;
+
+        // Eq. 6 errors, and the integral advanced by one (rectangular) step, clamped.
+        let e_p = estimate.pos - reference.pos;
+        let e_d = estimate.vel - reference.vel;
+        let mut e_i = st.integral + e_p * dt;
+        for k in 0..3 {
+            let lim = gains.integral_limit[k];
+            e_i[k] = e_i[k].clamp(-lim, lim);
+        }
+        // Eq. 7 with the tentative integral, to decide saturation / hold.
+        let force = |e_i: &Vec3| self.mass * (reference.acc + self.feedback(&e_p, e_i, &e_d));
+        let f_try = force(&e_i);
+        let capacity = if sigma > 0.0 {
+            self.capacity_up
+        } else {
+            self.capacity_down
+        };
+        let n_try = f_try.norm();
+        let may_hold = n_try < gains.free_fall_force
+            || attitude_from_force(&f_try, sigma, reference.yaw).is_none();
+        if may_hold || n_try > capacity {
+            // Conditional integration: keep an axis' new integral only if it shrank.
+            for k in 0..3 {
+                if e_i[k].abs() > st.integral[k].abs() {
+                    e_i[k] = st.integral[k];
+                }
+            }
+        }
+        let fb = self.feedback(&e_p, &e_i, &e_d);
+        let f = self.mass * (reference.acc + fb);
+        finite(&f, "force demand")?;
+
+        // d/dt r_ddot_fb: backward difference, first-order low-pass.
+        let fb_rate = match &st.prev_feedback {
+            Some(prev) => {
+                let raw = (fb - prev) / dt;
+                let alpha = dt / (gains.feedback_rate_filter + dt);
+                st.feedback_rate + alpha * (raw - st.feedback_rate)
+            }
+            None => Vec3::zeros(),
+        };
+        finite(&fb_rate, "feedback rate")?;
+        // F_dot = m (jerk_d + d/dt r_ddot_fb), the input of Eq. 19.
+        let f_dot = self.mass * (reference.jerk + fb_rate);
+
+        let prev_q = st.prev_q_d.unwrap_or(q_est);
+        let computed = if f.norm() >= gains.free_fall_force {
+            attitude_from_force(&f, sigma, reference.yaw)
+        } else {
+            None
+        };
+        let (q_d, omega_d, held) = match computed {
+            Some(q) => {
+                // Renormalised: near the singular direction Eq. 12 loses digits to
+                // cancellation in 1 + n_z.
+                let q = q.normalized().same_hemisphere_as(&prev_q);
+                (q, body_rates(&q, &f, &f_dot, reference.yaw_rate), false)
+            }
+            None => (prev_q, st.prev_omega_d, true),
+        };
+        finite(&omega_d, "body-rate demand")?;
+        let f_total = f.dot(&q_d.body_z());
+        finite1(f_total, "thrust demand")?;
+
+        self.state = OuterState {
+            integral: e_i,
+            prev_feedback: Some(fb),
+            feedback_rate: fb_rate,
+            prev_q_d: Some(q_d),
+            prev_omega_d: omega_d,
+        };
+        Ok(AttitudeCommand {
+            q_d,
+            omega_d,
+            f_total,
+            sigma,
+            held,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::common::{position_gains, vehicle};
+    use nalgebra::UnitQuaternion;
+
+    fn vp() -> VehicleParams {
+        vehicle()
+    }
+
+    fn gains() -> PositionGains {
+        position_gains()
+    }
+
+    fn at(pos: Vec3, q: Quat) -> StateEstimate {
+        StateEstimate {
+            pos,
+            vel: Vec3::zeros(),
+            q,
+            omega: Vec3::zeros(),
+        }
+    }
+
+    #[test]
+    fn hover_gives_weight_and_yaw_attitude() {
+        // GIVEN the vehicle exactly on a hover reference with heading psi
+        // WHEN the position loop runs THEN F = (0, 0, m g) so f_total = m g (Eq. 7 note),
+        // q_d is the pure heading attitude (body x at psi in the horizontal plane, body z
+        // up: built with nalgebra as the oracle), Omega_d = 0 and nothing is held.
+        let p = vp();
+        let mg = p.mass * p.gravity;
+        for yaw in [0.0, 0.7, -2.5, 3.1] {
+            let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+            let r = FlatOutput::hover(Vec3::new(1.0, -2.0, 1.5), yaw);
+            for _ in 0..5 {
+                let c = ol
+                    .update(&at(r.pos, Quat::from_yaw(yaw)), &r, 0.01)
+                    .unwrap();
+                assert!((c.f_total - mg).abs() < 1e-12);
+                let oracle = Quat::from_nalgebra(&UnitQuaternion::from_euler_angles(0.0, 0.0, yaw));
+                assert!(c.q_d.angle_to(&oracle) < 1e-7, "yaw {yaw}: {:?}", c.q_d);
+                assert!(c.omega_d.norm() < 1e-12 && !c.held && c.sigma == 1.0);
+            }
+        }
+    }
+
+    #[test]
+    fn feedback_follows_eq6_and_eq7() {
+        // GIVEN position, velocity errors and a feed-forward acceleration WHEN one step
+        // runs THEN f_total equals m ||a_d - kp e_p - ki e_p dt - kd e_d + g|| computed by
+        // hand, and the body z axis of q_d points along that force.
+        let p = vp();
+        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        let mut r = FlatOutput::hover(Vec3::zeros(), 0.0);
+        r.acc = Vec3::new(1.0, 0.0, 0.5);
+        let est = StateEstimate {
+            pos: Vec3::new(0.1, -0.05, 0.0),
+            vel: Vec3::new(0.0, 0.2, -0.1),
+            q: Quat::IDENTITY,
+            omega: Vec3::zeros(),
+        };
+        let dt = 0.01;
+        let c = ol.update(&est, &r, dt).unwrap();
+        let e_p = est.pos;
+        let by_hand = p.mass
+            * (r.acc - 16.0 * e_p - 3.0 * e_p * dt - 7.0 * est.vel + Vec3::new(0.0, 0.0, 9.81));
+        assert!((c.f_total - by_hand.norm()).abs() < 1e-12);
+        assert!((c.q_d.body_z() - by_hand.normalize()).norm() < 1e-12);
+        assert!((ol.state().integral - e_p * dt).norm() < 1e-15);
+    }
+
+    #[test]
+    fn inverted_hover_gives_negative_thrust_and_body_z_down() {
+        // GIVEN an inverted hover reference (sigma = -1) WHEN the loop runs
+        // THEN f_total = -m g and the desired body z axis points down.
+        let p = vp();
+        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        let mut r = FlatOutput::hover(Vec3::zeros(), 0.4);
+        r.sigma = -1.0;
+        let c = ol
+            .update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01)
+            .unwrap();
+        assert!((c.f_total + p.mass * p.gravity).abs() < 1e-12);
+        assert!((c.q_d.body_z() + Vec3::z()).norm() < 1e-12);
+        assert_eq!(c.sigma, -1.0);
+    }
+
+    #[test]
+    fn free_fall_holds_the_previous_attitude_and_rates() {
+        // GIVEN a step that tilts the command with a yaw rate, THEN a free-fall sample
+        // (a_d = -g, no error: ||F|| = 0) WHEN the loop runs THEN q_d and Omega_d are the
+        // previous ones exactly, the command is flagged held and the thrust is ~0.
+        let p = vp();
+        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        let mut r = FlatOutput::hover(Vec3::zeros(), 0.0);
+        r.acc = Vec3::new(3.0, 0.0, 0.0);
+        r.jerk = Vec3::new(0.0, 2.0, 0.0);
+        r.yaw_rate = 0.5;
+        let first = ol
+            .update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01)
+            .unwrap();
+        assert!(!first.held && first.omega_d.norm() > 0.1);
+        let mut ff = FlatOutput::hover(Vec3::zeros(), 1.0);
+        ff.acc = Vec3::new(0.0, 0.0, -9.81);
+        ff.t = 0.01;
+        let integral = ol.state().integral;
+        for _ in 0..3 {
+            let c = ol
+                .update(&at(Vec3::zeros(), Quat::IDENTITY), &ff, 0.01)
+                .unwrap();
+            assert!(c.held);
+            assert_eq!(c.q_d, first.q_d);
+            assert_eq!(c.omega_d, first.omega_d);
+            assert!(c.f_total.abs() < 1e-12);
+        }
+        // and the integral did not grow while held (the errors are zero here: it stays)
+        assert_eq!(ol.state().integral, integral);
+        // a force straight down with sigma = +1 has no attitude either: held, and the
+        // thrust is the (negative) component along the held body z axis
+        let mut down = ff;
+        down.acc = Vec3::new(0.0, 0.0, -20.0);
+        let c = ol
+            .update(&at(Vec3::zeros(), Quat::IDENTITY), &down, 0.01)
+            .unwrap();
+        assert!(c.held && c.f_total < 0.0);
+        let expect = p.mass * (-20.0 + 9.81) * first.q_d.body_z().z;
+        assert!((c.f_total - expect).abs() < 1e-9);
+    }
+
+    #[test]
+    fn attitude_commands_are_sign_continuous() {
+        // GIVEN a force direction that sweeps once around a cone and a yaw that winds
+        // through +-pi several times WHEN the loop runs along it THEN consecutive
+        // commands never flip hemisphere (q_d(t_k) . q_d(t_k-1) >= 0; the dot product of
+        // a smooth path is near 1), although the raw map wraps its sign.
+        let p = vp();
+        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        let mut prev: Option<Quat> = None;
+        let mut raw_flips = 0;
+        let mut raw_prev: Option<Quat> = None;
+        for k in 0..2000 {
+            let t = k as f64 * 0.01;
+            let yaw = (1.9 * t).sin().atan2((1.9 * t).cos()); // wrapped to (-pi, pi]
+            let mut r = FlatOutput::hover(Vec3::zeros(), yaw);
+            r.yaw_rate = 1.9;
+            r.acc = Vec3::new(4.0 * (0.5 * t).cos(), 4.0 * (0.5 * t).sin(), 0.0);
+            r.t = t;
+            let c = ol
+                .update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01)
+                .unwrap();
+            if let Some(pq) = prev {
+                assert!(c.q_d.dot(&pq) > 0.99, "k = {k}");
+            }
+            prev = Some(c.q_d);
+            let raw =
+                attitude_from_force(&(p.mass * (r.acc + p.gravity_vector())), 1.0, r.yaw).unwrap();
+            if let Some(rp) = raw_prev {
+                if raw.dot(&rp) < 0.0 {
+                    raw_flips += 1;
+                }
+            }
+            raw_prev = Some(raw);
+        }
+        assert!(raw_flips > 0, "the test must exercise the double cover");
+    }
+
+    #[test]
+    fn integral_is_bounded_and_does_not_wind_up_while_saturated() {
+        // GIVEN a constant 0.3 m error in z for 100 s WHEN the loop runs THEN |e_i| never
+        // exceeds integral_limit (0.5 m s), although 0.3 * 100 = 30 m s would accumulate.
+        let p = vp();
+        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        let r = FlatOutput::hover(Vec3::zeros(), 0.0);
+        for _ in 0..10_000 {
+            ol.update(&at(Vec3::new(0.0, 0.0, -0.3), Quat::IDENTITY), &r, 0.01)
+                .unwrap();
+            assert!(ol.state().integral.z.abs() <= 0.5);
+        }
+        assert_eq!(ol.state().integral.z, -0.5); // e_p = z - z_d = -0.3 < 0
+                                                 // GIVEN an error so large that ||F|| exceeds 4 f_max (12 N) WHEN it persists
+                                                 // THEN the integral does not move at all (it would only grow).
+        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        for _ in 0..100 {
+            let c = ol
+                .update(&at(Vec3::new(0.0, 0.0, -5.0), Quat::IDENTITY), &r, 0.01)
+                .unwrap();
+            assert!(c.f_total > 12.0);
+            assert_eq!(ol.state().integral, Vec3::zeros());
+        }
+        // but it may shrink while saturated (held here: F points straight down)
+        let mut s = ol.state();
+        s.integral = Vec3::new(0.0, 0.0, -0.4);
+        ol.restore(&s).unwrap();
+        let c = ol
+            .update(&at(Vec3::new(0.0, 0.0, 5.0), Quat::IDENTITY), &r, 0.01)
+            .unwrap();
+        assert!(c.held);
+        assert!((ol.state().integral.z - (-0.4 + 0.05)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn invalid_inputs_are_named_and_leave_the_state_untouched() {
+        // GIVEN a loop with some memory WHEN a step gets an invalid input THEN the error
+        // names it and the state equals the one before.
+        let p = vp();
+        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        let r = FlatOutput::hover(Vec3::zeros(), 0.0);
+        let est = at(Vec3::new(0.1, 0.0, 0.0), Quat::IDENTITY);
+        ol.update(&est, &r, 0.01).unwrap();
+        let before = ol.state();
+        let nan = f64::NAN;
+        let mut e = est;
+        e.vel.y = nan;
+        assert_eq!(
+            ol.update(&e, &r, 0.01),
+            Err(ControlError::NotFinite("estimate.vel"))
+        );
+        let mut e = est;
+        e.q = Quat::new(0.0, 0.0, 0.0, 0.0);
+        assert_eq!(
+            ol.update(&e, &r, 0.01),
+            Err(ControlError::NotAQuaternion("estimate.q"))
+        );
+        let mut rr = r;
+        rr.jerk.z = f64::INFINITY;
+        assert_eq!(
+            ol.update(&est, &rr, 0.01),
+            Err(ControlError::NotFinite("reference.jerk"))
+        );
+        let mut rr = r;
+        rr.sigma = 0.0;
+        assert_eq!(
+            ol.update(&est, &rr, 0.01),
+            Err(ControlError::InvalidSigma {
+                what: "reference.sigma",
+                value: 0.0
+            })
+        );
+        for dt in [0.0, -0.01, nan, f64::INFINITY] {
+            assert!(matches!(
+                ol.update(&est, &r, dt),
+                Err(ControlError::InvalidDt(_))
+            ));
+        }
+        let mut e = est;
+        e.pos.x = 1e308; // finite, but k_p e_p overflows
+        assert_eq!(
+            ol.update(&e, &r, 0.01),
+            Err(ControlError::NotFinite("force demand"))
+        );
+        assert_eq!(ol.state(), before);
+        let msg = ControlError::NotFinite("reference.jerk").to_string();
+        assert!(msg.contains("reference.jerk"), "{msg}");
+    }
+
+    #[test]
+    fn state_round_trips_through_serde_and_restores_a_replay() {
+        // GIVEN a loop mid-flight WHEN its state is saved (JSON), restored into a fresh
+        // loop and both are stepped with the same inputs THEN the outputs are identical.
+        let p = vp();
+        let mut a = OuterLoop::new(&p, &gains()).unwrap();
+        let mut r = FlatOutput::hover(Vec3::zeros(), 0.3);
+        for k in 0..50 {
+            r.acc = Vec3::new((k as f64 * 0.1).sin(), 0.0, 0.2);
+            a.update(
+                &at(Vec3::new(0.01 * k as f64, 0.0, 0.0), Quat::IDENTITY),
+                &r,
+                0.01,
+            )
+            .unwrap();
+        }
+        let json = serde_json::to_string(&a.state()).unwrap();
+        let mut b = OuterLoop::new(&p, &gains()).unwrap();
+        b.restore(&serde_json::from_str(&json).unwrap()).unwrap();
+        let est = at(Vec3::new(0.3, 0.1, 0.0), Quat::IDENTITY);
+        assert_eq!(
+            a.update(&est, &r, 0.01).unwrap(),
+            b.update(&est, &r, 0.01).unwrap()
+        );
+        // a corrupt state is refused
+        let mut bad = a.state();
+        bad.integral.x = 7.0;
+        assert!(b.restore(&bad).is_err());
+        let mut bad = a.state();
+        bad.prev_q_d = Some(Quat::new(0.0, 0.0, 0.0, 0.0));
+        assert!(b.restore(&bad).is_err());
+    }
+
+    #[test]
+    fn body_rates_follow_a_rotating_force() {
+        // GIVEN a force that turns at a known rate about the inertial y axis (acc_d along
+        // x grows linearly, jerk given, no error) WHEN the loop runs THEN Omega_d's y
+        // component is the rate of the thrust direction, d/dt atan(a_x / g) =
+        // j g / (g^2 + a_x^2) (analytic oracle), and Omega_z equals the yaw rate.
+        let p = vp();
+        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        let (j, g) = (2.0, 9.81);
+        for k in 0..20 {
+            let t = 0.01 * k as f64;
+            let mut r = FlatOutput::hover(Vec3::zeros(), 0.0);
+            r.acc = Vec3::new(j * t, 0.0, 0.0);
+            r.jerk = Vec3::new(j, 0.0, 0.0);
+            r.t = t;
+            let c = ol
+                .update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01)
+                .unwrap();
+            let ax = j * t;
+            assert!(
+                (c.omega_d.y - j * g / (g * g + ax * ax)).abs() < 1e-9,
+                "{}",
+                c.omega_d
+            );
+            assert!(c.omega_d.x.abs() < 1e-12 && c.omega_d.z.abs() < 1e-12);
+        }
+    }
+}
