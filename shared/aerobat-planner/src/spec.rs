@@ -257,6 +257,36 @@ impl PathSpec {
             });
             start += times[s];
         }
-        Ok(Trajectory { segments })
+        let tr = Trajectory { segments };
+        self.check_sigma_switches(&tr)?;
+        Ok(tr)
+    }
+
+    /// At a sigma switch the force passes through zero and reverses; the commanded
+    /// attitude (`aerobat_model::flatness`) stays continuous only if it passes zero
+    /// linearly (non-zero jerk) and perpendicular to the body x axis, the axis of the half
+    /// roll that sigma = -1 adds: the flip is a roll. Refuse anything else, naming the node.
+    fn check_sigma_switches(&self, tr: &Trajectory) -> Result<(), PlanError> {
+        for j in 1..self.segments() {
+            if self.sigma[j] == self.sigma[j - 1] {
+                continue;
+            }
+            let s = tr.sample_segment(j, tr.segments[j].start);
+            let jerk = s.jerk;
+            let heading = Vec3::new(s.yaw.cos(), s.yaw.sin(), 0.0);
+            let jn = jerk.norm();
+            let bad = |reason: String| PlanError::BadWaypoint { index: j, field: "sigma".into(), reason };
+            if !(jn > 1e-6) {
+                return Err(bad("switches where the jerk is zero: the thrust must pass through zero linearly, or the body axis flips by 180 deg".into()));
+            }
+            let along = jerk.dot(&heading) / jn;
+            if along.abs() > 0.2 {
+                return Err(bad(format!(
+                    "switches where the thrust passes zero {:.0} deg off the plane perpendicular to the heading: flips are rolls about the body x axis, so set yaw_deg to put the body x axis across the direction of motion (e.g. yaw 90 deg for a flip along x)",
+                    along.abs().asin().to_degrees()
+                )));
+            }
+        }
+        Ok(())
     }
 }

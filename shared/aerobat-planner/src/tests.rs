@@ -224,12 +224,23 @@ fn free_fall_and_sigma_switch() {
     let mut wps = vec![wp([0.0, 0.0, 1.0]), wp([0.2, 0.0, 1.27]), wp([0.4, 0.0, 1.0])];
     wps[1].free_fall = true;
     wps[1].sigma = Some(-1);
+    // heading 0: the thrust passes zero along the body x axis, a pitch flip -> refused
+    let e = PathSpec::from_waypoints(&wps, 9.81).unwrap().solve(&[0.53, 0.53]).unwrap_err();
+    assert!(e.to_string().contains("yaw_deg"), "{e}");
+    for w in wps.iter_mut() {
+        w.yaw_deg = Some(90.0);
+    }
     let spec = PathSpec::from_waypoints(&wps, 9.81).unwrap();
     let tr = spec.solve(&[0.53, 0.53]).unwrap();
     assert!((tr.sample(0.53).acc - Vec3::new(0.0, 0.0, -9.81)).norm() < 1e-9);
     assert_eq!(tr.segments[0].sigma, 1.0);
     assert_eq!(tr.segments[1].sigma, -1.0);
     assert_eq!(tr.sample(5.0).sigma, -1.0);
+    // and the commanded attitude is continuous through the switch (Eqs. 9-13 with sigma)
+    let v = aerobat_model::flatness::attitude_from_force;
+    let att = |t: f64| { let s = tr.sample(t); v(&(s.acc + Vec3::new(0.0, 0.0, 9.81)), s.sigma, s.yaw).unwrap() };
+    let (a, b) = (att(0.53 - 1e-4), att(0.53 + 1e-4));
+    assert!(a.angle_to(&b) < 0.05, "attitude jumps by {} rad", a.angle_to(&b));
 }
 
 #[test]
