@@ -1,1 +1,108 @@
-fn main() {}
+//! `aerobat`: the command line of the Aerobat flight stack.
+//!
+//! * `aerobat plan MISSION.toml` plans a mission (Sec. IV: closed form for fixed segment
+//!   times, Sec. IV.A minimum time), prints the timing and the extreme motor thrusts,
+//!   and with `--out` writes the trajectory (JSON or CSV).
+//! * `aerobat sim MISSION.toml` plans, then flies the trajectory in the in-process
+//!   closed-loop simulator (Sec. III controller, RK4 plant) and prints the tracking
+//!   summary; `--out` writes the flight log.
+//!
+//! Results go to stdout, logs and progress to stderr (`RUST_LOG` filters them). Exit codes:
+//! 0 success, 2 bad usage or input (a file that is missing or invalid), 1 the planner or
+//! the simulation failed on valid input.
+
+mod error;
+mod load;
+mod output;
+mod plan;
+mod sim;
+
+use clap::{Args, Parser, Subcommand};
+use error::CliError;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Aerobat: trajectory generation and control for variable- and fixed-pitch quadrotors
+/// (Cutler & How, AIAA GNC 2012).
+#[derive(Debug, Parser)]
+#[command(name = "aerobat", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Plan a mission: segment times, extreme motor thrusts, optionally the trajectory
+    /// (`--out`: `.json` with segment times, coefficients and samples, or `.csv` samples).
+    Plan(Files),
+    /// Plan a mission, then fly it in the closed-loop simulator and summarise the flight
+    /// (`--out`: the flight log, `.json` or `.csv`).
+    Sim(Files),
+}
+
+#[derive(Debug, Args)]
+struct Files {
+    /// The mission file (TOML).
+    mission: PathBuf,
+    /// Vehicle file (TOML). Default: the mission's `vehicle`, else
+    /// config/vehicles/acl-variable-pitch.toml.
+    #[arg(long, value_name = "FILE")]
+    vehicle: Option<PathBuf>,
+    /// Output file, `.json` or `.csv`.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
+fn init_logging() {
+    use std::io::IsTerminal;
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        .without_time()
+        .try_init();
+}
+
+fn run(cli: Cli) -> Result<(), CliError> {
+    let (files, fly) = match cli.command {
+        Command::Plan(f) => (f, false),
+        Command::Sim(f) => (f, true),
+    };
+    if let Some(out) = &files.out {
+        output::format_of(out)?; // refuse a bad extension before any work
+    }
+    let input = load::Input::load(&files.mission, files.vehicle.as_deref())?;
+    let planned = plan::plan(&input)?;
+    print!("{}", plan::report(&input, &planned));
+    if fly {
+        return sim::run(&input, &planned, files.out.as_deref());
+    }
+    if let Some(out) = files.out {
+        output::write_plan(&out, &input, &planned)?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // --help and --version exit 0, usage errors 2
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    init_logging();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.code())
+        }
+    }
+}

@@ -1,0 +1,306 @@
+//! End-to-end tests of the `aerobat` binary: exit codes, error messages, `--out` files.
+//! The trajectory checks read the mission file independently (plain TOML values), not
+//! through the planner's types.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_aerobat");
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+/// A half flip along x (Sec. IV.B, Fig. 2 layout) with fixed segment times.
+const FLIP: &str = r#"
+name = "test half flip"
+
+[timing]
+mode = "fixed"
+segment_times = [0.6, 0.6]
+
+[[waypoint]]
+position = [0.0, 0.0, 1.0]
+yaw_deg = 90.0
+
+[[waypoint]]
+position = [0.2, 0.0, 1.27]
+free_fall = true
+sigma = -1
+
+[[waypoint]]
+position = [0.4, 0.0, 1.0]
+"#;
+
+/// A fresh folder for one test.
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("cli")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .current_dir(ROOT)
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("the binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn code(o: &Output) -> i32 {
+    o.status.code().expect("exited, not killed by a signal")
+}
+
+/// Positions of the first and last `[[waypoint]]` of a mission file, read as plain TOML.
+fn end_positions(mission: &Path) -> ([f64; 3], [f64; 3]) {
+    let v: toml::Value = toml::from_str(&std::fs::read_to_string(mission).unwrap()).unwrap();
+    let wps = v["waypoint"].as_array().unwrap();
+    let pos = |w: &toml::Value| -> [f64; 3] {
+        let a = w["position"].as_array().unwrap();
+        let f = |x: &toml::Value| {
+            x.as_float()
+                .or_else(|| x.as_integer().map(|i| i as f64))
+                .unwrap()
+        };
+        [f(&a[0]), f(&a[1]), f(&a[2])]
+    };
+    (pos(&wps[0]), pos(wps.last().unwrap()))
+}
+
+/// Runs `args`; expects exit code 2 and a message on stderr naming the file `name` and
+/// `what` (nothing on stdout, no panic).
+fn expect_input_error(args: &[&str], name: &str, what: &str) -> String {
+    let o = run(args);
+    let err = text(&o.stderr);
+    assert_eq!(code(&o), 2, "{name}: {err}");
+    assert!(err.contains(name), "{name}: names the file: {err}");
+    assert!(err.contains(what), "{name}: names `{what}`: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(o.stdout.is_empty(), "{name}: {}", text(&o.stdout));
+    err
+}
+
+fn close(a: &[f64; 3], b: &serde_json::Value, tol: f64) -> bool {
+    (0..3).all(|i| (a[i] - b[i].as_f64().unwrap()).abs() < tol)
+}
+
+#[test]
+fn plan_prints_the_timing_and_the_thrust_extremes() {
+    let d = scratch("plan_prints");
+    let m = write(&d, "flip.toml", FLIP);
+    let o = run(&["plan", m.to_str().unwrap()]);
+    let out = text(&o.stdout);
+    assert_eq!(code(&o), 0, "{out}\n{}", text(&o.stderr));
+    assert!(out.contains("total time  1.2000 s"), "{out}");
+    assert!(out.contains("0.6000, 0.6000"), "{out}");
+    assert!(
+        out.contains("max thrust") && out.contains("min thrust") && out.contains("motor"),
+        "{out}"
+    );
+}
+
+#[test]
+fn plan_json_samples_start_and_end_at_the_mission_end_waypoints() {
+    let d = scratch("plan_json");
+    let m = write(&d, "flip.toml", FLIP);
+    let out = d.join("flip.json");
+    let o = run(&["plan", m.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(code(&o), 0, "{}", text(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let (first, last) = end_positions(&m);
+    let s = j["samples"].as_array().unwrap();
+    assert!(s.len() >= 120, "100 Hz over 1.2 s: {}", s.len());
+    assert_eq!(s[0]["t"].as_f64(), Some(0.0));
+    assert!((s.last().unwrap()["t"].as_f64().unwrap() - 1.2).abs() < 1e-9);
+    assert!(close(&first, &s[0]["pos"], 1e-9), "{}", s[0]["pos"]);
+    assert!(
+        close(&last, &s.last().unwrap()["pos"], 1e-9),
+        "{}",
+        s.last().unwrap()["pos"]
+    );
+    assert_eq!(j["segment_times"], serde_json::json!([0.6, 0.6]));
+    assert_eq!(j["segments"].as_array().unwrap().len(), 2);
+    assert_eq!(
+        j["segments"][0]["coeffs"]["x"].as_array().unwrap().len(),
+        10
+    );
+    // hover at the start: four equal motor thrusts m g / 4; ends inverted (sigma -1)
+    let f0 = s[0]["motors"].as_array().unwrap();
+    assert!(
+        f0.iter()
+            .all(|f| (f.as_f64().unwrap() - 0.58 * 9.81 / 4.0).abs() < 1e-6),
+        "{f0:?}"
+    );
+    assert_eq!(s.last().unwrap()["sigma"].as_f64(), Some(-1.0));
+}
+
+#[test]
+fn plan_csv_has_a_header_with_units_and_one_row_per_sample() {
+    let d = scratch("plan_csv");
+    let m = write(&d, "flip.toml", FLIP);
+    let out = d.join("sub/flip.csv");
+    let o = run(&["plan", m.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(code(&o), 0, "{}", text(&o.stderr));
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].starts_with("t_s,x_m,y_m,z_m,"), "{}", lines[0]);
+    assert!(lines[0].ends_with("f4_N"), "{}", lines[0]);
+    let ncol = lines[0].split(',').count();
+    assert!(lines[1..].iter().all(|l| l.split(',').count() == ncol));
+    assert_eq!(lines.len(), 1 + 121);
+    let last: Vec<f64> = lines
+        .last()
+        .unwrap()
+        .split(',')
+        .take(4)
+        .map(|c| c.parse().unwrap())
+        .collect();
+    let (_, end) = end_positions(&m);
+    assert!(
+        (last[0] - 1.2).abs() < 1e-9 && (0..3).all(|i| (last[1 + i] - end[i]).abs() < 1e-9),
+        "{last:?}"
+    );
+}
+
+#[test]
+fn a_bad_mission_file_names_the_file_and_the_field() {
+    let d = scratch("bad_mission");
+    for (name, text_, field) in [
+        (
+            "unknown.toml",
+            FLIP.replace("free_fall = true", "freefall = true"),
+            "freefall",
+        ),
+        (
+            "type.toml",
+            FLIP.replace("sigma = -1", "sigma = \"down\""),
+            "sigma",
+        ),
+        (
+            "missing.toml",
+            FLIP.replace("position = [0.2, 0.0, 1.27]\n", ""),
+            "position",
+        ),
+        (
+            "times.toml",
+            FLIP.replace("[0.6, 0.6]", "[0.6]"),
+            "timing.segment_times",
+        ),
+        (
+            "syntax.toml",
+            FLIP.replace("yaw_deg = 90.0", "yaw_deg = "),
+            "yaw_deg",
+        ),
+        // valid TOML, invalid flight: sigma may only switch at a free-fall waypoint
+        (
+            "sigma.toml",
+            FLIP.replace("free_fall = true\n", ""),
+            "sigma",
+        ),
+    ] {
+        let m = write(&d, name, &text_);
+        let err = expect_input_error(&["plan", m.to_str().unwrap()], name, field);
+        assert!(err.contains("line"), "{name}: gives the line: {err}");
+    }
+}
+
+#[test]
+fn missing_files_and_bad_usage_exit_2() {
+    let d = scratch("usage");
+    expect_input_error(
+        &["plan", "no/such/mission.toml"],
+        "no/such/mission.toml",
+        "cannot read",
+    );
+    let m = write(&d, "flip.toml", FLIP);
+    let m = m.to_str().unwrap();
+    expect_input_error(
+        &["plan", m, "--vehicle", "no/such/vehicle.toml"],
+        "no/such/vehicle.toml",
+        "cannot read",
+    );
+    let out = d.join("x.txt");
+    expect_input_error(
+        &["plan", m, "--out", out.to_str().unwrap()],
+        "x.txt",
+        ".json or .csv",
+    );
+    assert!(!out.exists());
+    assert_eq!(code(&run(&[])), 2);
+    assert_eq!(code(&run(&["plan"])), 2);
+    assert_eq!(code(&run(&["fly", "x.toml"])), 2);
+    assert_eq!(code(&run(&["--help"])), 0);
+}
+
+#[test]
+fn a_bad_vehicle_file_names_the_file_and_the_field() {
+    let d = scratch("bad_vehicle");
+    let good =
+        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-variable-pitch.toml"))
+            .unwrap();
+    let m = write(&d, "flip.toml", FLIP);
+    for (name, text_, field) in [
+        (
+            "neg-mass.toml",
+            good.replace("mass = 0.58", "mass = -0.58"),
+            "vehicle.mass",
+        ),
+        (
+            "unknown.toml",
+            good.replace("arm = 0.175", "arms = 0.175"),
+            "arms",
+        ),
+        (
+            "weak.toml",
+            good.replace("f_max = 3.0", "f_max = 1.0"),
+            "hover",
+        ),
+    ] {
+        let v = write(&d, name, &text_);
+        let args = [
+            "plan",
+            m.to_str().unwrap(),
+            "--vehicle",
+            v.to_str().unwrap(),
+        ];
+        expect_input_error(&args, name, field);
+    }
+}
+
+#[test]
+fn the_mission_vehicle_field_is_relative_to_the_mission_file() {
+    let d = scratch("vehicle_field");
+    let vdir = d.join("vehicles");
+    std::fs::create_dir_all(&vdir).unwrap();
+    let fixed =
+        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-fixed-pitch.toml"))
+            .unwrap();
+    write(&vdir, "fp.toml", &fixed);
+    let m = write(
+        &d,
+        "climb.toml",
+        &format!(
+            "vehicle = \"vehicles/fp.toml\"\n{}",
+            FLIP.replace("sigma = -1\n", "")
+                .replace("free_fall = true\n", "")
+        ),
+    );
+    let o = run(&["plan", m.to_str().unwrap()]);
+    assert_eq!(code(&o), 0, "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("acl-fixed-pitch"),
+        "{}",
+        text(&o.stdout)
+    );
+}
