@@ -305,7 +305,7 @@ segment_times = [0.6, 0.5, 0.7]
 
 [[waypoint]]
 position = [0, 0, 1]
-yaw_deg = 10.0
+yaw_deg = 90.0
 velocity = [0.0, 0.0, 0.0]
 acceleration = [0.0, 0.0, 0.0]
 jerk = [0.0, 0.0, 0.0]
@@ -337,7 +337,7 @@ position = [3.0, 0.0, 1.0]
         assert_eq!(m.timing.fixed_times(), Some(&[0.6, 0.5, 0.7][..]));
         assert_eq!(m.waypoints.len(), 4);
         assert_eq!(m.waypoints[0].position, [0.0, 0.0, 1.0]);
-        assert_eq!(m.waypoints[0].yaw_deg, Some(10.0));
+        assert_eq!(m.waypoints[0].yaw_deg, Some(90.0));
         assert_eq!(m.waypoints[0].snap, Some([0.0; 3]));
         assert_eq!(
             m.waypoints[1].attitude,
