@@ -1,0 +1,1 @@
+//! # aerobat-estimator (under construction)
