@@ -2,9 +2,7 @@
 //! reference vehicle of `config/vehicles/acl-variable-pitch.toml` in a tilted, yawed,
 //! moving state (so every branch of the normal path runs). Target: <= 1 us each.
 
-use aerobat_control::{
-    AttitudeCommand, AttitudeGains, InnerLoop, OuterLoop, PositionGains, StateEstimate,
-};
+use aerobat_control::{AttitudeCommand, InnerLoop, OuterLoop, StateEstimate};
 #[path = "../tests/common/mod.rs"]
 mod common;
 
@@ -13,18 +11,6 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
 fn steps(c: &mut Criterion) {
     let (v, g) = common::shipped(false);
-    let pg = PositionGains {
-        kp: [16.0; 3],
-        kd: [7.0; 3],
-        ki: [3.0; 3],
-        integral_limit: [0.5; 3],
-        free_fall_force: 0.3,
-        feedback_rate_filter: 0.02,
-    };
-    let ag = AttitudeGains {
-        kp: [10.8, 10.8, 2.0],
-        kd: [0.25, 0.25, 0.15],
-    };
     let mut outer = OuterLoop::new(&v, &g.position).unwrap();
     let mut inner = InnerLoop::new(&v, &g.attitude).unwrap();
     let est = StateEstimate {

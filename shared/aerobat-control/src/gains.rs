@@ -156,7 +156,8 @@ mod tests {
     fn errors_name_the_field() {
         // GIVEN valid gains WHEN one field at a time is broken THEN the error names it.
         let g: ControlGains = toml::from_str(TEXT).unwrap();
-        let cases: [(&str, fn(&mut ControlGains)); 7] = [
+        type Breaks = fn(&mut ControlGains);
+        let cases: [(&str, Breaks); 7] = [
             ("control.position.kp[2]", |g| g.position.kp[2] = 0.0),
             ("control.position.kd[0]", |g| g.position.kd[0] = f64::NAN),
             ("control.position.ki[1]", |g| g.position.ki[1] = -1.0),

@@ -151,17 +151,17 @@ impl OuterLoop {
             e_i[k] = e_i[k].clamp(-lim, lim);
         }
         // Eq. 7 with the tentative integral, to decide saturation / hold.
-        let force = |e_i: &Vec3| self.mass * (reference.acc + self.feedback(&e_p, e_i, &e_d));
-        let f_try = force(&e_i);
+        let f_try = self.mass * (reference.acc + self.feedback(&e_p, &e_i, &e_d));
         let capacity = if sigma > 0.0 {
             self.capacity_up
         } else {
             self.capacity_down
         };
         let n_try = f_try.norm();
-        let may_hold = n_try < gains.free_fall_force
-            || attitude_from_force(&f_try, sigma, reference.yaw).is_none();
-        if may_hold || n_try > capacity {
+        if n_try > capacity
+            || n_try < gains.free_fall_force
+            || attitude_from_force(&f_try, sigma, reference.yaw).is_none()
+        {
             // Conditional integration: keep an axis' new integral only if it shrank.
             for k in 0..3 {
                 if e_i[k].abs() > st.integral[k].abs() {
@@ -286,8 +286,12 @@ mod tests {
         let dt = 0.01;
         let c = ol.update(&est, &r, dt).unwrap();
         let e_p = est.pos;
-        let by_hand = p.mass
-            * (r.acc - 16.0 * e_p - 3.0 * e_p * dt - 7.0 * est.vel + Vec3::new(0.0, 0.0, 9.81));
+        // the shipped gains are equal on all axes: scalars suffice for the hand formula
+        let g = gains();
+        let (kp, ki, kd) = (g.kp[0], g.ki[0], g.kd[0]);
+        assert!(g.kp == [kp; 3] && g.ki == [ki; 3] && g.kd == [kd; 3]);
+        let by_hand =
+            p.mass * (r.acc - kp * e_p - ki * e_p * dt - kd * est.vel + Vec3::new(0.0, 0.0, 9.81));
         assert!((c.f_total - by_hand.norm()).abs() < 1e-12);
         assert!((c.q_d.body_z() - by_hand.normalize()).norm() < 1e-12);
         assert!((ol.state().integral - e_p * dt).norm() < 1e-15);
@@ -408,7 +412,7 @@ mod tests {
             let c = ol
                 .update(&at(Vec3::new(0.0, 0.0, -5.0), Quat::IDENTITY), &r, 0.01)
                 .unwrap();
-            assert!(c.f_total > 12.0);
+            assert!(c.f_total > 12.0, "beyond 4 f_max");
             assert_eq!(ol.state().integral, Vec3::zeros());
         }
         // but it may shrink while saturated (held here: F points straight down)
