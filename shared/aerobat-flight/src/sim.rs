@@ -18,6 +18,16 @@ pub trait Reference {
     fn duration(&self) -> f64;
 }
 
+/// The planner's piecewise-polynomial trajectory (Sec. IV) is a reference as it is.
+impl Reference for aerobat_planner::Trajectory {
+    fn sample(&self, t: f64) -> FlatOutput {
+        aerobat_planner::Trajectory::sample(self, t)
+    }
+    fn duration(&self) -> f64 {
+        aerobat_planner::Trajectory::duration(self)
+    }
+}
+
 /// Hovering at one sample's position, heading and sigma for a given time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hover {
