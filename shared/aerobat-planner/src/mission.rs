@@ -51,18 +51,37 @@ pub struct Timing {
     /// otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub segment_times: Option<Vec<f64>>,
-    /// Minimum time only: relative tolerance of the optimiser on the total time
-    /// (default: the optimiser's own).
+    /// Minimum time only: relative tolerance on the total time (> 0, < 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<f64>,
-    /// Minimum time only: largest number of optimiser iterations (default: the
-    /// optimiser's own).
+    /// Minimum time only: most optimiser iterations (>= 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_iterations: Option<usize>,
-    /// Minimum time only: thrust margin kept from each motor bound, N (default: the
-    /// optimiser's own).
+    /// Minimum time only: motor-thrust samples per segment, both ends included (>= 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub thrust_margin: Option<f64>,
+    pub samples_per_segment: Option<usize>,
+    /// Minimum time only: shortest segment duration, s (> 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_segment_time: Option<f64>,
+    /// Minimum time only: longest total time the feasibility search tries, s (> 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_total_time: Option<f64>,
+    /// Minimum time only: starting segment durations, s, one per segment (only their
+    /// ratios matter; default: from the segment lengths).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial_times: Option<Vec<f64>>,
+}
+
+/// `Err(reason)` unless every entry is finite and > 0.
+fn positive(v: &[f64]) -> Result<(), String> {
+    match v
+        .iter()
+        .enumerate()
+        .find(|(_, d)| !(d.is_finite() && **d > 0.0))
+    {
+        Some((i, d)) => Err(format!("entry {i} is {d}; it must be finite and > 0")),
+        None => Ok(()),
+    }
 }
 
 impl Timing {
@@ -72,6 +91,88 @@ impl Timing {
             TimingMode::Fixed => self.segment_times.as_deref(),
             TimingMode::MinimumTime => None,
         }
+    }
+
+    /// Checks the table for a mission of `nseg` segments: `Err((key, reason))`.
+    pub fn check(&self, nseg: usize) -> Result<(), (&'static str, String)> {
+        let count = |key: &'static str, v: &[f64]| -> Result<(), (&'static str, String)> {
+            if v.len() != nseg {
+                return Err((key, format!("has {} entries but the mission has {nseg} segments (one fewer than its waypoints)", v.len())));
+            }
+            positive(v).map_err(|r| (key, r))
+        };
+        let min_time_settings = [
+            (
+                "tolerance",
+                self.tolerance
+                    .is_some_and(|v| !(v.is_finite() && v > 0.0 && v < 1.0)),
+                self.tolerance.is_some(),
+                "must be in (0, 1)",
+            ),
+            (
+                "max_iterations",
+                self.max_iterations.is_some_and(|v| v < 1),
+                self.max_iterations.is_some(),
+                "must be >= 1",
+            ),
+            (
+                "samples_per_segment",
+                self.samples_per_segment.is_some_and(|v| v < 3),
+                self.samples_per_segment.is_some(),
+                "must be >= 3",
+            ),
+            (
+                "min_segment_time",
+                self.min_segment_time
+                    .is_some_and(|v| positive(&[v]).is_err()),
+                self.min_segment_time.is_some(),
+                "must be finite and > 0 s",
+            ),
+            (
+                "max_total_time",
+                self.max_total_time.is_some_and(|v| positive(&[v]).is_err()),
+                self.max_total_time.is_some(),
+                "must be finite and > 0 s",
+            ),
+        ];
+        match self.mode {
+            TimingMode::Fixed => {
+                let Some(times) = &self.segment_times else {
+                    return Err((
+                        "segment_times",
+                        "is required with mode = \"fixed\": one duration (s) per segment".into(),
+                    ));
+                };
+                count("segment_times", times)?;
+                let set = min_time_settings
+                    .iter()
+                    .map(|(k, _, set, _)| (*k, *set))
+                    .chain([("initial_times", self.initial_times.is_some())]);
+                for (key, set) in set {
+                    if set {
+                        return Err((
+                            key,
+                            "is a minimum-time setting; it has no effect with mode = \"fixed\""
+                                .into(),
+                        ));
+                    }
+                }
+            }
+            TimingMode::MinimumTime => {
+                if self.segment_times.is_some() {
+                    return Err(("segment_times", "is only used with mode = \"fixed\"; minimum-time mode chooses the segment times (Sec. IV.A)".into()));
+                }
+                for (key, bad, _, rule) in min_time_settings {
+                    if bad {
+                        return Err((key, rule.into()));
+                    }
+                }
+                if let Some(v) = &self.initial_times {
+                    count("initial_times", v)?;
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -162,14 +263,6 @@ impl Mission {
         if lines.len() == m.waypoints.len() {
             m.waypoint_lines = lines;
         }
-        let timing_line = |key: &str| {
-            find_line(text, Some("[timing]"), key).or_else(|| find_line(text, None, "[timing]"))
-        };
-        let invalid = |field: &str, key: &str, reason: String| MissionError::Invalid {
-            field: field.to_string(),
-            line: timing_line(key),
-            reason,
-        };
         if m.waypoints.len() < 2 {
             return Err(MissionError::Invalid {
                 field: "waypoint".into(),
@@ -180,90 +273,14 @@ impl Mission {
                 ),
             });
         }
-        let t = &m.timing;
-        match t.mode {
-            TimingMode::Fixed => {
-                let Some(times) = &t.segment_times else {
-                    return Err(invalid(
-                        "timing.segment_times",
-                        "mode",
-                        "is required with mode = \"fixed\": one duration (s) per segment".into(),
-                    ));
-                };
-                let nseg = m.waypoints.len() - 1;
-                if times.len() != nseg {
-                    return Err(invalid(
-                        "timing.segment_times",
-                        "segment_times",
-                        format!(
-                            "has {} entries but the {} waypoints make {} segments",
-                            times.len(),
-                            m.waypoints.len(),
-                            nseg
-                        ),
-                    ));
-                }
-                if let Some((i, d)) = times
-                    .iter()
-                    .enumerate()
-                    .find(|(_, d)| !(d.is_finite() && **d > 0.0))
-                {
-                    return Err(invalid(
-                        "timing.segment_times",
-                        "segment_times",
-                        format!("entry {i} is {d} s; durations must be finite and > 0"),
-                    ));
-                }
-                for (key, set) in [
-                    ("tolerance", t.tolerance.is_some()),
-                    ("max_iterations", t.max_iterations.is_some()),
-                    ("thrust_margin", t.thrust_margin.is_some()),
-                ] {
-                    if set {
-                        return Err(invalid(
-                            &format!("timing.{key}"),
-                            key,
-                            "is a minimum-time setting; it has no effect with mode = \"fixed\""
-                                .into(),
-                        ));
-                    }
-                }
-            }
-            TimingMode::MinimumTime => {
-                if t.segment_times.is_some() {
-                    return Err(invalid(
-                        "timing.segment_times",
-                        "segment_times",
-                        "is only used with mode = \"fixed\"; minimum-time mode chooses the segment times (Sec. IV.A)".into(),
-                    ));
-                }
-                if let Some(tol) = t.tolerance {
-                    if !(tol.is_finite() && tol > 0.0 && tol < 1.0) {
-                        return Err(invalid(
-                            "timing.tolerance",
-                            "tolerance",
-                            format!("must be in (0, 1), got {tol}"),
-                        ));
-                    }
-                }
-                if t.max_iterations == Some(0) {
-                    return Err(invalid(
-                        "timing.max_iterations",
-                        "max_iterations",
-                        "must be at least 1".into(),
-                    ));
-                }
-                if let Some(mg) = t.thrust_margin {
-                    if !(mg.is_finite() && mg >= 0.0) {
-                        return Err(invalid(
-                            "timing.thrust_margin",
-                            "thrust_margin",
-                            format!("must be a finite number >= 0 N, got {mg}"),
-                        ));
-                    }
-                }
-            }
-        }
+        m.timing
+            .check(m.waypoints.len() - 1)
+            .map_err(|(key, reason)| MissionError::Invalid {
+                field: format!("timing.{key}"),
+                line: find_line(text, Some("[timing]"), key)
+                    .or_else(|| find_line(text, None, "[timing]")),
+                reason,
+            })?;
         Ok(m)
     }
 
@@ -430,7 +447,7 @@ position = [3.0, 0.0, 1.0]
         assert!(e.contains("entry 1"), "{e}");
         let e = err(&FULL.replace("segment_times = [0.6, 0.5, 0.7]\n", ""));
         assert!(
-            e.contains("timing.segment_times") && e.contains("required") && e.contains("line 7"),
+            e.contains("timing.segment_times") && e.contains("required") && e.contains("line 6"),
             "{e}"
         );
         let e = err(&FULL.replace("mode = \"fixed\"", "mode = \"minimum-time\""));
@@ -446,6 +463,31 @@ position = [3.0, 0.0, 1.0]
             .replace("segment_times = [0.6, 0.5, 0.7]\n", ""));
         assert!(
             e.contains("timing.tolerance") && e.contains("line 7"),
+            "{e}"
+        );
+        let min_time = |extra: &str| {
+            FULL.replace(
+                "mode = \"fixed\"",
+                &format!("mode = \"minimum-time\"\n{extra}"),
+            )
+            .replace("segment_times = [0.6, 0.5, 0.7]\n", "")
+        };
+        let m = Mission::from_toml_str(&min_time("samples_per_segment = 16\nmin_segment_time = 0.01\nmax_total_time = 60.0\ninitial_times = [1, 1, 2]")).unwrap();
+        assert_eq!(m.timing.samples_per_segment, Some(16));
+        assert_eq!(m.timing.initial_times, Some(vec![1.0, 1.0, 2.0]));
+        let e = err(&min_time("samples_per_segment = 2"));
+        assert!(
+            e.contains("timing.samples_per_segment") && e.contains(">= 3") && e.contains("line 8"),
+            "{e}"
+        );
+        let e = err(&min_time("initial_times = [1.0, 2.0]"));
+        assert!(
+            e.contains("timing.initial_times") && e.contains("3 segments"),
+            "{e}"
+        );
+        let e = err(&FULL.replace("mode = \"fixed\"", "mode = \"fixed\"\nmax_iterations = 5"));
+        assert!(
+            e.contains("timing.max_iterations") && e.contains("no effect") && e.contains("line 8"),
             "{e}"
         );
         let e = err("[[waypoint]]\nposition = [0, 0, 0]\n");
