@@ -304,3 +304,121 @@ fn the_mission_vehicle_field_is_relative_to_the_mission_file() {
         text(&o.stdout)
     );
 }
+
+/// The shipped reference missions (config/missions/*.toml), sorted.
+fn shipped_missions() -> Vec<PathBuf> {
+    let dir = Path::new(ROOT).join("config/missions");
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+#[test]
+fn every_shipped_mission_plans_and_its_samples_end_at_its_waypoints() {
+    let d = scratch("shipped");
+    for m in shipped_missions() {
+        let name = m.file_stem().unwrap().to_str().unwrap().to_string();
+        let out = d.join(format!("{name}.json"));
+        let o = run(&["plan", m.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert_eq!(code(&o), 0, "{name}: {}", text(&o.stderr));
+        let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let s = j["samples"].as_array().unwrap();
+        let (first, last) = end_positions(&m);
+        assert!(close(&first, &s[0]["pos"], 1e-9), "{name}: {}", s[0]["pos"]);
+        assert!(
+            close(&last, &s.last().unwrap()["pos"], 1e-9),
+            "{name}: {}",
+            s.last().unwrap()["pos"]
+        );
+        let total = j["total_time"].as_f64().unwrap();
+        assert!(
+            (s.last().unwrap()["t"].as_f64().unwrap() - total).abs() < 1e-9,
+            "{name}"
+        );
+        let sum: f64 = j["segment_times"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t.as_f64().unwrap())
+            .sum();
+        assert!((sum - total).abs() < 1e-9, "{name}: {sum} vs {total}");
+    }
+}
+
+#[test]
+fn sim_flies_the_mission_and_writes_the_flight_log() {
+    let d = scratch("sim");
+    let m = write(&d, "flip.toml", FLIP);
+    let out = d.join("flight.json");
+    let o = run(&["sim", m.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let stdout = text(&o.stdout);
+    assert_eq!(code(&o), 0, "{stdout}\n{}", text(&o.stderr));
+    for key in [
+        "total time",
+        "pos error",
+        "RMS",
+        "overshoot",
+        "saturation",
+        "failsafes",
+    ] {
+        assert!(stdout.contains(key), "{key}: {stdout}");
+    }
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let rows = j["rows"].as_array().unwrap();
+    // 1.2 s of reference + settle, one row per 1 kHz tick
+    assert!(rows.len() > 1200, "{}", rows.len());
+    assert_eq!(rows[0]["t"].as_f64(), Some(0.0));
+    let (first, last) = end_positions(&m);
+    assert!(
+        close(&first, &rows[0]["ref_pos"], 1e-9) && close(&first, &rows[0]["pos"], 1e-9),
+        "{}",
+        rows[0]
+    );
+    assert!(
+        close(&last, &rows.last().unwrap()["ref_pos"], 1e-9),
+        "{}",
+        rows.last().unwrap()["ref_pos"]
+    );
+    let rms = j["summary"]["pos_err_rms"].as_f64().unwrap();
+    assert!(rms.is_finite() && rms >= 0.0, "{rms}");
+    let csv = d.join("flight.csv");
+    let o = run(&["sim", m.to_str().unwrap(), "--out", csv.to_str().unwrap()]);
+    assert_eq!(code(&o), 0, "{}", text(&o.stderr));
+    let csv = std::fs::read_to_string(&csv).unwrap();
+    assert!(
+        csv.starts_with("t_s,pos_x_m,"),
+        "{}",
+        &csv[..80.min(csv.len())]
+    );
+    assert_eq!(csv.lines().count(), rows.len() + 1);
+}
+
+#[test]
+fn sim_refuses_bad_gains_naming_the_vehicle_file_and_the_field() {
+    let d = scratch("sim_bad_gains");
+    let good =
+        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-variable-pitch.toml"))
+            .unwrap();
+    let kp = good
+        .lines()
+        .find(|l| l.trim_start().starts_with("kp = [16"))
+        .expect("the position gains line")
+        .to_string();
+    let v = write(
+        &d,
+        "gains.toml",
+        &good.replace(&kp, "kp = [16.0, -1.0, 16.0]"),
+    );
+    let m = write(&d, "flip.toml", FLIP);
+    expect_input_error(
+        &["sim", m.to_str().unwrap(), "--vehicle", v.to_str().unwrap()],
+        "gains.toml",
+        "control.position.kp",
+    );
+}

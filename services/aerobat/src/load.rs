@@ -1,24 +1,14 @@
 //! Reading the mission and the vehicle files; every error names the file.
 
 use crate::error::CliError;
+use aerobat_flight::VehicleConfig;
 use aerobat_model::VehicleParams;
 use aerobat_planner::{Mission, PlanError};
-use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 /// The vehicle used when neither `--vehicle` nor the mission's `vehicle` names one
 /// (relative to the working directory, else to this repository).
 pub const DEFAULT_VEHICLE: &str = "config/vehicles/acl-variable-pitch.toml";
-
-/// A vehicle file: the `[vehicle]` table (Sec. II parameters) and the controller gains.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct VehicleFile {
-    vehicle: VehicleParams,
-    #[serde(default)]
-    #[allow(dead_code)]
-    control: Option<toml::Value>,
-}
 
 /// Everything a command needs from its input files.
 #[derive(Debug)]
@@ -29,8 +19,8 @@ pub struct Input {
     pub mission: Mission,
     /// The vehicle file that was used.
     pub vehicle_path: PathBuf,
-    /// The vehicle parameters (validated).
-    pub vehicle: VehicleParams,
+    /// The vehicle parameters and controller gains (validated).
+    pub config: VehicleConfig,
 }
 
 fn read(path: &Path, what: &str) -> Result<String, CliError> {
@@ -56,22 +46,6 @@ fn vehicle_path(mission_path: &Path, mission: &Mission, flag: Option<&Path>) -> 
     }
 }
 
-/// Reads and validates a vehicle file.
-pub fn load_vehicle(path: &Path) -> Result<VehicleParams, CliError> {
-    let text = read(path, "vehicle")?;
-    let file: VehicleFile = toml::from_str(&text).map_err(|e| {
-        CliError::input(format!(
-            "vehicle file `{}`: {}",
-            path.display(),
-            e.to_string().trim_end()
-        ))
-    })?;
-    file.vehicle
-        .validate()
-        .map_err(|e| CliError::input(format!("vehicle file `{}`: {e}", path.display())))?;
-    Ok(file.vehicle)
-}
-
 impl Input {
     /// Reads the mission and its vehicle.
     pub fn load(mission_path: &Path, vehicle_flag: Option<&Path>) -> Result<Self, CliError> {
@@ -80,19 +54,25 @@ impl Input {
             CliError::input(format!("mission file `{}`: {e}", mission_path.display()))
         })?;
         let vehicle_path = vehicle_path(mission_path, &mission, vehicle_flag);
-        let vehicle = load_vehicle(&vehicle_path)?;
+        let config =
+            VehicleConfig::load(&vehicle_path).map_err(|e| CliError::input(e.to_string()))?;
         tracing::info!(
             "mission `{}`, vehicle `{}` ({})",
             mission_path.display(),
-            vehicle.name,
+            config.vehicle.name,
             vehicle_path.display()
         );
         Ok(Self {
             mission_path: mission_path.to_path_buf(),
             mission,
             vehicle_path,
-            vehicle,
+            config,
         })
+    }
+
+    /// The vehicle's physical parameters.
+    pub fn vehicle(&self) -> &VehicleParams {
+        &self.config.vehicle
     }
 
     /// A planner error as one message naming the mission file (and the waypoint's line)
@@ -123,7 +103,7 @@ impl Input {
             // infeasible, no convergence, overflow: valid input the planner cannot fly
             _ => CliError::failure(format!(
                 "mission file `{file}` cannot be planned for vehicle `{}`: {e}",
-                self.vehicle.name
+                self.vehicle().name
             )),
         }
     }

@@ -121,7 +121,7 @@ fn csv(samples: &[Sample]) -> String {
 /// Writes the planned trajectory to `path` (JSON: everything; CSV: samples only).
 pub fn write_plan(path: &Path, input: &Input, p: &Planned) -> Result<(), CliError> {
     let format = format_of(path)?;
-    let samples = samples(&p.trajectory, &input.vehicle);
+    let samples = samples(&p.trajectory, input.vehicle());
     let bytes = match format {
         Format::Csv => csv(&samples).into_bytes(),
         Format::Json => {
@@ -129,7 +129,7 @@ pub fn write_plan(path: &Path, input: &Input, p: &Planned) -> Result<(), CliErro
             let out = PlanOut {
                 mission: input.mission.name.as_deref(),
                 mission_file: input.mission_path.display().to_string(),
-                vehicle: &input.vehicle.name,
+                vehicle: &input.vehicle().name,
                 vehicle_file: input.vehicle_path.display().to_string(),
                 timing: match p.mode {
                     aerobat_planner::TimingMode::Fixed => "fixed",
@@ -150,8 +150,8 @@ pub fn write_plan(path: &Path, input: &Input, p: &Planned) -> Result<(), CliErro
                     .collect(),
                 max_thrust: p.max,
                 min_thrust: p.min,
-                f_min: input.vehicle.actuator.f_min,
-                f_max: input.vehicle.actuator.f_max,
+                f_min: input.vehicle().actuator.f_min,
+                f_max: input.vehicle().actuator.f_max,
                 sample_rate: crate::plan::SAMPLE_RATE,
                 samples,
             };

@@ -151,7 +151,7 @@ pub fn thrust_extremes(tr: &Trajectory, vehicle: &VehicleParams) -> (Extreme, Ex
 pub fn plan(input: &Input) -> Result<Planned, CliError> {
     let m = &input.mission;
     let spec = m
-        .path_spec(input.vehicle.gravity)
+        .path_spec(input.vehicle().gravity)
         .map_err(|e| input.plan_error(&e))?;
     let start = Instant::now();
     let trajectory = match m.timing.fixed_times() {
@@ -170,7 +170,7 @@ pub fn plan(input: &Input) -> Result<Planned, CliError> {
         trajectory.duration(),
         solve_seconds
     );
-    let (max, min) = thrust_extremes(&trajectory, &input.vehicle);
+    let (max, min) = thrust_extremes(&trajectory, input.vehicle());
     if !max.thrust.is_finite() {
         return Err(CliError::failure(format!(
             "mission file `{}`: the trajectory is in free fall everywhere; no motor thrust can be predicted",
@@ -197,7 +197,7 @@ fn minimum_time(input: &Input, _spec: &aerobat_planner::PathSpec) -> Result<Traj
 /// The human-readable plan summary printed by `plan` and `sim`.
 pub fn report(input: &Input, p: &Planned) -> String {
     let tr = &p.trajectory;
-    let v = &input.vehicle;
+    let v = input.vehicle();
     let mut s = String::new();
     let name = input.mission.name.as_deref().unwrap_or("(unnamed)");
     let _ = writeln!(s, "mission     {name} ({})", input.mission_path.display());
