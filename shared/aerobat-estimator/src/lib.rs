@@ -45,6 +45,35 @@
 //! * **Coasting**: without frames the IMU keeps propagating and the covariance grows; the
 //!   health reports [`Status::Coasting`] after `coasting_after`, and `Ok` again once a
 //!   frame is fused.
+//! * **Health**: [`Estimator::health`] gives the status (`Uninitialised`, `Ok`,
+//!   `Coasting`, `Diverged`), the time since the newest fused frame, the fused and
+//!   rejected counts and the position and attitude standard deviations.
+//! * **Refused input**: NaN or infinite readings, `dt <= 0`, stamps that do not advance,
+//!   frames outside the history or out of order return an [`EstimatorError`] and leave
+//!   the filter bit-for-bit as it was.
+//! * **Replay**: [`Estimator::state`] / [`Estimator::restore`] save and load everything
+//!   (including the history), so a replay started mid-flight continues bit for bit.
+//!
+//! ## Measured (tests in `tests/`, benches in `benches/filter.rs`)
+//! Truth is the planned 360-degree backflip of `shared/reference/vehicle.md` generated
+//! kinematically (polynomial position, `flatness::invert` attitude and body rates, up to
+//! 564 deg/s), sensors at the conservative vehicle.md values (gyro 5e-4 rad/s/sqrt(Hz)
+//! plus 10 deg/s RMS vibration and up to 1 deg/s turn-on bias, accelerometer
+//! 4e-3 m/s^2/sqrt(Hz) with a 0.05 m/s^2 bias, motion capture 1 mm, 0.5 deg, 10 ms):
+//!
+//! | quantity | result | target |
+//! |---|---|---|
+//! | position RMS (seed 1) | 0.67 mm | <= 5 mm |
+//! | velocity RMS | 0.58 cm/s | <= 5 cm/s |
+//! | attitude RMS | 0.23 deg | <= 1 deg |
+//! | worst position error in a 0.5 s dropout, hover / mid-flip | 8.2 mm / 10.4 mm | <= 5 cm |
+//! | Monte Carlo ANEES (9 dof, 20 runs) | 8.87; 97.6 % of instants in the 95 % band [7.24, 10.95] | chi-square band |
+//! | `predict` | 2.1 us | |
+//! | `update_mocap`, 10 ms latency (fuse + 10 re-propagated steps) | 32 us | |
+//! | `update_mocap`, no latency | 7.9 us | |
+//!
+//! (Bench times: `cargo bench -p aerobat-estimator --bench filter`, one core of the
+//! shared 2-core development machine, criterion medians.)
 //!
 //! ## Use
 //! ```
@@ -68,6 +97,9 @@
 //! ```
 
 #![warn(missing_docs)]
+// `!(x > 0.0)` style comparisons are deliberate: they are true for NaN, so a NaN input
+// takes the refusing branch.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 mod filter;
 mod params;

@@ -151,6 +151,7 @@ impl EstimatorParams {
 }
 
 #[cfg(test)]
+#[allow(clippy::field_reassign_with_default)]
 mod tests {
     use super::*;
 

@@ -110,7 +110,7 @@ fn outlier_one_metre_off_is_rejected_and_counted() {
     let mut setup = Setup::conservative(5);
     setup
         .outliers
-        .push((2.0, Vec3::new(0.6, -0.6, 0.5291502622129181)));
+        .push((2.0, Vec3::new(0.6, -0.6, 0.28f64.sqrt())));
     let run = run(&truth, &setup);
     let rejected: Vec<_> = run
         .outcomes

@@ -222,6 +222,7 @@ impl MotionCapture {
 }
 
 #[cfg(test)]
+#[allow(clippy::field_reassign_with_default)]
 mod tests {
     use super::*;
 
