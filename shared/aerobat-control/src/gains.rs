@@ -29,6 +29,13 @@ fn default_feedback_rate_filter() -> f64 {
     DEFAULT_FEEDBACK_RATE_FILTER
 }
 
+/// Default [`PositionGains::max_sigma_switch_wait`], s.
+pub const DEFAULT_MAX_SIGMA_SWITCH_WAIT: f64 = 0.2;
+
+fn default_max_sigma_switch_wait() -> f64 {
+    DEFAULT_MAX_SIGMA_SWITCH_WAIT
+}
+
 /// Gains of the position loop (Eq. 6), the `[control.position]` table. Per axis
 /// `[x, y, z]` in the inertial frame; they are acceleration gains (independent of mass).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -51,6 +58,12 @@ pub struct PositionGains {
     /// [`DEFAULT_FEEDBACK_RATE_FILTER`].
     #[serde(default = "default_feedback_rate_filter")]
     pub feedback_rate_filter: f64,
+    /// Longest wait for the commanded force to reverse after the reference switches
+    /// sigma, s (>= 0): the switch is taken where it keeps the thrust axis continuous
+    /// (see `OuterLoop`), and after this wait in any case. Optional, default
+    /// [`DEFAULT_MAX_SIGMA_SWITCH_WAIT`].
+    #[serde(default = "default_max_sigma_switch_wait")]
+    pub max_sigma_switch_wait: f64,
 }
 
 /// Gains of the attitude loop (Eq. 22), the `[control.attitude]` table. Per body axis
@@ -106,7 +119,8 @@ impl PositionGains {
         check3(T, "ki", &self.ki, true)?;
         check3(T, "integral_limit", &self.integral_limit, true)?;
         check1(T, "free_fall_force", self.free_fall_force, false)?;
-        check1(T, "feedback_rate_filter", self.feedback_rate_filter, true)
+        check1(T, "feedback_rate_filter", self.feedback_rate_filter, true)?;
+        check1(T, "max_sigma_switch_wait", self.max_sigma_switch_wait, true)
     }
 }
 

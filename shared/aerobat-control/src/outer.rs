@@ -27,6 +27,13 @@ pub struct OuterState {
     pub prev_q_d: Option<Quat>,
     /// Body-rate command of the previous step, rad/s (the free-fall hold).
     pub prev_omega_d: Vec3,
+    /// The sigma the loop flies with (Eq. 11): it follows the reference's sigma, but
+    /// switches only where that keeps the thrust axis continuous; 0 before the first step.
+    #[serde(default)]
+    pub sigma: f64,
+    /// How long the reference's sigma has differed from [`OuterState::sigma`], s.
+    #[serde(default)]
+    pub switch_wait: f64,
 }
 
 /// The 100 Hz position loop of Sec. III (see the crate docs for the equations).
@@ -48,6 +55,18 @@ pub struct OuterState {
 /// and [`AttitudeCommand::held`] is set; on a first step with nothing to hold, the
 /// estimated attitude and zero rates are used. The thrust is then the component of `F`
 /// along the held body z axis, `f_total = F . b3(q_d)`.
+///
+/// **Sigma switch.** Where the reference switches sigma (a free-fall node, Sec. IV.B) its
+/// force passes through zero and reverses, so `b3 = sigma F / ||F||` stays continuous.
+/// The commanded force, with feedback, passes near zero a little earlier or later than
+/// the node's time stamp; switching sigma at the stamp would flip the commanded thrust
+/// axis by about 180 deg for that interval. So the loop flies with its own sigma, which
+/// takes the reference's new value at the first step where `sigma_new F . b3_prev >= 0`
+/// (the commanded force has reversed: the axis stays continuous), or after
+/// `max_sigma_switch_wait` in any case; until then the command is held like free fall
+/// (following `F` with the old sigma would turn the vehicle the wrong way while `F`
+/// swings past zero). This gives the paper's "small corner" in the commanded attitude
+/// (Fig. 2).
 #[derive(Clone, Debug)]
 pub struct OuterLoop {
     gains: PositionGains,
@@ -105,6 +124,12 @@ impl OuterLoop {
             None => None,
         };
         finite(&s.prev_omega_d, "state.prev_omega_d")?;
+        if !(s.sigma == 0.0 || s.sigma == 1.0 || s.sigma == -1.0) {
+            return Err(ControlError::InvalidState("state.sigma"));
+        }
+        if !(s.switch_wait >= 0.0 && s.switch_wait.is_finite()) {
+            return Err(ControlError::InvalidState("state.switch_wait"));
+        }
         self.state = OuterState { prev_q_d, ..*s };
         Ok(())
     }
@@ -138,9 +163,32 @@ impl OuterLoop {
         let q_est = unit(&estimate.q, "estimate.q")?;
         finite(&estimate.omega, "estimate.omega")?;
         check_reference(reference)?;
-        let sigma = reference.sigma;
         let gains = &self.gains;
         let st = &self.state;
+        // The sigma to fly with (see the type docs): decided from the previous command's
+        // axis and the force demand without the new integral step.
+        let (sigma, switch_wait, waiting) = {
+            let prev_sigma = if st.sigma == 0.0 { reference.sigma } else { st.sigma };
+            if reference.sigma == prev_sigma {
+                (prev_sigma, 0.0, false)
+            } else {
+                let f0 = self.mass
+                    * (reference.acc
+                        + self.feedback(
+                            &(estimate.pos - reference.pos),
+                            &st.integral,
+                            &(estimate.vel - reference.vel),
+                        ));
+                let b3_prev = st.prev_q_d.unwrap_or(q_est).body_z();
+                if reference.sigma * f0.dot(&b3_prev) >= 0.0
+                    || st.switch_wait + dt > gains.max_sigma_switch_wait
+                {
+                    (reference.sigma, 0.0, false)
+                } else {
+                    (prev_sigma, st.switch_wait + dt, true)
+                }
+            }
+        };
 
         // Eq. 6 errors, and the integral advanced by one (rectangular) step, clamped.
         let e_p = estimate.pos - reference.pos;
@@ -187,7 +235,7 @@ impl OuterLoop {
         let f_dot = self.mass * (reference.jerk + fb_rate);
 
         let prev_q = st.prev_q_d.unwrap_or(q_est);
-        let computed = if f.norm() >= gains.free_fall_force {
+        let computed = if !waiting && f.norm() >= gains.free_fall_force {
             attitude_from_force(&f, sigma, reference.yaw)
         } else {
             None
@@ -199,7 +247,24 @@ impl OuterLoop {
                 let q = q.normalized().same_hemisphere_as(&prev_q);
                 (q, body_rates(&q, &f, &f_dot, reference.yaw_rate), false)
             }
-            None => (prev_q, st.prev_omega_d, true),
+            // Held: near free fall the direction of F is set by the feedback alone, so the
+            // attitude follows the reference's own force m (a_d + g) (smooth through its
+            // zero crossing, with the reference's sigma); at the crossing itself, or if
+            // that has no attitude either, the previous command is kept (Sec. III).
+            None => {
+                let f_ref = self.mass * (reference.acc + self.gravity);
+                match (f_ref.norm() > 1e-6)
+                    .then(|| attitude_from_force(&f_ref, reference.sigma, reference.yaw))
+                    .flatten()
+                {
+                    Some(q) => {
+                        let q = q.normalized().same_hemisphere_as(&prev_q);
+                        let w = body_rates(&q, &f_ref, &(self.mass * reference.jerk), reference.yaw_rate);
+                        (q, w, true)
+                    }
+                    None => (prev_q, st.prev_omega_d, true),
+                }
+            }
         };
         finite(&omega_d, "body-rate demand")?;
         let f_total = f.dot(&q_d.body_z());
@@ -211,6 +276,8 @@ impl OuterLoop {
             feedback_rate: fb_rate,
             prev_q_d: Some(q_d),
             prev_omega_d: omega_d,
+            sigma,
+            switch_wait,
         };
         Ok(AttitudeCommand {
             q_d,
