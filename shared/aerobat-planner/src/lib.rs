@@ -19,6 +19,7 @@
 #![warn(missing_docs)]
 
 pub mod band;
+pub mod mintime;
 pub mod mission;
 pub mod poly;
 pub mod solve;
@@ -26,6 +27,7 @@ mod spec;
 mod trajectory;
 
 pub use mission::{Mission, MissionError, Timing, TimingMode};
+pub use mintime::{minimum_time, predicted_motor_thrusts, thrust_extremes, MinTimeOptions, MinTimeSolution, MotorExtreme, ThrustExtremes};
 pub use spec::{AttitudeConstraint, Node, PathSpec, Waypoint};
 pub use trajectory::{Segment, Trajectory, YAW};
 
@@ -66,6 +68,9 @@ pub enum PlanError {
     /// The minimum-time optimiser did not converge.
     #[error("the minimum-time optimiser did not converge: {0}")]
     NoConvergence(String),
+    /// An option of the minimum-time optimiser is out of range (`mintime::MinTimeOptions`).
+    #[error("invalid option: {0}")]
+    InvalidOption(String),
 }
 
 #[cfg(test)]
