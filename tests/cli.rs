@@ -422,3 +422,104 @@ fn sim_refuses_bad_gains_naming_the_vehicle_file_and_the_field() {
         "control.position.kp",
     );
 }
+
+/// A 1 m hover-to-hover climb with free segment times (Fig. 5 layout).
+const CLIMB: &str = r#"
+name = "test climb"
+
+[[waypoint]]
+position = [0.0, 0.0, 0.5]
+
+[[waypoint]]
+position = [0.0, 0.0, 1.0]
+
+[[waypoint]]
+position = [0.0, 0.0, 1.5]
+"#;
+
+#[test]
+fn minimum_time_reaches_a_motor_bound_and_variable_pitch_is_faster() {
+    let d = scratch("mintime");
+    let m = write(&d, "climb.toml", CLIMB);
+    let mut totals = vec![];
+    for v in ["acl-variable-pitch", "acl-fixed-pitch"] {
+        let out = d.join(format!("{v}.json"));
+        let vehicle = Path::new(ROOT).join(format!("config/vehicles/{v}.toml"));
+        let args = [
+            "plan",
+            m.to_str().unwrap(),
+            "--vehicle",
+            vehicle.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let o = run(&args);
+        assert_eq!(code(&o), 0, "{v}: {}", text(&o.stderr));
+        assert!(
+            text(&o.stdout).contains("minimum time"),
+            "{}",
+            text(&o.stdout)
+        );
+        let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        assert_eq!(j["timing"], "minimum-time");
+        // optimal: some predicted motor thrust sits on a bound, none beyond (1 mN)
+        let (hi, lo) = (
+            j["max_thrust"]["thrust"].as_f64().unwrap(),
+            j["min_thrust"]["thrust"].as_f64().unwrap(),
+        );
+        let (f_max, f_min) = (j["f_max"].as_f64().unwrap(), j["f_min"].as_f64().unwrap());
+        assert!(
+            hi <= f_max + 1e-3 && lo >= f_min - 1e-3,
+            "{v}: {lo} .. {hi}"
+        );
+        assert!(
+            hi > f_max - 1e-3 || lo < f_min + 1e-3,
+            "{v}: no bound active: {lo} .. {hi}"
+        );
+        let (first, last) = end_positions(&m);
+        let s = j["samples"].as_array().unwrap();
+        assert!(close(&first, &s[0]["pos"], 1e-9) && close(&last, &s.last().unwrap()["pos"], 1e-9));
+        totals.push(j["total_time"].as_f64().unwrap());
+    }
+    assert!(
+        totals[0] < totals[1],
+        "variable pitch {} s vs fixed pitch {} s",
+        totals[0],
+        totals[1]
+    );
+}
+
+#[test]
+fn an_infeasible_mission_exits_1_naming_the_file() {
+    let d = scratch("infeasible");
+    // inverted flight needs negative thrust: impossible for the fixed-pitch vehicle
+    let flip = FLIP
+        .replace("mode = \"fixed\"\n", "")
+        .replace("segment_times = [0.6, 0.6]\n", "");
+    let m = write(&d, "flip-min-time.toml", &flip);
+    let vehicle = Path::new(ROOT).join("config/vehicles/acl-fixed-pitch.toml");
+    let o = run(&[
+        "plan",
+        m.to_str().unwrap(),
+        "--vehicle",
+        vehicle.to_str().unwrap(),
+    ]);
+    let err = text(&o.stderr);
+    assert_eq!(code(&o), 1, "{err}");
+    assert!(
+        err.contains("flip-min-time.toml") && err.contains("infeasible"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    // and an option out of range is an input error naming the key
+    let m = write(
+        &d,
+        "bad-option.toml",
+        &format!("{CLIMB}\n[timing]\nsamples_per_segment = 1\n"),
+    );
+    expect_input_error(
+        &["plan", m.to_str().unwrap()],
+        "bad-option.toml",
+        "timing.samples_per_segment",
+    );
+}

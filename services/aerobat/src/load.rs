@@ -93,9 +93,9 @@ impl Input {
                     CliError::failure(msg)
                 }
             }
-            PlanError::TooFewWaypoints(_) | PlanError::BadTimes(_) => {
-                CliError::input(format!("mission file `{file}`: {e}"))
-            }
+            PlanError::TooFewWaypoints(_)
+            | PlanError::BadTimes(_)
+            | PlanError::InvalidOption(_) => CliError::input(format!("mission file `{file}`: {e}")),
             PlanError::Vehicle(_) => CliError::input(format!(
                 "vehicle file `{}`: {e}",
                 self.vehicle_path.display()

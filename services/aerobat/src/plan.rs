@@ -4,15 +4,15 @@ use crate::error::CliError;
 use crate::load::Input;
 use aerobat_math::FlatOutput;
 use aerobat_model::{flatness, VehicleParams};
-use aerobat_planner::{TimingMode, Trajectory};
+use aerobat_planner::{
+    minimum_time, thrust_extremes, MinTimeOptions, MotorExtreme, Timing, TimingMode, Trajectory,
+};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::time::Instant;
 
 /// Output sample rate of `--out`, Hz (the outer-loop rate of the paper).
 pub const SAMPLE_RATE: f64 = 100.0;
-/// Step of the dense scan for the extreme motor thrusts, s.
-const SCAN_STEP: f64 = 1e-3;
 /// Below this total force (N) a sample is free fall and has no attitude (Sec. III).
 const FREE_FALL_FORCE: f64 = 1e-6;
 
@@ -62,6 +62,8 @@ pub struct Planned {
     pub mode: TimingMode,
     /// Wall-clock time of the solve, s.
     pub solve_seconds: f64,
+    /// Minimum time only: the optimiser's statistics.
+    pub optimiser: Option<OptimiserStats>,
     /// Largest predicted motor thrust.
     pub max: Extreme,
     /// Smallest predicted motor thrust.
@@ -107,61 +109,62 @@ pub fn samples(tr: &Trajectory, vehicle: &VehicleParams) -> Vec<Sample> {
         .collect()
 }
 
-/// The largest and smallest predicted motor thrust, scanned every [`SCAN_STEP`] on each
-/// segment (its ends included).
-pub fn thrust_extremes(tr: &Trajectory, vehicle: &VehicleParams) -> (Extreme, Extreme) {
-    let none = |thrust| Extreme {
-        thrust,
-        t: 0.0,
-        motor: 0,
-        segment: 0,
-    };
-    let (mut max, mut min) = (none(f64::NEG_INFINITY), none(f64::INFINITY));
-    for (i, seg) in tr.segments.iter().enumerate() {
-        let n = ((seg.duration / SCAN_STEP).ceil() as usize).max(8);
-        for k in 0..=n {
-            let t = seg.start + seg.duration * k as f64 / n as f64;
-            let Some(f) = motors(&tr.sample_segment(i, t), vehicle) else {
-                continue;
-            };
-            for (m, &v) in f.iter().enumerate() {
-                if v > max.thrust {
-                    max = Extreme {
-                        thrust: v,
-                        t,
-                        motor: m + 1,
-                        segment: i,
-                    };
-                }
-                if v < min.thrust {
-                    min = Extreme {
-                        thrust: v,
-                        t,
-                        motor: m + 1,
-                        segment: i,
-                    };
-                }
-            }
+impl From<MotorExtreme> for Extreme {
+    fn from(e: MotorExtreme) -> Self {
+        Self {
+            thrust: e.thrust,
+            t: e.time,
+            motor: e.motor + 1,
+            segment: e.segment,
         }
     }
-    (max, min)
 }
 
-/// Solves the mission: fixed times by the closed form, otherwise minimum time.
+/// What the minimum-time optimiser reports besides the trajectory.
+#[derive(Clone, Copy, Debug)]
+pub struct OptimiserStats {
+    /// Total time of the feasible start, s.
+    pub initial_total_time: f64,
+    /// SQP iterations.
+    pub iterations: usize,
+    /// Closed-form solves.
+    pub evaluations: usize,
+}
+
+/// The optimiser options of the mission's `[timing]` table (defaults for the rest).
+fn options(t: &Timing) -> MinTimeOptions {
+    let d = MinTimeOptions::default();
+    MinTimeOptions {
+        samples_per_segment: t.samples_per_segment.unwrap_or(d.samples_per_segment),
+        max_iterations: t.max_iterations.unwrap_or(d.max_iterations),
+        tolerance: t.tolerance.unwrap_or(d.tolerance),
+        min_segment_time: t.min_segment_time.unwrap_or(d.min_segment_time),
+        max_total_time: t.max_total_time.unwrap_or(d.max_total_time),
+        initial_times: t.initial_times.clone(),
+    }
+}
+
+/// Solves the mission: fixed times by the closed form, otherwise minimum time (Sec.
+/// IV.A); the extreme motor thrusts by the optimiser's own check in both cases.
 pub fn plan(input: &Input) -> Result<Planned, CliError> {
     let m = &input.mission;
+    let vehicle = input.vehicle();
     let spec = m
-        .path_spec(input.vehicle().gravity)
+        .path_spec(vehicle.gravity)
         .map_err(|e| input.plan_error(&e))?;
+    let opts = options(&m.timing);
     let start = Instant::now();
-    let trajectory = match m.timing.fixed_times() {
-        Some(times) => spec.solve(times).map_err(|e| input.plan_error(&e))?,
+    let (trajectory, optimiser) = match m.timing.fixed_times() {
+        Some(times) => (spec.solve(times).map_err(|e| input.plan_error(&e))?, None),
         None => {
-            tracing::info!(
-                "optimising the segment times of {} segments for minimum time (Sec. IV.A) ...",
-                spec.segments()
-            );
-            crate::plan::minimum_time(input, &spec)?
+            tracing::info!("optimising {} segment times for minimum time within the motor bounds (Sec. IV.A) ...", spec.segments());
+            let sol = minimum_time(&spec, vehicle, &opts).map_err(|e| input.plan_error(&e))?;
+            let stats = OptimiserStats {
+                initial_total_time: sol.initial_total_time,
+                iterations: sol.iterations,
+                evaluations: sol.evaluations,
+            };
+            (sol.trajectory, Some(stats))
         }
     };
     let solve_seconds = start.elapsed().as_secs_f64();
@@ -170,28 +173,16 @@ pub fn plan(input: &Input) -> Result<Planned, CliError> {
         trajectory.duration(),
         solve_seconds
     );
-    let (max, min) = thrust_extremes(&trajectory, input.vehicle());
-    if !max.thrust.is_finite() {
-        return Err(CliError::failure(format!(
-            "mission file `{}`: the trajectory is in free fall everywhere; no motor thrust can be predicted",
-            input.mission_path.display()
-        )));
-    }
+    let ex = thrust_extremes(&trajectory, vehicle, opts.samples_per_segment)
+        .map_err(|e| input.plan_error(&e))?;
     Ok(Planned {
         trajectory,
         mode: m.timing.mode,
         solve_seconds,
-        max,
-        min,
+        optimiser,
+        max: ex.max.into(),
+        min: ex.min.into(),
     })
-}
-
-/// Minimum-time solve (Sec. IV.A).
-fn minimum_time(input: &Input, _spec: &aerobat_planner::PathSpec) -> Result<Trajectory, CliError> {
-    Err(CliError::failure(format!(
-        "mission file `{}`: minimum-time planning is not available in this build; set [timing] mode = \"fixed\" with segment_times",
-        input.mission_path.display()
-    )))
 }
 
 /// The human-readable plan summary printed by `plan` and `sim`.
@@ -209,10 +200,13 @@ pub fn report(input: &Input, p: &Planned) -> String {
     );
     let mode = match p.mode {
         TimingMode::Fixed => "fixed segment times (closed form, Sec. IV)".to_string(),
-        TimingMode::MinimumTime => format!(
-            "minimum time (Sec. IV.A), solved in {:.3} s",
-            p.solve_seconds
-        ),
+        TimingMode::MinimumTime => match p.optimiser {
+            Some(o) => format!(
+                "minimum time (Sec. IV.A): {:.4} s at the feasible start, {} iterations, {} solves, {:.3} s",
+                o.initial_total_time, o.iterations, o.evaluations, p.solve_seconds
+            ),
+            None => "minimum time (Sec. IV.A)".into(),
+        },
     };
     let _ = writeln!(s, "timing      {mode}");
     let _ = writeln!(s, "total time  {:.4} s", tr.duration());
