@@ -158,7 +158,20 @@ fn plan_csv_has_a_header_with_units_and_one_row_per_sample() {
     assert!(lines[0].ends_with("f4_N"), "{}", lines[0]);
     let ncol = lines[0].split(',').count();
     assert!(lines[1..].iter().all(|l| l.split(',').count() == ncol));
-    assert_eq!(lines.len(), 1 + 121);
+    // 100 Hz or faster, time increasing, every cell a number
+    let t: Vec<f64> = lines[1..]
+        .iter()
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        t.len() >= 121
+            && t.windows(2)
+                .all(|w| w[1] > w[0] && w[1] - w[0] <= 0.01 + 1e-9),
+        "{t:?}"
+    );
+    assert!(lines[1..].iter().all(|l| l
+        .split(',')
+        .all(|c| c.parse::<f64>().is_ok_and(f64::is_finite))));
     let last: Vec<f64> = lines
         .last()
         .unwrap()

@@ -80,7 +80,8 @@ struct PlanOut<'a> {
     min_thrust: Extreme,
     f_min: f64,
     f_max: f64,
-    sample_rate: f64,
+    /// How `samples` are spaced.
+    sampling: String,
     samples: Vec<Sample>,
 }
 
@@ -108,10 +109,7 @@ fn csv(samples: &[Sample]) -> String {
         }
         cols.push(num(x.yaw));
         cols.push(num(x.sigma));
-        match x.motors {
-            Some(f) => cols.extend(f.iter().map(|&c| num(c))),
-            None => cols.extend(std::iter::repeat_n(String::new(), 4)),
-        }
+        cols.extend(x.motors.iter().map(|&c| num(c)));
         s.push_str(&cols.join(","));
         s.push('\n');
     }
@@ -121,7 +119,7 @@ fn csv(samples: &[Sample]) -> String {
 /// Writes the planned trajectory to `path` (JSON: everything; CSV: samples only).
 pub fn write_plan(path: &Path, input: &Input, p: &Planned) -> Result<(), CliError> {
     let format = format_of(path)?;
-    let samples = samples(&p.trajectory, input.vehicle());
+    let samples = samples(&p.trajectory, input.vehicle()).map_err(|e| input.plan_error(&e))?;
     let bytes = match format {
         Format::Csv => csv(&samples).into_bytes(),
         Format::Json => {
@@ -152,7 +150,10 @@ pub fn write_plan(path: &Path, input: &Input, p: &Planned) -> Result<(), CliErro
                 min_thrust: p.min,
                 f_min: input.vehicle().actuator.f_min,
                 f_max: input.vehicle().actuator.f_max,
-                sample_rate: crate::plan::SAMPLE_RATE,
+                sampling: format!(
+                    "equally spaced within each segment at {} Hz or faster, both ends included; a free-fall instant is evaluated 1e-4 of the segment inside it",
+                    crate::plan::SAMPLE_RATE
+                ),
                 samples,
             };
             serde_json::to_vec_pretty(&out).map_err(|e| {

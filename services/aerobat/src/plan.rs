@@ -2,19 +2,15 @@
 
 use crate::error::CliError;
 use crate::load::Input;
-use aerobat_math::FlatOutput;
-use aerobat_model::{flatness, VehicleParams};
-use aerobat_planner::{
-    minimum_time, thrust_extremes, MinTimeOptions, MotorExtreme, Timing, TimingMode, Trajectory,
-};
+use aerobat_model::VehicleParams;
+use aerobat_planner::{minimum_time, predicted_motor_thrusts, thrust_extremes};
+use aerobat_planner::{MinTimeOptions, MotorExtreme, PlanError, Timing, TimingMode, Trajectory};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::time::Instant;
 
 /// Output sample rate of `--out`, Hz (the outer-loop rate of the paper).
 pub const SAMPLE_RATE: f64 = 100.0;
-/// Below this total force (N) a sample is free fall and has no attitude (Sec. III).
-const FREE_FALL_FORCE: f64 = 1e-6;
 
 /// One sample of the planned reference and the motor thrusts that fly it exactly.
 #[derive(Clone, Debug, Serialize)]
@@ -35,9 +31,8 @@ pub struct Sample {
     pub yaw: f64,
     /// Upright (+1) or inverted (-1).
     pub sigma: f64,
-    /// Predicted motor thrusts f1..f4, N (`None` in free fall, where the attitude is
-    /// undefined).
-    pub motors: Option<[f64; 4]>,
+    /// Predicted motor thrusts f1..f4, N.
+    pub motors: [f64; 4],
 }
 
 /// Where a motor thrust is most extreme.
@@ -74,27 +69,26 @@ fn a3(v: &aerobat_math::Vec3) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-/// Motor thrusts that fly the sample exactly (differential flatness), `None` in free fall.
-pub fn motors(s: &FlatOutput, vehicle: &VehicleParams) -> Option<[f64; 4]> {
-    flatness::invert(s, vehicle, FREE_FALL_FORCE)
-        .ok()
-        .map(|f| f.motors)
-}
-
-/// Samples at [`SAMPLE_RATE`] from 0 to the end, the end time included.
-pub fn samples(tr: &Trajectory, vehicle: &VehicleParams) -> Vec<Sample> {
-    let total = tr.duration();
-    let dt = 1.0 / SAMPLE_RATE;
-    let n = (total / dt + 1e-9).floor() as usize;
-    let mut times: Vec<f64> = (0..=n).map(|k| k as f64 * dt).collect();
-    if total - times[n] > 1e-9 {
-        times.push(total);
-    }
-    times
-        .into_iter()
-        .map(|t| {
-            let s = tr.sample(t.min(total));
-            Sample {
+/// Samples of the trajectory, from 0 to the end (both included), about [`SAMPLE_RATE`]:
+/// equally spaced within each segment (at least that rate), each interior waypoint once.
+/// The predicted motor thrusts come from the optimiser's own evaluation
+/// ([`predicted_motor_thrusts`]: perfect tracking, including the singular vertical
+/// attitude and free-fall instants, which it evaluates 1e-4 of the segment inside); a
+/// sample that is exactly in free fall there is left out.
+pub fn samples(tr: &Trajectory, vehicle: &VehicleParams) -> Result<Vec<Sample>, PlanError> {
+    let mut out: Vec<Sample> =
+        Vec::with_capacity((tr.duration() * SAMPLE_RATE) as usize + tr.segments.len() + 1);
+    for (i, seg) in tr.segments.iter().enumerate() {
+        let n = ((seg.duration * SAMPLE_RATE).ceil() as usize + 1).max(2);
+        let one = Trajectory {
+            segments: vec![seg.clone()],
+        };
+        for (t, motors) in predicted_motor_thrusts(&one, vehicle, n)? {
+            if out.last().is_some_and(|p| t <= p.t + 1e-12) {
+                continue; // the interior waypoint, already the last sample of segment i - 1
+            }
+            let s = tr.sample_segment(i, t);
+            out.push(Sample {
                 t,
                 pos: a3(&s.pos),
                 vel: a3(&s.vel),
@@ -103,10 +97,11 @@ pub fn samples(tr: &Trajectory, vehicle: &VehicleParams) -> Vec<Sample> {
                 snap: a3(&s.snap),
                 yaw: s.yaw,
                 sigma: s.sigma,
-                motors: motors(&s, vehicle),
-            }
-        })
-        .collect()
+                motors,
+            });
+        }
+    }
+    Ok(out)
 }
 
 impl From<MotorExtreme> for Extreme {
