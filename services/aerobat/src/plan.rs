@@ -11,6 +11,8 @@ use std::time::Instant;
 
 /// Output sample rate of `--out`, Hz (the outer-loop rate of the paper).
 pub const SAMPLE_RATE: f64 = 100.0;
+/// Most samples of one segment (an extremely long segment is sampled more sparsely).
+const MAX_SEGMENT_SAMPLES: f64 = 100_000.0;
 
 /// One sample of the planned reference and the motor thrusts that fly it exactly.
 #[derive(Clone, Debug, Serialize)]
@@ -70,7 +72,8 @@ fn a3(v: &aerobat_math::Vec3) -> [f64; 3] {
 }
 
 /// Samples of the trajectory, from 0 to the end (both included), about [`SAMPLE_RATE`]:
-/// equally spaced within each segment (at least that rate), each interior waypoint once.
+/// equally spaced within each segment (at least that rate, up to [`MAX_SEGMENT_SAMPLES`]
+/// per segment), each interior waypoint once.
 /// The predicted motor thrusts come from the optimiser's own evaluation
 /// ([`predicted_motor_thrusts`]: perfect tracking, including the singular vertical
 /// attitude and free-fall instants, which it evaluates 1e-4 of the segment inside); a
@@ -79,7 +82,7 @@ pub fn samples(tr: &Trajectory, vehicle: &VehicleParams) -> Result<Vec<Sample>, 
     let mut out: Vec<Sample> =
         Vec::with_capacity((tr.duration() * SAMPLE_RATE) as usize + tr.segments.len() + 1);
     for (i, seg) in tr.segments.iter().enumerate() {
-        let n = ((seg.duration * SAMPLE_RATE).ceil() as usize + 1).max(2);
+        let n = ((seg.duration * SAMPLE_RATE).ceil().min(MAX_SEGMENT_SAMPLES) as usize + 1).max(2);
         let one = Trajectory {
             segments: vec![seg.clone()],
         };

@@ -11,12 +11,32 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 
+/// Longest reference `sim` flies, s (600 000 ticks at 1 kHz).
+const MAX_FLIGHT: f64 = 600.0;
+/// Most rows kept in the flight log; longer flights are logged every n-th tick.
+const MAX_LOG_ROWS: usize = 100_000;
+
 /// Flies `planned` (reference plus the default settle time), prints the summary and
 /// writes the flight log to `out` (CSV or JSON by extension).
 pub fn run(input: &Input, planned: &Planned, out: Option<&Path>) -> Result<(), CliError> {
     let format = out.map(format_of).transpose()?;
-    let opts = SimOptions::default();
     let tr = &planned.trajectory;
+    if tr.duration() > MAX_FLIGHT {
+        return Err(CliError::failure(format!(
+            "mission file `{}`: the trajectory lasts {:.1} s; `sim` flies at most {MAX_FLIGHT} s",
+            input.mission_path.display(),
+            tr.duration()
+        )));
+    }
+    let mut opts = SimOptions::default();
+    let ticks = ((tr.duration() + opts.settle_time) / INNER_PERIOD).ceil() as usize + 1;
+    opts.log_decimation = ticks.div_ceil(MAX_LOG_ROWS).max(1);
+    if opts.log_decimation > 1 {
+        tracing::info!(
+            "long flight: logging every {}th tick (the summary uses all)",
+            opts.log_decimation
+        );
+    }
     tracing::info!(
         "flying {:.3} s (+ {:.1} s settle): attitude loop {:.0} Hz, position loop {:.0} Hz, RK4 plant ...",
         tr.duration(),
