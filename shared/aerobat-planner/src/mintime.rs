@@ -96,7 +96,7 @@ pub struct MinTimeOptions {
     /// Most SQP iterations (each: one QP, one restoration, one gradient). Default 100.
     pub max_iterations: usize,
     /// Relative tolerance on the total time: stop when the QP predicts a relative
-    /// decrease below it (> 0). Default 1e-7.
+    /// decrease below it (> 0). Default 1e-6.
     pub tolerance: f64,
     /// Smallest segment duration, s (> 0): Eq. 27 made strict. Default 1e-3 s.
     pub min_segment_time: f64,
@@ -112,7 +112,7 @@ impl Default for MinTimeOptions {
         Self {
             samples_per_segment: 32,
             max_iterations: 100,
-            tolerance: 1e-7,
+            tolerance: 1e-6,
             min_segment_time: 1e-3,
             max_total_time: 1000.0,
             initial_times: None,

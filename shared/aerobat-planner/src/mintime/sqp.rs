@@ -35,6 +35,8 @@ const TAU_STEP: f64 = 1e-3;
 const DELTA0: f64 = 0.3;
 const DELTA_MAX: f64 = 2.0;
 const DELTA_MIN: f64 = 1e-12;
+/// Largest accepted step (log-duration) after which the fixed-`tau` Hessian is reused.
+const NEAR_STEP: f64 = 0.02;
 /// Consecutive QP failures tolerated (each shrinks the trust region).
 const QP_RETRIES: usize = 3;
 
@@ -204,12 +206,18 @@ fn with_envelope(b: &[f64], rows: &[Row], z: &dyn Fn(usize) -> f64) -> Vec<f64> 
 /// Hessian of the QP at `p`: the objective's `diag(t) / T_ref`, the fixed-`tau` curvature
 /// of `sum_r z_r c_r` by second differences of closed-form re-solves, and the envelope
 /// terms; eigenvalues clipped so that it is positive definite.
+///
+/// `cache` holds the fixed-`tau` part of the previous point; it is reused when `near` (the
+/// last accepted step was below `NEAR_STEP`), which saves the `n (n + 1) / 2` solves in
+/// the final phase, where a slightly stale curvature still gives fast convergence.
 fn hessian(
     prob: &mut Problem,
     p: &Point,
     md: &Model,
     z: &[f64],
     t_ref: f64,
+    cache: &mut Option<Vec<f64>>,
+    near: bool,
 ) -> Result<Vec<f64>, PlanError> {
     let n = p.times.len();
     let range = prob.bounds.range();
@@ -218,7 +226,9 @@ fn hessian(
         .filter(|&r| z[r] > 1e-9 * zmax && zmax > 0.0)
         .collect();
     let mut h = vec![0.0; n * n];
-    if !live.is_empty() {
+    if let Some(old) = cache.as_ref().filter(|_| near) {
+        h.clone_from(old);
+    } else if !live.is_empty() {
         let psi_tab = |prob: &Problem, tab: &Tables| -> f64 {
             let mut v = 0.0;
             for &r in &live {
@@ -257,6 +267,7 @@ fn hessian(
             }
         }
     }
+    *cache = Some(h.clone());
     for j in 0..n {
         h[j * n + j] += p.times[j] / t_ref;
     }
@@ -286,6 +297,8 @@ pub(super) fn optimise(
     let mut md = model(prob, &p)?;
     let mut prev: Vec<(Site, usize, bool, f64)> = Vec::new();
     let mut h_at_p: Option<Vec<f64>> = None;
+    let mut cache = None;
+    let mut near = false;
     let mut delta = DELTA0;
     let mut failures = 0;
     let ln_min = o.min_segment_time.ln();
@@ -320,7 +333,7 @@ pub(super) fn optimise(
                     z = s0.z;
                 }
             }
-            h_at_p = Some(hessian(prob, &p, &md, &z, t_ref)?);
+            h_at_p = Some(hessian(prob, &p, &md, &z, t_ref, &mut cache, near)?);
         }
         let h = h_at_p.as_ref().expect("set above");
         let step = match solve(h) {
@@ -378,6 +391,11 @@ pub(super) fn optimise(
         }
         md = model(prob, &q)?;
         h_at_p = None;
+        near = q
+            .times
+            .iter()
+            .zip(&p.times)
+            .all(|(a, b)| (a / b).ln().abs() < NEAR_STEP);
         p = q;
     }
     Err(PlanError::NoConvergence(format!(
