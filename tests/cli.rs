@@ -536,3 +536,43 @@ fn an_infeasible_mission_exits_1_naming_the_file() {
         "timing.samples_per_segment",
     );
 }
+
+#[test]
+fn the_readme_examples_are_the_shipped_files_and_they_plan() {
+    // GIVEN the ```toml blocks of README.md (vehicle first, then mission)
+    let readme = std::fs::read_to_string(Path::new(ROOT).join("README.md")).unwrap();
+    let blocks: Vec<&str> = readme
+        .split("```toml\n")
+        .skip(1)
+        .map(|b| b.split("```").next().unwrap())
+        .collect();
+    assert_eq!(
+        blocks.len(),
+        2,
+        "README has a vehicle and a mission example"
+    );
+    let d = scratch("readme");
+    let v = write(&d, "vehicle.toml", blocks[0]);
+    let m = write(&d, "mission.toml", blocks[1]);
+    // THEN they hold the same values as the shipped files ...
+    for (example, shipped) in [
+        (&v, "config/vehicles/acl-variable-pitch.toml"),
+        (&m, "config/missions/fig2-free-fall-inversion.toml"),
+    ] {
+        let parse =
+            |p: &Path| toml::from_str::<toml::Value>(&std::fs::read_to_string(p).unwrap()).unwrap();
+        assert_eq!(
+            parse(example),
+            parse(&Path::new(ROOT).join(shipped)),
+            "README example vs {shipped}"
+        );
+    }
+    // ... and the command line accepts them
+    let o = run(&[
+        "plan",
+        m.to_str().unwrap(),
+        "--vehicle",
+        v.to_str().unwrap(),
+    ]);
+    assert_eq!(code(&o), 0, "{}", text(&o.stderr));
+}
