@@ -12,7 +12,7 @@
 //! Each segment is sampled at [`MinTimeOptions::samples_per_segment`] equally spaced
 //! normalised times, both ends included (default 32, so a 0.3 s segment is checked every
 //! 10 ms before refinement). Every discrete local maximum / minimum of every motor that is
-//! within 25 % of the thrust window of a bound (and the global ones) is refined by
+//! within 20 % of the thrust window of a bound (and the global ones) is refined by
 //! bracketed parabolic interpolation to about 1e-9 in normalised time, so the checked
 //! value is the continuous extreme, not a sample: a check of the returned path at 100
 //! times the density stays within 1e-6 N of the bounds (`tests/mintime.rs`). Free-fall
@@ -23,8 +23,11 @@
 //! flies there (details in `eval`).
 //!
 //! ## Algorithm
-//! 1. **Feasible start.** Initial duration ratios from the segment lengths
-//!    (`t_j ~ sqrt(L_j)`, the rest-to-rest scaling) or [`MinTimeOptions::initial_times`].
+//! 1. **Feasible start.** Two start profiles (only their ratios matter): every segment
+//!    flown rest to rest (`t_j ~ sqrt(L_j)`), and the whole polyline flown as one
+//!    rest-to-rest smoothstep (fast in the middle, slow at the ends); or
+//!    [`MinTimeOptions::initial_times`]. For each, the smallest feasible common scale, and
+//!    the better of the two starts the SQP.
 //!    With every derivative free at the interior nodes, scaling all durations by `c` maps
 //!    the path to `r(t / c)`: accelerations scale as `c^-2`, jerk `c^-3`, snap `c^-4`, so the
 //!    thrust deviations from hover shrink monotonically and feasibility is monotone in the
@@ -49,11 +52,17 @@
 //!    under the full sampled check, not only under the linearisation.
 //! 4. **Accept / reject.** A trial is accepted when its total time decreases; the trust
 //!    region grows when the decrease matches the QP prediction and shrinks otherwise.
-//! 5. **Stop** when the QP predicts a relative decrease below
-//!    [`MinTimeOptions::tolerance`] with the step inside the trust region (a first-order
-//!    KKT point of the sampled problem: a local optimum); after
-//!    [`MinTimeOptions::max_iterations`] without that, [`PlanError::NoConvergence`] with
-//!    the last feasible total time.
+//! 5. **Stop** when the QP predicts a relative decrease of the total time below
+//!    [`MinTimeOptions::tolerance`]: a first-order KKT point of the sampled problem, a
+//!    local optimum (the problem is not convex; other starts may find other local optima).
+//!    After [`MinTimeOptions::max_iterations`] without that, [`PlanError::NoConvergence`]
+//!    with the last feasible total time.
+//!
+//! ## Cost
+//! Each iteration solves the closed form about `n^2 / 2 + n + 5` times for `n` segments
+//! (the curvature dominates), each solve costs `O(n)`: `O(n^3)` per iteration. Measured
+//! (`benches/mintime.rs`): the Fig. 5 climb (3 segments) in about 3 ms, a 10-waypoint 3-D
+//! mission in about 40-50 ms; 30 segments take about a second.
 //!
 //! ## Errors
 //! A vehicle that fails `VehicleParams::validate` (for instance one that cannot hover
@@ -66,7 +75,10 @@
 //! `max_total_time` gives [`PlanError::Infeasible`] with the least violated bound found.
 //! A failed QP solve (clarabel status) that persists after shrinking the trust region
 //! gives [`PlanError::NoConvergence`] with the status and the last feasible time.
-//! Nothing panics and no NaN trajectory is returned.
+//! Durations at which the closed form cannot be evaluated (overflow, or the elimination
+//! refusing very uneven durations as singular) count as infeasible during the search; a
+//! spec that is singular at the start is reported as such. Nothing panics and no NaN
+//! trajectory is returned.
 //!
 //! ## The bounds are tuning gains
 //! The thrusts checked here assume perfect tracking with the nominal model (no feedback,
@@ -93,7 +105,8 @@ pub struct MinTimeOptions {
     /// samples are refined (module docs), so this only has to resolve the separate
     /// extremes of one segment. Default 32.
     pub samples_per_segment: usize,
-    /// Most SQP iterations (each: one QP, one restoration, one gradient). Default 100.
+    /// Most SQP iterations (each: one or two QPs, one restoration, one gradient and one
+    /// curvature evaluation). Default 200.
     pub max_iterations: usize,
     /// Relative tolerance on the total time: stop when the QP predicts a relative
     /// decrease below it (> 0). Default 1e-6.
@@ -111,7 +124,7 @@ impl Default for MinTimeOptions {
     fn default() -> Self {
         Self {
             samples_per_segment: 32,
-            max_iterations: 100,
+            max_iterations: 200,
             tolerance: 1e-6,
             min_segment_time: 1e-3,
             max_total_time: 1000.0,

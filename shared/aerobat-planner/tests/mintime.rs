@@ -1,7 +1,7 @@
 //! Sec. IV.A minimum time: tests against independent oracles (closed forms, brute force,
 //! dense re-checks written here, not the optimiser's own numbers).
 
-use aerobat_model::flatness::invert;
+use aerobat_model::flatness::{invert, FlatnessError};
 use aerobat_model::VehicleParams;
 use aerobat_planner::{
     minimum_time, predicted_motor_thrusts, thrust_extremes, AttitudeConstraint, MinTimeOptions,
@@ -72,6 +72,31 @@ fn dense_range(tr: &Trajectory, v: &VehicleParams, per_segment: usize) -> (f64, 
                 .expect("regular sample")
                 .motors;
             for f in m {
+                lo = lo.min(f);
+                hi = hi.max(f);
+            }
+        }
+    }
+    (lo, hi)
+}
+
+/// As [`dense_range`], skipping samples in free fall (`||F|| < 1e-6 N`, where the
+/// attitude is undefined; the neighbouring samples carry the thrust's finite limit).
+fn dense_range_skipping_free_fall(
+    tr: &Trajectory,
+    v: &VehicleParams,
+    per_segment: usize,
+) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for s in &tr.segments {
+        for i in 0..=per_segment {
+            let t = s.start + s.duration * i as f64 / per_segment as f64;
+            let st = match invert(&tr.sample(t), v, 1e-6) {
+                Ok(st) => st,
+                Err(FlatnessError::FreeFall(_)) => continue,
+                Err(e) => panic!("t = {t}: {e}"),
+            };
+            for f in st.motors {
                 lo = lo.min(f);
                 hi = hi.max(f);
             }
@@ -550,6 +575,49 @@ fn impossible_problems_are_reported_with_where_and_why() {
     )
     .unwrap_err();
     assert!(matches!(e, PlanError::BadTimes(_)), "{e}");
+}
+
+#[test]
+fn fig2_flip_finds_its_narrow_window_of_feasible_times() {
+    // GIVEN the Fig. 2 manoeuvre (hover to hover 0.4 m along x, free fall at the 0.27 m apex
+    // with sigma switched to -1): a fixed interior acceleration, so the path is not
+    // self-similar under time scaling and the flip at the apex is within the motor bounds
+    // only for segment times of about 0.45 s to 0.55 s (shorter: too fast; longer: the
+    // thrust passes zero with too little horizontal force and the attitude must turn over
+    // almost instantly)
+    // WHEN optimised (variable pitch)
+    // THEN the result is in that window, faster than the paper's 1.06 s, feasible under a
+    // dense check written here (20 000 samples per segment), and 1 % faster at the same
+    // ratios is not.
+    let mut w = vec![
+        wp([0.0, 0.0, 1.0]),
+        wp([0.2, 0.0, 1.27]),
+        wp([0.4, 0.0, 1.0]),
+    ];
+    w[0].yaw_deg = Some(90.0);
+    w[1].free_fall = true;
+    w[1].sigma = Some(-1);
+    let spec = PathSpec::from_waypoints(&w, 9.81).unwrap();
+    let v = vp();
+    let sol = minimum_time(&spec, &v, &MinTimeOptions::default()).unwrap();
+    println!(
+        "Fig. 2: {:.4} s {:?} (paper: about 1.06 s)",
+        sol.total_time, sol.segment_times
+    );
+    assert!(
+        sol.total_time > 0.8 && sol.total_time < 1.06,
+        "{}",
+        sol.total_time
+    );
+    let tol = 1e-6;
+    let (lo, hi) = dense_range_skipping_free_fall(&sol.trajectory, &v, 20_000);
+    assert!(
+        lo >= v.actuator.f_min - tol && hi <= v.actuator.f_max + tol,
+        "{lo} {hi}"
+    );
+    let faster: Vec<f64> = sol.segment_times.iter().map(|t| 0.99 * t).collect();
+    let (lo, hi) = dense_range_skipping_free_fall(&spec.solve(&faster).unwrap(), &v, 2_000);
+    assert!(lo < v.actuator.f_min || hi > v.actuator.f_max, "{lo} {hi}");
 }
 
 #[test]

@@ -31,6 +31,15 @@ pub fn solve(
 ) -> Result<QpStep, String> {
     let n = g.len();
     let k = rows.len();
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !(finite(h)
+        && finite(g)
+        && finite(lo)
+        && finite(hi)
+        && rows.iter().all(|(a, b)| finite(a) && b.is_finite()))
+    {
+        return Err("non-finite QP data".into());
+    }
     let m = k + 2 * n;
     // P: upper triangle, column by column
     let mut pc = Vec::with_capacity(n + 1);

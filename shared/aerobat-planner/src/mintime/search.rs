@@ -34,8 +34,26 @@ pub(super) fn initial_point(
     o: &MinTimeOptions,
 ) -> Result<Point, PlanError> {
     let (lo, hi) = mu_range(base, o);
+    if lo > hi || lo.is_nan() || hi.is_nan() {
+        return Err(PlanError::Infeasible(format!(
+            "the start ratios {base:?} cannot keep every segment above min_segment_time = {} s within max_total_time = {} s",
+            o.min_segment_time, o.max_total_time
+        )));
+    }
+    // Fixed interior derivatives break the self-similarity of the scaled path and the
+    // feasible scales can form narrow windows (the Fig. 2 flip is feasible only for
+    // segment times within about 20 %): scan upwards in steps of 2^(1/8) from 1/16 of the
+    // start. Otherwise feasibility is monotone: steps of 2 from the start.
+    let nn = prob.spec.nodes.len();
+    let fine = prob.spec.nodes[1..nn - 1]
+        .iter()
+        .any(|nd| nd.fixed.iter().any(|f| f.is_some()));
     let ln2 = std::f64::consts::LN_2;
-    let mu0 = 0.0f64.clamp(lo, hi);
+    let (step, mu0) = if fine {
+        (ln2 / 8.0, (-4.0 * ln2).clamp(lo, hi))
+    } else {
+        (ln2, 0.0f64.clamp(lo, hi))
+    };
     let p0 = prob.eval(scaled(base, mu0))?;
     let mut least = p0.clone();
     let keep_least = |least: &mut Point, p: &Point| {
@@ -50,7 +68,7 @@ pub(super) fn initial_point(
     } else {
         let mut mu = mu0;
         while mu < hi {
-            mu = (mu + ln2).min(hi);
+            mu = (mu + step).min(hi);
             let p = prob.eval(scaled(base, mu))?;
             keep_least(&mut least, &p);
             if p.feasible() {
@@ -58,11 +76,11 @@ pub(super) fn initial_point(
                 break;
             }
         }
-        if feas.is_none() {
-            // a feasible window below the start (fixed jerk / snap, module docs)
+        if feas.is_none() && !fine {
+            // below the start (not expected when feasibility is monotone)
             let mut mu = mu0;
             while mu > lo {
-                mu = (mu - ln2).max(lo);
+                mu = (mu - step).max(lo);
                 let p = prob.eval(scaled(base, mu))?;
                 keep_least(&mut least, &p);
                 if p.feasible() {
@@ -85,7 +103,7 @@ pub(super) fn initial_point(
         if mf <= lo {
             return Ok(pf);
         }
-        let mu = (mf - ln2).max(lo);
+        let mu = (mf - step).max(lo);
         let p = prob.eval(scaled(base, mu))?;
         if p.feasible() {
             (mf, pf) = (mu, p);
