@@ -156,7 +156,8 @@ pub fn plan(input: &Input) -> Result<Planned, CliError> {
         Some(times) => (spec.solve(times).map_err(|e| input.plan_error(&e))?, None),
         None => {
             tracing::info!("optimising {} segment times for minimum time within the motor bounds (Sec. IV.A) ...", spec.segments());
-            let sol = minimum_time(&spec, vehicle, &opts).map_err(|e| input.plan_error(&e))?;
+            let planning = m.timing.planning_vehicle(vehicle);
+            let sol = minimum_time(&spec, &planning, &opts).map_err(|e| input.plan_error(&e))?;
             let stats = OptimiserStats {
                 initial_total_time: sol.initial_total_time,
                 iterations: sol.iterations,

@@ -87,7 +87,19 @@ pub struct SimOptions {
     /// flies `reference.sample(0)` exactly, hover for a reference that starts at rest,
     /// upright or inverted by its sigma).
     pub initial_state: Option<PlantState>,
+    /// Feed-forward lead, s (default [`DEFAULT_FEEDFORWARD_LEAD`], >= 0): the position
+    /// loop gets the reference's acceleration, jerk, snap and sigma from this far ahead,
+    /// its position and velocity from now. It makes up for the delays between the
+    /// position loop and the rotor thrust (the actuator lag: the 15 ms servo lag of the
+    /// variable-pitch reference vehicle; measured best among 0, 10, 15 and 20 ms on the
+    /// reference missions).
+    /// Position errors are always taken against the reference at the present time.
+    pub feedforward_lead: f64,
 }
+
+/// Default [`SimOptions::feedforward_lead`], s: the variable-pitch servo lag of the
+/// reference vehicle.
+pub const DEFAULT_FEEDFORWARD_LEAD: f64 = 0.015;
 
 impl Default for SimOptions {
     fn default() -> Self {
@@ -96,6 +108,7 @@ impl Default for SimOptions {
             log_decimation: 1,
             plant_max_step: 1e-3,
             initial_state: None,
+            feedforward_lead: DEFAULT_FEEDFORWARD_LEAD,
         }
     }
 }
@@ -226,11 +239,14 @@ pub fn simulate(
         if !s.is_finite() {
             return Err(SimError::Diverged(t));
         }
-        let r = if t <= duration {
-            reference.sample(t)
-        } else {
-            hover_sample(&last, t)
+        let sample_at = |t: f64| {
+            if t <= duration {
+                reference.sample(t)
+            } else {
+                hover_sample(&last, t)
+            }
         };
+        let r = sample_at(t);
         let est = StateEstimate {
             pos: s.pos,
             vel: s.vel,
@@ -241,7 +257,17 @@ pub fn simulate(
             let dt = last_outer.map_or(OUTER_DIVIDER as f64 * INNER_PERIOD, |j| {
                 (k - j) as f64 * INNER_PERIOD
             });
-            match outer.update(&est, &r, dt) {
+            let ahead = sample_at(t + opts.feedforward_lead.max(0.0));
+            let r_cmd = FlatOutput {
+                acc: ahead.acc,
+                jerk: ahead.jerk,
+                snap: ahead.snap,
+                yaw_rate: ahead.yaw_rate,
+                yaw_acc: ahead.yaw_acc,
+                sigma: ahead.sigma,
+                ..r
+            };
+            match outer.update(&est, &r_cmd, dt) {
                 Ok(c) => {
                     cmd = Some(c);
                     last_outer = Some(k);

@@ -70,6 +70,11 @@ pub struct Timing {
     /// ratios matter; default: from the segment lengths).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initial_times: Option<Vec<f64>>,
+    /// Minimum time only: thrust kept in reserve at each motor bound, N (>= 0): the
+    /// optimiser plans against `[f_min + margin, f_max - margin]`, leaving the feedback
+    /// room to act. Sec. IV.A: "f_max and f_min can be treated as tuning gains".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thrust_margin: Option<f64>,
 }
 
 /// `Err(reason)` unless every entry is finite and > 0.
@@ -85,6 +90,18 @@ fn positive(v: &[f64]) -> Result<(), String> {
 }
 
 impl Timing {
+    /// The vehicle the optimiser plans against: `vehicle` with its motor bounds moved in
+    /// by [`Timing::thrust_margin`] (unchanged without one). The optimiser validates it,
+    /// so a margin that leaves no room to hover is reported as a vehicle error.
+    pub fn planning_vehicle(&self, vehicle: &aerobat_model::VehicleParams) -> aerobat_model::VehicleParams {
+        let mut v = vehicle.clone();
+        if let Some(m) = self.thrust_margin {
+            v.actuator.f_min += m;
+            v.actuator.f_max -= m;
+        }
+        v
+    }
+
     /// The given segment times in fixed mode, `None` in minimum-time mode.
     pub fn fixed_times(&self) -> Option<&[f64]> {
         match self.mode {
@@ -133,6 +150,12 @@ impl Timing {
                 self.max_total_time.is_some_and(|v| positive(&[v]).is_err()),
                 self.max_total_time.is_some(),
                 "must be finite and > 0 s",
+            ),
+            (
+                "thrust_margin",
+                self.thrust_margin.is_some_and(|v| !(v.is_finite() && v >= 0.0)),
+                self.thrust_margin.is_some(),
+                "must be finite and >= 0 N",
             ),
         ];
         match self.mode {
