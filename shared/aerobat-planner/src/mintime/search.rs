@@ -9,6 +9,8 @@ use crate::PlanError;
 
 /// Bracket width in `mu` (relative time) at which the boundary is accepted (at least).
 const SCALE_TOL: f64 = 1e-10;
+/// Bracket width (relative time) of the feasible start.
+const START_TOL: f64 = 1e-9;
 /// Normalised violation at which a feasible point counts as on the boundary.
 const PHI_TOL: f64 = 1e-12;
 
@@ -108,7 +110,7 @@ pub(super) fn initial_point(
         if p.feasible() {
             (mf, pf) = (mu, p);
         } else {
-            return illinois(prob, base, (mu, p), (mf, pf), SCALE_TOL);
+            return illinois(prob, base, (mu, p), (mf, pf), START_TOL);
         }
     }
 }
@@ -184,12 +186,21 @@ fn illinois(
     (mut mf, mut pf): (f64, Point),
     tol: f64,
 ) -> Result<Point, PlanError> {
-    // weighted end values (Illinois halves the one that is kept twice)
+    // weighted end values (Illinois halves the one that is kept twice) and true ones
     let mut fi = pi.an.phi;
     let mut ff = pf.an.phi;
+    let mut fi_true = fi;
     let mut side = 0i8; // which end was kept last: +1 infeasible end moved, -1 feasible
+    let tol = tol.max(SCALE_TOL);
     for _ in 0..100 {
-        if (mi - mf).abs() < tol.max(SCALE_TOL) || pf.an.phi >= -PHI_TOL {
+        // the secant through the true end values predicts how far the feasible end is
+        // from the boundary; stop when that (or the bracket) is below the tolerance
+        let predicted = if fi_true.is_finite() {
+            pf.an.phi * (mi - mf) / (fi_true - pf.an.phi)
+        } else {
+            f64::INFINITY
+        };
+        if (mi - mf).abs() < tol || pf.an.phi >= -PHI_TOL || predicted.abs() < 0.5 * tol {
             break;
         }
         let mut mu = if fi.is_finite() && fi > ff {
@@ -210,7 +221,7 @@ fn illinois(
             }
             side = -1;
         } else {
-            (mi, fi) = (mu, f);
+            (mi, fi, fi_true) = (mu, f, f);
             if side == 1 {
                 ff *= 0.5;
             }

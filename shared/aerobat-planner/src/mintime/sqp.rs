@@ -37,6 +37,10 @@ const DELTA_MAX: f64 = 2.0;
 const DELTA_MIN: f64 = 1e-12;
 /// Largest accepted step (log-duration) after which the fixed-`tau` Hessian is reused.
 const NEAR_STEP: f64 = 0.02;
+/// Restoration precision as a fraction of the predicted decrease: the boundary along the
+/// scale is found only as precisely as it matters for this step (every restored point is
+/// feasible either way; near the optimum the prediction, and so the tolerance, vanish).
+const RESTORE_TOL: f64 = 0.3;
 /// Consecutive QP failures tolerated (each shrinks the trust region).
 const QP_RETRIES: usize = 3;
 
@@ -370,7 +374,7 @@ pub(super) fn optimise(
         }
         let dmax = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let trial: Vec<f64> = p.times.iter().zip(d).map(|(t, dj)| t * dj.exp()).collect();
-        let restored = search::restore(prob, trial, o, 1e-2 * pred)?;
+        let restored = search::restore(prob, trial, o, RESTORE_TOL * pred)?;
         let accepted = match restored {
             Some(q) if (p.total - q.total) / t_ref > 1e-4 * pred => Some(q),
             _ => None,
