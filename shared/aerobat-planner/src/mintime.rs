@@ -61,8 +61,9 @@
 //! ## Cost
 //! Each iteration solves the closed form about `n^2 / 2 + n + 5` times for `n` segments
 //! (the curvature dominates), each solve costs `O(n)`: `O(n^3)` per iteration. Measured
-//! (`benches/mintime.rs`): the Fig. 5 climb (3 segments) in about 3 ms, a 10-waypoint 3-D
-//! mission in about 40-50 ms; 30 segments take about a second.
+//! (`benches/mintime.rs`): the Fig. 5 climb (3 segments) in about 2 ms, a 10-waypoint 3-D
+//! mission in about 30 ms; 20 segments take about 0.3 s and 30 segments about 2 s (and
+//! 150-200 iterations: the trust region shrinks often on long paths).
 //!
 //! ## Errors
 //! A vehicle that fails `VehicleParams::validate` (for instance one that cannot hover
@@ -106,7 +107,7 @@ pub struct MinTimeOptions {
     /// extremes of one segment. Default 32.
     pub samples_per_segment: usize,
     /// Most SQP iterations (each: one or two QPs, one restoration, one gradient and one
-    /// curvature evaluation). Default 200.
+    /// curvature evaluation). Default 500.
     pub max_iterations: usize,
     /// Relative tolerance on the total time: stop when the QP predicts a relative
     /// decrease below it (> 0). Default 1e-6.
@@ -124,7 +125,7 @@ impl Default for MinTimeOptions {
     fn default() -> Self {
         Self {
             samples_per_segment: 32,
-            max_iterations: 200,
+            max_iterations: 500,
             tolerance: 1e-6,
             min_segment_time: 1e-3,
             max_total_time: 1000.0,
@@ -296,11 +297,21 @@ pub fn minimum_time(
     let start = match &opts.initial_times {
         Some(t) => search::initial_point(&mut prob, t, opts)?,
         None => {
-            // the better of two start profiles (module docs, step 1)
-            let pa = search::initial_point(&mut prob, &a, opts)?;
-            match search::initial_point(&mut prob, &b, opts) {
-                Ok(pb) if pb.total < pa.total => pb,
-                _ => pa,
+            // the better of two start profiles (module docs, step 1); an error only when
+            // neither has a feasible scale
+            match (
+                search::initial_point(&mut prob, &a, opts),
+                search::initial_point(&mut prob, &b, opts),
+            ) {
+                (Ok(pa), Ok(pb)) => {
+                    if pb.total < pa.total {
+                        pb
+                    } else {
+                        pa
+                    }
+                }
+                (Ok(p), Err(_)) | (Err(_), Ok(p)) => p,
+                (Err(e), Err(_)) => return Err(e),
             }
         }
     };
@@ -417,6 +428,10 @@ fn precheck(spec: &PathSpec, veh: &VehicleParams) -> Result<(), PlanError> {
     Ok(())
 }
 
+/// Peak of `s''` for the 9th-order smoothstep `s` (rest-to-rest segment): a segment of
+/// length `L` and duration `T` peaks at `S2_MAX L / T^2`.
+const S2_MAX: f64 = 9.372;
+
 /// Two start profiles (only the ratios matter): each segment flown rest to rest,
 /// `t_j ~ sqrt(L_j)` (the time of a 9th-order rest-to-rest segment of length `L_j` at a
 /// given peak acceleration), and the whole polyline flown as one rest-to-rest smoothstep
@@ -433,9 +448,9 @@ fn initial_ratios(spec: &PathSpec, veh: &VehicleParams) -> (Vec<f64>, Vec<f64>) 
         .windows(2)
         .map(|w| (w[1].pos - w[0].pos).norm() + 0.2 * (w[1].yaw - w[0].yaw).abs() + 0.02)
         .collect();
-    let per_segment = lens.iter().map(|l| (5.8 * l / a).sqrt()).collect();
+    let per_segment = lens.iter().map(|l| (S2_MAX * l / a).sqrt()).collect();
     let total: f64 = lens.iter().sum();
-    let t_total = (5.8 * total / a).sqrt();
+    let t_total = (S2_MAX * total / a).sqrt();
     let mut arc = 0.0;
     let mut prev = 0.0;
     let mut whole = Vec::with_capacity(lens.len());
