@@ -12,7 +12,8 @@
 //!   flat humps (small `g_tautau`), so this term dominates; it is computed from two more
 //!   sites at `tau* +- 1e-3`;
 //! * the curvature at fixed `tau` of `sum_k z_k c_k`, by second differences of closed-form
-//!   re-solves (`n (n + 1) / 2` of them; the `n` first differences are the gradient's);
+//!   re-solves (`n (n + 1) / 2` of them; the `n` first differences are the gradient's),
+//!   reused after an accepted step below `NEAR_STEP` (the final, fast phase);
 //! * the objective's own Hessian, `diag(t) / T_ref` (`T = sum e^x`).
 //!
 //! The multipliers `z_k` are the previous QP's at the same extremes (or, when there are
@@ -50,25 +51,33 @@ fn gradients(
     prob: &mut Problem,
     p: &Point,
     sites: &[Site],
-) -> Result<(Grads, Vec<Tables>), PlanError> {
+) -> Result<(Grads, Vec<Option<Tables>>), PlanError> {
     let n = p.times.len();
     let mut grads = vec![std::array::from_fn(|_| vec![0.0; n]); sites.len()];
     let mut tables = Vec::with_capacity(n);
     for j in 0..n {
-        let mut t = p.times.clone();
-        t[j] *= FD_STEP.exp();
-        let Some(tr) = prob.solve(&t)? else {
+        // forward difference; backward if the closed form refuses the forward point
+        let mut found = None;
+        for h in [FD_STEP, -FD_STEP] {
+            let mut t = p.times.clone();
+            t[j] *= h.exp();
+            if let Some(tr) = prob.solve(&t)? {
+                found = Some((h, Tables::new(&tr)));
+                break;
+            }
+        }
+        let Some((h, tab)) = found else {
             return Err(PlanError::NotFinite);
         };
-        let tab = Tables::new(&tr);
         for (k, s) in sites.iter().enumerate() {
             if let Motors::Ok(f, _) = tab.motors(s.seg, s.tau, prob.veh) {
                 for m in 0..4 {
-                    grads[k][m][j] = (f[m] - s.thrust[m]) / FD_STEP;
+                    grads[k][m][j] = (f[m] - s.thrust[m]) / h;
                 }
             }
         }
-        tables.push(tab);
+        // the curvature's second differences need the forward points
+        tables.push((h > 0.0).then_some(tab));
     }
     Ok((grads, tables))
 }
@@ -89,8 +98,9 @@ struct Row {
 struct Model {
     sites: Vec<Site>,
     rows: Vec<Row>,
-    /// The path with `ln t_j` moved by `FD_STEP`, one per segment (reused by [`hessian`]).
-    perturbed: Vec<Tables>,
+    /// The path with `ln t_j` moved by `FD_STEP`, one per segment (reused by [`hessian`]);
+    /// `None` where only the backward point could be solved.
+    perturbed: Vec<Option<Tables>>,
 }
 
 /// Gradients of the four motors at each site, `[site][motor][segment]`.
@@ -247,11 +257,8 @@ fn hessian(
             }
             v
         };
-        let psi_at = |prob: &mut Problem, t: &[f64]| -> Result<f64, PlanError> {
-            let Some(tr) = prob.solve(t)? else {
-                return Err(PlanError::NotFinite);
-            };
-            Ok(psi_tab(prob, &Tables::new(&tr)))
+        let psi_at = |prob: &mut Problem, t: &[f64]| -> Result<Option<f64>, PlanError> {
+            Ok(prob.solve(t)?.map(|tr| psi_tab(prob, &Tables::new(&tr))))
         };
         let shifted = |d: &[(usize, f64)]| {
             let mut t = p.times.clone();
@@ -261,11 +268,21 @@ fn hessian(
             t
         };
         let psi0 = psi_tab(prob, p.tab.as_ref().expect("a feasible point has tables"));
-        let psi1: Vec<f64> = md.perturbed.iter().map(|t| psi_tab(prob, t)).collect();
+        let psi1: Vec<Option<f64>> = md
+            .perturbed
+            .iter()
+            .map(|t| t.as_ref().map(|t| psi_tab(prob, t)))
+            .collect();
         for i in 0..n {
             for j in i..n {
-                let pij = psi_at(prob, &shifted(&[(i, FD_STEP), (j, FD_STEP)]))?;
-                let v = (pij - psi1[i] - psi1[j] + psi0) / (FD_STEP * FD_STEP);
+                // an entry whose points the closed form refuses stays zero
+                let (Some(pi), Some(pj)) = (psi1[i], psi1[j]) else {
+                    continue;
+                };
+                let Some(pij) = psi_at(prob, &shifted(&[(i, FD_STEP), (j, FD_STEP)]))? else {
+                    continue;
+                };
+                let v = (pij - pi - pj + psi0) / (FD_STEP * FD_STEP);
                 h[i * n + j] = v;
                 h[j * n + i] = v;
             }
