@@ -462,18 +462,22 @@ mod tests {
     #[test]
     fn integral_is_bounded_and_does_not_wind_up_while_saturated() {
         // GIVEN a constant 0.3 m error in z for 100 s WHEN the loop runs THEN |e_i| never
-        // exceeds integral_limit (0.5 m s), although 0.3 * 100 = 30 m s would accumulate.
+        // exceeds integral_limit (the shipped file's), although 0.3 * 100 = 30 m s would
+        // accumulate, and it ends pinned at the limit.
         let p = vp();
-        let mut ol = OuterLoop::new(&p, &gains()).unwrap();
+        let g = gains();
+        let lim = g.integral_limit[2];
+        assert!(lim < 30.0, "the test needs a limit below what would accumulate");
+        let mut ol = OuterLoop::new(&p, &g).unwrap();
         let r = FlatOutput::hover(Vec3::zeros(), 0.0);
         for _ in 0..10_000 {
             ol.update(&at(Vec3::new(0.0, 0.0, -0.3), Quat::IDENTITY), &r, 0.01)
                 .unwrap();
-            assert!(ol.state().integral.z.abs() <= 0.5);
+            assert!(ol.state().integral.z.abs() <= lim);
         }
-        assert_eq!(ol.state().integral.z, -0.5); // e_p = z - z_d = -0.3 < 0
-                                                 // GIVEN an error so large that ||F|| exceeds 4 f_max (12 N) WHEN it persists
-                                                 // THEN the integral does not move at all (it would only grow).
+        assert_eq!(ol.state().integral.z, -lim); // e_p = z - z_d = -0.3 < 0
+        // GIVEN an error so large that ||F|| exceeds 4 f_max (12 N) WHEN it persists
+        // THEN the integral does not move at all (it would only grow).
         let mut ol = OuterLoop::new(&p, &gains()).unwrap();
         for _ in 0..100 {
             let c = ol
@@ -484,13 +488,15 @@ mod tests {
         }
         // but it may shrink while saturated (held here: F points straight down)
         let mut s = ol.state();
-        s.integral = Vec3::new(0.0, 0.0, -0.4);
+        s.integral = Vec3::new(0.0, 0.0, -0.8 * lim);
         ol.restore(&s).unwrap();
         let c = ol
             .update(&at(Vec3::new(0.0, 0.0, 5.0), Quat::IDENTITY), &r, 0.01)
             .unwrap();
         assert!(c.held);
-        assert!((ol.state().integral.z - (-0.4 + 0.05)).abs() < 1e-12);
+        // e_p * dt = 5 * 0.01 = 0.05 m s towards zero, clamped at the limit
+        let expect = (-0.8 * lim + 0.05).clamp(-lim, lim);
+        assert!((ol.state().integral.z - expect).abs() < 1e-12);
     }
 
     #[test]
