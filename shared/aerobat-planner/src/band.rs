@@ -52,6 +52,21 @@ impl BandMatrix {
         }
     }
 
+    /// Divides every row of `A` and of `b` (`nrhs` columns, row-major) by the row's
+    /// largest absolute entry (row equilibration), so that the pivot test of
+    /// [`BandMatrix::solve_in_place`] is relative to each equation's own scale.
+    pub fn equilibrate_rows(&mut self, b: &mut [f64], nrhs: usize) {
+        for i in 0..self.n {
+            let row = &mut self.data[i * self.width..(i + 1) * self.width];
+            let m = row.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if m > 0.0 && m.is_finite() {
+                let inv = 1.0 / m;
+                row.iter_mut().for_each(|v| *v *= inv);
+                b[i * nrhs..(i + 1) * nrhs].iter_mut().for_each(|v| *v *= inv);
+            }
+        }
+    }
+
     /// Solves `A X = B` in place for `nrhs` right-hand sides stored row-major in `b`
     /// (`b[i * nrhs + r]`); `A` is destroyed. Reports the row of a (relatively) zero pivot.
     pub fn solve_in_place(&mut self, b: &mut [f64], nrhs: usize) -> Result<(), SingularAt> {

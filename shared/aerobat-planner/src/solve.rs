@@ -27,8 +27,11 @@
 //! Unknowns are ordered node by node (at most 4 per node) and each equation involves only
 //! its own node and the two neighbours, so the system is banded with `kl, ku <= 7`. It is
 //! solved by banded elimination with partial pivoting ([`crate::band`]) for all axes at
-//! once; each unknown is scaled by the node's local time scale so the entries stay of
-//! order one whatever the segment durations.
+//! once; each unknown is scaled by the node's local time scale and each row is
+//! equilibrated, so the entries stay of order one. Neighbouring durations that differ by
+//! more than about a hundredfold still make the 8th-order conditions numerically
+//! singular (they scale as the ratio to the 8th power); that is reported as
+//! [`SolveFailure::Singular`], never a NaN.
 
 use crate::band::BandMatrix;
 use crate::poly::{basis, NCOEF};
@@ -158,6 +161,9 @@ pub fn solve_axes(times: &[f64], mask: &[FixedMask], known: &[f64], nrhs: usize)
                 }
             }
         }
+        // Rows of nodes with very uneven neighbouring durations differ in scale by
+        // (h / T)^8; equilibrate so the pivot test is relative to each row.
+        a.equilibrate_rows(&mut rhs, nrhs);
         a.solve_in_place(&mut rhs, nrhs).map_err(|e| {
             let node = (1..nnode).find(|&j| col_start[j + 1] > e.0).unwrap_or(1);
             SolveFailure::Singular { node }

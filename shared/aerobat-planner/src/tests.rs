@@ -299,3 +299,25 @@ fn ten_thousand_segments_solve_and_stay_smooth() {
         assert!((p - spec.nodes[j].pos).norm() < 1e-9);
     }
 }
+
+#[test]
+fn very_uneven_segment_times_solve() {
+    // GIVEN a climb through 1/3 and 2/3 m with durations 1 : 1 : 18 (and 1 : 1 : 100)
+    // WHEN solved THEN it solves (no false "singular"), hits every waypoint and matches the
+    // dense formulation.
+    let wps = vec![wp([0.0; 3]), wp([0.0, 0.0, 1.0 / 3.0]), wp([0.0, 0.0, 2.0 / 3.0]), wp([0.0, 0.0, 1.0])];
+    let spec = PathSpec::from_waypoints(&wps, 9.81).unwrap();
+    for times in [[0.08, 0.08, 1.44], [0.02, 0.02, 2.0]] {
+        let tr = spec.solve(&times).unwrap_or_else(|e| panic!("{times:?}: {e}"));
+        for j in 1..3 {
+            assert!((tr.sample(tr.segments[j].start).pos - spec.nodes[j].pos).norm() < 1e-9);
+        }
+        let oracle = dense_oracle(&spec, &times, 2);
+        for s in 0..3 {
+            for i in 0..NCOEF {
+                let (a, b) = (tr.segments[s].coeffs[2][i], oracle[s][i]);
+                assert!((a - b).abs() < 1e-6 * (1.0 + b.abs()), "{times:?} seg {s} c{i}: {a} vs {b}");
+            }
+        }
+    }
+}
