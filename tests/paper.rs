@@ -244,3 +244,25 @@ fn c_fig2_free_fall_node_with_sigma_switch_ends_hovering_inverted() {
         assert!(a < 0.05, "attitude step of {a} rad at t = {}", w[1].t);
     }
 }
+
+#[test]
+fn braking_harder_than_gravity_with_a_lateral_error_stays_upright() {
+    // GIVEN the variable-pitch-optimal climb, which brakes at about -2.3 g (the force
+    // demand points down: upright with negative thrust), and a start 5 mm off sideways so
+    // that the demand is not exactly vertical (a reference that itself moves sideways while
+    // braking harder than g is planned, by the sigma convention, as a turn-over: see the
+    // outer loop's docs)
+    let cfg = vehicle("acl-variable-pitch.toml");
+    let tr = plan_min_time(&mission("climb-1m.toml"), &cfg);
+    let mut start = aerobat_model::PlantState::hover(&cfg.vehicle, tr.sample(0.0).pos + Vec3::new(0.005, -0.003, 0.0), 0.0);
+    start.t = 0.0;
+    let log = simulate(&cfg, &tr, &SimOptions { initial_state: Some(start), ..SimOptions::default() }).expect("simulates");
+    // WHEN flown THEN the vehicle never turns over (it reverses its thrust instead), and
+    // still overshoots the climb by at most 2 %
+    let max_tilt = log.rows.iter().map(|r| quat(&r.q).body_z().z.clamp(-1.0, 1.0).acos()).fold(0.0, f64::max).to_degrees();
+    let min_thrust = log.rows.iter().map(|r| r.f_total).fold(f64::MAX, f64::min);
+    println!("braking with a lateral error: max tilt {max_tilt:.2} deg, least commanded thrust {min_thrust:.2} N");
+    assert!(max_tilt < 10.0, "tilted {max_tilt} deg");
+    assert!(min_thrust < 0.0, "it brakes with negative thrust");
+    assert!(log.summary.overshoot_pct.unwrap() <= 2.0);
+}

@@ -31,9 +31,12 @@ pub struct OuterState {
     /// switches only where that keeps the thrust axis continuous; 0 before the first step.
     #[serde(default)]
     pub sigma: f64,
-    /// How long the reference's sigma has differed from [`OuterState::sigma`], s.
+    /// How long a planned sigma switch of the reference has waited to be taken, s.
     #[serde(default)]
     pub switch_wait: f64,
+    /// The reference's sigma at the previous step (0 before the first step).
+    #[serde(default)]
+    pub ref_sigma: f64,
 }
 
 /// The 100 Hz position loop of Sec. III (see the crate docs for the equations).
@@ -56,17 +59,29 @@ pub struct OuterState {
 /// estimated attitude and zero rates are used. The thrust is then the component of `F`
 /// along the held body z axis, `f_total = F . b3(q_d)`.
 ///
-/// **Sigma switch.** Where the reference switches sigma (a free-fall node, Sec. IV.B) its
-/// force passes through zero and reverses, so `b3 = sigma F / ||F||` stays continuous.
-/// The commanded force, with feedback, passes near zero a little earlier or later than
-/// the node's time stamp; switching sigma at the stamp would flip the commanded thrust
-/// axis by about 180 deg for that interval. So the loop flies with its own sigma, which
-/// takes the reference's new value at the first step where `sigma_new F . b3_prev >= 0`
-/// (the commanded force has reversed: the axis stays continuous), or after
-/// `max_sigma_switch_wait` in any case; until then the command is held like free fall
-/// (following `F` with the old sigma would turn the vehicle the wrong way while `F`
-/// swings past zero). This gives the paper's "small corner" in the commanded attitude
-/// (Fig. 2).
+/// **Sign of Eq. 11 (sigma).** The commanded body z axis is `b3 = sigma F / ||F||` and the
+/// thrust `f_total = sigma ||F||`. The loop flies with the reference's `sigma_d` whenever
+/// that keeps the commanded axis within 90 deg of the previous command (it always does
+/// away from `F = 0`: a real turn of more than 90 deg in one 10 ms step never happens).
+/// Otherwise the force demand has reversed, which happens only where `F` passes through
+/// or near zero:
+/// * at a **planned switch** (the reference changed sigma at a free-fall node,
+///   Sec. IV.B), the commanded force, with feedback, reverses a little earlier or later
+///   than the reference's: the loop keeps the old sign, holding the command, until the
+///   new one keeps the axis (the force has reversed), or after `max_sigma_switch_wait`;
+/// * **without a planned switch** (braking harder than gravity, Fig. 5: `F` points down
+///   while the vehicle stays upright), a vehicle that can reverse its thrust (variable
+///   pitch) flies with the opposite sign, negative thrust, instead of turning over; a
+///   fixed-pitch vehicle holds its attitude.
+/// While the command is held near free fall the attitude follows the reference's own
+/// force with the sign that keeps the axis. This gives the paper's "small corner" in the
+/// commanded attitude (Fig. 2).
+///
+/// Known limit: when the demand turns from up to down *through the horizontal* with a
+/// sizeable magnitude (braking harder than g while accelerating sideways by more than
+/// about `free_fall_force / m`), each step turns less than 90 deg and the commanded axis
+/// follows it over, as the planner's own attitude map (Eqs. 9-13 with a fixed sigma)
+/// does; an upright vehicle cannot make a horizontal force without tilting 90 deg.
 #[derive(Clone, Debug)]
 pub struct OuterLoop {
     gains: PositionGains,
@@ -127,6 +142,9 @@ impl OuterLoop {
         if !(s.sigma == 0.0 || s.sigma == 1.0 || s.sigma == -1.0) {
             return Err(ControlError::InvalidState("state.sigma"));
         }
+        if !(s.ref_sigma == 0.0 || s.ref_sigma == 1.0 || s.ref_sigma == -1.0) {
+            return Err(ControlError::InvalidState("state.ref_sigma"));
+        }
         if !(s.switch_wait >= 0.0 && s.switch_wait.is_finite()) {
             return Err(ControlError::InvalidState("state.switch_wait"));
         }
@@ -165,29 +183,38 @@ impl OuterLoop {
         check_reference(reference)?;
         let gains = &self.gains;
         let st = &self.state;
-        // The sigma to fly with (see the type docs): decided from the previous command's
-        // axis and the force demand without the new integral step.
-        let (sigma, switch_wait, waiting) = {
-            let prev_sigma = if st.sigma == 0.0 { reference.sigma } else { st.sigma };
-            if reference.sigma == prev_sigma {
-                (prev_sigma, 0.0, false)
+        // The sign to fly with (see the type docs), from the previous command's axis and
+        // the force demand without the new integral step.
+        let reversible = self.capacity_down > 0.0;
+        let prev_sigma = if st.sigma == 0.0 { reference.sigma } else { st.sigma };
+        let prev_ref = if st.ref_sigma == 0.0 { reference.sigma } else { st.ref_sigma };
+        let f0 = self.mass
+            * (reference.acc
+                + self.feedback(
+                    &(estimate.pos - reference.pos),
+                    &st.integral,
+                    &(estimate.vel - reference.vel),
+                ));
+        let b3_prev = st.prev_q_d.map(|q| q.body_z());
+        // does flying with sign `s` keep the thrust axis within 90 deg of the last command?
+        let keeps = |s: f64| b3_prev.is_none_or(|b| s * f0.dot(&b) >= 0.0);
+        // a planned switch (the reference changed its sigma) not yet taken
+        let pending = reference.sigma != prev_sigma && (reference.sigma != prev_ref || st.switch_wait > 0.0);
+        let (sigma, switch_wait, waiting) = if keeps(reference.sigma) {
+            (reference.sigma, 0.0, false)
+        } else if pending {
+            if st.switch_wait + dt > gains.max_sigma_switch_wait {
+                (reference.sigma, 0.0, false)
             } else {
-                let f0 = self.mass
-                    * (reference.acc
-                        + self.feedback(
-                            &(estimate.pos - reference.pos),
-                            &st.integral,
-                            &(estimate.vel - reference.vel),
-                        ));
-                let b3_prev = st.prev_q_d.unwrap_or(q_est).body_z();
-                if reference.sigma * f0.dot(&b3_prev) >= 0.0
-                    || st.switch_wait + dt > gains.max_sigma_switch_wait
-                {
-                    (reference.sigma, 0.0, false)
-                } else {
-                    (prev_sigma, st.switch_wait + dt, true)
-                }
+                (prev_sigma, st.switch_wait + dt, true)
             }
+        } else if reversible && keeps(-reference.sigma) {
+            // the demand reversed without a planned switch (braking harder than g):
+            // reverse the thrust, keep the axis
+            (-reference.sigma, 0.0, false)
+        } else {
+            // fixed pitch cannot reverse: hold rather than turn over
+            (prev_sigma, 0.0, !keeps(prev_sigma))
         };
 
         // Eq. 6 errors, and the integral advanced by one (rectangular) step, clamped.
@@ -253,8 +280,14 @@ impl OuterLoop {
             // that has no attitude either, the previous command is kept (Sec. III).
             None => {
                 let f_ref = self.mass * (reference.acc + self.gravity);
-                match (f_ref.norm() > 1e-6)
-                    .then(|| attitude_from_force(&f_ref, reference.sigma, reference.yaw))
+                // the sign that keeps the axis continuous, as for the demand itself
+                let s_ref = match b3_prev {
+                    Some(b3) if reversible && f_ref.dot(&b3) < 0.0 => -1.0,
+                    Some(_) if reversible => 1.0,
+                    _ => reference.sigma,
+                };
+                match (f_ref.norm() > 1e-6 && b3_prev.is_none_or(|b| s_ref * f_ref.dot(&b) >= 0.0))
+                    .then(|| attitude_from_force(&f_ref, s_ref, reference.yaw))
                     .flatten()
                 {
                     Some(q) => {
@@ -278,6 +311,7 @@ impl OuterLoop {
             prev_omega_d: omega_d,
             sigma,
             switch_wait,
+            ref_sigma: reference.sigma,
         };
         Ok(AttitudeCommand {
             q_d,
