@@ -119,3 +119,16 @@ pub const MESSAGE_ENCODING_CDR: &str = "cdr";
 
 /// The schema encoding of every topic: a ROS 2 `.msg` definition.
 pub const SCHEMA_ENCODING_ROS2MSG: &str = "ros2msg";
+
+#[cfg(test)]
+mod tests {
+    /// The recorder runs on the service's own thread and recordings go to test threads.
+    #[test]
+    fn recorder_and_recording_are_send() {
+        fn send<T: Send>() {}
+        send::<crate::Recorder>();
+        send::<crate::Recording>();
+        send::<crate::RecorderError>();
+        send::<crate::ReadError>();
+    }
+}
