@@ -1,0 +1,524 @@
+//! The node of a process and the one place that opens services.
+
+use crate::config::load_iceoryx2_config;
+use crate::ports::{Publisher, Subscriber};
+use crate::{BusError, Service};
+use aerobat_messages::{BusMessage, Topic};
+use iceoryx2::config::Config;
+use iceoryx2::node::{Node, NodeBuilder, NodeState};
+use iceoryx2::prelude::{
+    CallbackProgression, MessagingPattern, NodeName, SemanticString, ServiceName,
+    SignalHandlingMode, WaitSet, WaitSetBuilder, ZeroCopySend,
+};
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::Service as _;
+use iceoryx2_prefix::valid_prefix;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// Environment variable that sets the stack's iceoryx2 prefix (default of
+/// [`BusConfig::prefix`]).
+pub const PREFIX_ENV: &str = "AEROBAT_PREFIX";
+/// The prefix when neither the caller nor `AEROBAT_PREFIX` sets one.
+pub const DEFAULT_PREFIX: &str = "aerobat_";
+
+mod iceoryx2_prefix {
+    /// Prefix rule: 1 to 64 characters from `[A-Za-z0-9_.-]` (it starts file names).
+    pub fn valid_prefix(p: &str) -> Result<(), String> {
+        if p.is_empty() || p.len() > 64 {
+            return Err(format!("must be 1 to 64 characters, has {}", p.len()));
+        }
+        if let Some(c) = p
+            .chars()
+            .find(|c| !(c.is_ascii_alphanumeric() || "_.-".contains(*c)))
+        {
+            return Err(format!("character {c:?} is not one of A-Z a-z 0-9 _ . -"));
+        }
+        Ok(())
+    }
+}
+
+/// A process-unique prefix for tests and tools: `aerobat_<tag>_<pid>_<n>_` (every call
+/// returns a new one). Two buses with different prefixes never see each other.
+pub fn unique_prefix(tag: &str) -> String {
+    static N: AtomicU64 = AtomicU64::new(0);
+    let tag: String = tag
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric())
+        .take(16)
+        .collect();
+    format!(
+        "aerobat_{tag}_{}_{}_",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// How to create a [`Bus`].
+#[derive(Clone, Debug)]
+pub struct BusConfig {
+    /// The stack instance's iceoryx2 prefix (`global.prefix`): 1 to 64 characters from
+    /// `[A-Za-z0-9_.-]`. [`BusConfig::new`] takes `AEROBAT_PREFIX`, else [`DEFAULT_PREFIX`].
+    pub prefix: String,
+    /// The node's name (the service: `"estimator"`, ...), shown by iceoryx2's tools.
+    pub node_name: String,
+    /// Root folder for iceoryx2's files (`global.root-path`); `None`: the config's.
+    pub root_path: Option<PathBuf>,
+    /// iceoryx2 config file; `None`: `AEROBAT_ICEORYX2_CONFIG`, else
+    /// `config/iceoryx2.toml` in the working directory, else the shipped copy compiled in.
+    pub iceoryx2_config: Option<PathBuf>,
+    /// Keep iceoryx2's SIGINT/SIGTERM handling (default `true`); `false` for a process
+    /// with its own signal handler (`SignalHandlingMode::Disabled` on the node and on
+    /// every `WaitSet` of this bus).
+    pub handle_signals: bool,
+    /// How long opening a service is retried while another process creates, removes or
+    /// cleans it up (default 2 s).
+    pub open_timeout: Duration,
+}
+
+impl BusConfig {
+    /// Defaults for a node called `node_name`, prefix from `AEROBAT_PREFIX` or
+    /// [`DEFAULT_PREFIX`].
+    pub fn new(node_name: &str) -> Self {
+        Self {
+            prefix: prefix_from_env_or(DEFAULT_PREFIX),
+            node_name: node_name.to_string(),
+            root_path: None,
+            iceoryx2_config: None,
+            handle_signals: true,
+            open_timeout: Duration::from_secs(2),
+        }
+    }
+
+    /// The same with another prefix.
+    pub fn with_prefix(mut self, prefix: impl Into<String>) -> Self {
+        self.prefix = prefix.into();
+        self
+    }
+
+    /// A config with a fresh [`unique_prefix`] (tests).
+    pub fn isolated(node_name: &str) -> Self {
+        Self::new(node_name).with_prefix(unique_prefix(node_name))
+    }
+}
+
+/// `AEROBAT_PREFIX` when set and not empty, else `default` (for a stack whose config file
+/// names a prefix: the environment wins, so a supervisor can move its children).
+pub fn prefix_from_env_or(default: &str) -> String {
+    match std::env::var(PREFIX_ENV) {
+        Ok(p) if !p.is_empty() => p,
+        _ => default.to_string(),
+    }
+}
+
+/// One process's (or thread's) connection to the stack: an iceoryx2 node with the stack's
+/// prefix. Not `Send`: create one per thread.
+pub struct Bus {
+    node: Node<Service>,
+    config: Config,
+    prefix: String,
+    config_origin: String,
+    signal_mode: SignalHandlingMode,
+    open_timeout: Duration,
+}
+
+impl std::fmt::Debug for Bus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bus")
+            .field("prefix", &self.prefix)
+            .field("node", &self.node.name().as_str())
+            .field("config", &self.config_origin)
+            .finish()
+    }
+}
+
+impl Bus {
+    /// Create the node (see the crate docs for the config lookup and isolation).
+    pub fn new(cfg: BusConfig) -> Result<Self, BusError> {
+        valid_prefix(&cfg.prefix).map_err(|why| BusError::InvalidPrefix {
+            prefix: cfg.prefix.clone(),
+            why,
+        })?;
+        let (mut config, origin) = load_iceoryx2_config(cfg.iceoryx2_config.as_deref())?;
+        config.global.prefix =
+            iceoryx2::prelude::FileName::new(cfg.prefix.as_bytes()).map_err(|e| {
+                BusError::InvalidPrefix {
+                    prefix: cfg.prefix.clone(),
+                    why: format!("{e:?}"),
+                }
+            })?;
+        if let Some(root) = &cfg.root_path {
+            let mut s = root.display().to_string();
+            if !s.ends_with('/') {
+                s.push('/');
+            }
+            let path =
+                iceoryx2::prelude::Path::new(s.as_bytes()).map_err(|e| BusError::Config {
+                    path: s.clone(),
+                    why: format!("root path: {e:?}"),
+                })?;
+            std::fs::create_dir_all(&s).map_err(|e| BusError::Config {
+                path: s.clone(),
+                why: format!("root path: {e}"),
+            })?;
+            config.global.set_root_path(&path);
+        }
+        let signal_mode = if cfg.handle_signals {
+            SignalHandlingMode::HandleTerminationRequests
+        } else {
+            SignalHandlingMode::Disabled
+        };
+        let node_err = |why: String| BusError::Node {
+            name: cfg.node_name.clone(),
+            prefix: cfg.prefix.clone(),
+            why,
+        };
+        let name =
+            NodeName::new(&cfg.node_name).map_err(|e| node_err(format!("node name: {e:?}")))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .signal_handling_mode(signal_mode)
+            .create::<Service>()
+            .map_err(|e| node_err(e.to_string()))?;
+        tracing::debug!(prefix = %cfg.prefix, node = %cfg.node_name, config = %origin, "bus node created");
+        Ok(Self {
+            node,
+            config,
+            prefix: cfg.prefix,
+            config_origin: origin,
+            signal_mode,
+            open_timeout: cfg.open_timeout,
+        })
+    }
+
+    /// The stack's prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// Where the iceoryx2 config came from (a path or `<shipped>`).
+    pub fn config_origin(&self) -> &str {
+        &self.config_origin
+    }
+
+    /// The iceoryx2 config in use (prefix applied).
+    pub fn iceoryx2_config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The iceoryx2 node.
+    pub fn node(&self) -> &Node<Service> {
+        &self.node
+    }
+
+    /// A publisher (with its notifier) on `T`'s topic.
+    pub fn publisher<T: BusMessage>(&self) -> Result<Publisher<T>, BusError> {
+        use iceoryx2::port::publisher::PublisherCreateError as E;
+        let topic = T::TOPIC;
+        let pubsub = self.open_pubsub::<T>()?;
+        let event = self.open_event(topic)?;
+        let publisher = self.create_port(
+            topic,
+            "publisher",
+            |e| matches!(e, E::ExceedsMaxSupportedPublishers),
+            || {
+                pubsub
+                    .publisher_builder()
+                    .max_loaned_samples(topic.qos.max_loaned)
+                    .create()
+            },
+        )?;
+        let notifier = self.create_port(
+            topic,
+            "notifier",
+            |_| false,
+            || event.notifier_builder().create(),
+        )?;
+        Ok(Publisher::new(topic, publisher, notifier, pubsub))
+    }
+
+    /// A subscriber (with its listener) on `T`'s topic.
+    pub fn subscriber<T: BusMessage>(&self) -> Result<Subscriber<T>, BusError> {
+        use iceoryx2::port::subscriber::SubscriberCreateError as E;
+        let topic = T::TOPIC;
+        let pubsub = self.open_pubsub::<T>()?;
+        let event = self.open_event(topic)?;
+        // Create the listener first: a sample published between the two is then announced.
+        let listener = self.create_port(
+            topic,
+            "listener",
+            |_| false,
+            || event.listener_builder().create(),
+        )?;
+        let subscriber = self.create_port(
+            topic,
+            "subscriber",
+            |e| matches!(e, E::ExceedsMaxSupportedSubscribers),
+            || {
+                pubsub
+                    .subscriber_builder()
+                    .buffer_size(topic.qos.subscriber_buffer)
+                    .create()
+            },
+        )?;
+        Ok(Subscriber::new(topic, subscriber, listener))
+    }
+
+    /// Create a port, retrying while `transient` says the slots may be held by a dead
+    /// process (see [`Bus::cleanup_dead_nodes`]).
+    fn create_port<R, E: std::fmt::Display>(
+        &self,
+        topic: &Topic,
+        port: &'static str,
+        transient: impl Fn(&E) -> bool,
+        mut create: impl FnMut() -> Result<R, E>,
+    ) -> Result<R, BusError> {
+        self.retry(|| create().map_err(|e| (transient(&e), e.to_string())))
+            .map_err(|why| BusError::Port {
+                port,
+                service: topic.service.to_string(),
+                why,
+            })
+    }
+
+    /// A `WaitSet` with this bus's signal handling, for an [`crate::EventLoop`].
+    pub fn waitset(&self) -> Result<WaitSet<Service>, BusError> {
+        WaitSetBuilder::new()
+            .signal_handling_mode(self.signal_mode)
+            .create::<Service>()
+            .map_err(|e| BusError::Io {
+                service: "waitset".into(),
+                op: "create",
+                why: format!("{e:?}"),
+            })
+    }
+
+    /// Sleep up to `timeout` unless a termination signal arrives: `false` on SIGINT or
+    /// SIGTERM (with iceoryx2's signal handling on).
+    pub fn wait(&self, timeout: Duration) -> bool {
+        self.node.wait(timeout).is_ok()
+    }
+
+    /// Remove what nodes of dead processes left behind under this prefix (their ports and
+    /// service registrations); returns how many dead nodes were cleaned.
+    pub fn cleanup_dead_nodes(&self) -> Result<usize, BusError> {
+        let mut cleaned = 0;
+        Node::<Service>::list(&self.config, |state| {
+            if let NodeState::Dead(view) = state {
+                if view.try_remove_stale_resources().is_ok() {
+                    cleaned += 1;
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| BusError::Io {
+            service: "nodes".into(),
+            op: "list",
+            why: format!("{e:?}"),
+        })?;
+        Ok(cleaned)
+    }
+
+    /// Number of nodes alive under this prefix (this one included).
+    pub fn alive_nodes(&self) -> Result<usize, BusError> {
+        let mut alive = 0;
+        Node::<Service>::list(&self.config, |state| {
+            if matches!(state, NodeState::Alive(_)) {
+                alive += 1;
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| BusError::Io {
+            service: "nodes".into(),
+            op: "list",
+            why: format!("{e:?}"),
+        })?;
+        Ok(alive)
+    }
+
+    /// Call `f` until it succeeds, fails for good, or `open_timeout` passes. `f` returns
+    /// `(transient, text)` on failure.
+    fn retry<R>(&self, mut f: impl FnMut() -> Result<R, (bool, String)>) -> Result<R, String> {
+        let start = Instant::now();
+        let mut pause = Duration::from_micros(200);
+        let mut cleaned = false;
+        loop {
+            match f() {
+                Ok(r) => return Ok(r),
+                Err((true, why)) if start.elapsed() < self.open_timeout => {
+                    if !cleaned {
+                        // Ports or nodes of a killed process may hold the slots.
+                        let _ = self.cleanup_dead_nodes();
+                        cleaned = true;
+                    }
+                    tracing::debug!(%why, "retrying");
+                    std::thread::sleep(pause);
+                    pause = (pause * 2).min(Duration::from_millis(50));
+                }
+                Err((_, why)) => return Err(why),
+            }
+        }
+    }
+
+    fn service_name(topic: &Topic) -> Result<ServiceName, BusError> {
+        ServiceName::new(topic.service).map_err(|e| BusError::Open {
+            service: topic.service.into(),
+            type_name: topic.type_name.into(),
+            why: format!("invalid service name: {e:?}"),
+        })
+    }
+
+    /// The payload type of an existing publish-subscribe service, as "name (N bytes,
+    /// align A)".
+    fn existing_payload(&self, name: &ServiceName) -> Option<String> {
+        let d = Service::details(name, &self.config, MessagingPattern::PublishSubscribe).ok()??;
+        let p = &d
+            .static_details
+            .publish_subscribe()
+            .message_type_details()
+            .payload;
+        Some(format!(
+            "{} ({} bytes, align {})",
+            p.type_name(),
+            p.size(),
+            p.alignment()
+        ))
+    }
+
+    fn open_pubsub<T: BusMessage>(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>,
+        BusError,
+    > {
+        let topic = T::TOPIC;
+        let name = Self::service_name(topic)?;
+        let q = &topic.qos;
+        let r = self.retry(|| {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<T>()
+                .subscriber_max_buffer_size(q.subscriber_buffer)
+                .history_size(q.history)
+                .max_publishers(q.max_publishers)
+                .max_subscribers(q.max_subscribers)
+                .max_nodes(q.max_nodes)
+                .subscriber_max_borrowed_samples(q.max_borrowed)
+                .enable_safe_overflow(true)
+                .open_or_create()
+                .map_err(|e| (pubsub_transient(&e), format!("{e:?}")))
+        });
+        r.map_err(|why| {
+            if why.contains("IncompatibleTypes") {
+                // SAFETY: type_name only returns a static string.
+                let ours = unsafe { <T as ZeroCopySend>::type_name() };
+                BusError::IncompatibleType {
+                    service: topic.service.into(),
+                    ours: format!(
+                        "{ours} ({} bytes, align {})",
+                        core::mem::size_of::<T>(),
+                        core::mem::align_of::<T>()
+                    ),
+                    theirs: self
+                        .existing_payload(&name)
+                        .unwrap_or_else(|| "another type".into()),
+                }
+            } else {
+                BusError::Open {
+                    service: topic.service.into(),
+                    type_name: topic.type_name.into(),
+                    why: format!("{why}{}", hint(&why)),
+                }
+            }
+        })
+    }
+
+    fn open_event(
+        &self,
+        topic: &'static Topic,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, BusError> {
+        let name = Self::service_name(topic)?;
+        let q = &topic.qos;
+        self.retry(|| {
+            self.node
+                .service_builder(&name)
+                .event()
+                .max_notifiers(q.max_publishers)
+                .max_listeners(q.max_subscribers)
+                .max_nodes(q.max_nodes)
+                .open_or_create()
+                .map_err(|e| (event_transient(&e), format!("{e:?}")))
+        })
+        .map_err(|why| BusError::Open {
+            service: format!("{} (event)", topic.service),
+            type_name: topic.type_name.into(),
+            why: format!("{why}{}", hint(&why)),
+        })
+    }
+}
+
+fn hint(why: &str) -> &'static str {
+    if why.contains("DoesNotSupportRequested") || why.contains("IncompatibleOverflow") {
+        " (the service was created with other QoS: a process built from another \
+         aerobat-messages is running on this prefix)"
+    } else if why.contains("InsufficientPermissions") {
+        " (another user owns this prefix's files: choose another AEROBAT_PREFIX)"
+    } else {
+        ""
+    }
+}
+
+/// Failures that clear by themselves when another process finishes creating, removing or
+/// cleaning up the service (the open and create errors of both messaging patterns share
+/// these variant names).
+macro_rules! transient {
+    ($name:ident, $all:ident, $open_v:ident, $create_v:ident, $open:ty, $create:ty) => {
+        fn $name(e: &$all) -> bool {
+            use $create as C;
+            use $open as O;
+            match e {
+                $all::SystemInFlux => true,
+                $all::$open_v(o) => matches!(
+                    o,
+                    O::Interrupt
+                        | O::DoesNotExist
+                        | O::HangsInCreation
+                        | O::IsMarkedForDestruction
+                        | O::ServiceInCorruptedState
+                        | O::ExceedsMaxNumberOfNodes
+                        | O::InternalFailure
+                ),
+                $all::$create_v(c) => matches!(
+                    c,
+                    C::Interrupt
+                        | C::AlreadyExists
+                        | C::IsBeingCreatedByAnotherInstance
+                        | C::ServiceInCorruptedState
+                        | C::InternalFailure
+                ),
+            }
+        }
+    };
+}
+
+transient!(
+    pubsub_transient,
+    PublishSubscribeOpenOrCreateError,
+    PublishSubscribeOpenError,
+    PublishSubscribeCreateError,
+    PublishSubscribeOpenError,
+    PublishSubscribeCreateError
+);
+transient!(
+    event_transient,
+    EventOpenOrCreateError,
+    EventOpenError,
+    EventCreateError,
+    EventOpenError,
+    EventCreateError
+);

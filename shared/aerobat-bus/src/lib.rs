@@ -1,0 +1,100 @@
+//! # aerobat-bus
+//!
+//! The service plumbing of Aerobat's flight stack over iceoryx2 0.10 (zero-copy shared
+//! memory between processes). Every topic of `aerobat_messages::TOPICS` is opened here and
+//! nowhere else, so every process of a stack uses the same service names, payload types
+//! and quality of service.
+//!
+//! ## Design
+//! * **One node per process, one prefix per stack.** [`Bus::new`] creates an iceoryx2
+//!   `Node` with an explicit config (never iceoryx2's global one): the shipped
+//!   `config/iceoryx2.toml` (or another file, see [`BusConfig`]) with `global.prefix`
+//!   replaced by the stack's prefix. Everything iceoryx2 creates in shared memory and under
+//!   its root path carries that prefix, so two stacks on one machine, or tests running in
+//!   parallel, never see each other. The prefix comes from [`BusConfig::prefix`], whose
+//!   default is the environment variable `AEROBAT_PREFIX`, else [`DEFAULT_PREFIX`].
+//! * **Every service from the table.** iceoryx2 lets the first process that creates a
+//!   service fix its limits and treats the settings of later openers as minimums. All
+//!   services are therefore opened by [`Bus::publisher`] / [`Bus::subscriber`] with the
+//!   table's [`aerobat_messages::Qos`], whoever comes first. A payload type of another
+//!   version (type name, size or alignment differ) is refused at open with
+//!   [`BusError::IncompatibleType`], naming both types. `open_or_create` is retried for
+//!   up to [`BusConfig::open_timeout`] while another process is creating, removing or
+//!   cleaning up the same service.
+//! * **Publish, then notify.** iceoryx2's publish-subscribe ports cannot wake a `WaitSet`
+//!   by themselves, so every topic is paired with an event service of the same name: a
+//!   [`Publisher`] `send`s the sample and then `notify`s; a [`Subscriber`] owns the
+//!   matching listener. Consumers block in a [`EventLoop`] (iceoryx2 `WaitSet`:
+//!   `attach_notification`, `attach_deadline`, `attach_interval`), which drains the
+//!   listener of every topic that woke it before it calls back, so it never spins; the
+//!   callback then drains the samples ([`Subscriber::drain`]). Nothing here polls with
+//!   sleeps.
+//! * **Stamps are the publisher's.** The bus copies payloads and never touches
+//!   `Header::stamp_ns` or `Header::seq`: in lock-step the stamps are simulated time.
+//! * **Signals.** By default iceoryx2's own SIGINT/SIGTERM handling stays on: a
+//!   termination request ends [`EventLoop::run`] with [`Exit::Terminated`] and
+//!   [`Bus::wait`] with `false`. A process that installs its own handler sets
+//!   [`BusConfig::handle_signals`] to `false`, which disables iceoryx2's handling on the
+//!   node and on every `WaitSet` the bus builds (`SignalHandlingMode::Disabled`).
+//! * **Crash and restart.** A process killed with SIGKILL leaves its ports behind;
+//!   iceoryx2 removes them when nodes are created or dropped and when services are opened
+//!   (enabled in the shipped config), and [`Bus::cleanup_dead_nodes`] does it on demand
+//!   (the supervisor). Subscribers reconnect to a restarted publisher by themselves; its
+//!   sequence numbers start again at 0.
+//!
+//! ## Example
+//! ```no_run
+//! use aerobat_bus::{Bus, BusConfig, Control, EventLoop, Wake};
+//! use aerobat_messages::{Header, Imu};
+//! use std::time::Duration;
+//!
+//! let bus = Bus::new(BusConfig::new("estimator"))?;
+//! let imu = bus.subscriber::<Imu>()?;
+//! let waitset = bus.waitset()?;
+//! let mut lp = EventLoop::new(&waitset);
+//! let on_imu = lp.on_message(&imu)?;
+//! let tick = lp.every(Duration::from_millis(500))?;
+//! lp.run(|wake| {
+//!     match wake {
+//!         Wake::Message(t) if t == on_imu => {
+//!             let _ = imu.drain(|m| println!("imu at {} ns", m.header.stamp_ns));
+//!         }
+//!         Wake::Tick(t) if t == tick => println!("heartbeat"),
+//!         _ => {}
+//!     }
+//!     Control::Continue
+//! })?;
+//! # Ok::<(), aerobat_bus::BusError>(())
+//! ```
+//!
+//! ## Measured (bench `benches/latency.rs`, 2-core VM shared with other builds)
+//! One hop publish -> subscriber wake-up with event wake-ups (no busy polling), 1 kHz
+//! paced: p50 22-29 us, p99 87-133 us; the same through raw iceoryx2: p50 21-25 us, p99
+//! 95-114 us; a bare Unix datagram wake-up on this machine: p50 ~11 us, p99 44-59 us. A
+//! hot hop with both threads on one CPU: p50 8.7 us, p99 34 us. Details in the bench.
+//!
+//! ## Not done here
+//! iceoryx2's `WaitSet::wait_and_process_once` allocates a small `Vec` per wake-up, so a
+//! 1 kHz loop built on [`EventLoop`] is not allocation-free inside iceoryx2.
+
+#![warn(missing_docs)]
+
+mod bus;
+mod config;
+mod error;
+mod event_loop;
+mod ports;
+
+pub use bus::{prefix_from_env_or, unique_prefix, Bus, BusConfig, DEFAULT_PREFIX, PREFIX_ENV};
+pub use config::{load_iceoryx2_config, ICEORYX2_CONFIG_ENV, SHIPPED_ICEORYX2_CONFIG};
+pub use error::BusError;
+pub use event_loop::{Control, EventLoop, Exit, Token, Wake};
+pub use ports::{Publisher, Subscriber};
+
+/// The iceoryx2 version this crate is built against (re-exported so that services use the
+/// same one).
+pub use iceoryx2;
+
+/// The iceoryx2 service type the stack uses (inter-process, single-threaded ports: create
+/// a [`Bus`] per thread).
+pub type Service = iceoryx2::service::ipc::Service;

@@ -1,0 +1,263 @@
+//! Publisher + notifier and subscriber + listener pairs.
+
+use crate::{BusError, Service};
+use aerobat_messages::{BusMessage, MessageError, Topic};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::PortFactory as _;
+use iceoryx2::sample::Sample;
+use std::cell::Cell;
+use std::time::Duration;
+
+/// Publishes `T` on its topic and wakes the topic's listeners.
+pub struct Publisher<T: BusMessage> {
+    topic: &'static Topic,
+    publisher: iceoryx2::port::publisher::Publisher<Service, T, ()>,
+    notifier: Notifier<Service>,
+    factory: PubSubFactory<T>,
+    subscribers: Cell<usize>,
+    sent: Cell<u64>,
+}
+
+pub(crate) type PubSubFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>;
+
+impl<T: BusMessage> std::fmt::Debug for Publisher<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Publisher")
+            .field("service", &self.topic.service)
+            .field("sent", &self.sent.get())
+            .finish()
+    }
+}
+
+impl<T: BusMessage> Publisher<T> {
+    pub(crate) fn new(
+        topic: &'static Topic,
+        publisher: iceoryx2::port::publisher::Publisher<Service, T, ()>,
+        notifier: Notifier<Service>,
+        factory: PubSubFactory<T>,
+    ) -> Self {
+        let subscribers = Cell::new(factory.dynamic_config().number_of_subscribers());
+        Self {
+            topic,
+            publisher,
+            notifier,
+            factory,
+            subscribers,
+            sent: Cell::new(0),
+        }
+    }
+
+    /// Subscribers connected to the topic now (all publishers' subscribers).
+    pub fn subscribers(&self) -> usize {
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    /// Connect subscribers that appeared since the last send and hand them the history
+    /// (topics with `Qos::history > 0`: trajectory, plan status, health), then wake them
+    /// when the set of subscribers changed. iceoryx2 delivers history only when the
+    /// publisher updates its connections, so a publisher of a latched topic calls this
+    /// from its heartbeat timer (a few Hz); `publish` does it by itself. Returns `true`
+    /// when it notified.
+    pub fn update_connections(&self) -> Result<bool, BusError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let n = self.subscribers();
+        self.publisher
+            .update_connections()
+            .map_err(|e| self.io("update_connections", e))?;
+        if n == self.subscribers.replace(n) {
+            return Ok(false);
+        }
+        self.notifier.notify().map_err(|e| self.io("notify", e))?;
+        Ok(true)
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> &'static Topic {
+        self.topic
+    }
+
+    /// Messages sent so far.
+    pub fn sent(&self) -> u64 {
+        self.sent.get()
+    }
+
+    fn io(&self, op: &'static str, why: impl std::fmt::Debug) -> BusError {
+        BusError::Io {
+            service: self.topic.service.into(),
+            op,
+            why: format!("{why:?}"),
+        }
+    }
+
+    fn notify(&self, delivered: usize) -> Result<usize, BusError> {
+        self.sent.set(self.sent.get() + 1);
+        self.subscribers.set(self.subscribers());
+        self.notifier.notify().map_err(|e| self.io("notify", e))?;
+        Ok(delivered)
+    }
+
+    /// Loan a shared-memory sample, copy `msg` into it, send it, then notify the
+    /// listeners. Returns the number of subscribers it was delivered to. The message is
+    /// sent as given: stamping, sequencing and validating are the caller's.
+    pub fn publish(&self, msg: &T) -> Result<usize, BusError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.io("loan", e))?;
+        let delivered = sample
+            .write_payload(*msg)
+            .send()
+            .map_err(|e| self.io("send", e))?;
+        self.notify(delivered)
+    }
+
+    /// Fill a message in place in shared memory (zero copy: for the 22 KB trajectory):
+    /// the loaned sample is zeroed, `fill` writes it, and it is sent and announced unless
+    /// `fill` fails (then nothing is sent and the error is returned).
+    pub fn publish_in_place(
+        &self,
+        fill: impl FnOnce(&mut T) -> Result<(), MessageError>,
+    ) -> Result<usize, BusError> {
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.io("loan", e))?;
+        let slot = sample.payload_mut();
+        // SAFETY: `BusMessage` types are plain data for which all-zero bytes are a valid
+        // value (trait contract, tested for every message), so after zeroing the slot
+        // holds an initialised `T`.
+        let sample = unsafe {
+            core::ptr::write_bytes(slot.as_mut_ptr(), 0, 1);
+            sample.assume_init()
+        };
+        let mut sample = sample;
+        fill(sample.payload_mut())?;
+        let delivered = sample.send().map_err(|e| self.io("send", e))?;
+        self.notify(delivered)
+    }
+}
+
+/// Receives `T` from its topic; its listener wakes an [`crate::EventLoop`].
+pub struct Subscriber<T: BusMessage> {
+    topic: &'static Topic,
+    subscriber: iceoryx2::port::subscriber::Subscriber<Service, T, ()>,
+    listener: Listener<Service>,
+    received: Cell<u64>,
+}
+
+impl<T: BusMessage> std::fmt::Debug for Subscriber<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Subscriber")
+            .field("service", &self.topic.service)
+            .field("received", &self.received.get())
+            .finish()
+    }
+}
+
+impl<T: BusMessage> Subscriber<T> {
+    pub(crate) fn new(
+        topic: &'static Topic,
+        subscriber: iceoryx2::port::subscriber::Subscriber<Service, T, ()>,
+        listener: Listener<Service>,
+    ) -> Self {
+        Self {
+            topic,
+            subscriber,
+            listener,
+            received: Cell::new(0),
+        }
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> &'static Topic {
+        self.topic
+    }
+
+    /// Messages received so far.
+    pub fn received(&self) -> u64 {
+        self.received.get()
+    }
+
+    /// The listener of the topic's event service (to attach to a `WaitSet` by hand).
+    pub fn listener(&self) -> &Listener<Service> {
+        &self.listener
+    }
+
+    fn io(&self, op: &'static str, why: impl std::fmt::Debug) -> BusError {
+        BusError::Io {
+            service: self.topic.service.into(),
+            op,
+            why: format!("{why:?}"),
+        }
+    }
+
+    /// Consume pending wake-up events without blocking (the event loop does this before
+    /// it calls back; call it when polling by hand).
+    pub fn clear_events(&self) -> Result<u64, BusError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| self.io("listener try_wait", e))
+    }
+
+    /// Block up to `timeout` for a wake-up event (no sleeping loop: the listener's
+    /// file descriptor); `true` when one arrived. Drain the samples afterwards.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
+        let n = self
+            .listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| self.io("listener timed_wait", e))?;
+        Ok(n > 0)
+    }
+
+    /// The next sample, borrowed from shared memory (no copy), or `None`.
+    pub fn receive_sample(&self) -> Result<Option<Sample<Service, T, ()>>, BusError> {
+        let s = self
+            .subscriber
+            .receive()
+            .map_err(|e| self.io("receive", e))?;
+        if s.is_some() {
+            self.received.set(self.received.get() + 1);
+        }
+        Ok(s)
+    }
+
+    /// A copy of the next sample, or `None`.
+    pub fn receive(&self) -> Result<Option<T>, BusError> {
+        Ok(self.receive_sample()?.map(|s| *s.payload()))
+    }
+
+    /// Consume the pending events, then hand every queued sample to `f` in order (by
+    /// reference into shared memory); returns how many. A sample published after the
+    /// events were consumed leaves a new event, so no wake-up is lost.
+    pub fn drain(&self, mut f: impl FnMut(&T)) -> Result<usize, BusError> {
+        self.clear_events()?;
+        let mut n = 0;
+        while let Some(s) = self.receive_sample()? {
+            f(s.payload());
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// As [`Subscriber::drain`], each sample passed through `validate()` first: `f` gets
+    /// `Ok(msg)` or the error naming the bad field.
+    pub fn drain_validated(
+        &self,
+        mut f: impl FnMut(Result<&T, MessageError>),
+    ) -> Result<usize, BusError> {
+        self.drain(|m| f(m.validate().map(|()| m)))
+    }
+
+    /// Drain everything and keep a copy of the newest sample (`None` when nothing was
+    /// queued).
+    pub fn latest(&self) -> Result<Option<T>, BusError> {
+        self.clear_events()?;
+        let mut last = None;
+        while let Some(s) = self.receive_sample()? {
+            last = Some(*s.payload());
+        }
+        Ok(last)
+    }
+}
