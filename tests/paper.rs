@@ -8,7 +8,7 @@ use aerobat_math::{Quat, Vec3};
 use aerobat_planner::mintime::{minimum_time, thrust_extremes, MinTimeOptions};
 use aerobat_planner::mission::Mission;
 use aerobat_planner::Trajectory;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -45,11 +45,10 @@ fn plan_min_time(m: &Mission, cfg: &VehicleConfig) -> Trajectory {
     minimum_time(&spec, &m.timing.planning_vehicle(&cfg.vehicle), &MinTimeOptions::default()).expect("optimises").trajectory
 }
 
-/// Roll angle of the body z axis in the y-z plane of the heading-90 missions (rad):
-/// the rotation about the body x axis (inertial -x... see the missions: body x = +y).
+/// Roll angle of the heading-90 missions (rad): with body x along inertial +y, a roll
+/// turns the body z axis in the inertial x-z plane (positive towards +x).
 fn roll_of(q: &Quat) -> f64 {
     let bz = q.body_z();
-    // heading 90 deg: body x = inertial +y; a roll tilts body z towards +x
     bz.x.atan2(bz.z)
 }
 
@@ -78,10 +77,6 @@ fn unwrapped_roll(log: &FlightLog) -> Vec<(f64, f64)> {
     out
 }
 
-#[allow(dead_code)]
-fn exists(p: &Path) -> bool {
-    p.exists()
-}
 
 #[test]
 fn a_fig5_min_time_climb_variable_pitch_beats_fixed_pitch() {
