@@ -307,29 +307,23 @@ impl Bus {
     /// Remove what nodes of dead processes left behind under this prefix (their ports and
     /// service registrations); returns how many dead nodes were cleaned.
     pub fn cleanup_dead_nodes(&self) -> Result<usize, BusError> {
-        let mut cleaned = 0;
-        Node::<Service>::list(&self.config, |state| {
-            if let NodeState::Dead(view) = state {
-                if view.try_remove_stale_resources().is_ok() {
-                    cleaned += 1;
-                }
-            }
-            CallbackProgression::Continue
+        self.count_nodes(|state| match state {
+            NodeState::Dead(view) => view.try_remove_stale_resources().is_ok(),
+            _ => false,
         })
-        .map_err(|e| BusError::Io {
-            service: "nodes".into(),
-            op: "list",
-            why: format!("{e:?}"),
-        })?;
-        Ok(cleaned)
     }
 
     /// Number of nodes alive under this prefix (this one included).
     pub fn alive_nodes(&self) -> Result<usize, BusError> {
-        let mut alive = 0;
+        self.count_nodes(|state| matches!(state, NodeState::Alive(_)))
+    }
+
+    /// Lists the nodes under this prefix and counts those for which `f` is true.
+    fn count_nodes(&self, mut f: impl FnMut(NodeState<Service>) -> bool) -> Result<usize, BusError> {
+        let mut n = 0;
         Node::<Service>::list(&self.config, |state| {
-            if matches!(state, NodeState::Alive(_)) {
-                alive += 1;
+            if f(state) {
+                n += 1;
             }
             CallbackProgression::Continue
         })
@@ -338,7 +332,7 @@ impl Bus {
             op: "list",
             why: format!("{e:?}"),
         })?;
-        Ok(alive)
+        Ok(n)
     }
 
     /// Call `f` until it succeeds, fails for good, or `open_timeout` passes. `f` returns
