@@ -842,7 +842,8 @@ impl AttitudeCommand {
             f_total: a.f_total,
             sigma: a.sigma,
             held: flag(a.held),
-            pad: [0; 7],
+            mode: ATTITUDE_MODE_FLY,
+            pad: [0; 6],
         }
     }
 
@@ -865,6 +866,7 @@ impl AttitudeCommand {
         c.finite("f_total", self.f_total)?;
         c.sigma("sigma", self.sigma)?;
         c.flag("held", self.held)?;
+        c.code("mode", self.mode as u64, ATTITUDE_MODE_FLY as u64, "0 (idle) or 1 (fly)")?;
         c.pad("pad", &self.pad)
     }
 }

@@ -479,7 +479,7 @@ impl Default for PlanStatus {
 /// `aerobat_control::AttitudeCommand`). Topic `aerobat/attitude_command`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("aerobat::AttitudeCommandV1")]
+#[type_name("aerobat::AttitudeCommandV2")]
 pub struct AttitudeCommand {
     /// Stamp (ns): the state-estimate stamp the command was computed from; sequence
     /// number.
@@ -495,12 +495,23 @@ pub struct AttitudeCommand {
     /// 1 when `q_d` and `omega_d` are held from the previous step (free fall or a
     /// singular attitude map), else 0.
     pub held: u8,
+    /// `ATTITUDE_MODE_IDLE` (0): the controller has nothing to fly (no trajectory yet, or
+    /// landed at the end of one): the bridge idles the motors and disarms; the other
+    /// fields are the current attitude and zero thrust. `ATTITUDE_MODE_FLY` (1): fly this
+    /// command.
+    pub mode: u8,
     /// Zero.
-    pub pad: [u8; 7],
+    pub pad: [u8; 6],
 }
 impl_fields!(AttitudeCommand, "AttitudeCommand" {
-    header, q_d, omega_d, f_total, sigma, held, pad
+    header, q_d, omega_d, f_total, sigma, held, mode, pad
 });
+
+/// [`AttitudeCommand::mode`]: nothing to fly, motors idle (the default of an all-zero
+/// message).
+pub const ATTITUDE_MODE_IDLE: u8 = 0;
+/// [`AttitudeCommand::mode`]: fly the command.
+pub const ATTITUDE_MODE_FLY: u8 = 1;
 
 /// [`MotorCommand::failsafe`]: normal flight.
 pub const FAILSAFE_NONE: u8 = 0;

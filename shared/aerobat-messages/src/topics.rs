@@ -31,9 +31,10 @@ pub struct Qos {
 }
 
 impl Qos {
-    /// A 1 kHz topic: 256 samples of buffer (a quarter second).
+    /// A 1 kHz topic: 2048 samples of buffer (2 s in real time, 0.1 s of wall time in a
+    /// lock-step flight at 20 times real time).
     pub const FAST: Qos = Qos {
-        subscriber_buffer: 256,
+        subscriber_buffer: 2048,
         history: 0,
         max_publishers: 4,
         max_subscribers: 8,
@@ -41,9 +42,9 @@ impl Qos {
         max_loaned: 2,
         max_borrowed: 2,
     };
-    /// A 100 Hz topic: 32 samples (a third of a second).
+    /// A 100 Hz topic: 256 samples (2.5 s in real time).
     pub const MEDIUM: Qos = Qos {
-        subscriber_buffer: 32,
+        subscriber_buffer: 256,
         ..Qos::FAST
     };
     /// A sporadic topic whose newest sample a late subscriber needs (history 1).
@@ -290,7 +291,7 @@ const PLAN_STATUS_SCHEMA: &str = concat!(
 );
 
 const ATTITUDE_COMMAND_SCHEMA: &str = concat!(
-    "# aerobat::AttitudeCommandV1: position-loop output.\n",
+    "# aerobat::AttitudeCommandV2: position-loop output.\n",
     "aerobat_msgs/Header header\n",
     "# Desired attitude [q0 q1 q2 q3], inertial to body (Eq. 1).\n",
     "float64[4] q_d\n",
@@ -301,7 +302,9 @@ const ATTITUDE_COMMAND_SCHEMA: &str = concat!(
     "# +1 upright, -1 inverted.\n",
     "float64 sigma\n",
     "uint8 held\n",
-    "uint8[7] pad\n",
+    "# 0 idle (motors idle, disarmed), 1 fly.\n",
+    "uint8 mode\n",
+    "uint8[6] pad\n",
     header_msg!(),
 );
 
@@ -419,7 +422,7 @@ pub const TOPICS: &[Topic] = &[
     },
     Topic {
         service: "aerobat/attitude_command",
-        type_name: "aerobat::AttitudeCommandV1",
+        type_name: "aerobat::AttitudeCommandV2",
         schema_name: "aerobat_msgs/msg/AttitudeCommand",
         schema: ATTITUDE_COMMAND_SCHEMA,
         size: core::mem::size_of::<AttitudeCommand>(),

@@ -1,0 +1,338 @@
+//! `config/stack.toml`: one file every service of a stack reads.
+//!
+//! Paths inside it are relative to the file's own folder. The `[stack]` table names the
+//! vehicle file, the mission flown at start (optional), the clock, the seed and the
+//! recordings folder; each service has its own table (`[sim]`, `[estimator]`,
+//! `[planner]`, `[controller]`, `[bridge]`, `[recorder]`, `[lockstep]`, `[supervisor]`)
+//! whose every key has a default. Unknown keys are refused (a typo is an error, never
+//! silently ignored), and every error names the file and the dotted field.
+
+use crate::bridge::BridgeConfig;
+use crate::controller::ControllerConfig;
+use crate::error::ConfigError;
+use crate::estimator::EstimatorConfig;
+use crate::planner::PlannerConfig;
+use crate::sim::SimConfig;
+use aerobat_flight::VehicleConfig;
+use aerobat_planner::Mission;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Which clock drives the stack.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    /// The simulator's time drives everything: each service waits (at most
+    /// [`LockstepConfig::step_timeout_ms`] of wall time) for the outputs it needs for
+    /// the current step, so a flight runs as fast as the processes allow and gives the
+    /// same messages on every run.
+    #[default]
+    Lockstep,
+    /// Wall clock (`CLOCK_MONOTONIC`) at the same rates, for the flight computer.
+    Realtime,
+}
+
+/// `[stack]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StackSection {
+    /// Clock mode, `"lockstep"` (default) or `"realtime"`.
+    pub clock: ClockMode,
+    /// iceoryx2 prefix of this stack instance (the environment variable `AEROBAT_PREFIX`
+    /// overrides it); letters, digits, `_` and `-`.
+    pub prefix: String,
+    /// Vehicle file (relative to this file).
+    pub vehicle: PathBuf,
+    /// Mission flown at start (relative to this file); none: the vehicle waits on the
+    /// ground for `aerobat mission`.
+    pub mission: Option<PathBuf>,
+    /// Seed of every random generator (sensor noise), so a lock-step flight is
+    /// reproducible.
+    pub seed: u64,
+    /// Folder the recorder writes MCAP files to (relative to this file).
+    pub recordings: PathBuf,
+    /// Where the vehicle stands at start: `[x, y]`, m (inertial; on the ground, z = 0).
+    /// The sim starts there, landed, and the planner takes off from there.
+    pub home: [f64; 2],
+    /// Heading at start, deg.
+    pub home_yaw_deg: f64,
+}
+
+impl Default for StackSection {
+    fn default() -> Self {
+        Self {
+            clock: ClockMode::Lockstep,
+            prefix: "aerobat".into(),
+            vehicle: "vehicles/acl-variable-pitch.toml".into(),
+            mission: None,
+            seed: 1,
+            recordings: "../recordings".into(),
+            home: [0.0, 0.0],
+            home_yaw_deg: 0.0,
+        }
+    }
+}
+
+/// `[lockstep]`: how long simulated time waits for a missing output.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LockstepConfig {
+    /// Wall-clock wait for the output a step needs (the motor command at the sim, the
+    /// attitude command at the bridge) before the step goes on without it, ms. A killed
+    /// service therefore slows simulated time down but never stops it.
+    pub step_timeout_ms: u64,
+    /// Wall-clock wait of the controller for the planner's answer to a mission request
+    /// once simulated time reaches the trajectory's start, ms.
+    pub plan_timeout_ms: u64,
+}
+
+impl Default for LockstepConfig {
+    fn default() -> Self {
+        Self {
+            step_timeout_ms: 250,
+            plan_timeout_ms: 10_000,
+        }
+    }
+}
+
+/// `[recorder]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecorderConfig {
+    /// Record the bus (default true).
+    pub enabled: bool,
+    /// Longest time between two flushes of the MCAP file, s (at most 1).
+    pub flush_interval_s: f64,
+    /// How often the recorder drains its subscribers, ms (wall clock).
+    pub drain_period_ms: u64,
+    /// File name inside `stack.recordings`; empty: `flight-<UTC date and time>.mcap`.
+    pub file: String,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            flush_interval_s: 1.0,
+            drain_period_ms: 5,
+            file: String::new(),
+        }
+    }
+}
+
+/// `[supervisor]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// Services started, in start order (shutdown runs in reverse, the recorder last).
+    pub services: Vec<String>,
+    /// Wait before restarting a service that exited, s, one entry per consecutive
+    /// restart (the last repeats); reset after the service ran for 10 s.
+    pub restart_backoff_s: Vec<f64>,
+    /// Wall-clock time a service gets to exit after SIGTERM before SIGKILL, s.
+    pub stop_timeout_s: f64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            services: ["recorder", "planner", "estimator", "controller", "bridge", "sim"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            restart_backoff_s: vec![0.05, 0.2, 0.5, 1.0, 2.0],
+            stop_timeout_s: 3.0,
+        }
+    }
+}
+
+/// The whole `config/stack.toml`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StackConfig {
+    /// `[stack]`.
+    pub stack: StackSection,
+    /// `[lockstep]`.
+    pub lockstep: LockstepConfig,
+    /// `[sim]`.
+    pub sim: SimConfig,
+    /// `[estimator]`.
+    pub estimator: EstimatorConfig,
+    /// `[planner]`.
+    pub planner: PlannerConfig,
+    /// `[controller]`.
+    pub controller: ControllerConfig,
+    /// `[bridge]`.
+    pub bridge: BridgeConfig,
+    /// `[recorder]`.
+    pub recorder: RecorderConfig,
+    /// `[supervisor]`.
+    pub supervisor: SupervisorConfig,
+}
+
+/// A stack config with the files it names, loaded and checked.
+#[derive(Clone, Debug)]
+pub struct LoadedStack {
+    /// The config, with `stack.vehicle`, `stack.mission` and `stack.recordings` made
+    /// absolute (or relative to the working directory when the file's own path was).
+    pub config: StackConfig,
+    /// The file it came from.
+    pub path: PathBuf,
+    /// The vehicle file, parsed and validated.
+    pub vehicle: VehicleConfig,
+    /// The start mission, parsed (planned by the planner).
+    pub mission: Option<Mission>,
+}
+
+impl StackConfig {
+    /// Parses the text of a stack config; `origin` names the file in errors (no file
+    /// named in it is read).
+    pub fn parse(text: &str, origin: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = origin.as_ref().to_path_buf();
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.clone(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        cfg.validate().map_err(|(field, reason)| ConfigError::Invalid {
+            path,
+            field,
+            reason,
+        })?;
+        Ok(cfg)
+    }
+
+    /// Checks every section; the error is `(dotted field, reason)`.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let s = &self.stack;
+        if s.prefix.is_empty()
+            || !s
+                .prefix
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return Err((
+                "stack.prefix".into(),
+                format!("`{}`: use letters, digits, `_` and `-` only", s.prefix),
+            ));
+        }
+        if !(s.home.iter().all(|v| v.is_finite()) && s.home_yaw_deg.is_finite()) {
+            return Err(("stack.home".into(), "must be finite".into()));
+        }
+        if self.lockstep.step_timeout_ms == 0 {
+            return Err(("lockstep.step_timeout_ms".into(), "must be > 0".into()));
+        }
+        if self.lockstep.plan_timeout_ms == 0 {
+            return Err(("lockstep.plan_timeout_ms".into(), "must be > 0".into()));
+        }
+        let r = &self.recorder;
+        if !(r.flush_interval_s > 0.0 && r.flush_interval_s <= 1.0) {
+            return Err((
+                "recorder.flush_interval_s".into(),
+                format!("must be in (0, 1] s, got {}", r.flush_interval_s),
+            ));
+        }
+        if r.drain_period_ms == 0 || r.drain_period_ms > 100 {
+            return Err((
+                "recorder.drain_period_ms".into(),
+                format!("must be in 1..=100 ms, got {}", r.drain_period_ms),
+            ));
+        }
+        if r.file.contains('/') {
+            return Err(("recorder.file".into(), "a file name, not a path".into()));
+        }
+        let sv = &self.supervisor;
+        for (i, name) in sv.services.iter().enumerate() {
+            if !crate::SERVICES.contains(&name.as_str()) {
+                return Err((
+                    format!("supervisor.services[{i}]"),
+                    format!("`{name}` is not a service (one of {:?})", crate::SERVICES),
+                ));
+            }
+        }
+        if sv.restart_backoff_s.is_empty()
+            || sv
+                .restart_backoff_s
+                .iter()
+                .any(|b| !(b.is_finite() && *b >= 0.0))
+        {
+            return Err((
+                "supervisor.restart_backoff_s".into(),
+                "one or more finite waits >= 0 s".into(),
+            ));
+        }
+        if !(sv.stop_timeout_s > 0.0 && sv.stop_timeout_s.is_finite()) {
+            return Err(("supervisor.stop_timeout_s".into(), "must be > 0 s".into()));
+        }
+        self.sim.validate()?;
+        self.estimator.validate()?;
+        self.planner.validate()?;
+        self.controller.validate()?;
+        self.bridge.validate()?;
+        Ok(())
+    }
+
+    /// Resolves the relative paths of `[stack]` against `base` (the folder of the file).
+    pub fn resolve_paths(&mut self, base: &Path) {
+        let abs = |p: &Path| {
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                base.join(p)
+            }
+        };
+        self.stack.vehicle = abs(&self.stack.vehicle);
+        self.stack.mission = self.stack.mission.as_deref().map(abs);
+        self.stack.recordings = abs(&self.stack.recordings);
+    }
+
+    /// Reads a stack config, resolves its paths, and loads the vehicle and mission files
+    /// it names.
+    pub fn load(path: impl AsRef<Path>) -> Result<LoadedStack, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut config = Self::parse(&text, path)?;
+        config.resolve_paths(path.parent().unwrap_or(Path::new(".")));
+        config.load_referenced(path)
+    }
+
+    /// Loads the vehicle and mission files of an already resolved config; `path` names
+    /// the stack config in errors.
+    pub fn load_referenced(self, path: &Path) -> Result<LoadedStack, ConfigError> {
+        let vehicle =
+            VehicleConfig::load(&self.stack.vehicle).map_err(|e| ConfigError::Referenced {
+                path: path.to_path_buf(),
+                field: "stack.vehicle",
+                message: e.to_string(),
+            })?;
+        let mission = match &self.stack.mission {
+            None => None,
+            Some(m) => Some(load_mission(m).map_err(|message| ConfigError::Referenced {
+                path: path.to_path_buf(),
+                field: "stack.mission",
+                message,
+            })?),
+        };
+        Ok(LoadedStack {
+            config: self,
+            path: path.to_path_buf(),
+            vehicle,
+            mission,
+        })
+    }
+
+    /// The config as TOML text (the supervisor writes the resolved config it started the
+    /// services with next to the recording).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# cannot serialise: {e}\n"))
+    }
+}
+
+/// Reads and parses a mission file; the error names the file.
+pub fn load_mission(path: &Path) -> Result<Mission, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("mission file `{}`: cannot read it: {e}", path.display()))?;
+    Mission::from_toml_str(&text).map_err(|e| format!("mission file `{}`: {e}", path.display()))
+}

@@ -1,0 +1,307 @@
+//! # aerobat-runtime
+//!
+//! What every service binary of the stack shares, so that each `main.rs` stays a thin
+//! shell: the common command-line arguments ([`ServiceArgs`]), loading and checking
+//! `config/stack.toml` ([`start`]), the bus node with the stack's prefix, the health
+//! publisher ([`Health`]), the clocks ([`monotonic_ns`] for real time; in lock-step time
+//! is the simulator's stamps) and the bounded lock-step wait ([`wait_for`]).
+//!
+//! Dependencies point one way: `aerobat-messages` and the algorithm crates <-
+//! `aerobat-nodes` (pure cores) <- `aerobat-bus` + this crate (plumbing) <- the service
+//! binaries.
+
+#![warn(missing_docs)]
+
+use aerobat_bus::{Bus, BusConfig, BusError, Publisher, Subscriber};
+use aerobat_messages::{BusMessage, Header, ServiceHealth};
+use aerobat_nodes::{ClockMode, LoadedStack, StackConfig};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+pub use aerobat_bus;
+pub use aerobat_nodes;
+
+/// The arguments every service takes (flatten into the service's own clap parser).
+#[derive(Clone, Debug, clap::Args)]
+pub struct ServiceArgs {
+    /// Stack config file.
+    #[arg(long, default_value = "config/stack.toml")]
+    pub config: PathBuf,
+    /// iceoryx2 prefix of the stack (default: `AEROBAT_PREFIX`, else `stack.prefix`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+}
+
+/// Why a service could not start or had to stop.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    /// The stack config (or a file it names) was refused.
+    #[error(transparent)]
+    Config(#[from] aerobat_nodes::ConfigError),
+    /// The bus refused an operation.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// A node refused its parameters.
+    #[error("{service}: {source}")]
+    Node {
+        /// The service.
+        service: &'static str,
+        /// The node's error.
+        source: aerobat_nodes::NodeError,
+    },
+    /// Anything else, said in words.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// A started service: its stack config, bus node and health publisher.
+pub struct Service {
+    /// The service's name (`"sim"`, ...).
+    pub name: &'static str,
+    /// The stack config with the vehicle and mission it names.
+    pub stack: LoadedStack,
+    /// The bus node (prefix of this stack).
+    pub bus: Bus,
+    /// The health publisher.
+    pub health: Health,
+}
+
+impl Service {
+    /// The stack config.
+    pub fn config(&self) -> &StackConfig {
+        &self.stack.config
+    }
+
+    /// True in lock-step (the sim's stamps drive time).
+    pub fn lockstep(&self) -> bool {
+        self.stack.config.stack.clock == ClockMode::Lockstep
+    }
+
+    /// `lockstep.step_timeout_ms` as a duration.
+    pub fn step_timeout(&self) -> Duration {
+        Duration::from_millis(self.stack.config.lockstep.step_timeout_ms)
+    }
+}
+
+/// Sets up logging (`RUST_LOG`, default `info`, to stderr), loads the stack config, opens
+/// the bus with the stack's prefix (argument, else `AEROBAT_PREFIX`, else
+/// `stack.prefix`) and the health publisher. `name` is one of
+/// [`aerobat_nodes::SERVICES`].
+pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeError> {
+    init_tracing();
+    let stack = StackConfig::load(&args.config)?;
+    let prefix = args
+        .prefix
+        .clone()
+        .unwrap_or_else(|| aerobat_bus::prefix_from_env_or(&stack.config.stack.prefix));
+    let bus = Bus::new(BusConfig::new(name).with_prefix(prefix))?;
+    let health = Health::new(&bus, name)?;
+    tracing::info!(
+        service = name,
+        prefix = bus.prefix(),
+        clock = ?stack.config.stack.clock,
+        config = %args.config.display(),
+        "started"
+    );
+    Ok(Service {
+        name,
+        stack,
+        bus,
+        health,
+    })
+}
+
+/// Logging to stderr with `RUST_LOG` (default `info`); a second call does nothing.
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+/// `CLOCK_MONOTONIC`, ns: the real-time stack clock (the same in every process of one
+/// machine).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec into the valid pointer it is given.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// The time between two stamps, s, clamped to `[0, max_s]` (a stamp going backwards, a
+/// restart, or a long gap never gives a negative or huge step).
+pub fn clamped_dt(prev_ns: Option<u64>, now_ns: u64, nominal_s: f64, max_s: f64) -> f64 {
+    match prev_ns {
+        None => nominal_s,
+        Some(p) if now_ns <= p => 0.0,
+        Some(p) => ((now_ns - p) as f64 * 1e-9).min(max_s),
+    }
+}
+
+/// Lock-step wait: hands every sample that arrives on `sub` to `f` (in order) until `f`
+/// returns `Some`, or until `timeout` of wall time has passed (`Ok(None)`). Blocks on the
+/// subscriber's event (no polling).
+pub fn wait_for<T: BusMessage, R>(
+    sub: &Subscriber<T>,
+    timeout: Duration,
+    mut f: impl FnMut(&T) -> Option<R>,
+) -> Result<Option<R>, BusError> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let mut found = None;
+        sub.drain(|m| {
+            if found.is_none() {
+                found = f(m);
+            } else {
+                // keep handing later samples over so none is lost
+                let _ = f(m);
+            }
+        })?;
+        if found.is_some() {
+            return Ok(found);
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Ok(None);
+        }
+        sub.wait(deadline - now)?;
+    }
+}
+
+/// A publisher that sets the header of each message: the stamp given and its own
+/// sequence number from 0.
+pub struct Stamped<T: BusMessage> {
+    publisher: Publisher<T>,
+    seq: u64,
+}
+
+impl<T: BusMessage> Stamped<T> {
+    /// Opens the topic of `T`.
+    pub fn new(bus: &Bus) -> Result<Self, BusError> {
+        Ok(Self {
+            publisher: bus.publisher::<T>()?,
+            seq: 0,
+        })
+    }
+
+    /// Publishes `msg` with `header = (stamp_ns, next seq)`.
+    pub fn publish(&mut self, mut msg: T, stamp_ns: u64) -> Result<(), BusError> {
+        *msg.header_mut() = Header::new(stamp_ns, self.seq);
+        self.seq += 1;
+        self.publisher.publish(&msg).map(|_| ())
+    }
+
+    /// The underlying publisher.
+    pub fn inner(&self) -> &Publisher<T> {
+        &self.publisher
+    }
+}
+
+/// Health of one service on `aerobat/health`: counters, the newest input stamp and a
+/// status, published at most twice a second of wall time (it is about the process, not
+/// the flight: `aerobat status` reads it).
+pub struct Health {
+    publisher: Publisher<ServiceHealth>,
+    msg: ServiceHealth,
+    seq: u64,
+    last_publish: Option<Instant>,
+    received_at_last: u64,
+    newest_input_ns: u64,
+    newest_input_wall: Option<Instant>,
+}
+
+/// Health publish period (wall clock).
+pub const HEALTH_PERIOD: Duration = Duration::from_millis(500);
+
+impl Health {
+    /// Opens the health topic for service `name`.
+    pub fn new(bus: &Bus, name: &str) -> Result<Self, BusError> {
+        let id = aerobat_messages::SERVICE_NAMES
+            .iter()
+            .position(|n| *n == name)
+            .unwrap_or(0) as u32;
+        let msg = ServiceHealth {
+            pid: std::process::id(),
+            service_id: id,
+            status: aerobat_messages::HEALTH_STARTING,
+            ..ServiceHealth::default()
+        };
+        Ok(Self {
+            publisher: bus.publisher::<ServiceHealth>()?,
+            msg,
+            seq: 0,
+            last_publish: None,
+            received_at_last: 0,
+            newest_input_ns: 0,
+            newest_input_wall: None,
+        })
+    }
+
+    /// One input message received, with its stamp (ns).
+    pub fn received(&mut self, stamp_ns: u64) {
+        self.msg.received += 1;
+        self.newest_input_ns = self.newest_input_ns.max(stamp_ns);
+        self.newest_input_wall = Some(Instant::now());
+    }
+    /// One message published.
+    pub fn published(&mut self) {
+        self.msg.published += 1;
+    }
+    /// One input refused (invalid).
+    pub fn rejected(&mut self) {
+        self.msg.rejected += 1;
+    }
+    /// One error (bus, I/O).
+    pub fn error(&mut self) {
+        self.msg.errors += 1;
+    }
+    /// Sets the status (`HEALTH_*` of `aerobat-messages`).
+    pub fn set_status(&mut self, status: u8) {
+        self.msg.status = status;
+    }
+    /// The counters so far.
+    pub fn current(&self) -> &ServiceHealth {
+        &self.msg
+    }
+
+    /// Publishes when [`HEALTH_PERIOD`] has passed since the last one (call it often).
+    pub fn maybe_publish(&mut self) {
+        let due = self
+            .last_publish
+            .map_or(true, |t| t.elapsed() >= HEALTH_PERIOD);
+        if due {
+            self.publish_now();
+        }
+    }
+
+    /// Publishes now: the stamp is the newest input stamp, the rate is inputs per second
+    /// of wall time since the last publish.
+    pub fn publish_now(&mut self) {
+        let now = Instant::now();
+        if let Some(t) = self.last_publish {
+            let dt = now.duration_since(t).as_secs_f64();
+            if dt > 0.0 {
+                self.msg.rate_hz = (self.msg.received - self.received_at_last) as f64 / dt;
+            }
+        }
+        self.msg.last_input_age = self
+            .newest_input_wall
+            .map_or(-1.0, |t| now.duration_since(t).as_secs_f64());
+        self.received_at_last = self.msg.received;
+        self.msg.header = Header::new(self.newest_input_ns, self.seq);
+        self.seq += 1;
+        self.last_publish = Some(now);
+        if self.publisher.publish(&self.msg).is_err() {
+            self.msg.errors += 1;
+        }
+    }
+}
