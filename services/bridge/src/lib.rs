@@ -1,0 +1,7 @@
+//! The bridge service (being built).
+use aerobat_runtime::{RuntimeError, ServiceArgs};
+
+/// Runs the service until SIGINT or SIGTERM.
+pub fn run(_args: &ServiceArgs) -> Result<(), RuntimeError> {
+    Err(RuntimeError::Other("the bridge service is not built yet".into()))
+}

@@ -1,0 +1,21 @@
+//! `aerobat-bridge`: the bridge service of the flight stack, started by `aerobat launch` or by hand.
+use clap::Parser;
+
+/// The bridge service of the Aerobat flight stack.
+#[derive(Parser)]
+#[command(name = "aerobat-bridge", version)]
+struct Cli {
+    #[command(flatten)]
+    service: aerobat_runtime::ServiceArgs,
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    match aerobat_service_bridge::run(&cli.service) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("aerobat-bridge: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
