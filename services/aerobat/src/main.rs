@@ -7,6 +7,11 @@
 //!   closed-loop simulator (Sec. III controller, RK4 plant) and prints the tracking
 //!   summary; `--out` writes the flight log.
 //!
+//! * `aerobat launch` starts the flight stack of `config/stack.toml` (one process per
+//!   service, supervised and restarted), `aerobat fly` flies one mission on the built-in
+//!   simulator in lock-step and prints a flight summary, `aerobat status` lists the
+//!   running services, `aerobat mission FILE` sends a mission to a running stack.
+//!
 //! Results go to stdout, logs and progress to stderr (`RUST_LOG` filters them). Exit codes:
 //! 0 success, 2 bad usage or input (a file that is missing or invalid), 1 the planner or
 //! the simulation failed on valid input.
@@ -16,8 +21,9 @@ mod load;
 mod output;
 mod plan;
 mod sim;
+mod stack;
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Parser, Subcommand};
 use error::CliError;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -39,9 +45,32 @@ enum Command {
     /// Plan a mission, then fly it in the closed-loop simulator and summarise the flight
     /// (`--out`: the flight log, `.json` or `.csv`).
     Sim(Files),
+    /// Start the flight stack (every service as its own process), restart a service that
+    /// exits, stop in order on Ctrl-C or SIGTERM.
+    Launch(stack::StackArgs),
+    /// Fly one mission on the whole stack with the simulator in lock-step (take-off,
+    /// mission, landing), record it to MCAP and print a flight summary.
+    Fly(stack::fly::FlyArgs),
+    /// The running services of a stack: status, rates, message ages, counters.
+    Status(stack::StackArgs),
+    /// Send a mission to a running stack; prints the planner's answer.
+    Mission {
+        /// The mission file (TOML).
+        file: PathBuf,
+        #[command(flatten)]
+        stack: stack::StackArgs,
+    },
+    /// Run one service of the stack in this process (what `launch` starts).
+    #[command(hide = true)]
+    Service {
+        /// sim, estimator, planner, controller, bridge or recorder.
+        name: String,
+        #[command(flatten)]
+        args: aerobat_runtime::ServiceArgs,
+    },
 }
 
-#[derive(Debug, Args)]
+#[derive(Debug, clap::Args)]
 struct Files {
     /// The mission file (TOML).
     mission: PathBuf,
@@ -71,6 +100,17 @@ fn run(cli: Cli) -> Result<(), CliError> {
     let (files, fly) = match cli.command {
         Command::Plan(f) => (f, false),
         Command::Sim(f) => (f, true),
+        Command::Launch(a) => return stack::launch(&a.config, a.prefix.as_deref()),
+        Command::Fly(a) => {
+            let s = stack::fly::run(&a)?;
+            print!("{}", stack::fly::report(&s));
+            return Ok(());
+        }
+        Command::Status(a) => return stack::status::run(&a.prefix()).map(|t| print!("{t}")),
+        Command::Mission { file, stack: a } => {
+            return stack::mission::run(&file, &a.prefix()).map(|t| print!("{t}"))
+        }
+        Command::Service { name, args } => return stack::service(&name, &args),
     };
     if let Some(out) = &files.out {
         output::format_of(out)?; // refuse a bad extension before any work

@@ -1,7 +1,179 @@
-//! The bridge service (being built).
-use aerobat_runtime::{RuntimeError, ServiceArgs};
+//! The bridge service: the 1 kHz attitude loop with its failsafes
+//! ([`aerobat_nodes::bridge::BridgeNode`]) between the estimator and the autopilot
+//! backend ([`backend`]). On each state estimate it takes the attitude commands received
+//! so far (in lock-step, on an outer-step stamp, it first waits, at most
+//! `lockstep.step_timeout_ms`, for the command stamped like the estimate; on timeout the
+//! node's stale-command logic decides), steps the node and sends the motor command.
+//!
+//! Without estimates for `bridge.estimate_timeout_s`: in real time, the node's open-loop
+//! failsafe on each deadline (monotonic clock); in lock-step nothing (no estimate means
+//! the sim holds too: simulated time does not pass, and the sim keeps the last motor
+//! command). Health status FAILSAFE while a failsafe is active.
+
+#![warn(missing_docs)]
+
+pub mod backend;
+
+use aerobat_bus::{Control, EventLoop, Exit, Subscriber, Wake};
+use aerobat_messages::{AttitudeCommand, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK, HEALTH_STOPPING};
+use aerobat_nodes::bridge::BridgeNode;
+use aerobat_runtime::{monotonic_ns, wait_for, Health, RuntimeError, ServiceArgs, HEALTH_PERIOD};
+use backend::AutopilotBackend;
+use std::time::Duration;
+
+/// Warnings of one kind logged before the rest go to debug.
+const MAX_WARNINGS: u64 = 10;
+
+struct Shell<'a> {
+    node: BridgeNode,
+    backend: Box<dyn AutopilotBackend>,
+    health: &'a mut Health,
+    commands: &'a Subscriber<AttitudeCommand>,
+    warnings: u64,
+    waiting_failed: bool,
+    last_code: u8,
+}
+
+impl Shell<'_> {
+    fn warn(&mut self, what: std::fmt::Arguments) {
+        self.warnings += 1;
+        if self.warnings <= MAX_WARNINGS {
+            tracing::warn!("{what}");
+        } else {
+            tracing::debug!("{what}");
+        }
+    }
+
+    fn take_command(&mut self, c: &AttitudeCommand) {
+        self.health.received(c.header.stamp_ns);
+        if let Err(e) = self.node.on_attitude_command(c) {
+            self.health.rejected();
+            self.warn(format_args!("attitude command refused: {e}"));
+        }
+    }
+
+    fn drain_commands(&mut self) {
+        let commands = self.commands;
+        if let Err(e) = commands.drain(|c| self.take_command(c)) {
+            self.health.error();
+            self.warn(format_args!("attitude commands: {e}"));
+        }
+    }
+
+    fn on_estimate(&mut self, e: &StateEstimate, lockstep: bool, step_timeout: Duration) {
+        let stamp = e.header.stamp_ns;
+        self.health.received(stamp);
+        self.drain_commands();
+        if lockstep && self.node.needs_command(stamp) {
+            let commands = self.commands;
+            let got = wait_for(commands, step_timeout, |c| {
+                self.take_command(c);
+                (!self.node.needs_command(stamp)).then_some(())
+            });
+            match got {
+                Ok(Some(())) => self.waiting_failed = false,
+                Ok(None) if !self.waiting_failed => {
+                    self.waiting_failed = true;
+                    tracing::warn!(stamp_ns = stamp, timeout = ?step_timeout,
+                        "no attitude command for this step: going on (stale-command failsafe decides)");
+                }
+                Ok(None) => {}
+                Err(err) => {
+                    self.health.error();
+                    self.warn(format_args!("waiting for the attitude command: {err}"));
+                }
+            }
+        }
+        let rejected = self.node.rejected_count();
+        let out = self.node.on_estimate(e);
+        if self.node.rejected_count() > rejected {
+            self.health.rejected();
+        }
+        self.send(&out);
+    }
+
+    fn send(&mut self, out: &aerobat_messages::MotorCommand) {
+        match self.backend.send(out) {
+            Ok(()) => self.health.published(),
+            Err(e) => {
+                self.health.error();
+                self.warn(format_args!("{e}"));
+            }
+        }
+        if out.failsafe != self.last_code {
+            if out.failsafe == FAILSAFE_NONE {
+                tracing::info!(stamp_ns = out.header.stamp_ns, "failsafe over: normal flight");
+            } else {
+                tracing::warn!(stamp_ns = out.header.stamp_ns, failsafe = out.failsafe,
+                    armed = out.armed, phase = ?self.node.phase(), "failsafe");
+            }
+            self.last_code = out.failsafe;
+        }
+        let failsafe = self.node.failsafe() != FAILSAFE_NONE;
+        self.health.set_status(if failsafe { HEALTH_FAILSAFE } else { HEALTH_OK });
+    }
+}
 
 /// Runs the service until SIGINT or SIGTERM.
-pub fn run(_args: &ServiceArgs) -> Result<(), RuntimeError> {
-    Err(RuntimeError::Other("the bridge service is not built yet".into()))
+pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
+    let mut service = aerobat_runtime::start("bridge", args)?;
+    // iceoryx2 installs its SIGINT/SIGTERM handler lazily, at the first check: do it now,
+    // before the ports show, so that an early SIGTERM is a clean stop (not a kill).
+    if !service.bus.wait(Duration::ZERO) {
+        return Ok(());
+    }
+    let cfg = service.config().bridge.clone();
+    let node = BridgeNode::new(&service.stack.vehicle, &cfg, service.config().controller.period_ms)
+        .map_err(|source| RuntimeError::Node { service: "bridge", source })?;
+    let backend = backend::open(cfg.backend, &service.bus)?;
+    tracing::info!(backend = backend.name(), "autopilot backend open");
+    let estimates = service.bus.subscriber::<StateEstimate>()?;
+    let commands = service.bus.subscriber::<AttitudeCommand>()?;
+    let (lockstep, step_timeout) = (service.lockstep(), service.step_timeout());
+    let waitset = service.bus.waitset()?;
+    let mut lp = EventLoop::new(&waitset);
+    let on_estimate =
+        lp.on_message_with_deadline(&estimates, Duration::from_secs_f64(cfg.estimate_timeout_s))?;
+    // wakes the loop for the health heartbeat when no estimate comes
+    let _heartbeat = lp.every(HEALTH_PERIOD)?;
+    service.ready();
+    let mut shell = Shell {
+        node,
+        backend,
+        health: &mut service.health,
+        commands: &commands,
+        warnings: 0,
+        waiting_failed: false,
+        last_code: FAILSAFE_NONE,
+    };
+    loop {
+        let exit = lp.run(|wake| {
+            match wake {
+                Wake::Message(t) if t == on_estimate => {
+                    let r = estimates.drain(|e| shell.on_estimate(e, lockstep, step_timeout));
+                    if let Err(e) = r {
+                        shell.health.error();
+                        shell.warn(format_args!("estimates: {e}"));
+                    }
+                }
+                Wake::DeadlineMissed(t) if t == on_estimate && !lockstep => {
+                    shell.drain_commands();
+                    let out = shell.node.on_estimate_timeout(monotonic_ns());
+                    shell.send(&out);
+                }
+                // Lock-step: no estimate means the sim holds; nothing to do.
+                _ => {}
+            }
+            shell.health.maybe_publish();
+            Control::Continue
+        })?;
+        match exit {
+            Exit::Interrupted | Exit::Handled => continue,
+            Exit::Terminated | Exit::Stopped => break,
+        }
+    }
+    tracing::info!(failsafes = shell.node.failsafe_count(), rejected = shell.node.rejected_count(), "stopping");
+    shell.health.set_status(HEALTH_STOPPING);
+    shell.health.publish_now();
+    Ok(())
 }

@@ -1,7 +1,241 @@
-//! The controller service (being built).
-use aerobat_runtime::{RuntimeError, ServiceArgs};
+//! The controller service: the 100 Hz position loop
+//! (`aerobat_nodes::controller::ControllerNode`, step 3 of the step protocol in
+//! `aerobat_nodes`). State estimates, trajectories, plan statuses and mission requests
+//! in; one attitude command per outer step out.
+//!
+//! On each estimate wake-up it drains mission requests, trajectories and plan statuses
+//! first, then the estimates. In lock-step, before an outer step at or after a pending
+//! request's start, it waits (at most `lockstep.plan_timeout_ms` of wall time) for the
+//! planner's status for it (and, with `PLAN_OK`, its trajectory), so that the switch
+//! happens at the same simulated time on every run. The trajectory and plan-status topics
+//! keep a history of 1, delivered by their publisher: a restarted controller gets the
+//! current plan on its first drains.
+use aerobat_bus::{Control, EventLoop, Exit, Subscriber, Wake};
+use aerobat_messages::{
+    AttitudeCommand, MissionRequest, PlanStatus, StateEstimate, Trajectory, HEALTH_DEGRADED,
+    HEALTH_ERROR, HEALTH_OK, HEALTH_STOPPING, PLAN_PLANNING,
+};
+use aerobat_nodes::controller::{ControllerNode, PlanResolution, PlanWait};
+use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs, HEALTH_PERIOD};
+use std::time::Duration;
+
+/// Logs on the 1st, 2nd, 4th, 8th... occurrence (no flood at 100 Hz).
+fn log_sparse(count: u64, what: &str, why: &dyn std::fmt::Display) {
+    if count.is_power_of_two() {
+        tracing::warn!(count, "{what}: {why}");
+    }
+}
+
+/// The node and health of the service, with the handlers of each input.
+struct Shell {
+    node: ControllerNode,
+    health: Health,
+}
+
+impl Shell {
+    fn request(&mut self, r: &MissionRequest) {
+        self.health.received(r.header.stamp_ns);
+        match self.node.on_mission_request(r) {
+            Ok(()) => tracing::info!(request = r.request_id, "mission request"),
+            Err(e) => {
+                self.health.rejected();
+                tracing::warn!("mission request refused: {e}");
+            }
+        }
+    }
+
+    fn trajectory(&mut self, t: &Trajectory) {
+        self.health.received(t.header.stamp_ns);
+        match self.node.on_trajectory(t) {
+            Ok(()) => tracing::debug!(
+                trajectory = t.trajectory_id,
+                start_ns = t.start_ns,
+                "trajectory"
+            ),
+            Err(e) => {
+                self.health.rejected();
+                tracing::warn!("trajectory refused: {e}");
+            }
+        }
+    }
+
+    fn status(&mut self, s: &PlanStatus) {
+        self.health.received(s.header.stamp_ns);
+        match self.node.on_plan_status(s) {
+            Ok(PlanResolution::Refused) => tracing::warn!(
+                request = s.request_id,
+                status = s.status,
+                "plan refused, flying on with the current plan: {}",
+                s.reason()
+            ),
+            Ok(PlanResolution::Ok) => {
+                tracing::info!(
+                    request = s.request_id,
+                    trajectory = s.trajectory_id,
+                    "planned"
+                )
+            }
+            Ok(_) => {}
+            Err(e) => {
+                self.health.rejected();
+                tracing::warn!("plan status refused: {e}");
+            }
+        }
+    }
+}
 
 /// Runs the service until SIGINT or SIGTERM.
-pub fn run(_args: &ServiceArgs) -> Result<(), RuntimeError> {
-    Err(RuntimeError::Other("the controller service is not built yet".into()))
+pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
+    let mut service = aerobat_runtime::start("controller", args)?;
+    let lockstep = service.lockstep();
+    let cfg = service.config().clone();
+    let plan_timeout = Duration::from_millis(cfg.lockstep.plan_timeout_ms);
+    let node = ControllerNode::new(
+        &service.stack.vehicle,
+        &cfg.controller,
+        cfg.planner.plan_delay_s,
+        cfg.stack.mission.is_some(),
+    )
+    .map_err(|source| RuntimeError::Node {
+        service: "controller",
+        source,
+    })?
+    .with_realtime(!lockstep);
+    let bus = &service.bus;
+    let estimates = bus.subscriber::<StateEstimate>()?;
+    let trajectories = bus.subscriber::<Trajectory>()?;
+    let statuses = bus.subscriber::<PlanStatus>()?;
+    let requests = bus.subscriber::<MissionRequest>()?;
+    let out = bus.publisher::<AttitudeCommand>()?;
+    let waitset = bus.waitset()?;
+    let mut lp = EventLoop::new(&waitset);
+    let on_estimate = lp.on_message(&estimates)?;
+    let tick = lp.every(HEALTH_PERIOD)?;
+    service.ready();
+    let aerobat_runtime::Service {
+        bus: _bus, health, ..
+    } = service;
+    let mut sh = Shell { node, health };
+
+    let drain_plans = |sh: &mut Shell| -> Result<(), RuntimeError> {
+        requests.drain(|r| sh.request(r))?;
+        trajectories.drain(|t| sh.trajectory(t))?;
+        statuses.drain(|s| sh.status(s))?;
+        Ok(())
+    };
+    // Lock-step: wait until the plan due at `stamp` is known.
+    let wait_plan = |sh: &mut Shell, stamp: u64| -> Result<(), RuntimeError> {
+        while let Some(w) = sh.node.plan_wait(stamp) {
+            let got = match w {
+                PlanWait::Status(id) => {
+                    let got = wait_for(&statuses, plan_timeout, |s: &PlanStatus| {
+                        sh.status(s);
+                        (s.request_id == id && s.status != PLAN_PLANNING).then_some(s.status)
+                    })?;
+                    trajectories.drain(|t| sh.trajectory(t))?;
+                    got.map(|_| ())
+                }
+                PlanWait::Trajectory(id) => wait(&trajectories, plan_timeout, |t| {
+                    sh.trajectory(t);
+                    t.request_id == id
+                })?,
+            };
+            if got.is_none() {
+                sh.health.error();
+                tracing::error!(
+                    request = w.request_id(),
+                    timeout_ms = plan_timeout.as_millis() as u64,
+                    "no answer from the planner for the mission due now: flying on without it"
+                );
+                sh.node.give_up_plan(w.request_id());
+            }
+        }
+        Ok(())
+    };
+    drain_plans(&mut sh)?;
+
+    let step = |sh: &mut Shell| -> Result<(), RuntimeError> {
+        drain_plans(sh)?;
+        let mut result = Ok(());
+        estimates.drain(|e| {
+            sh.health.received(e.header.stamp_ns);
+            if result.is_err() {
+                return;
+            }
+            let stamp = e.header.stamp_ns;
+            if lockstep && sh.node.is_outer_step(stamp) {
+                result = wait_plan(sh, stamp);
+            }
+            let before = sh.node.stats();
+            match sh.node.on_estimate(e) {
+                Ok(Some(cmd)) => {
+                    let after = sh.node.stats();
+                    let degraded = after.unusable_estimates > before.unusable_estimates
+                        || after.failed_steps > before.failed_steps;
+                    sh.health
+                        .set_status(if degraded { HEALTH_DEGRADED } else { HEALTH_OK });
+                    match out.publish(&cmd) {
+                        Ok(_) => sh.health.published(),
+                        Err(e) => {
+                            sh.health.error();
+                            log_sparse(
+                                sh.health.current().errors,
+                                "publishing the command failed",
+                                &e,
+                            );
+                        }
+                    }
+                }
+                Ok(None) => {}
+                Err(err) => {
+                    sh.health.rejected();
+                    log_sparse(sh.health.current().rejected, "estimate refused", &err);
+                }
+            }
+        })?;
+        result
+    };
+
+    let mut result = Ok(());
+    loop {
+        let exit = lp.run(|wake| {
+            if let Wake::Message(t) = wake {
+                if t == on_estimate {
+                    if let Err(e) = step(&mut sh) {
+                        result = Err(e);
+                        return Control::Stop;
+                    }
+                }
+            } else if wake == Wake::Tick(tick) {
+                // plans may arrive while no estimate flows (the sim is not running yet)
+                if let Err(e) = drain_plans(&mut sh) {
+                    result = Err(e);
+                    return Control::Stop;
+                }
+            }
+            sh.health.maybe_publish();
+            Control::Continue
+        })?;
+        match exit {
+            Exit::Interrupted | Exit::Handled => continue,
+            Exit::Terminated | Exit::Stopped => break,
+        }
+    }
+    sh.health.set_status(if result.is_ok() {
+        HEALTH_STOPPING
+    } else {
+        HEALTH_ERROR
+    });
+    sh.health.publish_now();
+    tracing::info!(stats = ?sh.node.stats(), "controller stopped");
+    result
+}
+
+/// [`wait_for`] with a predicate: `Some(())` once `f` said true.
+fn wait<T: aerobat_messages::BusMessage>(
+    sub: &Subscriber<T>,
+    timeout: Duration,
+    mut f: impl FnMut(&T) -> bool,
+) -> Result<Option<()>, RuntimeError> {
+    Ok(wait_for(sub, timeout, |m| f(m).then_some(()))?)
 }

@@ -1,7 +1,126 @@
-//! The estimator service (being built).
-use aerobat_runtime::{RuntimeError, ServiceArgs};
+//! The estimator service: IMU (1 kHz) and motion capture (100 Hz) in, one state estimate
+//! per IMU sample out (`aerobat_nodes::estimator::EstimatorNode`, step 2 of the step
+//! protocol in `aerobat_nodes`).
+//!
+//! On each IMU wake-up it drains the motion-capture frames first (they were published
+//! before the IMU sample), then every queued IMU sample, publishing one estimate each.
+//! Health: `HEALTH_STARTING` until the filter is initialised, `HEALTH_OK` while fusing,
+//! `HEALTH_DEGRADED` while coasting, `HEALTH_ERROR` when diverged. Both clocks behave the
+//! same (time comes from the IMU stamps).
+use aerobat_bus::{Control, EventLoop, Exit, Wake};
+use aerobat_messages::{
+    Imu, MocapPose, StateEstimate, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK,
+    HEALTH_DEGRADED, HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING, HEALTH_STOPPING,
+};
+use aerobat_nodes::estimator::EstimatorNode;
+use aerobat_runtime::{Health, RuntimeError, ServiceArgs, HEALTH_PERIOD};
+
+/// Logs a refused or failed item on its 1st, 2nd, 4th, 8th... occurrence (no flood at
+/// 1 kHz).
+fn log_sparse(count: u64, what: &str, why: &dyn std::fmt::Display) {
+    if count.is_power_of_two() {
+        tracing::warn!(count, "{what}: {why}");
+    }
+}
+
+fn health_status(estimate_status: u8) -> u8 {
+    match estimate_status {
+        ESTIMATE_OK => HEALTH_OK,
+        ESTIMATE_COASTING => HEALTH_DEGRADED,
+        ESTIMATE_DIVERGED => HEALTH_ERROR,
+        _ => HEALTH_STARTING,
+    }
+}
 
 /// Runs the service until SIGINT or SIGTERM.
-pub fn run(_args: &ServiceArgs) -> Result<(), RuntimeError> {
-    Err(RuntimeError::Other("the estimator service is not built yet".into()))
+pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
+    let mut service = aerobat_runtime::start("estimator", args)?;
+    let cfg = service.config().clone();
+    let mut node =
+        EstimatorNode::new(&cfg.estimator, &cfg.sim).map_err(|source| RuntimeError::Node {
+            service: "estimator",
+            source,
+        })?;
+    let bus = &service.bus;
+    let imu = bus.subscriber::<Imu>()?;
+    let mocap = bus.subscriber::<MocapPose>()?;
+    let out = bus.publisher::<StateEstimate>()?;
+    let waitset = bus.waitset()?;
+    let mut lp = EventLoop::new(&waitset);
+    let on_imu = lp.on_message(&imu)?;
+    let tick = lp.every(HEALTH_PERIOD)?;
+    service.ready();
+    let health = &mut service.health;
+
+    let mut step = |health: &mut Health| -> Result<(), RuntimeError> {
+        mocap.drain(|m| {
+            health.received(m.header.stamp_ns);
+            if let Err(e) = node.on_mocap(m) {
+                health.rejected();
+                log_sparse(
+                    node.stats().mocap_refused,
+                    "motion-capture frame refused",
+                    &e,
+                );
+            }
+        })?;
+        let mut failed = None;
+        imu.drain(|s| {
+            health.received(s.header.stamp_ns);
+            match node.on_imu(s) {
+                Ok(estimate) => {
+                    health.set_status(health_status(estimate.status));
+                    match out.publish(&estimate) {
+                        Ok(_) => health.published(),
+                        Err(e) => {
+                            health.error();
+                            failed = Some(e);
+                        }
+                    }
+                }
+                Err(e) => {
+                    health.rejected();
+                    log_sparse(node.stats().imu_refused, "IMU sample refused", &e);
+                }
+            }
+        })?;
+        if let Some(e) = failed {
+            log_sparse(
+                health.current().errors,
+                "publishing the estimate failed",
+                &e,
+            );
+        }
+        Ok(())
+    };
+
+    let mut result = Ok(());
+    loop {
+        let exit = lp.run(|wake| {
+            match wake {
+                Wake::Message(t) if t == on_imu => {
+                    if let Err(e) = step(health) {
+                        result = Err(e);
+                        return Control::Stop;
+                    }
+                }
+                Wake::Tick(t) if t == tick => {}
+                _ => {}
+            }
+            health.maybe_publish();
+            Control::Continue
+        })?;
+        match exit {
+            Exit::Interrupted | Exit::Handled => continue,
+            Exit::Terminated | Exit::Stopped => break,
+        }
+    }
+    health.set_status(if result.is_ok() {
+        HEALTH_STOPPING
+    } else {
+        HEALTH_ERROR
+    });
+    health.publish_now();
+    tracing::info!(stats = ?node.stats(), "estimator stopped");
+    result
 }

@@ -1,7 +1,144 @@
-//! The planner service (being built).
-use aerobat_runtime::{RuntimeError, ServiceArgs};
+//! The planner service: a thin shell around [`aerobat_nodes::planner::PlannerNode`].
+//!
+//! At start it plans the stack config's start mission (request 0 stamped 0) when there is
+//! one, then plans every [`MissionRequest`] it receives. Each answer is published as the
+//! trajectory first (only with `PLAN_OK`), then the plan status; both topics keep a
+//! history of 1 and a 100 ms timer updates their connections, so a controller that
+//! starts late or restarts gets the newest plan. Planning takes milliseconds to tens of
+//! milliseconds, well within `planner.plan_delay_s`.
+
+use aerobat_bus::{Control, EventLoop, Publisher, Wake};
+use aerobat_messages::{
+    MissionRequest, PlanStatus, Trajectory, HEALTH_OK, HEALTH_STOPPING, PLAN_OK,
+};
+use aerobat_nodes::planner::{PlanOutput, PlannerNode};
+use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
+use std::time::{Duration, Instant};
+
+/// Period of the timer that hands the latched plan to late subscribers and publishes
+/// health.
+const HEARTBEAT: Duration = Duration::from_millis(100);
 
 /// Runs the service until SIGINT or SIGTERM.
-pub fn run(_args: &ServiceArgs) -> Result<(), RuntimeError> {
-    Err(RuntimeError::Other("the planner service is not built yet".into()))
+pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
+    let mut service = aerobat_runtime::start("planner", args)?;
+    let stack = &service.stack;
+    let s = &stack.config.stack;
+    let mut node = PlannerNode::new(&stack.vehicle, &stack.config.planner, s.home, s.home_yaw_deg)
+        .map_err(|source| RuntimeError::Node {
+            service: "planner",
+            source,
+        })?;
+    let initial = match &stack.mission {
+        Some(m) => Some(PlannerNode::initial_request(m).map_err(|source| {
+            RuntimeError::Node {
+                service: "planner",
+                source,
+            }
+        })?),
+        None => None,
+    };
+    let trajectories = service.bus.publisher::<Trajectory>()?;
+    let statuses = service.bus.publisher::<PlanStatus>()?;
+    let requests = service.bus.subscriber::<MissionRequest>()?;
+    let health = &mut service.health;
+    if let Some(req) = initial {
+        answer(&mut node, &req, &trajectories, &statuses, health);
+    }
+    health.set_status(HEALTH_OK);
+    health.publish_now();
+
+    let waitset = service.bus.waitset()?;
+    let mut lp = EventLoop::new(&waitset);
+    let on_request = lp.on_message(&requests)?;
+    let tick = lp.every(HEARTBEAT)?;
+    let exit = lp.run(|wake| {
+        match wake {
+            Wake::Message(t) if t == on_request => {
+                let mut batch = Vec::new();
+                if requests.drain(|r| batch.push(*r)).is_err() {
+                    health.error();
+                }
+                for req in &batch {
+                    answer(&mut node, req, &trajectories, &statuses, health);
+                }
+            }
+            Wake::Tick(t) if t == tick => {
+                for r in [trajectories.update_connections(), statuses.update_connections()] {
+                    if r.is_err() {
+                        health.error();
+                    }
+                }
+            }
+            _ => {}
+        }
+        health.maybe_publish();
+        Control::Continue
+    })?;
+    health.set_status(HEALTH_STOPPING);
+    health.publish_now();
+    tracing::info!("stopping ({exit:?})");
+    Ok(())
+}
+
+/// Plans one request and publishes the answer (trajectory, then status), logging it.
+fn answer(
+    node: &mut PlannerNode,
+    req: &MissionRequest,
+    trajectories: &Publisher<Trajectory>,
+    statuses: &Publisher<PlanStatus>,
+    health: &mut Health,
+) {
+    health.received(req.header.stamp_ns);
+    let started = Instant::now();
+    let out: PlanOutput = node.on_request(req);
+    let took = started.elapsed().as_secs_f64();
+    if let Some(tr) = &out.trajectory {
+        match trajectories.publish_in_place(|slot| {
+            *slot = **tr;
+            Ok(())
+        }) {
+            Ok(_) => health.published(),
+            Err(e) => {
+                tracing::error!("cannot publish trajectory {}: {e}", tr.trajectory_id);
+                health.error();
+            }
+        }
+    }
+    match statuses.publish(&out.status) {
+        Ok(_) => health.published(),
+        Err(e) => {
+            tracing::error!("cannot publish the plan status of request {}: {e}", req.request_id);
+            health.error();
+        }
+    }
+    let st = &out.status;
+    if st.status == PLAN_OK {
+        let pieces: Vec<String> = out
+            .pieces
+            .iter()
+            .map(|p| format!("{} {:.3} s/{}", p.kind.name(), p.duration_s, p.segments))
+            .collect();
+        tracing::info!(
+            request = st.request_id,
+            trajectory = st.trajectory_id,
+            name = req.name(),
+            "planned in {:.3} s: {:.3} s of flight, {} segments, start {} ns: {}{}",
+            took,
+            st.total_time,
+            st.segment_count,
+            out.trajectory.as_ref().map_or(0, |t| t.start_ns),
+            pieces.join(", "),
+            if out.reason.is_empty() { String::new() } else { format!(" ({})", out.reason) }
+        );
+    } else {
+        tracing::warn!(
+            request = st.request_id,
+            status = st.status,
+            name = req.name(),
+            "refused: {}",
+            out.reason
+        );
+        health.rejected();
+    }
 }

@@ -1,7 +1,224 @@
-//! The recorder service (being built).
-use aerobat_runtime::{RuntimeError, ServiceArgs};
+//! The recorder service: every topic of `aerobat_messages::TOPICS` into one MCAP file
+//! (`aerobat_recording::Recorder`, raw payload bytes as `ros2msg`/`cdr`).
+//!
+//! One subscriber per topic, drained every `recorder.drain_period_ms` (wall clock; the
+//! 1 kHz topics buffer 2048 samples, so nothing is lost at 5 ms). Each drain is merged
+//! across topics and recorded in stamp order (log and publish time = `header.stamp_ns`;
+//! a message stamped before one already written keeps the file's latest log time and is
+//! counted), then flushed per `recorder.flush_interval_s` on the monotonic clock. The
+//! health topic interleaves one publisher per service, so its MCAP sequence is the
+//! recorder's own count (the payload keeps each service's `seq`) and its gaps are
+//! counted per service.
+//!
+//! The file is `<stack.recordings>/<recorder.file>`, or `flight-<UTC>.mcap` when the name
+//! is empty. On SIGINT/SIGTERM: one more drain, `finish()`, and a sidecar `<file>.json`
+//! (per-topic counts, gaps, restarts, totals, path, finished or not). An unwritable path
+//! or a full disk is logged at error level naming the path, health goes to ERROR, and
+//! the recorder keeps draining (and dropping) so the flight goes on; it still exits 0
+//! and the sidecar says what failed.
+
+#![warn(missing_docs)]
+
+pub mod summary;
+pub mod taps;
+
+use aerobat_bus::{Control, EventLoop, Exit, Wake};
+use aerobat_messages::{s_to_ns, HEALTH_ERROR, HEALTH_STOPPING, TOPICS};
+use aerobat_recording::{Recorder, RecorderOptions, TopicId};
+use aerobat_runtime::{monotonic_ns, Health, RuntimeError, ServiceArgs};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use taps::{Batch, Tap};
+
+/// The tap whose newest stamp bounds what a drain records: the IMU (`TOPICS[0]`), which
+/// the sim publishes last in each step.
+const CLOCK_TAP: usize = 0;
+
+/// The batch being recorded and the messages held back for the next drain.
+#[derive(Default)]
+struct Batches {
+    batch: Batch,
+    held: Batch,
+}
+
+/// The recording side: the recorder (none if the file could not be created) and the
+/// first error.
+struct Sink {
+    path: PathBuf,
+    recorder: Option<Recorder>,
+    ids: Vec<TopicId>,
+    error: Option<String>,
+}
+
+impl Sink {
+    fn create(path: &Path, flush_interval_s: f64) -> Sink {
+        let opened = path
+            .parent()
+            .map_or(Ok(()), std::fs::create_dir_all)
+            .map_err(|e| format!("cannot create the recordings folder of {}: {e}", path.display()))
+            .and_then(|()| {
+                let options = RecorderOptions {
+                    flush_interval_ns: s_to_ns(flush_interval_s),
+                    ..RecorderOptions::default()
+                };
+                let mut r = Recorder::create(path, options).map_err(|e| e.to_string())?;
+                let ids = TOPICS
+                    .iter()
+                    .map(|t| r.add_topic(t.service, t.schema_name, t.schema, aerobat_messages::MESSAGE_ENCODING))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(|e| e.to_string())?;
+                Ok((r, ids))
+            });
+        match opened {
+            Ok((r, ids)) => Sink { path: path.into(), recorder: Some(r), ids, error: None },
+            Err(e) => {
+                tracing::error!(path = %path.display(), "not recording: {e}");
+                Sink { path: path.into(), recorder: None, ids: Vec::new(), error: Some(e) }
+            }
+        }
+    }
+
+    fn fail(&mut self, e: impl std::fmt::Display, health: &mut Health) {
+        health.error();
+        if self.error.is_none() {
+            tracing::error!(path = %self.path.display(), "recording stopped, the flight goes on: {e}");
+            self.error = Some(e.to_string());
+        }
+        health.set_status(HEALTH_ERROR);
+    }
+
+    /// Drains every tap into `batch` (after the messages `held` back last time), records
+    /// in stamp order what is not newer than the newest IMU stamp of this drain (the
+    /// sim's clock: topics drained after the IMU may already be a step ahead; they wait
+    /// for the next drain, so log times stay in order), holds back the rest (none when
+    /// `last` or when no IMU sample came), flushes when due.
+    fn drain(&mut self, taps: &mut [Box<dyn Tap>], b: &mut Batches, health: &mut Health, last: bool) {
+        let Batches { batch, held } = b;
+        batch.clear();
+        for p in &held.items {
+            batch.push_from(held, p);
+        }
+        held.clear();
+        let carried = batch.items.len();
+        for (i, t) in taps.iter_mut().enumerate() {
+            if let Err(e) = t.drain_into(i, batch) {
+                health.error();
+                tracing::warn!(topic = t.topic().service, "drain: {e}");
+            }
+        }
+        let clock = batch.items[carried..].iter().filter(|p| p.tap == CLOCK_TAP).map(|p| p.stamp_ns).max();
+        batch.items.sort_by_key(|p| p.stamp_ns);
+        let cut = match clock {
+            Some(w) if !last => batch.items.partition_point(|p| p.stamp_ns <= w),
+            _ => batch.items.len(),
+        };
+        for p in &batch.items[cut..] {
+            held.push_from(batch, p);
+        }
+        for p in &batch.items[..cut] {
+            health.received(p.stamp_ns);
+            let Some(r) = self.recorder.as_mut() else { continue };
+            let bytes = &batch.bytes[p.start..p.start + p.len];
+            match r.record(self.ids[p.tap], p.seq, p.stamp_ns, p.stamp_ns, bytes) {
+                Ok(()) => health.published(),
+                Err(e) if e.is_fatal() => self.fail(e, health),
+                Err(e) => {
+                    health.error();
+                    tracing::warn!("{e}");
+                }
+            }
+        }
+        if let Some(Err(e)) = self.recorder.as_mut().map(|r| r.maybe_flush(monotonic_ns())) {
+            self.fail(e, health);
+        }
+    }
+}
 
 /// Runs the service until SIGINT or SIGTERM.
-pub fn run(_args: &ServiceArgs) -> Result<(), RuntimeError> {
-    Err(RuntimeError::Other("the recorder service is not built yet".into()))
+pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
+    let mut service = aerobat_runtime::start("recorder", args)?;
+    // iceoryx2 installs its SIGINT/SIGTERM handler lazily, at the first check: do it now,
+    // before the ports show, so that an early SIGTERM is a clean stop (not a kill).
+    if !service.bus.wait(Duration::ZERO) {
+        return Ok(());
+    }
+    let cfg = service.config().recorder.clone();
+    // The WaitSet first: it installs the SIGTERM handling before the subscribers show.
+    let waitset = service.bus.waitset()?;
+    let mut lp = EventLoop::new(&waitset);
+    let drain_tick = lp.every(Duration::from_millis(cfg.drain_period_ms))?;
+    let mut taps = taps::open_all(&service.bus)?;
+    let mut sink = if cfg.enabled {
+        let now = std::time::SystemTime::now();
+        let path = summary::recording_path(&service.config().stack.recordings, &cfg.file, now);
+        tracing::info!(path = %path.display(), "recording to");
+        Some(Sink::create(&path, cfg.flush_interval_s))
+    } else {
+        tracing::info!("recording disabled (recorder.enabled = false)");
+        None
+    };
+    service.ready();
+    let health = &mut service.health;
+    if sink.as_ref().is_some_and(|s| s.error.is_some()) {
+        health.set_status(HEALTH_ERROR);
+    }
+    let mut batch = Batches::default();
+    loop {
+        let exit = lp.run(|wake| {
+            if wake == Wake::Tick(drain_tick) {
+                match sink.as_mut() {
+                    Some(s) => s.drain(&mut taps, &mut batch, health, false),
+                    None => taps.iter_mut().enumerate().for_each(|(i, t)| {
+                        batch.batch.clear();
+                        let _ = t.drain_into(i, &mut batch.batch);
+                    }),
+                }
+            }
+            health.maybe_publish();
+            Control::Continue
+        })?;
+        match exit {
+            Exit::Interrupted | Exit::Handled => continue,
+            Exit::Terminated | Exit::Stopped => break,
+        }
+    }
+    health.set_status(HEALTH_STOPPING);
+    health.publish_now();
+    if let Some(mut s) = sink {
+        s.drain(&mut taps, &mut batch, health, true);
+        finish(&mut s, &taps);
+    }
+    Ok(())
+}
+
+/// Finishes the file, writes the sidecar and logs the summary.
+fn finish(s: &mut Sink, taps: &[Box<dyn Tap>]) {
+    let (finished, stats) = match s.recorder.as_mut().map(|r| r.finish()) {
+        Some(Ok(stats)) => (true, Some(stats)),
+        Some(Err(e)) => {
+            if s.error.is_none() {
+                tracing::error!(path = %s.path.display(), "finishing the recording failed: {e}");
+                s.error = Some(e.to_string());
+            }
+            (false, s.recorder.as_ref().map(|r| r.stats()))
+        }
+        None => (false, None),
+    };
+    let doc = summary::sidecar(&s.path, taps, stats.as_ref(), finished, s.error.as_deref());
+    let side = summary::sidecar_path(&s.path);
+    let text = serde_json::to_string_pretty(&doc).unwrap_or_default();
+    if let Err(e) = std::fs::write(&side, text + "\n") {
+        tracing::error!(path = %side.display(), "cannot write the recording summary: {e}");
+    }
+    tracing::info!(
+        path = %s.path.display(),
+        finished,
+        received = doc["received"].as_u64(),
+        messages = doc["messages"].as_u64(),
+        gaps = doc["gaps"].as_u64(),
+        missing = doc["missing"].as_u64(),
+        restarts = doc["restarts"].as_u64(),
+        error = s.error.as_deref().unwrap_or("none"),
+        "recording summary"
+    );
 }

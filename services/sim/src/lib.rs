@@ -1,7 +1,218 @@
-//! The sim service (being built).
-use aerobat_runtime::{RuntimeError, ServiceArgs};
+//! The sim service: the plant, ground contact and sensors of
+//! [`aerobat_nodes::sim::SimNode`] on the bus. Each 1 ms step it publishes the truth, the
+//! motion-capture frame delivered at the step (if any) and the IMU sample, in that order
+//! (the node sets the headers), then applies the motor command for the step.
+//!
+//! * **Lock-step**: after publishing step `k` it waits (at most `lockstep.step_timeout_ms`
+//!   of wall time) for the motor command stamped `t_k`; older ones are ignored. On a
+//!   timeout it warns once per outage and steps holding the last command. No sleeping:
+//!   it runs as fast as the chain answers.
+//! * **Real time**: a 1 ms timer paces the steps; each tick takes the newest motor
+//!   command received, steps and publishes. The stamps are still the sim's simulated time
+//!   `t_k`: the sim is the time source of a simulated real-time flight too, the timer
+//!   only paces it (a late tick delays simulated time, it never skips a step).
+//!
+//! Health: received = motor commands, published = messages; OK, DEGRADED while motor
+//! commands are missing. Runs until SIGINT/SIGTERM (the supervisor stops the stack).
+
+use aerobat_bus::{Bus, BusError, Control, EventLoop, Exit, Publisher, Subscriber, Wake};
+use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth};
+use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK, HEALTH_STOPPING};
+use aerobat_nodes::sim::SimNode;
+use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
+use std::time::Duration;
+
+/// Warnings of one kind logged before the rest go to debug.
+const MAX_WARNINGS: u64 = 10;
+
+struct Shell<'a> {
+    node: SimNode,
+    truth: Publisher<SimTruth>,
+    mocap: Publisher<MocapPose>,
+    imu: Publisher<Imu>,
+    health: &'a mut Health,
+    timeout: Duration,
+    missing: bool,
+    refusing: bool,
+    warnings: u64,
+}
+
+impl Shell<'_> {
+    fn warn(&mut self, what: std::fmt::Arguments) {
+        self.warnings += 1;
+        if self.warnings <= MAX_WARNINGS {
+            tracing::warn!("{what}");
+        } else {
+            tracing::debug!("{what}");
+        }
+    }
+
+    fn sent(&mut self, r: Result<usize, BusError>) {
+        match r {
+            Ok(_) => self.health.published(),
+            Err(e) => {
+                self.health.error();
+                self.warn(format_args!("publish: {e}"));
+            }
+        }
+    }
+
+    /// Publishes the current step: truth, motion capture, IMU.
+    fn publish(&mut self) {
+        let o = self.node.outputs();
+        let r = self.truth.publish(&o.truth);
+        self.sent(r);
+        if let Some(m) = &o.mocap {
+            let r = self.mocap.publish(m);
+            self.sent(r);
+        }
+        let r = self.imu.publish(&o.imu);
+        self.sent(r);
+        self.health.maybe_publish();
+    }
+
+    /// Marks the start or the end of an outage of motor commands.
+    fn commands_missing(&mut self, missing: bool) {
+        let k = self.node.step_index();
+        if missing && !self.missing {
+            tracing::warn!(
+                "no motor command for step {k} ({} ns) in {} ms: holding the last one",
+                self.node.time_ns(),
+                self.timeout.as_millis()
+            );
+            self.health.set_status(HEALTH_DEGRADED);
+        } else if !missing && self.missing {
+            tracing::info!("motor commands back at step {k}");
+            self.health.set_status(HEALTH_OK);
+        }
+        self.missing = missing;
+    }
+
+    fn step(&mut self, cmd: Option<&MotorCommand>) {
+        match self.node.step(cmd) {
+            Err(e) => {
+                self.health.rejected();
+                if !self.refusing {
+                    self.warn(format_args!("{e}"));
+                }
+                self.refusing = true;
+            }
+            Ok(()) if cmd.is_some() => self.refusing = false,
+            Ok(()) => {}
+        }
+    }
+
+    fn lockstep(&mut self, bus: &Bus, commands: &Subscriber<MotorCommand>) {
+        while bus.wait(Duration::ZERO) {
+            self.publish();
+            let t_k = self.node.time_ns();
+            let health = &mut *self.health;
+            let got = wait_for(commands, self.timeout, |c| {
+                health.received(c.header.stamp_ns);
+                (c.header.stamp_ns == t_k).then_some(*c)
+            });
+            let cmd = match got {
+                Ok(c) => c,
+                // a termination signal interrupts the wait: leave without a warning
+                Err(_) if !bus.wait(Duration::ZERO) => return,
+                Err(e) => {
+                    self.health.error();
+                    self.warn(format_args!("motor commands: {e}"));
+                    None
+                }
+            };
+            self.commands_missing(cmd.is_none());
+            self.step(cmd.as_ref());
+        }
+    }
+
+    fn realtime(
+        &mut self,
+        bus: &Bus,
+        commands: &Subscriber<MotorCommand>,
+    ) -> Result<(), RuntimeError> {
+        let waitset = bus.waitset()?;
+        let mut lp = EventLoop::new(&waitset);
+        lp.every(Duration::from_millis(1))?;
+        let stale_steps = self.timeout.as_millis() as u64;
+        let mut last_command_step = 0u64;
+        self.publish();
+        let mut on_wake = |wake: Wake| {
+            if let Wake::Tick(_) = wake {
+                let mut newest = None;
+                let health = &mut *self.health;
+                if let Err(e) = commands.drain(|c| {
+                    health.received(c.header.stamp_ns);
+                    newest = Some(*c);
+                }) {
+                    self.health.error();
+                    self.warn(format_args!("motor commands: {e}"));
+                }
+                let k = self.node.step_index();
+                if newest.is_some() {
+                    last_command_step = k;
+                    self.commands_missing(false);
+                } else if k.saturating_sub(last_command_step) >= stale_steps {
+                    self.commands_missing(true);
+                }
+                self.step(newest.as_ref());
+                self.publish();
+            }
+            Control::Continue
+        };
+        loop {
+            match lp.run(&mut on_wake)? {
+                Exit::Interrupted => continue,
+                _ => return Ok(()),
+            }
+        }
+    }
+}
 
 /// Runs the service until SIGINT or SIGTERM.
-pub fn run(_args: &ServiceArgs) -> Result<(), RuntimeError> {
-    Err(RuntimeError::Other("the sim service is not built yet".into()))
+pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
+    let service = aerobat_runtime::start("sim", args)?;
+    let lockstep = service.lockstep();
+    let timeout = service.step_timeout();
+    let aerobat_runtime::Service {
+        stack,
+        bus,
+        mut health,
+        ..
+    } = service;
+    let s = &stack.config.stack;
+    let node = SimNode::new(
+        &stack.vehicle,
+        &stack.config.sim,
+        s.home,
+        s.home_yaw_deg,
+        s.seed,
+    )
+    .map_err(|source| RuntimeError::Node {
+        service: "sim",
+        source,
+    })?;
+    let commands = bus.subscriber::<MotorCommand>()?;
+    health.set_status(HEALTH_OK);
+    let mut shell = Shell {
+        node,
+        truth: bus.publisher()?,
+        mocap: bus.publisher()?,
+        imu: bus.publisher()?,
+        health: &mut health,
+        timeout,
+        missing: false,
+        refusing: false,
+        warnings: 0,
+    };
+    if lockstep {
+        shell.lockstep(&bus, &commands);
+    } else {
+        shell.realtime(&bus, &commands)?;
+    }
+    let (k, crashes) = (shell.node.step_index(), shell.node.crashes());
+    tracing::info!(step = k, crashes, "stopping");
+    health.set_status(HEALTH_STOPPING);
+    health.publish_now();
+    Ok(())
 }

@@ -235,7 +235,7 @@ impl OuterLoop {
         let n_try = f_try.norm();
         if n_try > capacity
             || n_try < gains.free_fall_force
-            || attitude_from_force(&f_try, sigma, reference.yaw).is_none()
+            || attitude(&f_try, sigma, reference.sigma, reference.yaw).is_none()
         {
             // Conditional integration: keep an axis' new integral only if it shrank.
             for k in 0..3 {
@@ -263,7 +263,7 @@ impl OuterLoop {
 
         let prev_q = st.prev_q_d.unwrap_or(q_est);
         let computed = if !waiting && f.norm() >= gains.free_fall_force {
-            attitude_from_force(&f, sigma, reference.yaw)
+            attitude(&f, sigma, reference.sigma, reference.yaw)
         } else {
             None
         };
@@ -272,7 +272,13 @@ impl OuterLoop {
                 // Renormalised: near the singular direction Eq. 12 loses digits to
                 // cancellation in 1 + n_z.
                 let q = q.normalized().same_hemisphere_as(&prev_q);
-                (q, body_rates(&q, &f, &f_dot, reference.yaw_rate), false)
+                // with the reference's family of attitudes (see `attitude`)
+                let w = if sigma == reference.sigma {
+                    body_rates(&q, &f, &f_dot, reference.yaw_rate)
+                } else {
+                    body_rates(&q, &-f, &-f_dot, reference.yaw_rate)
+                };
+                (q, w, false)
             }
             // Held: near free fall the direction of F is set by the feedback alone, so the
             // attitude follows the reference's own force m (a_d + g) (smooth through its
@@ -287,12 +293,17 @@ impl OuterLoop {
                     _ => reference.sigma,
                 };
                 match (f_ref.norm() > 1e-6 && b3_prev.is_none_or(|b| s_ref * f_ref.dot(&b) >= 0.0))
-                    .then(|| attitude_from_force(&f_ref, s_ref, reference.yaw))
+                    .then(|| attitude(&f_ref, s_ref, reference.sigma, reference.yaw))
                     .flatten()
                 {
                     Some(q) => {
                         let q = q.normalized().same_hemisphere_as(&prev_q);
-                        let w = body_rates(&q, &f_ref, &(self.mass * reference.jerk), reference.yaw_rate);
+                        let j = self.mass * reference.jerk;
+                        let w = if s_ref == reference.sigma {
+                            body_rates(&q, &f_ref, &j, reference.yaw_rate)
+                        } else {
+                            body_rates(&q, &-f_ref, &-j, reference.yaw_rate)
+                        };
                         (q, w, true)
                     }
                     None => (prev_q, st.prev_omega_d, true),
@@ -320,6 +331,23 @@ impl OuterLoop {
             sigma,
             held,
         })
+    }
+}
+
+/// The desired attitude for force `f` flown with sign `sigma` (body z = `sigma F/|F|`),
+/// in the family of attitudes of the reference's sign `ref_sigma`. With the reference's
+/// own sign it is Eqs. 9-13 ([`attitude_from_force`]). Flying the opposite sign (an
+/// unplanned reversal, negative thrust while braking harder than g) it is the
+/// reference's map applied to `-F`: the same body axis, but the heading convention of the
+/// attitude the vehicle already has, so nothing jumps when the thrust reverses, and the
+/// map is regular exactly where the reversal happens (`F` straight down for an upright
+/// reference, where the inverted map of `F` itself is singular and would take its heading
+/// from the noise in the horizontal components of `F`).
+fn attitude(f: &Vec3, sigma: f64, ref_sigma: f64, yaw: f64) -> Option<aerobat_math::Quat> {
+    if sigma == ref_sigma {
+        attitude_from_force(f, sigma, yaw)
+    } else {
+        attitude_from_force(&-f, ref_sigma, yaw)
     }
 }
 
@@ -444,15 +472,18 @@ mod tests {
         }
         // and the integral did not grow while held (the errors are zero here: it stays)
         assert_eq!(ol.state().integral, integral);
-        // a force straight down with sigma = +1 has no attitude either: held, and the
-        // thrust is the (negative) component along the held body z axis
+        // a force straight down with sigma = +1 (braking harder than g): the variable-pitch
+        // vehicle reverses its thrust and stays upright at the reference's heading, the
+        // thrust is m (a_z + g) < 0 along body z (regular: not held)
         let mut down = ff;
         down.acc = Vec3::new(0.0, 0.0, -20.0);
         let c = ol
             .update(&at(Vec3::zeros(), Quat::IDENTITY), &down, 0.01)
             .unwrap();
-        assert!(c.held && c.f_total < 0.0);
-        let expect = p.mass * (-20.0 + 9.81) * first.q_d.body_z().z;
+        assert!(!c.held && c.sigma == -1.0);
+        assert!((c.q_d.body_z() - Vec3::z()).norm() < 1e-9);
+        assert!((c.q_d.to_euler().2 - 1.0).abs() < 1e-9, "heading {:?}", c.q_d.to_euler());
+        let expect = p.mass * (-20.0 + 9.81);
         assert!((c.f_total - expect).abs() < 1e-9);
     }
 
@@ -520,14 +551,14 @@ mod tests {
             assert!(c.f_total > 12.0, "beyond 4 f_max");
             assert_eq!(ol.state().integral, Vec3::zeros());
         }
-        // but it may shrink while saturated (held here: F points straight down)
+        // but it may shrink while saturated (F points straight down beyond 4 |f_min|)
         let mut s = ol.state();
         s.integral = Vec3::new(0.0, 0.0, -0.8 * lim);
         ol.restore(&s).unwrap();
         let c = ol
             .update(&at(Vec3::new(0.0, 0.0, 5.0), Quat::IDENTITY), &r, 0.01)
             .unwrap();
-        assert!(c.held);
+        assert!(c.f_total < -12.0, "saturated: {}", c.f_total);
         // e_p * dt = 5 * 0.01 = 0.05 m s towards zero, clamped at the limit
         let expect = (-0.8 * lim + 0.05).clamp(-lim, lim);
         assert!((ol.state().integral.z - expect).abs() < 1e-12);

@@ -1,6 +1,15 @@
 //! The bridge node: the 1 kHz inner loop (Eqs. 14, 21, 22 and the mixer, Eq. 4) with the
 //! failsafes, producing the motor commands an autopilot backend sends on.
 
+use crate::error::NodeError;
+use aerobat_control::InnerLoop;
+use aerobat_flight::VehicleConfig;
+use aerobat_math::{Quat, Vec3};
+use aerobat_messages::{
+    quat, vec3, AttitudeCommand, Header, MotorCommand, StateEstimate, ATTITUDE_MODE_FLY,
+    FAILSAFE_BAD_ESTIMATE, FAILSAFE_LANDED, FAILSAFE_NONE, FAILSAFE_STALE_COMMAND,
+};
+use aerobat_model::VehicleParams;
 use serde::{Deserialize, Serialize};
 
 /// Which autopilot link the bridge service drives.
@@ -27,6 +36,8 @@ pub struct BridgeConfig {
     pub descent_speed_mps: f64,
     /// A failsafe descent counts as landed below this height, m.
     pub landed_height_m: f64,
+    /// ... and counts as landed when slower than this (speed of the estimate), m/s.
+    pub landed_speed_mps: f64,
     /// Without a usable estimate the motors are disarmed after this long, s (enough to
     /// come down from the flight's height at `descent_speed_mps`).
     pub disarm_after_s: f64,
@@ -40,6 +51,7 @@ impl Default for BridgeConfig {
             estimate_timeout_s: 0.02,
             descent_speed_mps: 0.3,
             landed_height_m: 0.05,
+            landed_speed_mps: 0.15,
             disarm_after_s: 10.0,
         }
     }
@@ -59,6 +71,456 @@ impl BridgeConfig {
         pos("estimate_timeout_s", self.estimate_timeout_s)?;
         pos("descent_speed_mps", self.descent_speed_mps)?;
         pos("landed_height_m", self.landed_height_m)?;
+        pos("landed_speed_mps", self.landed_speed_mps)?;
         pos("disarm_after_s", self.disarm_after_s)
+    }
+}
+
+/// Gain of the vertical velocity loop of a failsafe descent, 1/s: the commanded vertical
+/// acceleration is `g + k (v_target - v_z)`. 3 1/s settles a velocity error in about 1 s
+/// (time constant 0.33 s), well below the attitude loop's bandwidth (~30 rad/s), and
+/// turns the 0.3 m/s descent into a touchdown at the same speed.
+pub const DESCENT_GAIN_PER_S: f64 = 3.0;
+
+/// The vertical acceleration of a failsafe descent is kept within `g (1 +- this)`: never
+/// free fall, never a hard climb (a vehicle falling fast is caught at 1.5 g).
+pub const DESCENT_ACCEL_LIMIT: f64 = 0.5;
+
+/// Downward acceleration of the open-loop descent without any estimate, m/s^2: each motor
+/// gives `m (g - a_d) / 4`. Without an estimate there is no attitude feedback in the sim
+/// backend (the inner loop runs here, on the estimate), so the four motors are set
+/// equal and the vehicle sinks, accelerating slowly, until it is disarmed after
+/// `bridge.disarm_after_s`; a real autopilot keeps its own attitude loop on its IMU.
+pub const OPEN_LOOP_DESCENT_ACCEL_MPS2: f64 = 0.5;
+
+/// Tilt compensation of a failsafe descent: the collective thrust is divided by
+/// `cos(tilt)` down to this cosine (60 deg); more tilted, it fades linearly to zero at
+/// 90 deg (and stays zero when inverted) while the inner loop levels the vehicle.
+pub const MIN_TILT_COS: f64 = 0.5;
+
+/// What the bridge is doing (see [`BridgeNode`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Phase {
+    /// On the ground or told to idle: motors idle, disarmed.
+    Idle,
+    /// Flying a fresh attitude command.
+    Flying,
+    /// The attitude command is stale while flying: level, slow descent
+    /// (`FAILSAFE_STALE_COMMAND`).
+    StaleDescent,
+    /// No usable estimate while flying since `since_ns`: open-loop descent
+    /// (`FAILSAFE_BAD_ESTIMATE`).
+    BadEstimate {
+        /// Stamp of the first bad estimate (or of the first estimate timeout), ns.
+        since_ns: u64,
+    },
+    /// Touched down after a stale-command descent: motors idle, disarmed
+    /// (`FAILSAFE_LANDED`) until a fresh command.
+    Landed,
+    /// Disarmed after `bridge.disarm_after_s` without a usable estimate
+    /// (`FAILSAFE_BAD_ESTIMATE`, armed 0) until a fresh command.
+    Disarmed,
+}
+
+impl Phase {
+    /// True while the motors are armed and the vehicle may be in the air.
+    pub fn airborne(&self) -> bool {
+        matches!(
+            self,
+            Phase::Flying | Phase::StaleDescent | Phase::BadEstimate { .. }
+        )
+    }
+
+    /// The `MotorCommand::failsafe` code of this phase.
+    pub fn failsafe_code(&self) -> u8 {
+        match self {
+            Phase::Idle | Phase::Flying => FAILSAFE_NONE,
+            Phase::StaleDescent => FAILSAFE_STALE_COMMAND,
+            Phase::BadEstimate { .. } | Phase::Disarmed => FAILSAFE_BAD_ESTIMATE,
+            Phase::Landed => FAILSAFE_LANDED,
+        }
+    }
+}
+
+/// An accepted attitude command, as stored in [`BridgeState`] (the fields of
+/// `aerobat_messages::AttitudeCommand`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StoredCommand {
+    /// Stamp, ns.
+    pub stamp_ns: u64,
+    /// Desired attitude `[q0, q1, q2, q3]` (Eq. 1 convention).
+    pub q_d: [f64; 4],
+    /// Desired body rates, rad/s.
+    pub omega_d: [f64; 3],
+    /// Signed total thrust, N.
+    pub f_total: f64,
+    /// +1 upright, -1 inverted.
+    pub sigma: f64,
+    /// 1 when held (free fall).
+    pub held: u8,
+    /// `ATTITUDE_MODE_IDLE` or `ATTITUDE_MODE_FLY`.
+    pub mode: u8,
+}
+
+impl StoredCommand {
+    fn from_msg(c: &AttitudeCommand) -> Self {
+        Self {
+            stamp_ns: c.header.stamp_ns,
+            q_d: c.q_d,
+            omega_d: c.omega_d,
+            f_total: c.f_total,
+            sigma: c.sigma,
+            held: c.held,
+            mode: c.mode,
+        }
+    }
+
+    fn to_msg(self) -> AttitudeCommand {
+        AttitudeCommand {
+            header: Header::new(self.stamp_ns, 0),
+            q_d: self.q_d,
+            omega_d: self.omega_d,
+            f_total: self.f_total,
+            sigma: self.sigma,
+            held: self.held,
+            mode: self.mode,
+            pad: [0; 6],
+        }
+    }
+}
+
+/// Everything a [`BridgeNode`] remembers ([`BridgeNode::state`] / [`BridgeNode::restore`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BridgeState {
+    /// The phase.
+    pub phase: Phase,
+    /// The newest accepted attitude command.
+    pub command: Option<StoredCommand>,
+    /// Stamp of the newest attitude command seen (accepted or refused), ns.
+    pub seen_command_ns: Option<u64>,
+    /// Sequence number of the next motor command.
+    pub seq: u64,
+    /// Failsafes entered so far (stale command or bad estimate), count.
+    pub failsafe_count: u64,
+    /// Inputs refused so far, count.
+    pub rejected: u64,
+}
+
+/// The bridge node: the 1 kHz attitude loop of Sec. III (`aerobat_control::InnerLoop`:
+/// Eq. 14, Eqs. 20-22 and the inverse of Eq. 4 within the bounds of Eq. 5, roll/pitch
+/// before collective thrust before yaw) on every state estimate, with the newest attitude
+/// command, plus the failsafes. One motor command per estimate (stamped like it).
+///
+/// **Decision per estimate** (`age` = estimate stamp minus command stamp):
+/// * estimate usable (`validate()` passes and `StateEstimate::is_usable`: status OK or
+///   coasting; the estimator declares a filter that coasted too long diverged) and a
+///   command with `|age| <= bridge.command_timeout_s`:
+///   - mode fly: the inner loop on the estimate's attitude and rates; armed,
+///     `FAILSAFE_NONE`, `saturated` from the allocation;
+///   - mode idle: every motor at the idle thrust (0 N clamped to `[f_min, f_max]`:
+///     0 N for variable pitch, `f_min` for fixed pitch), disarmed.
+/// * estimate usable, command stale or missing:
+///   - while flying: `FAILSAFE_STALE_COMMAND`, level attitude (the estimate's yaw, roll =
+///     pitch = 0, zero rates) by Eq. 22 and a collective thrust for a descent at
+///     `bridge.descent_speed_mps`: `f = m (g + k (-v_d - v_z)) / cos(tilt)` with
+///     [`DESCENT_GAIN_PER_S`], the acceleration within `g (1 +- DESCENT_ACCEL_LIMIT)` and
+///     the tilt compensation limited by [`MIN_TILT_COS`]; below
+///     `bridge.landed_height_m` and slower than `bridge.landed_speed_mps`:
+///     `FAILSAFE_LANDED`, idle, disarmed;
+///   - not flying: idle, disarmed (the phase's failsafe code is kept).
+/// * estimate unusable while flying: `FAILSAFE_BAD_ESTIMATE`, the open-loop descent of
+///   [`OPEN_LOOP_DESCENT_ACCEL_MPS2`] (no attitude to feed back), disarmed after
+///   `bridge.disarm_after_s` of bad estimates. Not flying: idle.
+///
+/// A fresh fly command with a usable estimate always returns to normal flight (the
+/// controller is back). Every thrust is clamped to `[f_min, f_max]` and never NaN.
+#[derive(Clone, Debug)]
+pub struct BridgeNode {
+    inner: InnerLoop,
+    vehicle: VehicleParams,
+    cfg: BridgeConfig,
+    period_ns: u64,
+    st: BridgeState,
+}
+
+impl BridgeNode {
+    /// A bridge for `vehicle` with `cfg`; `controller_period_ms` is the outer-loop period
+    /// (ms, > 0): the stamps it is a multiple of are the outer steps of
+    /// [`BridgeNode::needs_command`].
+    pub fn new(
+        vehicle: &VehicleConfig,
+        cfg: &BridgeConfig,
+        controller_period_ms: u64,
+    ) -> Result<Self, NodeError> {
+        vehicle
+            .validate()
+            .map_err(|(field, reason)| NodeError::config(field, reason))?;
+        cfg.validate()
+            .map_err(|(field, reason)| NodeError::config(field, reason))?;
+        if controller_period_ms == 0 {
+            return Err(NodeError::config("controller.period_ms", "must be > 0"));
+        }
+        let inner = InnerLoop::new(&vehicle.vehicle, &vehicle.control.attitude)
+            .map_err(|e| NodeError::config("control.attitude", e.to_string()))?;
+        Ok(Self {
+            inner,
+            vehicle: vehicle.vehicle.clone(),
+            cfg: cfg.clone(),
+            period_ns: controller_period_ms * 1_000_000,
+            st: BridgeState {
+                phase: Phase::Idle,
+                command: None,
+                seen_command_ns: None,
+                seq: 0,
+                failsafe_count: 0,
+                rejected: 0,
+            },
+        })
+    }
+
+    /// Takes an attitude command as the newest one. Refused (counted, the previous
+    /// command kept) when `validate()` fails (NaN or infinity, non-unit quaternion, bad
+    /// sigma or mode) or when it is older than the stored one by at most
+    /// `bridge.command_timeout_s` (out of order; a larger step back is a clock restart and
+    /// is taken).
+    pub fn on_attitude_command(&mut self, c: &AttitudeCommand) -> Result<(), NodeError> {
+        let stamp = c.header.stamp_ns;
+        self.st.seen_command_ns = Some(stamp);
+        if let Err(e) = c.validate() {
+            self.st.rejected += 1;
+            return Err(e.into());
+        }
+        if let Some(prev) = &self.st.command {
+            if stamp < prev.stamp_ns && prev.stamp_ns - stamp <= self.timeout_ns() {
+                self.st.rejected += 1;
+                return Err(NodeError::Input(format!(
+                    "AttitudeCommand stamped {stamp} ns is older than the stored one ({} ns)",
+                    prev.stamp_ns
+                )));
+            }
+        }
+        self.st.command = Some(StoredCommand::from_msg(c));
+        Ok(())
+    }
+
+    /// True when `estimate_stamp_ns` is an outer step (a multiple of the controller
+    /// period) and the attitude command stamped exactly that has not been seen yet: the
+    /// lock-step shell waits for it (bounded) before [`BridgeNode::on_estimate`]. A seen
+    /// command newer than the stamp by less than one period counts as seen (the
+    /// controller is ahead); newer by more is a clock that went back (restarted sim).
+    pub fn needs_command(&self, estimate_stamp_ns: u64) -> bool {
+        if !estimate_stamp_ns.is_multiple_of(self.period_ns) {
+            return false;
+        }
+        match self.st.seen_command_ns {
+            None => true,
+            Some(s) => s < estimate_stamp_ns || s - estimate_stamp_ns >= self.period_ns,
+        }
+    }
+
+    /// One inner-loop step on estimate `e` (see [`BridgeNode`] for the decision); always a
+    /// motor command, stamped `e`'s stamp, own sequence number. An estimate that fails
+    /// `validate()` counts as refused and as unusable.
+    pub fn on_estimate(&mut self, e: &StateEstimate) -> MotorCommand {
+        let stamp = e.header.stamp_ns;
+        let valid = e.validate().is_ok();
+        if !valid {
+            self.st.rejected += 1;
+        }
+        if !(valid && e.is_usable()) {
+            return if self.st.phase.airborne() {
+                self.bad_estimate(stamp)
+            } else {
+                self.idle(stamp)
+            };
+        }
+        if let Some(c) = self.fresh_command(stamp) {
+            if c.mode == ATTITUDE_MODE_FLY {
+                self.set_phase(Phase::Flying);
+                let q = quat(&e.q);
+                let omega = vec3(&e.omega);
+                return match self.inner.update(&c.to_msg().to_control(), &q, &omega) {
+                    Ok(m) => self.output(stamp, m.thrust, true, m.saturated),
+                    // A demand that overflows (absurd but finite rates): level descent.
+                    Err(_) => {
+                        self.set_phase(Phase::StaleDescent);
+                        self.descent(e)
+                    }
+                };
+            }
+            self.set_phase(Phase::Idle);
+            return self.idle(stamp);
+        }
+        if !self.st.phase.airborne() {
+            return self.idle(stamp);
+        }
+        self.set_phase(Phase::StaleDescent);
+        let speed = e.vel.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if e.pos[2] < self.cfg.landed_height_m && speed < self.cfg.landed_speed_mps {
+            self.set_phase(Phase::Landed);
+            return self.idle(stamp);
+        }
+        self.descent(e)
+    }
+
+    /// No estimate at all for `bridge.estimate_timeout_s` (the shell calls it from a
+    /// deadline, with its clock `now_ns`): while flying, `FAILSAFE_BAD_ESTIMATE` with the
+    /// open-loop descent of [`OPEN_LOOP_DESCENT_ACCEL_MPS2`] (equal motor thrusts
+    /// `m (g - a_d) / 4`), disarmed once `bridge.disarm_after_s` has passed since the
+    /// estimate went bad; not flying: idle. Stamped `now_ns`.
+    pub fn on_estimate_timeout(&mut self, now_ns: u64) -> MotorCommand {
+        if self.st.phase.airborne() {
+            self.bad_estimate(now_ns)
+        } else {
+            self.idle(now_ns)
+        }
+    }
+
+    /// The current `MotorCommand::failsafe` code (`FAILSAFE_*`).
+    pub fn failsafe(&self) -> u8 {
+        self.st.phase.failsafe_code()
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.st.phase
+    }
+
+    /// Failsafes entered so far (stale command or bad estimate; landing after one does
+    /// not count again), count.
+    pub fn failsafe_count(&self) -> u64 {
+        self.st.failsafe_count
+    }
+
+    /// Inputs refused so far (commands and estimates), count.
+    pub fn rejected_count(&self) -> u64 {
+        self.st.rejected
+    }
+
+    /// The idle thrust of one motor: 0 N clamped to `[f_min, f_max]`, N.
+    pub fn idle_thrust(&self) -> f64 {
+        self.vehicle.clamp_thrust(0.0)
+    }
+
+    /// The thrust of each motor in the open-loop descent, `m (g - a_d) / 4` clamped, N.
+    pub fn open_loop_thrust(&self) -> f64 {
+        let v = &self.vehicle;
+        v.clamp_thrust(0.25 * v.mass * (v.gravity - OPEN_LOOP_DESCENT_ACCEL_MPS2))
+    }
+
+    /// The collective thrust of a failsafe descent for the vertical velocity `v_z` (m/s,
+    /// up positive) and `cos(tilt)` (the inertial z component of the body z axis):
+    /// `m (g + k (-v_d - v_z))` with the acceleration within
+    /// `g (1 +- DESCENT_ACCEL_LIMIT)`, times the tilt compensation (`1 / cos` down to
+    /// [`MIN_TILT_COS`], then linear to 0 at 90 deg), N (before the allocation's bounds).
+    pub fn descent_thrust(&self, v_z: f64, cos_tilt: f64) -> f64 {
+        let v = &self.vehicle;
+        let g = v.gravity;
+        let a = (g + DESCENT_GAIN_PER_S * (-self.cfg.descent_speed_mps - v_z))
+            .clamp(g * (1.0 - DESCENT_ACCEL_LIMIT), g * (1.0 + DESCENT_ACCEL_LIMIT));
+        let c = if cos_tilt.is_nan() { 1.0 } else { cos_tilt };
+        let tilt = if c >= MIN_TILT_COS {
+            1.0 / c.min(1.0)
+        } else {
+            c.max(0.0) / (MIN_TILT_COS * MIN_TILT_COS)
+        };
+        v.mass * a * tilt
+    }
+
+    /// A copy of everything the node remembers.
+    pub fn state(&self) -> BridgeState {
+        self.st.clone()
+    }
+
+    /// Restores a saved state; refused (state unchanged) when its command does not pass
+    /// `validate()`.
+    pub fn restore(&mut self, s: &BridgeState) -> Result<(), NodeError> {
+        if let Some(c) = &s.command {
+            c.to_msg().validate()?;
+        }
+        self.st = s.clone();
+        Ok(())
+    }
+
+    fn timeout_ns(&self) -> u64 {
+        aerobat_messages::s_to_ns(self.cfg.command_timeout_s)
+    }
+
+    /// The stored command when `|estimate stamp - command stamp| <= command_timeout_s`.
+    fn fresh_command(&self, stamp: u64) -> Option<StoredCommand> {
+        let c = self.st.command?;
+        (stamp.abs_diff(c.stamp_ns) <= self.timeout_ns()).then_some(c)
+    }
+
+    fn set_phase(&mut self, p: Phase) {
+        let entered = matches!(p, Phase::StaleDescent | Phase::BadEstimate { .. });
+        let was = matches!(
+            self.st.phase,
+            Phase::StaleDescent | Phase::BadEstimate { .. }
+        );
+        if entered && !was {
+            self.st.failsafe_count += 1;
+        }
+        self.st.phase = p;
+    }
+
+    fn bad_estimate(&mut self, now_ns: u64) -> MotorCommand {
+        let since = match self.st.phase {
+            Phase::BadEstimate { since_ns } => since_ns,
+            _ => now_ns,
+        };
+        let elapsed = aerobat_messages::ns_to_s(now_ns.saturating_sub(since));
+        if elapsed >= self.cfg.disarm_after_s {
+            self.set_phase(Phase::Disarmed);
+            return self.idle(now_ns);
+        }
+        self.set_phase(Phase::BadEstimate { since_ns: since });
+        let f = self.open_loop_thrust();
+        self.output(now_ns, [f; 4], true, false)
+    }
+
+    /// Level attitude with the estimate's yaw, collective thrust of the descent law.
+    fn descent(&mut self, e: &StateEstimate) -> MotorCommand {
+        let stamp = e.header.stamp_ns;
+        let q = quat(&e.q).normalized();
+        let omega = vec3(&e.omega);
+        let (_, _, yaw) = q.to_euler();
+        let f = self.descent_thrust(e.vel[2], q.body_z().z);
+        let level = aerobat_control::AttitudeCommand {
+            q_d: Quat::from_yaw(yaw),
+            omega_d: Vec3::zeros(),
+            f_total: f,
+            sigma: 1.0,
+            held: false,
+        };
+        let m = self
+            .inner
+            .demand(&level, &q, &omega)
+            .and_then(|(_, moment)| self.inner.allocate(f, &moment));
+        match m {
+            Ok(m) => self.output(stamp, m.thrust, true, m.saturated),
+            Err(_) => {
+                let f = self.open_loop_thrust();
+                self.output(stamp, [f; 4], true, true)
+            }
+        }
+    }
+
+    fn idle(&mut self, stamp: u64) -> MotorCommand {
+        let f = self.idle_thrust();
+        self.output(stamp, [f; 4], false, false)
+    }
+
+    fn output(&mut self, stamp: u64, thrust: [f64; 4], armed: bool, saturated: bool) -> MotorCommand {
+        let header = Header::new(stamp, self.st.seq);
+        self.st.seq += 1;
+        MotorCommand {
+            header,
+            thrust: thrust.map(|f| self.vehicle.clamp_thrust(f)),
+            armed: u8::from(armed),
+            saturated: u8::from(saturated),
+            failsafe: self.st.phase.failsafe_code(),
+            pad: [0; 5],
+        }
     }
 }

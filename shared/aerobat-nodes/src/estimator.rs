@@ -1,17 +1,54 @@
 //! The estimator node: the error-state Kalman filter of `aerobat-estimator` fed with IMU
 //! and motion-capture messages, one state estimate per IMU sample.
+//!
+//! * **Motion capture** ([`EstimatorNode::on_mocap`]): a frame is stamped with the time it
+//!   was *taken* (`measured_ns`); the filter rewinds to that time, fuses it and
+//!   re-propagates its stored IMU samples (latency compensation inside
+//!   `aerobat_estimator::Estimator`). A frame taken after the newest IMU sample (zero
+//!   latency, or a frame before the first IMU sample) cannot be fused yet: it waits in a
+//!   small fixed queue ([`MOCAP_QUEUE_LEN`]) until an IMU sample reaches its time.
+//! * **IMU** ([`EstimatorNode::on_imu`]): the prediction over `dt` from the stamps (the
+//!   first sample nominal [`NOMINAL_DT_S`], gaps clamped to [`MAX_DT_S`]), then the queued
+//!   frames now due; one [`StateEstimate`] stamped with the IMU stamp.
+//! * **Divergence**: the estimate says `ESTIMATE_DIVERGED` (the bridge's estimate
+//!   failsafe takes over); with [`EstimatorConfig::reset_on_divergence`] the filter is
+//!   then reset and re-initialises from the next frame (`ESTIMATE_UNINITIALISED` until
+//!   then). A non-finite filter state is never published: the message then carries zeros
+//!   with an identity attitude.
+//!
+//! No allocation per message (the filter's history and the frame queue are allocated in
+//! [`EstimatorNode::new`]).
 
-use aerobat_estimator::EstimatorParams;
+use crate::sim::SimConfig;
+use crate::NodeError;
+use aerobat_estimator::{Estimator, EstimatorParams, EstimatorState, Status};
+use aerobat_messages::{
+    ns_to_s, Header, Imu, MocapPose, StateEstimate, ESTIMATE_DIVERGED, ESTIMATE_UNINITIALISED,
+};
+use aerobat_sensors::MocapSample;
 use serde::{Deserialize, Serialize};
 
 /// `[estimator]` of `config/stack.toml`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// Filter parameters. None (the default): the noise model is matched to the sensor
     /// models of `[sim]` (`EstimatorParams::matched`), which on a real vehicle should be
     /// the datasheet values of its IMU and motion-capture system.
     pub filter: Option<EstimatorParams>,
+    /// After an estimate that says diverged, forget the initialisation so that the next
+    /// motion-capture frame re-initialises the filter (default true). False: stay
+    /// diverged until the service restarts.
+    pub reset_on_divergence: bool,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            filter: None,
+            reset_on_divergence: true,
+        }
+    }
 }
 
 impl EstimatorConfig {
@@ -23,5 +60,321 @@ impl EstimatorConfig {
                 .validate()
                 .map_err(|e| ("estimator.filter".to_string(), e.to_string())),
         }
+    }
+
+    /// The filter parameters in effect: [`EstimatorConfig::filter`], or matched to the
+    /// sensor models of `sim`.
+    pub fn params(&self, sim: &SimConfig) -> EstimatorParams {
+        self.filter
+            .clone()
+            .unwrap_or_else(|| EstimatorParams::matched(&sim.imu, &sim.mocap))
+    }
+}
+
+/// Motion-capture frames that can wait for the IMU to reach their time, count.
+pub const MOCAP_QUEUE_LEN: usize = 8;
+/// Integration interval of the first IMU sample, s (1 kHz).
+pub const NOMINAL_DT_S: f64 = 1e-3;
+/// Longest integration interval, s: a longer gap between two IMU stamps is integrated
+/// as this (the IMU stopped; the covariance then grows by no more than this step).
+pub const MAX_DT_S: f64 = 0.05;
+
+/// A motion-capture frame waiting for the IMU to reach its time.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct QueuedFrame {
+    /// When the frame was taken, ns.
+    pub measured_ns: u64,
+    /// The frame (`t` = `measured_ns` in s).
+    pub sample: MocapSample,
+}
+
+/// Counters of the node (also in its saved state).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EstimatorStats {
+    /// IMU samples predicted, count.
+    pub imu: u64,
+    /// IMU samples refused (invalid, stamp not after the previous one), count.
+    pub imu_refused: u64,
+    /// Motion-capture frames handed to the filter (fused, initialising, or gated out:
+    /// see the filter's own counts in the estimate), count.
+    pub mocap: u64,
+    /// Motion-capture frames refused (invalid, out of order, older than the history,
+    /// queue full), count; includes queued frames the filter refused once due.
+    pub mocap_refused: u64,
+    /// Filter resets after a divergence, count.
+    pub resets: u64,
+}
+
+/// Everything the node remembers, for [`EstimatorNode::restore`] (serde).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorNodeState {
+    /// The filter's state.
+    pub filter: EstimatorState,
+    /// Stamp of the newest accepted IMU sample, ns.
+    pub last_imu_ns: Option<u64>,
+    /// Sequence number of the next estimate.
+    pub seq: u64,
+    /// Frames waiting for the IMU, oldest first (at most [`MOCAP_QUEUE_LEN`]).
+    pub queue: Vec<QueuedFrame>,
+    /// Counters.
+    pub stats: EstimatorStats,
+}
+
+/// The estimator as a pure state machine (see the module docs).
+#[derive(Clone, Debug)]
+pub struct EstimatorNode {
+    filter: Estimator,
+    reset_on_divergence: bool,
+    last_imu_ns: Option<u64>,
+    seq: u64,
+    queue: [Option<QueuedFrame>; MOCAP_QUEUE_LEN],
+    queued: usize,
+    stats: EstimatorStats,
+}
+
+impl EstimatorNode {
+    /// A node with the filter parameters of `cfg` (or matched to the sensor models of
+    /// `sim`); refuses invalid parameters naming the field.
+    pub fn new(cfg: &EstimatorConfig, sim: &SimConfig) -> Result<Self, NodeError> {
+        cfg.validate()
+            .map_err(|(field, reason)| NodeError::config(field, reason))?;
+        let filter = Estimator::new(cfg.params(sim)).map_err(|e| match e {
+            aerobat_estimator::EstimatorError::InvalidParam { field, reason } => {
+                NodeError::config(field, reason)
+            }
+            other => NodeError::config("estimator.filter", other.to_string()),
+        })?;
+        Ok(Self {
+            filter,
+            reset_on_divergence: cfg.reset_on_divergence,
+            last_imu_ns: None,
+            seq: 0,
+            queue: [None; MOCAP_QUEUE_LEN],
+            queued: 0,
+            stats: EstimatorStats::default(),
+        })
+    }
+
+    /// The filter (read only: its health, covariance, parameters).
+    pub fn filter(&self) -> &Estimator {
+        &self.filter
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> EstimatorStats {
+        self.stats
+    }
+
+    /// Frames waiting for the IMU to reach their time, count.
+    pub fn queued(&self) -> usize {
+        self.queued
+    }
+
+    /// One motion-capture frame. Refused (the node keeps its state) when `validate()`
+    /// fails, or when the filter refuses it (out of order, older than the IMU history);
+    /// a frame taken after the newest IMU sample waits in the queue (refused when the
+    /// queue is full).
+    pub fn on_mocap(&mut self, m: &MocapPose) -> Result<(), NodeError> {
+        let r = self.mocap(m);
+        if r.is_err() {
+            self.stats.mocap_refused += 1;
+        }
+        r
+    }
+
+    fn mocap(&mut self, m: &MocapPose) -> Result<(), NodeError> {
+        m.validate()?;
+        let due = self.last_imu_ns.is_some_and(|t| m.measured_ns <= t);
+        if !due || self.queued > 0 {
+            // wait for the IMU (behind any frame already waiting: keep the order)
+            if let Some(newest) = self.queue_newest() {
+                if m.measured_ns <= newest {
+                    return Err(NodeError::Input(format!(
+                        "MocapPose: `measured_ns` {} is not after the frame waiting for the IMU ({newest})",
+                        m.measured_ns
+                    )));
+                }
+            }
+            if self.queued == MOCAP_QUEUE_LEN {
+                return Err(NodeError::Input(format!(
+                    "MocapPose: {MOCAP_QUEUE_LEN} frames already wait for the IMU to reach their time; frame taken at {} ns dropped",
+                    m.measured_ns
+                )));
+            }
+            self.queue[self.queued] = Some(QueuedFrame {
+                measured_ns: m.measured_ns,
+                sample: m.to_sample(),
+            });
+            self.queued += 1;
+            if due {
+                self.apply_due();
+            }
+            return Ok(());
+        }
+        self.fuse(&m.to_sample())
+    }
+
+    fn queue_newest(&self) -> Option<u64> {
+        self.queued
+            .checked_sub(1)
+            .and_then(|i| self.queue[i])
+            .map(|f| f.measured_ns)
+    }
+
+    fn fuse(&mut self, s: &MocapSample) -> Result<(), NodeError> {
+        self.filter
+            .update_mocap(s)
+            .map_err(|e| NodeError::Input(format!("MocapPose: {e}")))?;
+        self.stats.mocap += 1;
+        Ok(())
+    }
+
+    /// Hands the queued frames taken by the newest IMU stamp to the filter, in order.
+    fn apply_due(&mut self) {
+        let Some(now) = self.last_imu_ns else { return };
+        let mut taken = 0;
+        while taken < self.queued {
+            let Some(f) = self.queue[taken] else { break };
+            if f.measured_ns > now {
+                break;
+            }
+            if self.fuse(&f.sample).is_err() {
+                self.stats.mocap_refused += 1;
+            }
+            taken += 1;
+        }
+        if taken > 0 {
+            self.queue.copy_within(taken..self.queued, 0);
+            for slot in &mut self.queue[self.queued - taken..self.queued] {
+                *slot = None;
+            }
+            self.queued -= taken;
+        }
+    }
+
+    /// One IMU sample: the prediction to its stamp (dt from the stamps: the first sample
+    /// [`NOMINAL_DT_S`], gaps clamped to [`MAX_DT_S`]), then the queued frames now due.
+    /// Returns one estimate stamped with the IMU stamp and the node's next sequence
+    /// number: status `ESTIMATE_UNINITIALISED` with zeros and an identity attitude until
+    /// the first frame initialises the filter. Refused (the node keeps its state, no
+    /// estimate) when `validate()` fails or the stamp is not after the previous one.
+    pub fn on_imu(&mut self, imu: &Imu) -> Result<StateEstimate, NodeError> {
+        let r = self.imu(imu);
+        if r.is_err() {
+            self.stats.imu_refused += 1;
+        }
+        r
+    }
+
+    fn imu(&mut self, imu: &Imu) -> Result<StateEstimate, NodeError> {
+        imu.validate()?;
+        let now = imu.header.stamp_ns;
+        let dt = match self.last_imu_ns {
+            None => NOMINAL_DT_S,
+            Some(prev) if now <= prev => {
+                return Err(NodeError::Input(format!(
+                    "Imu: stamp {now} ns is not after the previous sample ({prev} ns)"
+                )))
+            }
+            Some(prev) => ns_to_s(now - prev).min(MAX_DT_S),
+        };
+        self.filter
+            .predict(&imu.to_sample(), dt)
+            .map_err(|e| NodeError::Input(format!("Imu: {e}")))?;
+        self.last_imu_ns = Some(now);
+        self.stats.imu += 1;
+        self.apply_due();
+        let header = Header::new(now, self.seq);
+        self.seq += 1;
+        let msg = self.message(header);
+        if msg.status == ESTIMATE_DIVERGED && self.reset_on_divergence {
+            self.filter.reset();
+            self.stats.resets += 1;
+        }
+        Ok(msg)
+    }
+
+    /// The filter's estimate as a message, never with NaN.
+    fn message(&self, header: Header) -> StateEstimate {
+        let h = self.filter.health();
+        let blank = |status: u8| StateEstimate {
+            header,
+            q: [1.0, 0.0, 0.0, 0.0],
+            time_since_mocap: h.time_since_mocap.unwrap_or(-1.0),
+            fused: h.fused,
+            rejected: h.rejected,
+            consecutive_rejected: h.consecutive_rejected,
+            status,
+            ..StateEstimate::default()
+        };
+        match self.filter.estimate() {
+            None => blank(ESTIMATE_UNINITIALISED),
+            Some(e) => {
+                let msg = StateEstimate::from_estimate(header, &e, &h);
+                if msg.validate().is_ok() {
+                    msg
+                } else {
+                    let mut b = blank(ESTIMATE_DIVERGED);
+                    if !(b.time_since_mocap >= 0.0 && b.time_since_mocap.is_finite()) {
+                        b.time_since_mocap = -1.0;
+                    }
+                    b
+                }
+            }
+        }
+    }
+
+    /// The filter status now.
+    pub fn status(&self) -> Status {
+        self.filter.health().status
+    }
+
+    /// A snapshot of everything the node remembers (allocates).
+    pub fn state(&self) -> EstimatorNodeState {
+        EstimatorNodeState {
+            filter: self.filter.state(),
+            last_imu_ns: self.last_imu_ns,
+            seq: self.seq,
+            queue: self.queue[..self.queued]
+                .iter()
+                .flatten()
+                .copied()
+                .collect(),
+            stats: self.stats,
+        }
+    }
+
+    /// Continues from a snapshot of [`EstimatorNode::state`] (of a node with the same
+    /// parameters): the next outputs are bit for bit those the original node would have
+    /// given. Refused, leaving the node untouched, when the filter refuses its part, the
+    /// queue is longer than [`MOCAP_QUEUE_LEN`], not in time order or not finite.
+    pub fn restore(&mut self, s: &EstimatorNodeState) -> Result<(), NodeError> {
+        let bad = |why: String| Err(NodeError::Input(format!("estimator state: {why}")));
+        if s.queue.len() > MOCAP_QUEUE_LEN {
+            return bad(format!(
+                "{} queued frames, at most {MOCAP_QUEUE_LEN}",
+                s.queue.len()
+            ));
+        }
+        for (i, f) in s.queue.iter().enumerate() {
+            if !f.sample.is_finite() {
+                return bad(format!("queued frame {i} is not finite"));
+            }
+            if i > 0 && f.measured_ns <= s.queue[i - 1].measured_ns {
+                return bad(format!("queued frame {i} is not after frame {}", i - 1));
+            }
+        }
+        self.filter
+            .restore(&s.filter)
+            .map_err(|e| NodeError::Input(e.to_string()))?;
+        self.last_imu_ns = s.last_imu_ns;
+        self.seq = s.seq;
+        self.queue = [None; MOCAP_QUEUE_LEN];
+        for (slot, f) in self.queue.iter_mut().zip(&s.queue) {
+            *slot = Some(*f);
+        }
+        self.queued = s.queue.len();
+        self.stats = s.stats;
+        Ok(())
     }
 }

@@ -52,6 +52,7 @@ pub mod config;
 pub mod controller;
 pub mod error;
 pub mod estimator;
+pub mod lockstep;
 pub mod planner;
 pub mod sim;
 

@@ -77,6 +77,14 @@ impl Service {
         self.stack.config.stack.clock == ClockMode::Lockstep
     }
 
+    /// Call once every port is open: publishes the first health message (status OK). The
+    /// supervisor starts the next service only after it, so that in lock-step no message
+    /// is published before its subscribers exist.
+    pub fn ready(&mut self) {
+        self.health.set_status(aerobat_messages::HEALTH_OK);
+        self.health.publish_now();
+    }
+
     /// `lockstep.step_timeout_ms` as a duration.
     pub fn step_timeout(&self) -> Duration {
         Duration::from_millis(self.stack.config.lockstep.step_timeout_ms)
@@ -95,6 +103,9 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
         .clone()
         .unwrap_or_else(|| aerobat_bus::prefix_from_env_or(&stack.config.stack.prefix));
     let bus = Bus::new(BusConfig::new(name).with_prefix(prefix))?;
+    // iceoryx2 installs its SIGINT/SIGTERM handler on the first check for a termination
+    // request: do it now, so that a SIGTERM during start-up ends the service cleanly.
+    let _ = bus.wait(Duration::ZERO);
     let health = Health::new(&bus, name)?;
     tracing::info!(
         service = name,

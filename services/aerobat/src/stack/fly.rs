@@ -1,0 +1,349 @@
+//! `aerobat fly`: the whole stack on the built-in simulator, one mission, one summary.
+//!
+//! It resolves the stack config with the command line's mission, vehicle and seed (the
+//! vehicle stands on the ground below the mission's first waypoint), writes it next to the
+//! recording (`FILE.stack.toml`, what a replay needs) with the services' logs
+//! (`FILE.log`), starts the services under a fresh iceoryx2 prefix (so a flight never
+//! crosses another stack), follows the flight on the bus (sim truth against the planned
+//! reference, failsafes of the bridge) with a progress bar, and stops the stack once the
+//! vehicle has landed after the trajectory (or hovers at its end when it does not land).
+
+use super::supervisor::Supervisor;
+use crate::error::CliError;
+use aerobat_bus::{Bus, BusConfig};
+use aerobat_messages::*;
+use aerobat_nodes::ClockMode;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// `aerobat fly` arguments.
+#[derive(Debug, clap::Args)]
+pub struct FlyArgs {
+    /// Mission file (default: the stack config's `stack.mission`).
+    #[arg(long, value_name = "FILE")]
+    pub mission: Option<PathBuf>,
+    /// Vehicle file (default: the mission's `vehicle`, else the stack config's).
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
+    /// Stack config.
+    #[arg(long, value_name = "FILE", default_value = "config/stack.toml")]
+    pub config: PathBuf,
+    /// Sensor-noise seed (default: the stack config's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Recording (default: `recordings/<mission>-<UTC date-time>.mcap` under the stack
+    /// config's `stack.recordings`).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub out: Option<PathBuf>,
+    /// Also write the flight summary as JSON here.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary: Option<PathBuf>,
+    /// Fly on the wall clock instead of lock-step.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Give up after this much wall time, s.
+    #[arg(long, default_value_t = 600.0)]
+    pub max_wall_s: f64,
+}
+
+/// What `aerobat fly` prints (and writes with `--summary`).
+#[derive(Debug, Default, Serialize)]
+pub struct FlightSummary {
+    /// The mission flown.
+    pub mission: String,
+    /// The recording.
+    pub recording: String,
+    /// Clock mode.
+    pub clock: String,
+    /// Planned trajectory (take-off, mission, landing), s.
+    pub planned_s: f64,
+    /// Simulated time flown, s.
+    pub duration_s: f64,
+    /// Wall time of the flight, s.
+    pub wall_s: f64,
+    /// Simulated time per wall time.
+    pub real_time_factor: f64,
+    /// Tracking error (sim truth vs reference) RMS over the trajectory, m.
+    pub tracking_rms_m: f64,
+    /// Largest tracking error, m.
+    pub tracking_max_m: f64,
+    /// Motor commands sent with a failsafe active.
+    pub failsafe_commands: u64,
+    /// Failsafe episodes (a failsafe code became active).
+    pub failsafe_episodes: u64,
+    /// The vehicle was on the ground at the end.
+    pub landed: bool,
+    /// The planner's reason when the mission was refused.
+    pub plan_error: Option<String>,
+    /// Messages in the recording.
+    pub messages_recorded: u64,
+    /// Sequence gaps (messages missing) the recorder saw.
+    pub gaps: u64,
+    /// Service restarts.
+    pub restarts: u64,
+}
+
+struct Follow {
+    traj: Option<aerobat_planner::Trajectory>,
+    start_ns: u64,
+    sq: f64,
+    n: u64,
+    max: f64,
+    sim_ns: u64,
+    landed: bool,
+    idle: bool,
+    last_failsafe: u8,
+    fs_cmds: u64,
+    fs_episodes: u64,
+    plan: Option<PlanStatus>,
+}
+
+impl Follow {
+    fn truth(&mut self, t: &SimTruth) {
+        self.sim_ns = t.header.stamp_ns;
+        self.landed = t.landed == 1;
+        if let Some(tr) = &self.traj {
+            if t.header.stamp_ns >= self.start_ns {
+                let tau = (t.header.stamp_ns - self.start_ns) as f64 * 1e-9;
+                if tau <= tr.duration() {
+                    let r = tr.sample(tau);
+                    let e = ((t.pos[0] - r.pos.x).powi(2)
+                        + (t.pos[1] - r.pos.y).powi(2)
+                        + (t.pos[2] - r.pos.z).powi(2))
+                    .sqrt();
+                    self.sq += e * e;
+                    self.n += 1;
+                    self.max = self.max.max(e);
+                }
+            }
+        }
+    }
+    fn motors(&mut self, m: &MotorCommand) {
+        if m.failsafe != FAILSAFE_NONE {
+            self.fs_cmds += 1;
+            if self.last_failsafe == FAILSAFE_NONE {
+                self.fs_episodes += 1;
+            }
+        }
+        self.last_failsafe = m.failsafe;
+    }
+}
+
+/// Runs `aerobat fly`.
+pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
+    let mut cfg = super::read_config(&args.config)?;
+    if let Some(m) = &args.mission {
+        let abs = std::fs::canonicalize(m)
+            .map_err(|e| CliError::input(format!("mission file `{}`: {e}", m.display())))?;
+        cfg.stack.mission = Some(abs);
+    }
+    let Some(mission_path) = cfg.stack.mission.clone() else {
+        return Err(CliError::input(format!(
+            "no mission: give --mission FILE or set `stack.mission` in `{}`",
+            args.config.display()
+        )));
+    };
+    let mission = aerobat_nodes::config::load_mission(&mission_path).map_err(CliError::input)?;
+    if let Some(v) = &args.vehicle {
+        cfg.stack.vehicle = std::fs::canonicalize(v)
+            .map_err(|e| CliError::input(format!("vehicle file `{}`: {e}", v.display())))?;
+    } else if let Some(v) = &mission.vehicle {
+        cfg.stack.vehicle = mission_path.parent().unwrap_or(Path::new(".")).join(v);
+    }
+    if let Some(w) = mission.waypoints.first() {
+        cfg.stack.home = [w.position[0], w.position[1]];
+        cfg.stack.home_yaw_deg = w.yaw_deg.unwrap_or(0.0);
+    }
+    if let Some(s) = args.seed {
+        cfg.stack.seed = s;
+    }
+    cfg.stack.clock = if args.realtime { ClockMode::Realtime } else { ClockMode::Lockstep };
+    let name = mission.name.clone().unwrap_or_else(|| "mission".into());
+    let out = match &args.out {
+        Some(o) => std::path::absolute(o).map_err(|e| CliError::input(e.to_string()))?,
+        None => cfg.stack.recordings.join(format!("{name}-{}.mcap", super::utc_stamp())),
+    };
+    let file_name = out
+        .file_name()
+        .and_then(|f| f.to_str())
+        .ok_or_else(|| CliError::input(format!("`{}` is not a file name", out.display())))?
+        .to_string();
+    cfg.stack.recordings = out.parent().unwrap_or(Path::new(".")).to_path_buf();
+    cfg.recorder.file = file_name;
+    cfg.recorder.enabled = true;
+    let prefix = aerobat_bus::unique_prefix("fly");
+    cfg.stack.prefix = prefix.clone();
+    let resolved = with_suffix(&out, ".stack.toml");
+    let loaded = super::check(cfg, &resolved)?;
+    super::write_resolved(&loaded.config, &resolved)?;
+    let log = with_suffix(&out, ".log");
+    let _ = std::fs::remove_file(&log);
+
+    let bus = Bus::new(BusConfig::new("supervisor").with_prefix(prefix.clone()))
+        .map_err(|e| CliError::failure(e.to_string()))?;
+    let sub = |e: aerobat_bus::BusError| CliError::failure(e.to_string());
+    let health = bus.subscriber::<ServiceHealth>().map_err(sub)?;
+    let truth = bus.subscriber::<SimTruth>().map_err(sub)?;
+    let motors = bus.subscriber::<MotorCommand>().map_err(sub)?;
+    let att = bus.subscriber::<AttitudeCommand>().map_err(sub)?;
+    let trajs = bus.subscriber::<Trajectory>().map_err(sub)?;
+    let status = bus.subscriber::<PlanStatus>().map_err(sub)?;
+    let mut sup = Supervisor::new(&resolved, &prefix, &loaded.config.supervisor, Some(log.clone()))?;
+    eprintln!(
+        "flying `{name}` ({}) on {}, recording to {}",
+        mission_path.display(),
+        loaded.vehicle.vehicle.name,
+        out.display()
+    );
+    sup.start_all(&bus, &health)?;
+    let wall0 = Instant::now();
+    let mut f = Follow {
+        traj: None,
+        start_ns: 0,
+        sq: 0.0,
+        n: 0,
+        max: 0.0,
+        sim_ns: 0,
+        landed: true,
+        idle: true,
+        last_failsafe: FAILSAFE_NONE,
+        fs_cmds: 0,
+        fs_episodes: 0,
+        plan: None,
+    };
+    let bar = indicatif::ProgressBar::new(1000);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} [{bar:40}] {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let mut last_progress = (Instant::now(), 0u64);
+    let mut end_ns: Option<u64> = None;
+    let mut outcome: Result<(), CliError> = Ok(());
+    loop {
+        if !bus.wait(Duration::from_millis(10)) {
+            outcome = Err(CliError::failure("interrupted"));
+            break;
+        }
+        let _ = health.drain(|_| {});
+        let _ = trajs.drain(|t| {
+            if let Ok(tr) = t.to_planner() {
+                f.traj = Some(tr);
+                f.start_ns = t.start_ns;
+            }
+        });
+        let _ = status.drain(|s| f.plan = Some(*s));
+        let _ = truth.drain(|t| f.truth(t));
+        let _ = motors.drain(|m| f.motors(m));
+        let _ = att.drain(|a| f.idle = a.mode == ATTITUDE_MODE_IDLE);
+        sup.poll(&bus);
+        if let Some(p) = &f.plan {
+            if p.status != PLAN_OK && p.status != PLAN_PLANNING && f.traj.is_none() {
+                outcome = Err(CliError::failure(format!("the planner refused the mission: {}", p.reason())));
+                break;
+            }
+        }
+        if let (Some(tr), None) = (&f.traj, end_ns) {
+            end_ns = Some(f.start_ns + s_to_ns(tr.duration()));
+        }
+        if let Some(end) = end_ns {
+            let total = end + 500_000_000;
+            bar.set_position((f.sim_ns as f64 / total as f64 * 1000.0).min(1000.0) as u64);
+            bar.set_message(format!("t = {:.2} s of {:.2} s", ns_to_s(f.sim_ns), ns_to_s(end)));
+            let settled = f.sim_ns >= end + 300_000_000 && f.landed && f.idle;
+            let hover_end = f.sim_ns >= end + 3_000_000_000;
+            if settled || hover_end {
+                break;
+            }
+        }
+        if f.sim_ns != last_progress.1 {
+            last_progress = (Instant::now(), f.sim_ns);
+        } else if last_progress.0.elapsed() > Duration::from_secs(15) {
+            outcome = Err(CliError::failure(format!(
+                "simulated time stopped at {:.3} s for 15 s of wall time; logs in `{}`",
+                ns_to_s(f.sim_ns),
+                log.display()
+            )));
+            break;
+        }
+        if wall0.elapsed().as_secs_f64() > args.max_wall_s {
+            outcome = Err(CliError::failure(format!("gave up after {} s of wall time", args.max_wall_s)));
+            break;
+        }
+    }
+    let wall = wall0.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let restarts = sup.restarts().iter().map(|(_, n)| n).sum();
+    sup.stop_all();
+    let _ = bus.cleanup_dead_nodes();
+    let (messages_recorded, gaps) = read_sidecar(&with_suffix(&out, ".json"));
+    let s = FlightSummary {
+        mission: name,
+        recording: out.display().to_string(),
+        clock: format!("{:?}", loaded.config.stack.clock).to_lowercase(),
+        planned_s: f.traj.as_ref().map_or(0.0, |t| t.duration()),
+        duration_s: ns_to_s(f.sim_ns),
+        wall_s: wall,
+        real_time_factor: if wall > 0.0 { ns_to_s(f.sim_ns) / wall } else { 0.0 },
+        tracking_rms_m: if f.n > 0 { (f.sq / f.n as f64).sqrt() } else { 0.0 },
+        tracking_max_m: f.max,
+        failsafe_commands: f.fs_cmds,
+        failsafe_episodes: f.fs_episodes,
+        landed: f.landed,
+        plan_error: f.plan.filter(|p| p.status != PLAN_OK).map(|p| p.reason().to_string()),
+        messages_recorded,
+        gaps,
+        restarts,
+    };
+    if let Some(p) = &args.summary {
+        let text = serde_json::to_string_pretty(&s).unwrap_or_default();
+        std::fs::write(p, text)
+            .map_err(|e| CliError::failure(format!("cannot write `{}`: {e}", p.display())))?;
+    }
+    outcome.map(|()| s)
+}
+
+/// `path` with `suffix` appended to its file name.
+pub fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(suffix);
+    PathBuf::from(s)
+}
+
+/// Messages and gaps from the recorder's sidecar JSON (0, 0 when it is missing).
+fn read_sidecar(path: &Path) -> (u64, u64) {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return (0, 0);
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return (0, 0);
+    };
+    let get = |k: &str| v.get(k).and_then(|x| x.as_u64()).unwrap_or(0);
+    (get("messages"), get("gaps"))
+}
+
+/// The summary as text.
+pub fn report(s: &FlightSummary) -> String {
+    format!(
+        "flight `{}` ({}): {:.2} s simulated in {:.2} s of wall time ({:.1}x real time)\n\
+         tracking: RMS {:.3} m, max {:.3} m over the {:.2} s trajectory\n\
+         failsafes: {} episode(s), {} motor command(s); {}\n\
+         recorded {} messages, {} gap(s), {} restart(s): {}\n",
+        s.mission,
+        s.clock,
+        s.duration_s,
+        s.wall_s,
+        s.real_time_factor,
+        s.tracking_rms_m,
+        s.tracking_max_m,
+        s.planned_s,
+        s.failsafe_episodes,
+        s.failsafe_commands,
+        if s.landed { "landed" } else { "NOT landed at the end" },
+        s.messages_recorded,
+        s.gaps,
+        s.restarts,
+        s.recording
+    )
+}

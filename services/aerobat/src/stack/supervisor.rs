@@ -1,0 +1,265 @@
+//! Starting, watching, restarting and stopping the service processes of one stack.
+//!
+//! Each service runs as `aerobat service NAME --config FILE --prefix PREFIX` (this same
+//! executable, so the binaries always match), in its own process group (a Ctrl-C at the
+//! terminal reaches the supervisor only, which then stops the services in order) and with
+//! `PR_SET_PDEATHSIG` (a service whose supervisor died gets SIGTERM). Services start in
+//! `supervisor.services` order, each after the previous one has published its first
+//! health message (its ports are open), so that in lock-step nothing the sim publishes is
+//! missed. A service that exits or is killed is restarted after the backoff of
+//! `supervisor.restart_backoff_s` while the others go on; the dead process's iceoryx2
+//! resources are cleaned first. Shutdown runs in reverse start order (the sim first, the
+//! recorder last so that it records everything and finishes its file): SIGTERM, then
+//! SIGKILL after `supervisor.stop_timeout_s`.
+
+use crate::error::CliError;
+use aerobat_bus::{Bus, Subscriber};
+use aerobat_messages::ServiceHealth;
+use aerobat_nodes::config::SupervisorConfig;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A service runs this long without exiting: its backoff starts again from the first entry.
+const STABLE_AFTER: Duration = Duration::from_secs(10);
+/// A started service must report its first health within this (wall clock).
+const READY_TIMEOUT: Duration = Duration::from_secs(20);
+
+struct Slot {
+    name: String,
+    child: Option<Child>,
+    started: Instant,
+    consecutive_restarts: usize,
+    restart_at: Option<Instant>,
+    restarts: u64,
+}
+
+/// The services of one stack instance.
+pub struct Supervisor {
+    exe: PathBuf,
+    config_path: PathBuf,
+    prefix: String,
+    cfg: SupervisorConfig,
+    slots: Vec<Slot>,
+    log: Option<PathBuf>,
+}
+
+impl Supervisor {
+    /// A supervisor for the services of `cfg`, started with the stack config at
+    /// `config_path` and the iceoryx2 `prefix`; service logs go to `log` (appended) or to
+    /// this process's stderr.
+    pub fn new(
+        config_path: &Path,
+        prefix: &str,
+        cfg: &SupervisorConfig,
+        log: Option<PathBuf>,
+    ) -> Result<Self, CliError> {
+        let exe = std::env::current_exe()
+            .map_err(|e| CliError::failure(format!("cannot find the aerobat executable: {e}")))?;
+        Ok(Self {
+            exe,
+            config_path: config_path.to_path_buf(),
+            prefix: prefix.to_string(),
+            cfg: cfg.clone(),
+            slots: cfg
+                .services
+                .iter()
+                .map(|n| Slot {
+                    name: n.clone(),
+                    child: None,
+                    started: Instant::now(),
+                    consecutive_restarts: 0,
+                    restart_at: None,
+                    restarts: 0,
+                })
+                .collect(),
+            log,
+        })
+    }
+
+    fn spawn(&self, name: &str) -> Result<Child, CliError> {
+        let mut cmd = Command::new(&self.exe);
+        cmd.arg("service")
+            .arg(name)
+            .arg("--config")
+            .arg(&self.config_path)
+            .arg("--prefix")
+            .arg(&self.prefix)
+            .env(aerobat_bus::PREFIX_ENV, &self.prefix)
+            .stdin(Stdio::null())
+            .process_group(0);
+        if let Some(log) = &self.log {
+            let f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(log)
+                .map_err(|e| CliError::failure(format!("log file `{}`: {e}", log.display())))?;
+            let f2 = f
+                .try_clone()
+                .map_err(|e| CliError::failure(format!("log file `{}`: {e}", log.display())))?;
+            cmd.stdout(f).stderr(f2);
+        }
+        // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        cmd.spawn()
+            .map_err(|e| CliError::failure(format!("cannot start service `{name}`: {e}")))
+    }
+
+    /// Starts every service in order, each after the previous one reported its first
+    /// health on `health` (or exited: an error naming it).
+    pub fn start_all(&mut self, bus: &Bus, health: &Subscriber<ServiceHealth>) -> Result<(), CliError> {
+        for i in 0..self.slots.len() {
+            let name = self.slots[i].name.clone();
+            let child = self.spawn(&name)?;
+            let pid = child.id();
+            self.slots[i].child = Some(child);
+            self.slots[i].started = Instant::now();
+            let deadline = Instant::now() + READY_TIMEOUT;
+            let mut ready = false;
+            while !ready {
+                let _ = health.drain(|h| {
+                    if h.pid == pid {
+                        ready = true;
+                    }
+                });
+                if ready {
+                    break;
+                }
+                if let Some(Ok(Some(status))) = self.slots[i].child.as_mut().map(|c| c.try_wait()) {
+                    self.slots[i].child = None;
+                    return Err(CliError::failure(format!(
+                        "service `{name}` exited during start-up ({status}){}",
+                        self.log_hint()
+                    )));
+                }
+                if Instant::now() >= deadline {
+                    return Err(CliError::failure(format!(
+                        "service `{name}` did not report ready within {} s{}",
+                        READY_TIMEOUT.as_secs(),
+                        self.log_hint()
+                    )));
+                }
+                if !bus.wait(Duration::from_millis(5)) {
+                    return Err(CliError::failure("interrupted during start-up"));
+                }
+            }
+            tracing::debug!(service = %name, pid, "ready");
+        }
+        Ok(())
+    }
+
+    fn log_hint(&self) -> String {
+        match &self.log {
+            Some(l) => format!("; its log is in `{}`", l.display()),
+            None => String::new(),
+        }
+    }
+
+    /// Reaps services that exited and restarts those whose backoff has passed; call it
+    /// often. Returns the names restarted now.
+    pub fn poll(&mut self, bus: &Bus) -> Vec<String> {
+        let mut restarted = Vec::new();
+        let now = Instant::now();
+        for i in 0..self.slots.len() {
+            let exited = match self.slots[i].child.as_mut().map(|c| c.try_wait()) {
+                Some(Ok(Some(status))) => Some(status.to_string()),
+                Some(Err(e)) => Some(format!("cannot be waited for: {e}")),
+                _ => None,
+            };
+            let s = &mut self.slots[i];
+            if let Some(why) = exited {
+                s.child = None;
+                if s.started.elapsed() >= STABLE_AFTER {
+                    s.consecutive_restarts = 0;
+                }
+                let b = &self.cfg.restart_backoff_s;
+                let wait = b[s.consecutive_restarts.min(b.len() - 1)];
+                s.consecutive_restarts += 1;
+                s.restart_at = Some(now + Duration::from_secs_f64(wait));
+                tracing::warn!(service = %s.name, "exited ({why}); restarting in {wait} s");
+                match bus.cleanup_dead_nodes() {
+                    Ok(n) if n > 0 => tracing::info!("cleaned the resources of {n} dead node(s)"),
+                    Ok(_) => {}
+                    Err(e) => tracing::warn!("dead-node cleanup: {e}"),
+                }
+            }
+            if self.slots[i].child.is_none() && self.slots[i].restart_at.is_some_and(|t| now >= t) {
+                let name = self.slots[i].name.clone();
+                match self.spawn(&name) {
+                    Ok(c) => {
+                        let s = &mut self.slots[i];
+                        tracing::info!(service = %name, pid = c.id(), "restarted");
+                        s.child = Some(c);
+                        s.started = now;
+                        s.restart_at = None;
+                        s.restarts += 1;
+                        restarted.push(name);
+                    }
+                    Err(e) => {
+                        tracing::error!("{e}");
+                        self.slots[i].restart_at = Some(now + Duration::from_secs(1));
+                    }
+                }
+            }
+        }
+        restarted
+    }
+
+    /// Restarts so far per service.
+    pub fn restarts(&self) -> Vec<(String, u64)> {
+        self.slots.iter().map(|s| (s.name.clone(), s.restarts)).collect()
+    }
+
+    /// Stops every service in reverse start order: SIGTERM, then SIGKILL after
+    /// `stop_timeout_s`; returns the services that had to be killed.
+    pub fn stop_all(&mut self) -> Vec<String> {
+        let mut killed = Vec::new();
+        let timeout = Duration::from_secs_f64(self.cfg.stop_timeout_s);
+        for s in self.slots.iter_mut().rev() {
+            s.restart_at = None;
+            let Some(mut c) = s.child.take() else { continue };
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe {
+                libc::kill(c.id() as libc::pid_t, libc::SIGTERM);
+            }
+            let deadline = Instant::now() + timeout;
+            loop {
+                match c.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(5))
+                    }
+                    _ => {
+                        tracing::warn!(service = %s.name, "did not stop within {timeout:?}: killed");
+                        let _ = c.kill();
+                        let _ = c.wait();
+                        killed.push(s.name.clone());
+                        break;
+                    }
+                }
+            }
+        }
+        killed
+    }
+}
+
+impl Drop for Supervisor {
+    fn drop(&mut self) {
+        self.stop_all();
+    }
+}
+
+/// A mission request id unlikely to repeat: wall-clock ns (the start mission is 0).
+pub fn request_id() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(1)
+        .max(1)
+}

@@ -1,0 +1,120 @@
+//! The file name and the sidecar summary (`<file>.json`).
+
+use crate::taps::Tap;
+use aerobat_recording::RecorderStats;
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// UTC `yyyymmdd-hhmmss` of `t` (civil calendar from days since 1970, Hinnant's
+/// algorithm; no time-zone database needed).
+pub fn utc_stamp(t: SystemTime) -> String {
+    let secs = t.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+/// `<recordings>/<file>`, or `<recordings>/flight-<UTC yyyymmdd-hhmmss>.mcap` (with `-1`,
+/// `-2`... when that exists already) when `file` is empty.
+pub fn recording_path(recordings: &Path, file: &str, now: SystemTime) -> PathBuf {
+    if !file.is_empty() {
+        return recordings.join(file);
+    }
+    let base = format!("flight-{}", utc_stamp(now));
+    let mut path = recordings.join(format!("{base}.mcap"));
+    let mut n = 1;
+    while path.exists() {
+        path = recordings.join(format!("{base}-{n}.mcap"));
+        n += 1;
+    }
+    path
+}
+
+/// The sidecar's path: `<file>.json`.
+pub fn sidecar_path(recording: &Path) -> PathBuf {
+    let mut s = recording.as_os_str().to_owned();
+    s.push(".json");
+    PathBuf::from(s)
+}
+
+/// The sidecar document: per topic the messages received from the bus and recorded and
+/// the sequence gaps (messages missing), publisher restarts and steps back seen on the
+/// bus; the totals; the path; whether the file was finished, and the first error.
+pub fn sidecar(
+    path: &Path,
+    taps: &[Box<dyn Tap>],
+    stats: Option<&RecorderStats>,
+    finished: bool,
+    error: Option<&str>,
+) -> serde_json::Value {
+    let mut total = (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+    let topics: Vec<_> = taps
+        .iter()
+        .map(|t| {
+            let s = t.stats();
+            let (gaps, missing, restarts, backwards) = s.totals();
+            let recorded = stats
+                .and_then(|r| r.topic(t.topic().service))
+                .map_or(0, |r| r.messages);
+            total.0 += s.received;
+            total.1 += recorded;
+            total.2 += gaps;
+            total.3 += missing;
+            total.4 += restarts;
+            total.5 += backwards;
+            serde_json::json!({
+                "topic": t.topic().service,
+                "received": s.received,
+                "recorded": recorded,
+                "gaps": gaps,
+                "missing": missing,
+                "restarts": restarts,
+                "backwards": backwards,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "path": path.display().to_string(),
+        "finished": finished,
+        "error": error,
+        "received": total.0,
+        "messages": total.1,
+        "gaps": total.2,
+        "missing": total.3,
+        "restarts": total.4,
+        "backwards": total.5,
+        "log_time_clamped": stats.map_or(0, |s| s.log_time_clamped),
+        "bytes": stats.map_or(0, |s| s.bytes_written),
+        "topics": topics,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn utc_stamp_matches_known_dates() {
+        // GIVEN instants whose UTC date is known (epoch, a leap day, the 2000 boundary)
+        // THEN the civil conversion gives them
+        let at = |s: u64| utc_stamp(UNIX_EPOCH + Duration::from_secs(s));
+        assert_eq!(at(0), "19700101-000000");
+        assert_eq!(at(951_782_400), "20000229-000000");
+        assert_eq!(at(1_709_251_199), "20240229-235959");
+        assert_eq!(at(946_684_799), "19991231-235959");
+    }
+}

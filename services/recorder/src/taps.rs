@@ -1,0 +1,153 @@
+//! One subscriber per topic, drained into a batch that is recorded in stamp order.
+
+use aerobat_bus::{Bus, BusError, Subscriber};
+use aerobat_messages::{BusMessage, Topic};
+use aerobat_recording::TopicStats;
+
+/// The payload bytes of a bus message: `#[repr(C)]` plain data without implicit padding
+/// (the `BusMessage` contract), which on a little-endian machine is the CDR body of the
+/// topic's `ros2msg` schema.
+pub fn payload_bytes<T: BusMessage>(m: &T) -> &[u8] {
+    // SAFETY: BusMessage types are repr(C) plain data with no implicit padding, so every
+    // byte of the value is initialised; the slice borrows `m` for its lifetime.
+    unsafe { std::slice::from_raw_parts((m as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
+}
+
+/// One message waiting in a [`Batch`].
+#[derive(Clone, Copy, Debug)]
+pub struct Pending {
+    /// `header.stamp_ns`.
+    pub stamp_ns: u64,
+    /// The sequence number written to MCAP.
+    pub seq: u64,
+    /// Index of the tap (= of the topic in `TOPICS`).
+    pub tap: usize,
+    /// Byte range in [`Batch::bytes`].
+    pub start: usize,
+    /// Payload length, bytes.
+    pub len: usize,
+}
+
+/// The messages of one drain of every topic (buffers reused between drains).
+#[derive(Default)]
+pub struct Batch {
+    /// Payload bytes, back to back.
+    pub bytes: Vec<u8>,
+    /// The messages, sorted by stamp before recording.
+    pub items: Vec<Pending>,
+}
+
+impl Batch {
+    /// Empties the batch (keeps the buffers).
+    pub fn clear(&mut self) {
+        self.bytes.clear();
+        self.items.clear();
+    }
+
+    /// Appends item `p` of `from` (its bytes copied).
+    pub fn push_from(&mut self, from: &Batch, p: &Pending) {
+        self.items.push(Pending { start: self.bytes.len(), ..*p });
+        self.bytes.extend_from_slice(&from.bytes[p.start..p.start + p.len]);
+    }
+}
+
+/// Received-side counters of one topic: sequence gaps per publisher stream.
+pub struct TapStats {
+    /// Messages received from the bus.
+    pub received: u64,
+    /// One stream per publisher key (one for every topic but health, which has one per
+    /// service).
+    pub streams: Vec<(u32, TopicStats)>,
+}
+
+impl TapStats {
+    /// Sum over the streams: (gaps, missing, restarts, backwards).
+    pub fn totals(&self) -> (u64, u64, u64, u64) {
+        self.streams.iter().fold((0, 0, 0, 0), |a, (_, s)| {
+            (a.0 + s.gaps, a.1 + s.missing, a.2 + s.restarts, a.3 + s.backwards)
+        })
+    }
+}
+
+/// A topic's subscriber, type-erased.
+pub trait Tap {
+    /// The topic.
+    fn topic(&self) -> &'static Topic;
+    /// Moves every queued sample into `batch` (as tap `index`); returns how many.
+    fn drain_into(&mut self, index: usize, batch: &mut Batch) -> Result<usize, BusError>;
+    /// The counters.
+    fn stats(&self) -> &TapStats;
+}
+
+struct TapOf<T: BusMessage> {
+    sub: Subscriber<T>,
+    /// Publisher stream of a message (health: the service id; others: 0).
+    stream: fn(&T) -> u32,
+    /// Write the recorder's own count as the MCAP sequence (health: interleaved
+    /// publishers; the payload keeps each publisher's own `seq`).
+    local_seq: bool,
+    stats: TapStats,
+}
+
+impl<T: BusMessage> Tap for TapOf<T> {
+    fn topic(&self) -> &'static Topic {
+        T::TOPIC
+    }
+
+    fn drain_into(&mut self, index: usize, batch: &mut Batch) -> Result<usize, BusError> {
+        let (stream, local_seq, stats) = (self.stream, self.local_seq, &mut self.stats);
+        self.sub.drain(|m| {
+            let key = stream(m);
+            let i = match stats.streams.iter().position(|(k, _)| *k == key) {
+                Some(i) => i,
+                None => {
+                    stats.streams.push((key, TopicStats::new(T::TOPIC.service)));
+                    stats.streams.len() - 1
+                }
+            };
+            stats.streams[i].1.observe_seq(m.header().seq);
+            let bytes = payload_bytes(m);
+            batch.items.push(Pending {
+                stamp_ns: m.header().stamp_ns,
+                seq: if local_seq { stats.received } else { m.header().seq },
+                tap: index,
+                start: batch.bytes.len(),
+                len: bytes.len(),
+            });
+            batch.bytes.extend_from_slice(bytes);
+            stats.received += 1;
+        })
+    }
+
+    fn stats(&self) -> &TapStats {
+        &self.stats
+    }
+}
+
+fn tap<T: BusMessage>(bus: &Bus, stream: fn(&T) -> u32, local_seq: bool) -> Result<Box<dyn Tap>, BusError> {
+    Ok(Box::new(TapOf {
+        sub: bus.subscriber::<T>()?,
+        stream,
+        local_seq,
+        stats: TapStats { received: 0, streams: Vec::new() },
+    }))
+}
+
+/// One tap per topic of `aerobat_messages::TOPICS`, in that order.
+pub fn open_all(bus: &Bus) -> Result<Vec<Box<dyn Tap>>, BusError> {
+    use aerobat_messages::*;
+    let taps = vec![
+        tap::<Imu>(bus, |_| 0, false)?,
+        tap::<MocapPose>(bus, |_| 0, false)?,
+        tap::<SimTruth>(bus, |_| 0, false)?,
+        tap::<StateEstimate>(bus, |_| 0, false)?,
+        tap::<Trajectory>(bus, |_| 0, false)?,
+        tap::<MissionRequest>(bus, |_| 0, false)?,
+        tap::<PlanStatus>(bus, |_| 0, false)?,
+        tap::<AttitudeCommand>(bus, |_| 0, false)?,
+        tap::<MotorCommand>(bus, |_| 0, false)?,
+        tap::<ServiceHealth>(bus, |h: &ServiceHealth| h.service_id, true)?,
+    ];
+    debug_assert!(taps.iter().zip(TOPICS).all(|(t, topic)| t.topic() == topic));
+    Ok(taps)
+}

@@ -1,0 +1,79 @@
+//! The stack config: the shipped file loads, and bad files are refused with the file and
+//! the field named.
+
+use aerobat_nodes::{ClockMode, ConfigError, StackConfig};
+use std::path::Path;
+
+fn shipped() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/stack.toml")
+}
+
+#[test]
+fn shipped_stack_config_loads_with_its_vehicle_and_mission() {
+    // GIVEN the shipped config/stack.toml
+    // WHEN it is loaded
+    let s = StackConfig::load(shipped()).expect("config/stack.toml loads");
+    // THEN its clock, vehicle and start mission are those the file names
+    assert_eq!(s.config.stack.clock, ClockMode::Lockstep);
+    assert_eq!(s.vehicle.vehicle.name, "acl-variable-pitch");
+    assert_eq!(s.mission.as_ref().unwrap().name.as_deref(), Some("climb-1m"));
+    assert!(s.config.stack.recordings.ends_with("../recordings"));
+    // and every key of the file is one the defaults also have (the file documents them all)
+    let defaults = StackConfig::default();
+    assert_eq!(s.config.supervisor, defaults.supervisor);
+    assert_eq!(s.config.bridge, defaults.bridge);
+    assert_eq!(s.config.lockstep, defaults.lockstep);
+}
+
+fn parse_err(text: &str) -> String {
+    match StackConfig::parse(text, "bad/stack.toml") {
+        Ok(_) => panic!("accepted: {text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn bad_stack_configs_name_the_file_and_the_field() {
+    // GIVEN configs with one mistake each, WHEN parsed, THEN the error names file and field
+    let cases = [
+        ("[bridge]\ncommand_timeout_s = -1.0\n", "bridge.command_timeout_s"),
+        ("[bridge]\ncomand_timeout_s = 0.1\n", "comand_timeout_s"),
+        ("[stack]\nclock = \"sometimes\"\n", "clock"),
+        ("[stack]\nprefix = \"a b\"\n", "stack.prefix"),
+        ("[supervisor]\nservices = [\"sim\", \"autopilot\"]\n", "supervisor.services[1]"),
+        ("[recorder]\nflush_interval_s = 5.0\n", "recorder.flush_interval_s"),
+        ("[planner]\nplan_delay_s = 0.0\n", "planner.plan_delay_s"),
+        ("[controller]\nperiod_ms = 0\n", "controller.period_ms"),
+        ("[sim]\nmocap_dropouts = [[1.0, -2.0]]\n", "sim.mocap_dropouts[0]"),
+        ("[lockstep]\nstep_timeout_ms = 0\n", "lockstep.step_timeout_ms"),
+    ];
+    for (text, field) in cases {
+        let e = parse_err(text);
+        assert!(e.contains("bad/stack.toml"), "{e}");
+        assert!(e.contains(field), "`{field}` not in: {e}");
+    }
+}
+
+#[test]
+fn a_missing_vehicle_file_is_named_with_the_field_that_names_it() {
+    // GIVEN a config naming a vehicle file that does not exist
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("stack.toml");
+    std::fs::write(&p, "[stack]\nvehicle = \"nowhere.toml\"\n").unwrap();
+    // WHEN loaded THEN the error names the stack file, the field and the missing file
+    let e = StackConfig::load(&p).unwrap_err();
+    assert!(matches!(e, ConfigError::Referenced { field: "stack.vehicle", .. }));
+    let m = e.to_string();
+    assert!(m.contains("stack.toml") && m.contains("nowhere.toml"), "{m}");
+}
+
+#[test]
+fn the_resolved_config_round_trips_through_toml() {
+    // GIVEN the shipped config, resolved
+    let s = StackConfig::load(shipped()).unwrap();
+    // WHEN written as TOML and read back
+    let text = s.config.to_toml();
+    let back = StackConfig::parse(&text, "resolved.toml").unwrap();
+    // THEN nothing changed (the supervisor hands this text to its services)
+    assert_eq!(back, s.config);
+}

@@ -1,0 +1,142 @@
+//! Closed-loop flights of the whole stack in one thread (the in-process lock-step runner):
+//! sim with sensors and ground contact, estimator, planner, controller, bridge.
+//! Oracle: the planned reference (tracking), the sim truth (estimator error), the ground.
+
+use aerobat_messages::*;
+use aerobat_nodes::lockstep::{Lockstep, Published};
+use aerobat_nodes::StackConfig;
+use std::path::Path;
+
+struct Outcome {
+    track_rms: f64,
+    track_max: f64,
+    est_pos_rms: f64,
+    landed_at_end: bool,
+    failsafes: u64,
+    flew: bool,
+    planned: f64,
+}
+
+fn fly(mission: &str, vehicle: Option<&str>, extra_s: f64) -> Outcome {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut cfg = StackConfig::default();
+    cfg.resolve_paths(&root.join("config"));
+    cfg.stack.mission = Some(root.join(mission));
+    let m = aerobat_nodes::config::load_mission(&root.join(mission)).unwrap();
+    cfg.stack.vehicle = match vehicle {
+        Some(v) => root.join(v),
+        None => root.join("config/missions").join(m.vehicle.clone().unwrap()),
+    };
+    cfg.stack.home = [m.waypoints[0].position[0], m.waypoints[0].position[1]];
+    cfg.stack.home_yaw_deg = m.waypoints[0].yaw_deg.unwrap_or(0.0);
+    let stack = cfg.load_referenced(Path::new("test")).unwrap();
+    let mut run = Lockstep::new(&stack).unwrap();
+    let mut traj: Option<(aerobat_planner::Trajectory, u64)> = None;
+    let (mut sq, mut n, mut max, mut esq, mut en) = (0.0, 0u64, 0.0f64, 0.0, 0u64);
+    let mut truth = SimTruth::default();
+    let mut failsafes = 0;
+    let mut flew = false;
+    let mut end_ns = u64::MAX;
+    let mut k = 0u64;
+    while run.time_ns() < end_ns && k < 60_000 {
+        k += 1;
+        let errors = run.step(|p| match p {
+            Published::Trajectory(t) => {
+                traj = Some((t.to_planner().unwrap(), t.start_ns));
+                end_ns = t.start_ns + s_to_ns(t.to_planner().unwrap().duration() + extra_s);
+            }
+            Published::Truth(t) => {
+                truth = *t;
+                if t.landed == 0 {
+                    flew = true;
+                }
+                if let Some((tr, start)) = &traj {
+                    if t.header.stamp_ns >= *start {
+                        let tau = ns_to_s(t.header.stamp_ns - start);
+                        if tau <= tr.duration() {
+                            let r = tr.sample(tau);
+                            let e = ((t.pos[0] - r.pos.x).powi(2)
+                                + (t.pos[1] - r.pos.y).powi(2)
+                                + (t.pos[2] - r.pos.z).powi(2))
+                            .sqrt();
+                            sq += e * e;
+                            n += 1;
+                            if std::env::var("DBG").is_ok() && t.header.stamp_ns % 20_000_000 == 0 && tau > 3.0 && tau < 3.4 {
+                                eprintln!("new max {e:.4} at tau {tau:.3} z {:.3} ref z {:.3} vz ref {:.3}", t.pos[2], r.pos.z, r.vel.z);
+                            }
+                            max = max.max(e);
+                        }
+                    }
+                }
+            }
+            Published::Estimate(e) if std::env::var("DBG").is_ok() && e.status != ESTIMATE_OK && e.header.stamp_ns > 1_000_000_000 => {
+                eprintln!("estimate status {} at {} tsm {} rej {} z {:.3} truth {:.3} q {:?} tq {:?}", e.status, e.header.stamp_ns, e.time_since_mocap, e.consecutive_rejected, e.pos[2], truth.pos[2], e.q, truth.q);
+            }
+            Published::Estimate(e) if e.status == ESTIMATE_OK => {
+                let d = (0..3).map(|i| (e.pos[i] - truth.pos[i]).powi(2)).sum::<f64>();
+                esq += d;
+                en += 1;
+            }
+            Published::Attitude(a) if std::env::var("DBG").is_ok() && a.header.stamp_ns >= 3_550_000_000 && a.header.stamp_ns <= 3_900_000_000 => {
+                eprintln!("att {} f {:.3} sigma {} held {} mode {} q {:?}", a.header.stamp_ns, a.f_total, a.sigma, a.held, a.mode, a.q_d);
+            }
+            Published::Motor(m) if std::env::var("DBG").is_ok() && m.header.stamp_ns >= 3_550_000_000 && m.header.stamp_ns <= 3_900_000_000 && m.header.stamp_ns % 10_000_000 == 5_000_000 => {
+                eprintln!("mot {} {:?} fs {} armed {} truth q {:?}", m.header.stamp_ns, m.thrust, m.failsafe, m.armed, truth.q);
+            }
+            Published::Motor(m) if m.failsafe != FAILSAFE_NONE => {
+                if std::env::var("DBG").is_ok() {
+                    eprintln!("failsafe {} at {} truth z {:.3} landed {}", m.failsafe, m.header.stamp_ns, truth.pos[2], truth.landed);
+                }
+                failsafes += 1
+            }
+            Published::PlanStatus(s) if s.status != PLAN_OK => eprintln!("plan: {}", s.reason()),
+            _ => {}
+        });
+        assert!(errors.is_empty(), "step {k}: {errors:?}");
+    }
+    Outcome {
+        track_rms: (sq / n.max(1) as f64).sqrt(),
+        track_max: max,
+        est_pos_rms: (esq / en.max(1) as f64).sqrt(),
+        landed_at_end: truth.landed == 1,
+        failsafes,
+        flew,
+        planned: traj.map_or(0.0, |t| t.0.duration()),
+    }
+}
+
+fn check(name: &str, o: &Outcome, bound: f64) {
+    eprintln!(
+        "{name}: planned {:.2} s, tracking RMS {:.4} m max {:.4} m, estimate RMS {:.2} mm, landed {}, failsafes {}",
+        o.planned, o.track_rms, o.track_max, o.est_pos_rms * 1e3, o.landed_at_end, o.failsafes
+    );
+    assert!(o.flew, "{name}: never took off");
+    assert!(o.track_max <= bound, "{name}: tracking max {} > {bound}", o.track_max);
+    assert!(o.landed_at_end, "{name}: not landed at the end");
+    assert_eq!(o.failsafes, 0, "{name}");
+    assert!(o.est_pos_rms < 5e-3, "{name}: estimate RMS {}", o.est_pos_rms);
+}
+
+#[test]
+fn hover_flight_takes_off_hovers_and_lands_on_track() {
+    // GIVEN the hover mission, WHEN flown through every node with sensor noise,
+    // THEN it takes off, tracks within 5 cm, lands, without a failsafe
+    let o = fly("config/missions/hover.toml", None, 1.0);
+    check("hover", &o, 0.05);
+}
+
+#[test]
+fn climb_flights_of_both_vehicles_stay_on_track() {
+    let o = fly("config/missions/climb-1m.toml", None, 1.0);
+    check("climb VP", &o, 0.10);
+    let o = fly("config/missions/climb-1m.toml", Some("config/vehicles/acl-fixed-pitch.toml"), 1.0);
+    check("climb FP", &o, 0.15);
+}
+
+#[test]
+fn inverted_missions_roll_back_upright_and_land() {
+    let o = fly("config/missions/fig2-free-fall-inversion.toml", None, 1.0);
+    check("fig2", &o, 0.25);
+    let o = fly("config/missions/flip-180.toml", None, 1.0);
+    check("flip", &o, 0.35);
+}
