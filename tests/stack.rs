@@ -80,16 +80,19 @@ fn lockstep_flights_of_the_reference_missions_stay_on_track() {
     // (take-off, mission, landing), THEN each tracks its reference within its bound, lands,
     // needs no failsafe, and is recorded without a gap
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, &[&str], f64); 5] = [
+    let cases: [(&str, &[&str], f64); 6] = [
         ("config/missions/hover.toml", &[], 0.05),
         ("config/missions/climb-1m.toml", &[], 0.10),
         (
             "config/missions/climb-1m.toml",
             &["--vehicle", "config/vehicles/acl-fixed-pitch.toml"],
-            0.10,
+            0.20,
         ),
         ("config/missions/fig2-free-fall-inversion.toml", &[], 0.25),
-        ("config/missions/flip-180.toml", &[], 0.35),
+        ("config/missions/flip-180.toml", &[], 0.30),
+        // the motors saturate around the apex of the full turn (its fixed times pass the
+        // motor bounds: the planner says so), so its bound is the loosest
+        ("config/missions/backflip-360.toml", &[], 0.80),
     ];
     for (i, (mission, extra, bound)) in cases.iter().enumerate() {
         let mut args = vec!["--mission", mission];
@@ -99,7 +102,7 @@ fn lockstep_flights_of_the_reference_missions_stay_on_track() {
         let s = &f.summary;
         let max = num(s, "tracking_max_m");
         assert!(max <= *bound, "{mission}: tracking max {max} m > {bound} m\n{}", f.stdout);
-        assert!(num(s, "tracking_rms_m") <= bound / 2.0, "{mission}: {}", f.stdout);
+        assert!(num(s, "tracking_rms_m") <= bound / 3.0, "{mission}: {}", f.stdout);
         assert_eq!(s["landed"], true, "{mission}: {}", f.stdout);
         assert_eq!(s["failsafe_episodes"], 0, "{mission}: {}", f.stdout);
         assert_eq!(s["gaps"], 0, "{mission}: {}", f.stdout);

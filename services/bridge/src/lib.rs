@@ -156,12 +156,24 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                         shell.warn(format_args!("estimates: {e}"));
                     }
                 }
-                Wake::DeadlineMissed(t) if t == on_estimate && !lockstep => {
-                    shell.drain_commands();
-                    let out = shell.node.on_estimate_timeout(monotonic_ns());
-                    shell.send(&out);
+                Wake::DeadlineMissed(t) if t == on_estimate => {
+                    // First whatever is queued (a wake-up can be late or, rarely, lost):
+                    // only with no estimate at all is it a stale estimate.
+                    let r = estimates.drain(|e| shell.on_estimate(e, lockstep, step_timeout));
+                    match r {
+                        Ok(0) if !lockstep => {
+                            shell.drain_commands();
+                            let out = shell.node.on_estimate_timeout(monotonic_ns());
+                            shell.send(&out);
+                        }
+                        Ok(_) => {}
+                        Err(e) => {
+                            shell.health.error();
+                            shell.warn(format_args!("estimates: {e}"));
+                        }
+                    }
                 }
-                // Lock-step: no estimate means the sim holds; nothing to do.
+                // Lock-step without estimates: the sim holds; nothing to do.
                 _ => {}
             }
             shell.health.maybe_publish();

@@ -16,7 +16,7 @@ use aerobat_messages::{
     HEALTH_ERROR, HEALTH_OK, HEALTH_STOPPING, PLAN_PLANNING,
 };
 use aerobat_nodes::controller::{ControllerNode, PlanResolution, PlanWait};
-use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs, HEALTH_PERIOD};
+use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
 use std::time::Duration;
 
 /// Logs on the 1st, 2nd, 4th, 8th... occurrence (no flood at 100 Hz).
@@ -110,7 +110,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let waitset = bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
     let on_estimate = lp.on_message(&estimates)?;
-    let tick = lp.every(HEALTH_PERIOD)?;
+    // the health timer doubles as a fallback: estimates whose wake-up came late (or,
+    // rarely, never) are handled within 20 ms anyway (outputs depend only on stamps)
+    let tick = lp.every(Duration::from_millis(20))?;
     service.ready();
     let aerobat_runtime::Service {
         bus: _bus, health, ..
@@ -208,7 +210,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 }
             } else if wake == Wake::Tick(tick) {
                 // plans may arrive while no estimate flows (the sim is not running yet)
-                if let Err(e) = drain_plans(&mut sh) {
+                if let Err(e) = drain_plans(&mut sh).and_then(|()| step(&mut sh)) {
                     result = Err(e);
                     return Control::Stop;
                 }

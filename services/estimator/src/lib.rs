@@ -13,7 +13,10 @@ use aerobat_messages::{
     HEALTH_DEGRADED, HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING, HEALTH_STOPPING,
 };
 use aerobat_nodes::estimator::EstimatorNode;
-use aerobat_runtime::{Health, RuntimeError, ServiceArgs, HEALTH_PERIOD};
+/// Period of the fallback drain (see `run`).
+const FALLBACK: std::time::Duration = std::time::Duration::from_millis(20);
+
+use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
 
 /// Logs a refused or failed item on its 1st, 2nd, 4th, 8th... occurrence (no flood at
 /// 1 kHz).
@@ -48,33 +51,35 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let waitset = bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
     let on_imu = lp.on_message(&imu)?;
-    let tick = lp.every(HEALTH_PERIOD)?;
+    // also a fallback: samples whose wake-up came late (or, rarely, never) are handled
+    // within 20 ms anyway (results depend only on stamps, so this changes no output)
+    let tick = lp.every(FALLBACK)?;
     service.ready();
     let health = &mut service.health;
 
+    // One IMU sample at a time, each after draining the motion capture: the sim
+    // publishes a step's frame before its IMU sample, so every frame delivered by the
+    // sample's stamp has been seen when it is handled, however far ahead the sim runs.
     let mut step = |health: &mut Health| -> Result<(), RuntimeError> {
-        mocap.drain(|m| {
-            health.received(m.header.stamp_ns);
-            if let Err(e) = node.on_mocap(m) {
-                health.rejected();
-                log_sparse(
-                    node.stats().mocap_refused,
-                    "motion-capture frame refused",
-                    &e,
-                );
-            }
-        })?;
-        let mut failed = None;
-        imu.drain(|s| {
+        imu.clear_events()?;
+        loop {
+            mocap.drain(|m| {
+                health.received(m.header.stamp_ns);
+                if let Err(e) = node.on_mocap(m) {
+                    health.rejected();
+                    log_sparse(node.stats().mocap_refused, "motion-capture frame refused", &e);
+                }
+            })?;
+            let Some(s) = imu.receive()? else { break };
             health.received(s.header.stamp_ns);
-            match node.on_imu(s) {
+            match node.on_imu(&s) {
                 Ok(estimate) => {
                     health.set_status(health_status(estimate.status));
                     match out.publish(&estimate) {
                         Ok(_) => health.published(),
                         Err(e) => {
                             health.error();
-                            failed = Some(e);
+                            log_sparse(health.current().errors, "publishing the estimate failed", &e);
                         }
                     }
                 }
@@ -83,13 +88,6 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     log_sparse(node.stats().imu_refused, "IMU sample refused", &e);
                 }
             }
-        })?;
-        if let Some(e) = failed {
-            log_sparse(
-                health.current().errors,
-                "publishing the estimate failed",
-                &e,
-            );
         }
         Ok(())
     };
@@ -104,7 +102,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                         return Control::Stop;
                     }
                 }
-                Wake::Tick(t) if t == tick => {}
+                Wake::Tick(t) if t == tick => {
+                    if let Err(e) = step(health) {
+                        result = Err(e);
+                        return Control::Stop;
+                    }
+                }
                 _ => {}
             }
             health.maybe_publish();

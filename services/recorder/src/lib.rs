@@ -23,7 +23,7 @@ pub mod summary;
 pub mod taps;
 
 use aerobat_bus::{Control, EventLoop, Exit, Wake};
-use aerobat_messages::{s_to_ns, HEALTH_ERROR, HEALTH_STOPPING, TOPICS};
+use aerobat_messages::{s_to_ns, BusMessage, MotorCommand, ServiceHealth, HEALTH_ERROR, HEALTH_STOPPING, TOPICS};
 use aerobat_recording::{Recorder, RecorderOptions, TopicId};
 use aerobat_runtime::{monotonic_ns, Health, RuntimeError, ServiceArgs};
 use std::path::{Path, PathBuf};
@@ -48,6 +48,8 @@ struct Sink {
     recorder: Option<Recorder>,
     ids: Vec<TopicId>,
     error: Option<String>,
+    /// Newest log time written, ns.
+    written: u64,
 }
 
 impl Sink {
@@ -70,10 +72,10 @@ impl Sink {
                 Ok((r, ids))
             });
         match opened {
-            Ok((r, ids)) => Sink { path: path.into(), recorder: Some(r), ids, error: None },
+            Ok((r, ids)) => Sink { path: path.into(), recorder: Some(r), ids, error: None, written: 0 },
             Err(e) => {
                 tracing::error!(path = %path.display(), "not recording: {e}");
-                Sink { path: path.into(), recorder: None, ids: Vec::new(), error: Some(e) }
+                Sink { path: path.into(), recorder: None, ids: Vec::new(), error: Some(e), written: 0 }
             }
         }
     }
@@ -106,7 +108,26 @@ impl Sink {
                 tracing::warn!(topic = t.topic().service, "drain: {e}");
             }
         }
-        let clock = batch.items[carried..].iter().filter(|p| p.tap == CLOCK_TAP).map(|p| p.stamp_ns).max();
+        // The stack's clock for this drain: the older of the newest IMU sample and the
+        // newest motor command (the first and last links of the step chain; the taps are
+        // drained one after the other while the chain runs on, so the older one bounds
+        // what every topic has delivered), else the newest IMU sample (no bridge).
+        let newest = |tap: Option<usize>| {
+            batch.items[carried..].iter().filter(|p| Some(p.tap) == tap).map(|p| p.stamp_ns).max()
+        };
+        let motor_tap = taps.iter().position(|t| t.topic().service == MotorCommand::TOPIC.service);
+        let clock = match (newest(Some(CLOCK_TAP)), newest(motor_tap)) {
+            (Some(i), Some(m)) => Some(i.min(m)),
+            (i, m) => i.or(m),
+        };
+        // Health is published on the wall clock and stamped with each service's newest
+        // input (0 for a service without one yet): log it at the stack time reached so
+        // far, so log times stay monotonic without warnings (the payload is unchanged).
+        for p in batch.items.iter_mut() {
+            if taps[p.tap].topic().service == ServiceHealth::TOPIC.service {
+                p.stamp_ns = p.stamp_ns.max(self.written);
+            }
+        }
         batch.items.sort_by_key(|p| p.stamp_ns);
         let cut = match clock {
             Some(w) if !last => batch.items.partition_point(|p| p.stamp_ns <= w),
@@ -119,6 +140,7 @@ impl Sink {
             health.received(p.stamp_ns);
             let Some(r) = self.recorder.as_mut() else { continue };
             let bytes = &batch.bytes[p.start..p.start + p.len];
+            self.written = self.written.max(p.stamp_ns);
             match r.record(self.ids[p.tap], p.seq, p.stamp_ns, p.stamp_ns, bytes) {
                 Ok(()) => health.published(),
                 Err(e) if e.is_fatal() => self.fail(e, health),

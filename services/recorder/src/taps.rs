@@ -126,7 +126,7 @@ impl<T: BusMessage> Tap for TapOf<T> {
 
 fn tap<T: BusMessage>(bus: &Bus, stream: fn(&T) -> u32, local_seq: bool) -> Result<Box<dyn Tap>, BusError> {
     Ok(Box::new(TapOf {
-        sub: bus.subscriber::<T>()?,
+        sub: bus.polled_subscriber::<T>()?,
         stream,
         local_seq,
         stats: TapStats { received: 0, streams: Vec::new() },

@@ -19,7 +19,9 @@ use aerobat_bus::{Bus, BusError, Control, EventLoop, Exit, Publisher, Subscriber
 use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth};
 use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK, HEALTH_STOPPING};
 use aerobat_nodes::sim::SimNode;
+use aerobat_nodes::STEP_NS;
 use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
+use std::collections::VecDeque;
 use std::time::Duration;
 
 /// Warnings of one kind logged before the rest go to debug.
@@ -102,19 +104,44 @@ impl Shell<'_> {
         }
     }
 
+    /// Lock-step: publish step `k`, then wait for the command computed from step
+    /// `k - motor_delay_steps` (newer ones that arrive meanwhile are queued).
     fn lockstep(&mut self, bus: &Bus, commands: &Subscriber<MotorCommand>) {
-        while bus.wait(Duration::ZERO) {
+        let delay = self.node.config().motor_delay_steps;
+        let mut queue: VecDeque<MotorCommand> = VecDeque::with_capacity(2 * delay as usize + 4);
+        while !bus.termination_requested() {
             self.publish();
-            let t_k = self.node.time_ns();
+            let Some(target) = self.node.step_index().checked_sub(delay).map(|j| j * STEP_NS) else {
+                self.step(None);
+                continue;
+            };
+            while queue.front().is_some_and(|c| c.header.stamp_ns < target) {
+                queue.pop_front();
+            }
             let health = &mut *self.health;
-            let got = wait_for(commands, self.timeout, |c| {
-                health.received(c.header.stamp_ns);
-                (c.header.stamp_ns == t_k).then_some(*c)
+            let got = if queue.front().is_some_and(|c| c.header.stamp_ns == target) {
+                Ok(Some(()))
+            } else {
+                wait_for(commands, self.timeout, |c| {
+                    health.received(c.header.stamp_ns);
+                    if c.header.stamp_ns >= target && queue.len() < queue.capacity() {
+                        queue.push_back(*c);
+                    }
+                    (c.header.stamp_ns == target).then_some(())
+                })
+            };
+            let got = got.map(|g| {
+                g.and_then(|()| {
+                    while queue.front().is_some_and(|c| c.header.stamp_ns < target) {
+                        queue.pop_front();
+                    }
+                    queue.pop_front()
+                })
             });
             let cmd = match got {
                 Ok(c) => c,
                 // a termination signal interrupts the wait: leave without a warning
-                Err(_) if !bus.wait(Duration::ZERO) => return,
+                Err(_) if bus.termination_requested() => return,
                 Err(e) => {
                     self.health.error();
                     self.warn(format_args!("motor commands: {e}"));

@@ -124,6 +124,7 @@ pub struct Bus {
     config_origin: String,
     signal_mode: SignalHandlingMode,
     open_timeout: Duration,
+    terminated: std::cell::Cell<bool>,
 }
 
 impl std::fmt::Debug for Bus {
@@ -193,6 +194,7 @@ impl Bus {
             config_origin: origin,
             signal_mode,
             open_timeout: cfg.open_timeout,
+            terminated: std::cell::Cell::new(false),
         })
     }
 
@@ -244,17 +246,33 @@ impl Bus {
 
     /// A subscriber (with its listener) on `T`'s topic.
     pub fn subscriber<T: BusMessage>(&self) -> Result<Subscriber<T>, BusError> {
+        self.subscriber_with::<T>(true)
+    }
+
+    /// A subscriber without a listener, for a consumer that drains on its own timer (the
+    /// recorder, the supervisor's monitor): publishers then send it no wake-up
+    /// notifications (each costs the publisher a system call), and it cannot wake an
+    /// [`crate::EventLoop`] or [`Subscriber::wait`].
+    pub fn polled_subscriber<T: BusMessage>(&self) -> Result<Subscriber<T>, BusError> {
+        self.subscriber_with::<T>(false)
+    }
+
+    fn subscriber_with<T: BusMessage>(&self, with_listener: bool) -> Result<Subscriber<T>, BusError> {
         use iceoryx2::port::subscriber::SubscriberCreateError as E;
         let topic = T::TOPIC;
         let pubsub = self.open_pubsub::<T>()?;
-        let event = self.open_event(topic)?;
         // Create the listener first: a sample published between the two is then announced.
-        let listener = self.create_port(
-            topic,
-            "listener",
-            |_| false,
-            || event.listener_builder().create(),
-        )?;
+        let listener = if with_listener {
+            let event = self.open_event(topic)?;
+            Some(self.create_port(
+                topic,
+                "listener",
+                |_| false,
+                || event.listener_builder().create(),
+            )?)
+        } else {
+            None
+        };
         let subscriber = self.create_port(
             topic,
             "subscriber",
@@ -301,7 +319,25 @@ impl Bus {
     /// Sleep up to `timeout` unless a termination signal arrives: `false` on SIGINT or
     /// SIGTERM (with iceoryx2's signal handling on).
     pub fn wait(&self, timeout: Duration) -> bool {
+        if self.terminated.get() {
+            return false;
+        }
         self.node.wait(timeout).is_ok()
+    }
+
+    /// True once SIGINT or SIGTERM has arrived (with iceoryx2's signal handling on),
+    /// without sleeping: `wait(Duration::ZERO)` costs a `nanosleep` (tens of us with the
+    /// kernel's timer slack), this a relaxed atomic load. The first call installs
+    /// iceoryx2's handler. The answer is latched: [`Bus::wait`] returns `false` from then
+    /// on too.
+    pub fn termination_requested(&self) -> bool {
+        if !self.terminated.get()
+            && self.signal_mode == SignalHandlingMode::HandleTerminationRequests
+            && iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+        {
+            self.terminated.set(true);
+        }
+        self.terminated.get()
     }
 
     /// Remove what nodes of dead processes left behind under this prefix (their ports and

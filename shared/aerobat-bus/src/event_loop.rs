@@ -95,6 +95,14 @@ impl<'w, 'a> EventLoop<'w, 'a> {
         }
     }
 
+    fn listener_of<T: BusMessage>(sub: &'a Subscriber<T>) -> Result<&'a Listener<Service>, BusError> {
+        sub.listener().ok_or_else(|| BusError::Io {
+            service: sub.topic().service.into(),
+            op: "attach",
+            why: "a polled subscriber has no listener to wake a loop".into(),
+        })
+    }
+
     fn attach_err(e: impl std::fmt::Debug) -> BusError {
         BusError::Io {
             service: "waitset".into(),
@@ -111,12 +119,13 @@ impl<'w, 'a> EventLoop<'w, 'a> {
     /// Wake with [`Wake::Message`] when `sub`'s topic gets samples.
     pub fn on_message<T: BusMessage>(&mut self, sub: &'a Subscriber<T>) -> Result<Token, BusError> {
         let waitset: &'w WaitSet<Service> = self.waitset;
+        let listener = Self::listener_of(sub)?;
         let guard = waitset
-            .attach_notification(sub.listener())
+            .attach_notification(listener)
             .map_err(Self::attach_err)?;
         Ok(self.push(Entry::Listener {
             guard,
-            listener: sub.listener(),
+            listener,
             deadline: false,
         }))
     }
@@ -129,12 +138,13 @@ impl<'w, 'a> EventLoop<'w, 'a> {
         deadline: Duration,
     ) -> Result<Token, BusError> {
         let waitset: &'w WaitSet<Service> = self.waitset;
+        let listener = Self::listener_of(sub)?;
         let guard = waitset
-            .attach_deadline(sub.listener(), deadline)
+            .attach_deadline(listener, deadline)
             .map_err(Self::attach_err)?;
         Ok(self.push(Entry::Listener {
             guard,
-            listener: sub.listener(),
+            listener,
             deadline: true,
         }))
     }

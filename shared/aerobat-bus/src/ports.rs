@@ -143,7 +143,7 @@ impl<T: BusMessage> Publisher<T> {
 pub struct Subscriber<T: BusMessage> {
     topic: &'static Topic,
     subscriber: iceoryx2::port::subscriber::Subscriber<Service, T, ()>,
-    listener: Listener<Service>,
+    listener: Option<Listener<Service>>,
     received: Cell<u64>,
 }
 
@@ -160,7 +160,7 @@ impl<T: BusMessage> Subscriber<T> {
     pub(crate) fn new(
         topic: &'static Topic,
         subscriber: iceoryx2::port::subscriber::Subscriber<Service, T, ()>,
-        listener: Listener<Service>,
+        listener: Option<Listener<Service>>,
     ) -> Self {
         Self {
             topic,
@@ -180,9 +180,10 @@ impl<T: BusMessage> Subscriber<T> {
         self.received.get()
     }
 
-    /// The listener of the topic's event service (to attach to a `WaitSet` by hand).
-    pub fn listener(&self) -> &Listener<Service> {
-        &self.listener
+    /// The listener of the topic's event service (to attach to a `WaitSet` by hand);
+    /// `None` for a subscriber from [`crate::Bus::polled_subscriber`].
+    pub fn listener(&self) -> Option<&Listener<Service>> {
+        self.listener.as_ref()
     }
 
     fn io(&self, op: &'static str, why: impl std::fmt::Debug) -> BusError {
@@ -196,16 +197,21 @@ impl<T: BusMessage> Subscriber<T> {
     /// Consume pending wake-up events without blocking (the event loop does this before
     /// it calls back; call it when polling by hand).
     pub fn clear_events(&self) -> Result<u64, BusError> {
-        self.listener
-            .try_wait(|_| {})
-            .map_err(|e| self.io("listener try_wait", e))
+        match &self.listener {
+            Some(l) => l
+                .try_wait(|_| {})
+                .map_err(|e| self.io("listener try_wait", e)),
+            None => Ok(0),
+        }
     }
 
     /// Block up to `timeout` for a wake-up event (no sleeping loop: the listener's
     /// file descriptor); `true` when one arrived. Drain the samples afterwards.
     pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
-        let n = self
-            .listener
+        let Some(l) = &self.listener else {
+            return Err(self.io("wait", "a polled subscriber has no listener to wait on"));
+        };
+        let n = l
             .timed_wait(|_| {}, timeout)
             .map_err(|e| self.io("listener timed_wait", e))?;
         Ok(n > 0)

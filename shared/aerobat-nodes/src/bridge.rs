@@ -204,7 +204,19 @@ pub struct BridgeState {
     pub failsafe_count: u64,
     /// Inputs refused so far, count.
     pub rejected: u64,
+    /// Accepted commands stamped after the newest estimate (the controller ran ahead):
+    /// each becomes the flown command at the first estimate stamped at or after it, so
+    /// which command an estimate meets never depends on the scheduling.
+    #[serde(default)]
+    pub ahead: [Option<StoredCommand>; AHEAD_LEN],
+    /// Stamp of the newest estimate handled, ns.
+    #[serde(default)]
+    pub last_estimate_ns: Option<u64>,
 }
+
+/// Commands kept for estimates not handled yet (the pipeline in lock-step is at most a
+/// few steps deep; the controller publishes one command per 10 ms).
+pub const AHEAD_LEN: usize = 4;
 
 /// The bridge node: the 1 kHz attitude loop of Sec. III (`aerobat_control::InnerLoop`:
 /// Eq. 14, Eqs. 20-22 and the inverse of Eq. 4 within the bounds of Eq. 5, roll/pitch
@@ -274,6 +286,8 @@ impl BridgeNode {
                 seq: 0,
                 failsafe_count: 0,
                 rejected: 0,
+                ahead: [None; AHEAD_LEN],
+                last_estimate_ns: None,
             },
         })
     }
@@ -299,8 +313,34 @@ impl BridgeNode {
                 )));
             }
         }
-        self.st.command = Some(StoredCommand::from_msg(c));
+        let stored = StoredCommand::from_msg(c);
+        if self.st.last_estimate_ns.is_some_and(|t| stamp > t) {
+            // for a later estimate: keep it until then (the oldest makes room)
+            if let Some(slot) = self.st.ahead.iter_mut().find(|s| s.is_none()) {
+                *slot = Some(stored);
+            } else {
+                self.st.ahead.rotate_left(1);
+                self.st.ahead[AHEAD_LEN - 1] = Some(stored);
+            }
+            return Ok(());
+        }
+        self.st.command = Some(stored);
         Ok(())
+    }
+
+    /// Makes the newest command kept for later the flown one once the estimates reach it.
+    fn promote(&mut self, stamp: u64) {
+        for i in 0..AHEAD_LEN {
+            if let Some(c) = self.st.ahead[i] {
+                if c.stamp_ns <= stamp {
+                    if self.st.command.is_none_or(|p| p.stamp_ns <= c.stamp_ns) {
+                        self.st.command = Some(c);
+                    }
+                    self.st.ahead[i] = None;
+                }
+            }
+        }
+        self.st.last_estimate_ns = Some(stamp);
     }
 
     /// True when `estimate_stamp_ns` is an outer step (a multiple of the controller
@@ -323,6 +363,7 @@ impl BridgeNode {
     /// `validate()` counts as refused and as unusable.
     pub fn on_estimate(&mut self, e: &StateEstimate) -> MotorCommand {
         let stamp = e.header.stamp_ns;
+        self.promote(stamp);
         let valid = e.validate().is_ok();
         if !valid {
             self.st.rejected += 1;

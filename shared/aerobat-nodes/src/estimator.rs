@@ -84,6 +84,12 @@ pub const MAX_DT_S: f64 = 0.05;
 pub struct QueuedFrame {
     /// When the frame was taken, ns.
     pub measured_ns: u64,
+    /// When it was delivered (its header stamp), ns: it is fused at the first IMU sample
+    /// stamped at or after this, whenever the message itself arrived (in lock-step the
+    /// sim may run a step or two ahead of the estimator), so the result never depends on
+    /// the scheduling.
+    #[serde(default)]
+    pub delivered_ns: u64,
     /// The frame (`t` = `measured_ns` in s).
     pub sample: MocapSample,
 }
@@ -184,7 +190,9 @@ impl EstimatorNode {
 
     fn mocap(&mut self, m: &MocapPose) -> Result<(), NodeError> {
         m.validate()?;
-        let due = self.last_imu_ns.is_some_and(|t| m.measured_ns <= t);
+        let due = self
+            .last_imu_ns
+            .is_some_and(|t| m.measured_ns <= t && m.header.stamp_ns <= t);
         if !due || self.queued > 0 {
             // wait for the IMU (behind any frame already waiting: keep the order)
             if let Some(newest) = self.queue_newest() {
@@ -203,6 +211,7 @@ impl EstimatorNode {
             }
             self.queue[self.queued] = Some(QueuedFrame {
                 measured_ns: m.measured_ns,
+                delivered_ns: m.header.stamp_ns,
                 sample: m.to_sample(),
             });
             self.queued += 1;
@@ -235,7 +244,7 @@ impl EstimatorNode {
         let mut taken = 0;
         while taken < self.queued {
             let Some(f) = self.queue[taken] else { break };
-            if f.measured_ns > now {
+            if f.measured_ns > now || f.delivered_ns > now {
                 break;
             }
             if self.fuse(&f.sample).is_err() {

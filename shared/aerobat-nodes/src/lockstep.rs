@@ -82,6 +82,9 @@ pub struct Lockstep {
     /// The bridge.
     pub bridge: BridgeNode,
     pending: Option<(Box<Trajectory>, PlanStatus)>,
+    /// Motor commands not applied yet (`sim.motor_delay_steps` of them).
+    motors: std::collections::VecDeque<MotorCommand>,
+    delay: u64,
 }
 
 impl Lockstep {
@@ -118,6 +121,8 @@ impl Lockstep {
             controller,
             bridge,
             pending,
+            motors: std::collections::VecDeque::with_capacity(8),
+            delay: c.sim.motor_delay_steps,
         })
     }
 
@@ -157,8 +162,8 @@ impl Lockstep {
             Ok(e) => e,
             Err(e) => {
                 errors.push(e);
-                let r = self.sim.step(None);
-                if let Err(e) = r {
+                let cmd = self.delayed(None);
+                if let Err(e) = self.sim.step(cmd.as_ref()) {
                     errors.push(e);
                 }
                 return errors;
@@ -177,9 +182,27 @@ impl Lockstep {
         }
         let motors = self.bridge.on_estimate(&est);
         out(Published::Motor(&motors));
-        if let Err(e) = self.sim.step(Some(&motors)) {
+        let cmd = self.delayed(Some(motors));
+        if let Err(e) = self.sim.step(cmd.as_ref()) {
             errors.push(e);
         }
         errors
+    }
+
+    /// The command the sim applies at this step: the one computed `motor_delay_steps`
+    /// steps ago (as the sim service waits for it), `None` before there is one.
+    fn delayed(&mut self, now: Option<MotorCommand>) -> Option<MotorCommand> {
+        let k = self.sim.step_index();
+        if let Some(m) = now {
+            self.motors.push_back(m);
+        }
+        let target = k.checked_sub(self.delay)?.checked_mul(crate::STEP_NS)?;
+        while self.motors.front().is_some_and(|m| m.header.stamp_ns < target) {
+            self.motors.pop_front();
+        }
+        match self.motors.front() {
+            Some(m) if m.header.stamp_ns == target => self.motors.pop_front(),
+            _ => None,
+        }
     }
 }

@@ -63,6 +63,13 @@ pub struct SimConfig {
     /// A touchdown tilted more than this (angle between body z and inertial z) counts as
     /// a crash, deg (default 45).
     pub crash_tilt_deg: f64,
+    /// Transport delay of the motor commands in lock-step, steps of 1 ms (default 2):
+    /// step `k` applies the command computed from the outputs of step
+    /// `k - motor_delay_steps` (the steps before the first hold the initial command).
+    /// A vehicle's link to its motors has such a delay; in lock-step it lets the chain
+    /// sim -> estimator -> bridge -> sim work on `motor_delay_steps + 1` steps at once.
+    /// In real time the sim applies the newest command at each tick. At most 5.
+    pub motor_delay_steps: u64,
 }
 
 impl Default for SimConfig {
@@ -73,6 +80,7 @@ impl Default for SimConfig {
             mocap_dropouts: Vec::new(),
             crash_speed_mps: 1.0,
             crash_tilt_deg: 45.0,
+            motor_delay_steps: 2,
         }
     }
 }
@@ -87,6 +95,12 @@ impl SimConfig {
         self.mocap
             .validate()
             .map_err(|e| (format!("sim.{}", e.field), e.reason.clone()))?;
+        if self.motor_delay_steps > 5 {
+            return Err((
+                "sim.motor_delay_steps".into(),
+                format!("at most 5 steps (5 ms), got {}", self.motor_delay_steps),
+            ));
+        }
         if self.imu.rate_hz != 1000.0 {
             return Err((
                 "sim.imu.rate_hz".into(),

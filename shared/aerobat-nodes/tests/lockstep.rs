@@ -1,6 +1,7 @@
 //! Closed-loop flights of the whole stack in one thread (the in-process lock-step runner):
-//! sim with sensors and ground contact, estimator, planner, controller, bridge.
-//! Oracle: the planned reference (tracking), the sim truth (estimator error), the ground.
+//! sim with sensors, ground contact and the 2 ms motor delay, estimator, planner,
+//! controller, bridge. Oracles: the planned reference (tracking), the sim truth
+//! (estimator error), the ground (take-off and landing).
 
 use aerobat_messages::*;
 use aerobat_nodes::lockstep::{Lockstep, Published};
@@ -61,35 +62,18 @@ fn fly(mission: &str, vehicle: Option<&str>, extra_s: f64) -> Outcome {
                             .sqrt();
                             sq += e * e;
                             n += 1;
-                            if std::env::var("DBG").is_ok() && t.header.stamp_ns % 20_000_000 == 0 && tau > 3.0 && tau < 3.4 {
-                                eprintln!("new max {e:.4} at tau {tau:.3} z {:.3} ref z {:.3} vz ref {:.3}", t.pos[2], r.pos.z, r.vel.z);
-                            }
                             max = max.max(e);
                         }
                     }
                 }
-            }
-            Published::Estimate(e) if std::env::var("DBG").is_ok() && e.status != ESTIMATE_OK && e.header.stamp_ns > 1_000_000_000 => {
-                eprintln!("estimate status {} at {} tsm {} rej {} z {:.3} truth {:.3} q {:?} tq {:?}", e.status, e.header.stamp_ns, e.time_since_mocap, e.consecutive_rejected, e.pos[2], truth.pos[2], e.q, truth.q);
             }
             Published::Estimate(e) if e.status == ESTIMATE_OK => {
                 let d = (0..3).map(|i| (e.pos[i] - truth.pos[i]).powi(2)).sum::<f64>();
                 esq += d;
                 en += 1;
             }
-            Published::Attitude(a) if std::env::var("DBG").is_ok() && a.header.stamp_ns >= 3_550_000_000 && a.header.stamp_ns <= 3_900_000_000 => {
-                eprintln!("att {} f {:.3} sigma {} held {} mode {} q {:?}", a.header.stamp_ns, a.f_total, a.sigma, a.held, a.mode, a.q_d);
-            }
-            Published::Motor(m) if std::env::var("DBG").is_ok() && m.header.stamp_ns >= 3_550_000_000 && m.header.stamp_ns <= 3_900_000_000 && m.header.stamp_ns % 10_000_000 == 5_000_000 => {
-                eprintln!("mot {} {:?} fs {} armed {} truth q {:?}", m.header.stamp_ns, m.thrust, m.failsafe, m.armed, truth.q);
-            }
-            Published::Motor(m) if m.failsafe != FAILSAFE_NONE => {
-                if std::env::var("DBG").is_ok() {
-                    eprintln!("failsafe {} at {} truth z {:.3} landed {}", m.failsafe, m.header.stamp_ns, truth.pos[2], truth.landed);
-                }
-                failsafes += 1
-            }
-            Published::PlanStatus(s) if s.status != PLAN_OK => eprintln!("plan: {}", s.reason()),
+            Published::Motor(m) if m.failsafe != FAILSAFE_NONE => failsafes += 1,
+            Published::PlanStatus(s) => assert_eq!(s.status, PLAN_OK, "{}", s.reason()),
             _ => {}
         });
         assert!(errors.is_empty(), "step {k}: {errors:?}");
@@ -120,23 +104,29 @@ fn check(name: &str, o: &Outcome, bound: f64) {
 #[test]
 fn hover_flight_takes_off_hovers_and_lands_on_track() {
     // GIVEN the hover mission, WHEN flown through every node with sensor noise,
-    // THEN it takes off, tracks within 5 cm, lands, without a failsafe
+    // THEN it takes off, tracks within 5 cm, lands, without a failsafe, and the estimate
+    // stays within 5 mm RMS of the truth
     let o = fly("config/missions/hover.toml", None, 1.0);
     check("hover", &o, 0.05);
 }
 
 #[test]
 fn climb_flights_of_both_vehicles_stay_on_track() {
+    // GIVEN the minimum-time 1 m climb (planned for each vehicle), WHEN flown with take-off
+    // and landing, THEN both track it (the fixed-pitch vehicle cannot brake harder than g:
+    // its minimum-time plan is slower, its tracking looser)
     let o = fly("config/missions/climb-1m.toml", None, 1.0);
     check("climb VP", &o, 0.10);
     let o = fly("config/missions/climb-1m.toml", Some("config/vehicles/acl-fixed-pitch.toml"), 1.0);
-    check("climb FP", &o, 0.15);
+    check("climb FP", &o, 0.20);
 }
 
 #[test]
 fn inverted_missions_roll_back_upright_and_land() {
+    // GIVEN the missions that end inverted, WHEN flown, THEN the planner's roll back
+    // upright brings the vehicle down on its feet, within 0.25 / 0.3 m of the reference
     let o = fly("config/missions/fig2-free-fall-inversion.toml", None, 1.0);
     check("fig2", &o, 0.25);
     let o = fly("config/missions/flip-180.toml", None, 1.0);
-    check("flip", &o, 0.35);
+    check("flip", &o, 0.30);
 }

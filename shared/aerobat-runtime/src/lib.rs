@@ -105,7 +105,7 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
     let bus = Bus::new(BusConfig::new(name).with_prefix(prefix))?;
     // iceoryx2 installs its SIGINT/SIGTERM handler on the first check for a termination
     // request: do it now, so that a SIGTERM during start-up ends the service cleanly.
-    let _ = bus.wait(Duration::ZERO);
+    let _ = bus.termination_requested();
     let health = Health::new(&bus, name)?;
     tracing::info!(
         service = name,

@@ -184,11 +184,11 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         .map_err(|e| CliError::failure(e.to_string()))?;
     let sub = |e: aerobat_bus::BusError| CliError::failure(e.to_string());
     let health = bus.subscriber::<ServiceHealth>().map_err(sub)?;
-    let truth = bus.subscriber::<SimTruth>().map_err(sub)?;
-    let motors = bus.subscriber::<MotorCommand>().map_err(sub)?;
-    let att = bus.subscriber::<AttitudeCommand>().map_err(sub)?;
-    let trajs = bus.subscriber::<Trajectory>().map_err(sub)?;
-    let status = bus.subscriber::<PlanStatus>().map_err(sub)?;
+    let truth = bus.polled_subscriber::<SimTruth>().map_err(sub)?;
+    let motors = bus.polled_subscriber::<MotorCommand>().map_err(sub)?;
+    let att = bus.polled_subscriber::<AttitudeCommand>().map_err(sub)?;
+    let trajs = bus.polled_subscriber::<Trajectory>().map_err(sub)?;
+    let status = bus.polled_subscriber::<PlanStatus>().map_err(sub)?;
     let mut sup = Supervisor::new(&resolved, &prefix, &loaded.config.supervisor, Some(log.clone()))?;
     eprintln!(
         "flying `{name}` ({}) on {}, recording to {}",
