@@ -32,6 +32,9 @@ struct Shell<'a> {
     warnings: u64,
     waiting_failed: bool,
     last_code: u8,
+    /// Stamp of the newest estimate and when it came (wall clock): the stack's clock for
+    /// the estimate-timeout failsafe.
+    last_estimate: Option<(u64, std::time::Instant)>,
 }
 
 impl Shell<'_> {
@@ -62,6 +65,7 @@ impl Shell<'_> {
 
     fn on_estimate(&mut self, e: &StateEstimate, lockstep: bool, step_timeout: Duration) {
         let stamp = e.header.stamp_ns;
+        self.last_estimate = Some((stamp, std::time::Instant::now()));
         self.health.received(stamp);
         self.drain_commands();
         if lockstep && self.node.needs_command(stamp) {
@@ -145,6 +149,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         warnings: 0,
         waiting_failed: false,
         last_code: FAILSAFE_NONE,
+        last_estimate: None,
     };
     loop {
         let exit = lp.run(|wake| {
@@ -163,7 +168,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     match r {
                         Ok(0) if !lockstep => {
                             shell.drain_commands();
-                            let out = shell.node.on_estimate_timeout(monotonic_ns());
+                            // on the stack's clock (the sim's, with the sim backend): the
+                            // newest estimate's stamp plus the wall time since it
+                            let now = shell.last_estimate.map_or_else(monotonic_ns, |(t, at)| {
+                                t + at.elapsed().as_nanos() as u64
+                            });
+                            let out = shell.node.on_estimate_timeout(now);
                             shell.send(&out);
                         }
                         Ok(_) => {}

@@ -42,8 +42,19 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let statuses = service.bus.publisher::<PlanStatus>()?;
     let requests = service.bus.subscriber::<MissionRequest>()?;
     let health = &mut service.health;
-    if let Some(req) = initial {
-        answer(&mut node, &req, &trajectories, &statuses, health);
+    // A restarted planner must not plan the start mission again (its trajectory would
+    // start in the past): if estimates are flowing, the stack is already flying it.
+    let flying = {
+        let estimates = service.bus.polled_subscriber::<aerobat_messages::StateEstimate>()?;
+        let _ = service.bus.wait(std::time::Duration::from_millis(100));
+        estimates.latest()?.is_some_and(|e| e.header.stamp_ns > 0)
+    };
+    match initial {
+        Some(_) if flying => {
+            tracing::info!("the stack is already flying: the start mission is not planned again")
+        }
+        Some(req) => answer(&mut node, &req, &trajectories, &statuses, health),
+        None => {}
     }
     health.set_status(HEALTH_OK);
     health.publish_now();

@@ -31,7 +31,19 @@ pub fn utc_stamp(t: SystemTime) -> String {
 /// `-2`... when that exists already) when `file` is empty.
 pub fn recording_path(recordings: &Path, file: &str, now: SystemTime) -> PathBuf {
     if !file.is_empty() {
-        return recordings.join(file);
+        // a restarted recorder never overwrites the file of its previous run
+        let path = recordings.join(file);
+        let (stem, ext) = match file.rsplit_once('.') {
+            Some((s, e)) => (s.to_string(), format!(".{e}")),
+            None => (file.to_string(), String::new()),
+        };
+        let mut p = path.clone();
+        let mut n = 1;
+        while p.exists() {
+            p = recordings.join(format!("{stem}-{n}{ext}"));
+            n += 1;
+        }
+        return p;
     }
     let base = format!("flight-{}", utc_stamp(now));
     let mut path = recordings.join(format!("{base}.mcap"));

@@ -196,6 +196,40 @@ impl Shell<'_> {
     }
 }
 
+/// The truth a restarted sim continues from: the JSON file named by `AEROBAT_SIM_RESUME`
+/// (written by the supervisor from the newest truth it saw), if set. An unreadable file
+/// is an error naming it.
+fn resume_truth() -> Result<Option<SimTruth>, RuntimeError> {
+    let Ok(path) = std::env::var("AEROBAT_SIM_RESUME") else {
+        return Ok(None);
+    };
+    let bad = |why: String| RuntimeError::Other(format!("sim resume file `{path}`: {why}"));
+    let text = std::fs::read_to_string(&path).map_err(|e| bad(e.to_string()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    fn arr<const N: usize>(v: &serde_json::Value, k: &str) -> Option<[f64; N]> {
+        let a = v.get(k)?.as_array()?;
+        let mut out = [0.0; N];
+        for (i, x) in a.iter().enumerate().take(N) {
+            out[i] = x.as_f64()?;
+        }
+        (a.len() == N).then_some(out)
+    }
+    let field = |k: &str| bad(format!("`{k}` missing or malformed"));
+    Ok(Some(SimTruth {
+        header: aerobat_messages::Header::new(
+            v.get("stamp_ns").and_then(|x| x.as_u64()).ok_or_else(|| field("stamp_ns"))?,
+            0,
+        ),
+        pos: arr(&v, "pos").ok_or_else(|| field("pos"))?,
+        vel: arr(&v, "vel").ok_or_else(|| field("vel"))?,
+        q: arr(&v, "q").ok_or_else(|| field("q"))?,
+        omega: arr(&v, "omega").ok_or_else(|| field("omega"))?,
+        thrust: arr(&v, "thrust").ok_or_else(|| field("thrust"))?,
+        landed: v.get("landed").and_then(|x| x.as_u64()).ok_or_else(|| field("landed"))? as u8,
+        pad: [0; 7],
+    }))
+}
+
 /// Runs the service until SIGINT or SIGTERM.
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let service = aerobat_runtime::start("sim", args)?;
@@ -208,17 +242,22 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         ..
     } = service;
     let s = &stack.config.stack;
-    let node = SimNode::new(
+    let node_err = |source| RuntimeError::Node {
+        service: "sim",
+        source,
+    };
+    let mut node = SimNode::new(
         &stack.vehicle,
         &stack.config.sim,
         s.home,
         s.home_yaw_deg,
         s.seed,
     )
-    .map_err(|source| RuntimeError::Node {
-        service: "sim",
-        source,
-    })?;
+    .map_err(node_err)?;
+    if let Some(truth) = resume_truth()? {
+        node.resume_from(&truth).map_err(node_err)?;
+        tracing::info!(step = node.step_index(), "resuming the world from the newest truth");
+    }
     let commands = bus.subscriber::<MotorCommand>()?;
     health.set_status(HEALTH_OK);
     let mut shell = Shell {

@@ -671,6 +671,39 @@ impl SimNode {
         }
     }
 
+    /// Continues the world from its last published truth (a restarted sim process: the
+    /// supervisor hands it the newest `aerobat/sim/truth` it saw): the vehicle's state,
+    /// motor thrusts and ground contact are the truth's, time goes on at the next step
+    /// (`truth.header.stamp_ns + STEP_NS`), and the sensors start again from the same seed
+    /// (the same turn-on biases; their noise sequence starts over, frames in flight are
+    /// lost). Refuses a truth that does not validate or is not on the 1 ms grid.
+    pub fn resume_from(&mut self, truth: &SimTruth) -> Result<(), NodeError> {
+        truth.validate()?;
+        if truth.header.stamp_ns % STEP_NS != 0 {
+            return Err(NodeError::Input(format!(
+                "SimTruth: stamp {} ns is not on the 1 ms step grid",
+                truth.header.stamp_ns
+            )));
+        }
+        let step = truth.header.stamp_ns / STEP_NS + 1;
+        let mut state = truth.to_plant();
+        state.t = ns_to_s(step * STEP_NS);
+        state.q = state.q.normalized();
+        self.plant.set_state(state);
+        self.landed = truth.landed == 1;
+        self.rest_q = if self.landed {
+            state.q
+        } else {
+            Quat::from_yaw(heading(&state.q))
+        };
+        self.command = state.thrust.map(|f| self.params.clamp_thrust(f));
+        self.command_stamp_ns = None;
+        self.current = None;
+        self.kick = None;
+        self.step = step;
+        Ok(())
+    }
+
     /// Continues from `s` (same vehicle and sensor models; the seed is the state's). The
     /// sensors are rebuilt from the seed and their draws replayed up to the saved step,
     /// so the noise continues bit for bit. Refuses (and keeps its own state) a state that

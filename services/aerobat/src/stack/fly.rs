@@ -85,6 +85,7 @@ pub struct FlightSummary {
 }
 
 struct Follow {
+    last_truth: Option<SimTruth>,
     traj: Option<aerobat_planner::Trajectory>,
     start_ns: u64,
     sq: f64,
@@ -101,6 +102,7 @@ struct Follow {
 
 impl Follow {
     fn truth(&mut self, t: &SimTruth) {
+        self.last_truth = Some(*t);
         self.sim_ns = t.header.stamp_ns;
         self.landed = t.landed == 1;
         if let Some(tr) = &self.traj {
@@ -178,7 +180,10 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     let loaded = super::check(cfg, &resolved)?;
     super::write_resolved(&loaded.config, &resolved)?;
     let log = with_suffix(&out, ".log");
-    let _ = std::fs::remove_file(&log);
+    // --out names this flight's files: a previous flight's go
+    for f in [&out, &log, &with_suffix(&out, ".json")] {
+        let _ = std::fs::remove_file(f);
+    }
 
     let bus = Bus::new(BusConfig::new("supervisor").with_prefix(prefix.clone()))
         .map_err(|e| CliError::failure(e.to_string()))?;
@@ -199,6 +204,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     sup.start_all(&bus, &health)?;
     let wall0 = Instant::now();
     let mut f = Follow {
+        last_truth: None,
         traj: None,
         start_ns: 0,
         sq: 0.0,
@@ -237,7 +243,18 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         let _ = truth.drain(|t| f.truth(t));
         let _ = motors.drain(|m| f.motors(m));
         let _ = att.drain(|a| f.idle = a.mode == ATTITUDE_MODE_IDLE);
-        sup.poll(&bus);
+        // A restarted sim continues the world from the newest truth (not from the ground).
+        let resume = with_suffix(&out, ".sim-resume.json");
+        sup.poll(&bus, &mut |name| match (name, &f.last_truth) {
+            ("sim", Some(t)) => match std::fs::write(&resume, truth_json(t)) {
+                Ok(()) => vec![(SIM_RESUME_ENV.to_string(), resume.display().to_string())],
+                Err(e) => {
+                    tracing::warn!("cannot write `{}`: {e}: the sim restarts from home", resume.display());
+                    Vec::new()
+                }
+            },
+            _ => Vec::new(),
+        });
         if let Some(p) = &f.plan {
             if p.status != PLAN_OK && p.status != PLAN_PLANNING && f.traj.is_none() {
                 outcome = Err(CliError::failure(format!("the planner refused the mission: {}", p.reason())));
@@ -302,6 +319,19 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             .map_err(|e| CliError::failure(format!("cannot write `{}`: {e}", p.display())))?;
     }
     outcome.map(|()| s)
+}
+
+/// The environment variable naming the file a restarted sim resumes from.
+pub const SIM_RESUME_ENV: &str = "AEROBAT_SIM_RESUME";
+
+/// A truth message as the JSON the sim service reads at a resume.
+fn truth_json(t: &SimTruth) -> String {
+    serde_json::json!({
+        "stamp_ns": t.header.stamp_ns,
+        "pos": t.pos, "vel": t.vel, "q": t.q, "omega": t.omega, "thrust": t.thrust,
+        "landed": t.landed,
+    })
+    .to_string()
 }
 
 /// `path` with `suffix` appended to its file name.

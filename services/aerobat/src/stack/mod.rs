@@ -97,7 +97,7 @@ pub fn launch(config: &Path, prefix: Option<&str>) -> Result<(), CliError> {
     tracing::info!("all services running; Ctrl-C stops the stack");
     while bus.wait(std::time::Duration::from_millis(20)) {
         let _ = health.drain(|_| {});
-        sup.poll(&bus);
+        sup.poll(&bus, &mut |_| Vec::new());
     }
     tracing::info!("stopping the stack");
     let killed = sup.stop_all();

@@ -79,7 +79,12 @@ impl Supervisor {
     }
 
     fn spawn(&self, name: &str) -> Result<Child, CliError> {
+        self.spawn_with(name, &[])
+    }
+
+    fn spawn_with(&self, name: &str, env: &[(String, String)]) -> Result<Child, CliError> {
         let mut cmd = Command::new(&self.exe);
+        cmd.envs(env.iter().map(|(k, v)| (k, v)));
         cmd.arg("service")
             .arg(name)
             .arg("--config")
@@ -162,8 +167,13 @@ impl Supervisor {
     }
 
     /// Reaps services that exited and restarts those whose backoff has passed; call it
-    /// often. Returns the names restarted now.
-    pub fn poll(&mut self, bus: &Bus) -> Vec<String> {
+    /// often. `env_for` gives extra environment variables for a restart (the sim's
+    /// resume file). Returns the names restarted now.
+    pub fn poll(
+        &mut self,
+        bus: &Bus,
+        env_for: &mut dyn FnMut(&str) -> Vec<(String, String)>,
+    ) -> Vec<String> {
         let mut restarted = Vec::new();
         let now = Instant::now();
         for i in 0..self.slots.len() {
@@ -191,7 +201,8 @@ impl Supervisor {
             }
             if self.slots[i].child.is_none() && self.slots[i].restart_at.is_some_and(|t| now >= t) {
                 let name = self.slots[i].name.clone();
-                match self.spawn(&name) {
+                let env = env_for(&name);
+                match self.spawn_with(&name, &env) {
                     Ok(c) => {
                         let s = &mut self.slots[i];
                         tracing::info!(service = %name, pid = c.id(), "restarted");
