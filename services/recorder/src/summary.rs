@@ -39,7 +39,8 @@ pub fn recording_path(recordings: &Path, file: &str, now: SystemTime) -> PathBuf
         };
         let mut p = path.clone();
         let mut n = 1;
-        while p.exists() {
+        // (only files: anything else in the way is an error to report, not to dodge)
+        while p.is_file() {
             p = recordings.join(format!("{stem}-{n}{ext}"));
             n += 1;
         }

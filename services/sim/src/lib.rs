@@ -163,9 +163,13 @@ impl Shell<'_> {
         lp.every(Duration::from_millis(1))?;
         let stale_steps = self.timeout.as_millis() as u64;
         let mut last_command_step = 0u64;
+        let mut periods = aerobat_runtime::PeriodHistogram::new();
+        let start = std::time::Instant::now();
+        let mut done = 1u64; // steps published (the first one below)
         self.publish();
         let mut on_wake = |wake: Wake| {
             if let Wake::Tick(_) = wake {
+                periods.tick();
                 let mut newest = None;
                 let health = &mut *self.health;
                 if let Err(e) = commands.drain(|c| {
@@ -182,17 +186,29 @@ impl Shell<'_> {
                 } else if k.saturating_sub(last_command_step) >= stale_steps {
                     self.commands_missing(true);
                 }
-                self.step(newest.as_ref());
-                self.publish();
+                // Simulated time keeps up with the wall clock: the steps due since the
+                // start (a late tick makes up for the ones it missed, at most 5 at once).
+                // (beyond that simulated time slips behind: the steps are not made up).
+                let due = (start.elapsed().as_micros() / 1000) as u64 + 1;
+                let behind = due.saturating_sub(done);
+                let n = behind.min(5);
+                for _ in 0..n {
+                    self.step(newest.as_ref());
+                    self.publish();
+                }
+                done = if behind > 5 { due } else { done + n };
             }
             Control::Continue
         };
-        loop {
-            match lp.run(&mut on_wake)? {
-                Exit::Interrupted => continue,
-                _ => return Ok(()),
+        let r = loop {
+            match lp.run(&mut on_wake) {
+                Ok(Exit::Interrupted) => continue,
+                Ok(_) => break Ok(()),
+                Err(e) => break Err(e.into()),
             }
-        }
+        };
+        tracing::info!("1 kHz tick period: {}", periods.report());
+        r
     }
 }
 

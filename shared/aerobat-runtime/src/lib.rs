@@ -316,3 +316,72 @@ impl Health {
         }
     }
 }
+
+/// Wall-clock periods of a loop, in 10 us bins up to 10 ms (one allocation, at
+/// construction): the real-time jitter of a 1 kHz loop.
+pub struct PeriodHistogram {
+    bins: Vec<u64>,
+    last: Option<Instant>,
+    n: u64,
+    max_us: u64,
+}
+
+impl Default for PeriodHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl PeriodHistogram {
+    /// Bin width, us.
+    pub const BIN_US: u64 = 10;
+
+    /// Empty.
+    pub fn new() -> Self {
+        Self {
+            bins: vec![0; 1000],
+            last: None,
+            n: 0,
+            max_us: 0,
+        }
+    }
+
+    /// One loop iteration now.
+    pub fn tick(&mut self) {
+        let now = Instant::now();
+        if let Some(t) = self.last {
+            let us = now.duration_since(t).as_micros() as u64;
+            let i = ((us / Self::BIN_US) as usize).min(self.bins.len() - 1);
+            self.bins[i] += 1;
+            self.n += 1;
+            self.max_us = self.max_us.max(us);
+        }
+        self.last = Some(now);
+    }
+
+    /// The period at quantile `q` (0..1), us (upper edge of its bin).
+    pub fn quantile_us(&self, q: f64) -> u64 {
+        let target = (q * self.n as f64).ceil() as u64;
+        let mut seen = 0;
+        for (i, c) in self.bins.iter().enumerate() {
+            seen += c;
+            if seen >= target.max(1) {
+                return (i as u64 + 1) * Self::BIN_US;
+            }
+        }
+        self.max_us
+    }
+
+    /// `periods N, p1 .. us, p50 .. us, p99 .. us, p99.9 .. us, max .. us`.
+    pub fn report(&self) -> String {
+        format!(
+            "periods {}, p1 {} us, p50 {} us, p99 {} us, p99.9 {} us, max {} us",
+            self.n,
+            self.quantile_us(0.01),
+            self.quantile_us(0.5),
+            self.quantile_us(0.99),
+            self.quantile_us(0.999),
+            self.max_us
+        )
+    }
+}
