@@ -42,6 +42,10 @@ pub struct FlyArgs {
     /// Fly on the wall clock instead of lock-step.
     #[arg(long)]
     pub realtime: bool,
+    /// iceoryx2 prefix of this flight's stack (default: a fresh one), e.g. to watch it
+    /// with `aerobat status --prefix NAME` or send it a mission.
+    #[arg(long)]
+    pub prefix: Option<String>,
     /// Give up after this much wall time, s.
     #[arg(long, default_value_t = 600.0)]
     pub max_wall_s: f64,
@@ -174,7 +178,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     cfg.stack.recordings = out.parent().unwrap_or(Path::new(".")).to_path_buf();
     cfg.recorder.file = file_name;
     cfg.recorder.enabled = true;
-    let prefix = aerobat_bus::unique_prefix("fly");
+    let prefix = args.prefix.clone().unwrap_or_else(|| aerobat_bus::unique_prefix("fly"));
     cfg.stack.prefix = prefix.clone();
     let resolved = with_suffix(&out, ".stack.toml");
     let loaded = super::check(cfg, &resolved)?;
@@ -239,7 +243,12 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
                 f.start_ns = t.start_ns;
             }
         });
-        let _ = status.drain(|s| f.plan = Some(*s));
+        // the start mission (request 0): later requests are answered to `aerobat mission`
+        let _ = status.drain(|s| {
+            if s.request_id == 0 {
+                f.plan = Some(*s)
+            }
+        });
         let _ = truth.drain(|t| f.truth(t));
         let _ = motors.drain(|m| f.motors(m));
         let _ = att.drain(|a| f.idle = a.mode == ATTITUDE_MODE_IDLE);
