@@ -15,7 +15,7 @@
 //! Health: received = motor commands, published = messages; OK, DEGRADED while motor
 //! commands are missing. Runs until SIGINT/SIGTERM (the supervisor stops the stack).
 
-use aerobat_bus::{Bus, BusError, Control, EventLoop, Exit, Publisher, Subscriber, Wake};
+use aerobat_bus::{Bus, BusError, Publisher, Subscriber};
 use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth};
 use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK, HEALTH_STOPPING};
 use aerobat_nodes::sim::SimNode;
@@ -153,62 +153,48 @@ impl Shell<'_> {
         }
     }
 
-    fn realtime(
-        &mut self,
-        bus: &Bus,
-        commands: &Subscriber<MotorCommand>,
-    ) -> Result<(), RuntimeError> {
-        let waitset = bus.waitset()?;
-        let mut lp = EventLoop::new(&waitset);
-        lp.every(Duration::from_millis(1))?;
+    /// Real time: one step per millisecond of `CLOCK_MONOTONIC`, sleeping to absolute
+    /// deadlines (no timer drift, no wake-up allocation), the newest motor command at each
+    /// step. A late wake-up makes up the steps it missed (at most 5 at once; beyond that
+    /// simulated time slips), so simulated time keeps to the wall clock.
+    fn realtime(&mut self, bus: &Bus, commands: &Subscriber<MotorCommand>) -> Result<(), RuntimeError> {
+        aerobat_runtime::tight_timer_slack();
         let stale_steps = self.timeout.as_millis() as u64;
         let mut last_command_step = 0u64;
         let mut periods = aerobat_runtime::PeriodHistogram::new();
-        let start = std::time::Instant::now();
+        let t0 = aerobat_runtime::monotonic_ns();
         let mut done = 1u64; // steps published (the first one below)
         self.publish();
-        let mut on_wake = |wake: Wake| {
-            if let Wake::Tick(_) = wake {
-                periods.tick();
-                let mut newest = None;
-                let health = &mut *self.health;
-                if let Err(e) = commands.drain(|c| {
-                    health.received(c.header.stamp_ns);
-                    newest = Some(*c);
-                }) {
-                    self.health.error();
-                    self.warn(format_args!("motor commands: {e}"));
-                }
-                let k = self.node.step_index();
-                if newest.is_some() {
-                    last_command_step = k;
-                    self.commands_missing(false);
-                } else if k.saturating_sub(last_command_step) >= stale_steps {
-                    self.commands_missing(true);
-                }
-                // Simulated time keeps up with the wall clock: the steps due since the
-                // start (a late tick makes up for the ones it missed, at most 5 at once).
-                // (beyond that simulated time slips behind: the steps are not made up).
-                let due = (start.elapsed().as_micros() / 1000) as u64 + 1;
-                let behind = due.saturating_sub(done);
-                let n = behind.min(5);
-                for _ in 0..n {
-                    self.step(newest.as_ref());
-                    self.publish();
-                }
-                done = if behind > 5 { due } else { done + n };
+        while !bus.termination_requested() {
+            aerobat_runtime::sleep_until_ns(t0 + done * STEP_NS);
+            periods.tick();
+            let mut newest = None;
+            let health = &mut *self.health;
+            if let Err(e) = commands.drain(|c| {
+                health.received(c.header.stamp_ns);
+                newest = Some(*c);
+            }) {
+                self.health.error();
+                self.warn(format_args!("motor commands: {e}"));
             }
-            Control::Continue
-        };
-        let r = loop {
-            match lp.run(&mut on_wake) {
-                Ok(Exit::Interrupted) => continue,
-                Ok(_) => break Ok(()),
-                Err(e) => break Err(e.into()),
+            let k = self.node.step_index();
+            if newest.is_some() {
+                last_command_step = k;
+                self.commands_missing(false);
+            } else if k.saturating_sub(last_command_step) >= stale_steps {
+                self.commands_missing(true);
             }
-        };
+            let due = (aerobat_runtime::monotonic_ns() - t0) / STEP_NS + 1;
+            let behind = due.saturating_sub(done);
+            let n = behind.min(5);
+            for _ in 0..n {
+                self.step(newest.as_ref());
+                self.publish();
+            }
+            done = if behind > 5 { due } else { done + n };
+        }
         tracing::info!("1 kHz tick period: {}", periods.report());
-        r
+        Ok(())
     }
 }
 

@@ -148,6 +148,29 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (absolute, so a loop of such
+/// sleeps does not drift); returns early on a signal (check for termination).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the valid timespec; the remainder pointer may be null
+    // with TIMER_ABSTIME.
+    unsafe {
+        libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut());
+    }
+}
+
+/// Sets this thread's timer slack to 1 ns (Linux's default of 50 us lets every sleep
+/// wake up to 50 us late): for the real-time 1 kHz loops.
+pub fn tight_timer_slack() {
+    // SAFETY: PR_SET_TIMERSLACK takes an integer argument and changes only this thread.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+    }
+}
+
 /// The time between two stamps, s, clamped to `[0, max_s]` (a stamp going backwards, a
 /// restart, or a long gap never gives a negative or huge step).
 pub fn clamped_dt(prev_ns: Option<u64>, now_ns: u64, nominal_s: f64, max_s: f64) -> f64 {
