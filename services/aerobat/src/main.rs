@@ -53,6 +53,9 @@ enum Command {
     Fly(stack::fly::FlyArgs),
     /// The running services of a stack: status, rates, message ages, counters.
     Status(stack::StackArgs),
+    /// Feed a recording's inputs to services (in-process) and compare every output with
+    /// the recorded one, bit for bit; exit 1 at the first divergence.
+    Replay(stack::replay::ReplayArgs),
     /// Send a mission to a running stack; prints the planner's answer.
     Mission {
         /// The mission file (TOML).
@@ -106,6 +109,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             print!("{}", stack::fly::report(&s));
             return Ok(());
         }
+        Command::Replay(a) => return stack::replay::run(&a).map(|t| print!("{t}")),
         Command::Status(a) => return stack::status::run(&a.prefix()).map(|t| print!("{t}")),
         Command::Mission { file, stack: a } => {
             return stack::mission::run(&file, &a.prefix()).map(|t| print!("{t}"))

@@ -54,6 +54,7 @@ pub mod error;
 pub mod estimator;
 pub mod lockstep;
 pub mod planner;
+pub mod replay;
 pub mod sim;
 
 pub use config::{ClockMode, LoadedStack, StackConfig};

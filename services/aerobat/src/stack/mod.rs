@@ -3,6 +3,7 @@
 
 pub mod fly;
 pub mod mission;
+pub mod replay;
 pub mod status;
 pub mod supervisor;
 
