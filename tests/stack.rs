@@ -111,12 +111,31 @@ fn lockstep_flights_of_the_reference_missions_stay_on_track() {
     }
 }
 
+/// config/stack.toml with absolute paths and a 10 s lock-step timeout.
+fn patient_config(dir: &Path) -> String {
+    let text = std::fs::read_to_string(root().join("config/stack.toml"))
+        .unwrap()
+        .replace("step_timeout_ms = 250", "step_timeout_ms = 10000")
+        .replace("\"vehicles/", &format!("\"{}/config/vehicles/", root().display()))
+        .replace("\"missions/", &format!("\"{}/config/missions/", root().display()))
+        .replace("\"../recordings\"", &format!("\"{}\"", dir.display()));
+    assert!(text.contains("step_timeout_ms = 10000"));
+    let p = dir.join("patient.toml");
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
 #[test]
 fn a_lockstep_flight_is_deterministic_and_equals_the_in_process_runner() {
-    // GIVEN one mission and seed flown twice through the processes
+    // GIVEN one mission and seed flown twice through the processes (with a long step
+    // timeout: on a machine loaded by the parallel tests a 250 ms stall must not let
+    // simulated time go on without a motor command, which is the one thing lock-step
+    // does not make deterministic)
     let dir = tempfile::tempdir().unwrap();
-    let a = fly(dir.path(), "a", &["--mission", "config/missions/climb-1m.toml", "--seed", "7"]);
-    let b = fly(dir.path(), "b", &["--mission", "config/missions/climb-1m.toml", "--seed", "7"]);
+    let cfg = patient_config(dir.path());
+    let args = ["--mission", "config/missions/climb-1m.toml", "--seed", "7", "--config", &cfg];
+    let a = fly(dir.path(), "a", &args);
+    let b = fly(dir.path(), "b", &args);
     assert!(a.ok && b.ok, "{}\n{}\n{}", a.stdout, a.stderr, b.stderr);
     let ta = topics(&a.recording);
     let tb = topics(&b.recording);
