@@ -4,7 +4,7 @@ use crate::error::CliError;
 use crate::load::Input;
 use aerobat_model::VehicleParams;
 use aerobat_planner::{minimum_time, predicted_motor_thrusts, thrust_extremes};
-use aerobat_planner::{MinTimeOptions, MotorExtreme, PlanError, Timing, TimingMode, Trajectory};
+use aerobat_planner::{MotorExtreme, PlanError, TimingMode, Trajectory};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::time::Instant;
@@ -129,19 +129,6 @@ pub struct OptimiserStats {
     pub evaluations: usize,
 }
 
-/// The optimiser options of the mission's `[timing]` table (defaults for the rest).
-fn options(t: &Timing) -> MinTimeOptions {
-    let d = MinTimeOptions::default();
-    MinTimeOptions {
-        samples_per_segment: t.samples_per_segment.unwrap_or(d.samples_per_segment),
-        max_iterations: t.max_iterations.unwrap_or(d.max_iterations),
-        tolerance: t.tolerance.unwrap_or(d.tolerance),
-        min_segment_time: t.min_segment_time.unwrap_or(d.min_segment_time),
-        max_total_time: t.max_total_time.unwrap_or(d.max_total_time),
-        initial_times: t.initial_times.clone(),
-    }
-}
-
 /// Solves the mission: fixed times by the closed form, otherwise minimum time (Sec.
 /// IV.A); the extreme motor thrusts by the optimiser's own check in both cases.
 pub fn plan(input: &Input) -> Result<Planned, CliError> {
@@ -150,7 +137,7 @@ pub fn plan(input: &Input) -> Result<Planned, CliError> {
     let spec = m
         .path_spec(vehicle.gravity)
         .map_err(|e| input.plan_error(&e))?;
-    let opts = options(&m.timing);
+    let opts = m.timing.min_time_options();
     let start = Instant::now();
     let (trajectory, optimiser) = match m.timing.fixed_times() {
         Some(times) => (spec.solve(times).map_err(|e| input.plan_error(&e))?, None),

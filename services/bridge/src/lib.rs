@@ -21,15 +21,12 @@ use aerobat_runtime::{monotonic_ns, wait_for, Health, RuntimeError, ServiceArgs,
 use backend::AutopilotBackend;
 use std::time::Duration;
 
-/// Warnings of one kind logged before the rest go to debug.
-const MAX_WARNINGS: u64 = 10;
-
 struct Shell<'a> {
     node: BridgeNode,
     backend: Box<dyn AutopilotBackend>,
     health: &'a mut Health,
     commands: &'a Subscriber<AttitudeCommand>,
-    warnings: u64,
+    warnings: aerobat_runtime::Warnings,
     waiting_failed: bool,
     last_code: u8,
     /// Stamp of the newest estimate and when it came (wall clock): the stack's clock for
@@ -39,12 +36,7 @@ struct Shell<'a> {
 
 impl Shell<'_> {
     fn warn(&mut self, what: std::fmt::Arguments) {
-        self.warnings += 1;
-        if self.warnings <= MAX_WARNINGS {
-            tracing::warn!("{what}");
-        } else {
-            tracing::debug!("{what}");
-        }
+        self.warnings.warn(what);
     }
 
     fn take_command(&mut self, c: &AttitudeCommand) {
@@ -146,7 +138,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         backend,
         health: &mut service.health,
         commands: &commands,
-        warnings: 0,
+        warnings: aerobat_runtime::Warnings::default(),
         waiting_failed: false,
         last_code: FAILSAFE_NONE,
         last_estimate: None,

@@ -19,13 +19,6 @@ use aerobat_nodes::controller::{ControllerNode, PlanResolution, PlanWait};
 use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
 use std::time::Duration;
 
-/// Logs on the 1st, 2nd, 4th, 8th... occurrence (no flood at 100 Hz).
-fn log_sparse(count: u64, what: &str, why: &dyn std::fmt::Display) {
-    if count.is_power_of_two() {
-        tracing::warn!(count, "{what}: {why}");
-    }
-}
-
 /// The node and health of the service, with the handlers of each input.
 struct Shell {
     node: ControllerNode,
@@ -180,7 +173,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                         Ok(_) => sh.health.published(),
                         Err(e) => {
                             sh.health.error();
-                            log_sparse(
+                            aerobat_runtime::log_sparse(
                                 sh.health.current().errors,
                                 "publishing the command failed",
                                 &e,
@@ -191,7 +184,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 Ok(None) => {}
                 Err(err) => {
                     sh.health.rejected();
-                    log_sparse(sh.health.current().rejected, "estimate refused", &err);
+                    aerobat_runtime::log_sparse(sh.health.current().rejected, "estimate refused", &err);
                 }
             }
         })?;

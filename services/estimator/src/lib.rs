@@ -20,12 +20,6 @@ use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
 
 /// Logs a refused or failed item on its 1st, 2nd, 4th, 8th... occurrence (no flood at
 /// 1 kHz).
-fn log_sparse(count: u64, what: &str, why: &dyn std::fmt::Display) {
-    if count.is_power_of_two() {
-        tracing::warn!(count, "{what}: {why}");
-    }
-}
-
 fn health_status(estimate_status: u8) -> u8 {
     match estimate_status {
         ESTIMATE_OK => HEALTH_OK,
@@ -67,7 +61,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 health.received(m.header.stamp_ns);
                 if let Err(e) = node.on_mocap(m) {
                     health.rejected();
-                    log_sparse(node.stats().mocap_refused, "motion-capture frame refused", &e);
+                    aerobat_runtime::log_sparse(node.stats().mocap_refused, "motion-capture frame refused", &e);
                 }
             })?;
             let Some(s) = imu.receive()? else { break };
@@ -79,13 +73,13 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                         Ok(_) => health.published(),
                         Err(e) => {
                             health.error();
-                            log_sparse(health.current().errors, "publishing the estimate failed", &e);
+                            aerobat_runtime::log_sparse(health.current().errors, "publishing the estimate failed", &e);
                         }
                     }
                 }
                 Err(e) => {
                     health.rejected();
-                    log_sparse(node.stats().imu_refused, "IMU sample refused", &e);
+                    aerobat_runtime::log_sparse(node.stats().imu_refused, "IMU sample refused", &e);
                 }
             }
         }

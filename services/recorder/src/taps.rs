@@ -4,15 +4,6 @@ use aerobat_bus::{Bus, BusError, Subscriber};
 use aerobat_messages::{BusMessage, Topic};
 use aerobat_recording::TopicStats;
 
-/// The payload bytes of a bus message: `#[repr(C)]` plain data without implicit padding
-/// (the `BusMessage` contract), which on a little-endian machine is the CDR body of the
-/// topic's `ros2msg` schema.
-pub fn payload_bytes<T: BusMessage>(m: &T) -> &[u8] {
-    // SAFETY: BusMessage types are repr(C) plain data with no implicit padding, so every
-    // byte of the value is initialised; the slice borrows `m` for its lifetime.
-    unsafe { std::slice::from_raw_parts((m as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
-}
-
 /// One message waiting in a [`Batch`].
 #[derive(Clone, Copy, Debug)]
 pub struct Pending {
@@ -106,7 +97,7 @@ impl<T: BusMessage> Tap for TapOf<T> {
                 }
             };
             stats.streams[i].1.observe_seq(m.header().seq);
-            let bytes = payload_bytes(m);
+            let bytes = aerobat_messages::as_bytes(m);
             batch.items.push(Pending {
                 stamp_ns: m.header().stamp_ns,
                 seq: if local_seq { stats.received } else { m.header().seq },

@@ -24,9 +24,6 @@ use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
 use std::collections::VecDeque;
 use std::time::Duration;
 
-/// Warnings of one kind logged before the rest go to debug.
-const MAX_WARNINGS: u64 = 10;
-
 struct Shell<'a> {
     node: SimNode,
     truth: Publisher<SimTruth>,
@@ -36,17 +33,12 @@ struct Shell<'a> {
     timeout: Duration,
     missing: bool,
     refusing: bool,
-    warnings: u64,
+    warnings: aerobat_runtime::Warnings,
 }
 
 impl Shell<'_> {
     fn warn(&mut self, what: std::fmt::Arguments) {
-        self.warnings += 1;
-        if self.warnings <= MAX_WARNINGS {
-            tracing::warn!("{what}");
-        } else {
-            tracing::debug!("{what}");
-        }
+        self.warnings.warn(what);
     }
 
     fn sent(&mut self, r: Result<usize, BusError>) {
@@ -271,7 +263,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         timeout,
         missing: false,
         refusing: false,
-        warnings: 0,
+        warnings: aerobat_runtime::Warnings::default(),
     };
     if lockstep {
         shell.lockstep(&bus, &commands);

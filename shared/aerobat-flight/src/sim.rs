@@ -258,15 +258,7 @@ pub fn simulate(
                 (k - j) as f64 * INNER_PERIOD
             });
             let ahead = sample_at(t + opts.feedforward_lead.max(0.0));
-            let r_cmd = FlatOutput {
-                acc: ahead.acc,
-                jerk: ahead.jerk,
-                snap: ahead.snap,
-                yaw_rate: ahead.yaw_rate,
-                yaw_acc: ahead.yaw_acc,
-                sigma: ahead.sigma,
-                ..r
-            };
+            let r_cmd = r.with_feedforward_of(&ahead);
             match outer.update(&est, &r_cmd, dt) {
                 Ok(c) => {
                     cmd = Some(c);

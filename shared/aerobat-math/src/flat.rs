@@ -31,6 +31,21 @@ pub struct FlatOutput {
 }
 
 impl FlatOutput {
+    /// This sample's time, position, velocity and yaw with the feed-forward terms
+    /// (acceleration, jerk, snap, yaw rate and acceleration, sigma) of `ahead`: the
+    /// reference a position loop flies when its feed-forward leads the actuator lag.
+    pub fn with_feedforward_of(&self, ahead: &FlatOutput) -> Self {
+        Self {
+            acc: ahead.acc,
+            jerk: ahead.jerk,
+            snap: ahead.snap,
+            yaw_rate: ahead.yaw_rate,
+            yaw_acc: ahead.yaw_acc,
+            sigma: ahead.sigma,
+            ..*self
+        }
+    }
+
     /// A hover sample at `pos` (m) with heading `yaw` (rad), upright.
     pub fn hover(pos: Vec3, yaw: f64) -> Self {
         Self {

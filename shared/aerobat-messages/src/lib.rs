@@ -105,6 +105,14 @@ pub unsafe trait BusMessage:
     fn validate(&self) -> Result<(), MessageError>;
 }
 
+/// A payload's bytes as they travel on the bus and in recordings (the recorder writes
+/// them after [`CDR_HEADER`]). Every byte is initialised: payloads have no padding
+/// ([`BusMessage`]'s contract).
+pub fn as_bytes<T: BusMessage>(m: &T) -> &[u8] {
+    // SAFETY: T is repr(C) plain data without padding (BusMessage contract).
+    unsafe { core::slice::from_raw_parts((m as *const T).cast::<u8>(), core::mem::size_of::<T>()) }
+}
+
 /// Nanoseconds per second.
 pub const NS_PER_S: u64 = 1_000_000_000;
 

@@ -161,17 +161,8 @@ impl Plan {
     /// The reference the outer loop flies at trajectory time `t` (s): position, velocity
     /// and yaw at `t`, the feed-forward terms at `t + lead`.
     fn reference(&self, t: f64, lead: f64) -> FlatOutput {
-        let r = self.sample_at(t);
-        let ahead = self.sample_at(t + lead.max(0.0));
-        FlatOutput {
-            acc: ahead.acc,
-            jerk: ahead.jerk,
-            snap: ahead.snap,
-            yaw_rate: ahead.yaw_rate,
-            yaw_acc: ahead.yaw_acc,
-            sigma: ahead.sigma,
-            ..r
-        }
+        self.sample_at(t)
+            .with_feedforward_of(&self.sample_at(t + lead.max(0.0)))
     }
 }
 

@@ -51,11 +51,7 @@ impl Published<'_> {
 
     /// The payload bytes (what the recorder writes after the CDR header).
     pub fn bytes(&self) -> &[u8] {
-        fn b<T: BusMessage>(m: &T) -> &[u8] {
-            // SAFETY: bus messages are repr(C) plain data without padding (BusMessage's
-            // contract), so every byte is initialised.
-            unsafe { core::slice::from_raw_parts((m as *const T).cast::<u8>(), size_of::<T>()) }
-        }
+        use aerobat_messages::as_bytes as b;
         match self {
             Published::Truth(m) => b(*m),
             Published::Mocap(m) => b(*m),

@@ -79,7 +79,7 @@ use aerobat_messages::{
 use aerobat_model::{ActuatorKind, VehicleParams};
 use aerobat_planner::poly::{basis, eval_derivs, NCOEF};
 use aerobat_planner::{
-    minimum_time, thrust_extremes, MinTimeOptions, Mission, PathSpec, PlanError, Segment, Timing,
+    minimum_time, thrust_extremes, Mission, PathSpec, PlanError, Segment,
     Trajectory, Waypoint, YAW,
 };
 use serde::{Deserialize, Serialize};
@@ -413,19 +413,6 @@ fn hermite(start: &Jet, end: &Jet, t: f64, sigma: f64) -> Option<Segment> {
         coeffs,
         sigma,
     })
-}
-
-/// The optimiser options of a mission's `[timing]` table (as `aerobat plan`).
-fn options(t: &Timing) -> MinTimeOptions {
-    let d = MinTimeOptions::default();
-    MinTimeOptions {
-        samples_per_segment: t.samples_per_segment.unwrap_or(d.samples_per_segment),
-        max_iterations: t.max_iterations.unwrap_or(d.max_iterations),
-        tolerance: t.tolerance.unwrap_or(d.tolerance),
-        min_segment_time: t.min_segment_time.unwrap_or(d.min_segment_time),
-        max_total_time: t.max_total_time.unwrap_or(d.max_total_time),
-        initial_times: t.initial_times.clone(),
-    }
 }
 
 /// The `PLAN_*` code of a planner error.
@@ -776,7 +763,7 @@ impl PlannerNode {
             Some(times) => spec.solve(times).map_err(|e| plan_error(&e, margin))?,
             None => {
                 let planning = m.timing.planning_vehicle(&self.vehicle);
-                minimum_time(&spec, &planning, &options(&m.timing))
+                minimum_time(&spec, &planning, &m.timing.min_time_options())
                     .map_err(|e| plan_error(&e, margin))?
                     .trajectory
             }

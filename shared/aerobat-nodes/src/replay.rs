@@ -118,11 +118,6 @@ fn decode<T: BusMessage>(b: &[u8]) -> Option<T> {
     })
 }
 
-fn bytes<T: BusMessage>(m: &T) -> &[u8] {
-    // SAFETY: BusMessage types are repr(C) without padding: every byte is initialised.
-    unsafe { core::slice::from_raw_parts((m as *const T).cast::<u8>(), size_of::<T>()) }
-}
-
 fn stamp_of(b: &[u8]) -> u64 {
     b.get(..8).map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
 }
@@ -239,7 +234,7 @@ pub fn replay(stack: &LoadedStack, recorded: &[Recorded<'_>], service: Service) 
                     }
                 } else if let Some(m) = decode::<Imu>(r.bytes) {
                     match n.on_imu(&m) {
-                        Ok(e) => out.push((StateEstimate::TOPIC.service, bytes(&e).to_vec())),
+                        Ok(e) => out.push((StateEstimate::TOPIC.service, as_bytes(&e).to_vec())),
                         Err(_) => refused += 1,
                     }
                 } else {
@@ -257,7 +252,7 @@ pub fn replay(stack: &LoadedStack, recorded: &[Recorded<'_>], service: Service) 
                     t if t == MissionRequest::TOPIC.service => decode::<MissionRequest>(r.bytes).map(|m| n.on_mission_request(&m).is_ok()),
                     _ => decode::<StateEstimate>(r.bytes).map(|m| match n.on_estimate(&m) {
                         Ok(Some(a)) => {
-                            out.push((AttitudeCommand::TOPIC.service, bytes(&a).to_vec()));
+                            out.push((AttitudeCommand::TOPIC.service, as_bytes(&a).to_vec()));
                             true
                         }
                         Ok(None) => true,
@@ -279,7 +274,7 @@ pub fn replay(stack: &LoadedStack, recorded: &[Recorded<'_>], service: Service) 
                     }
                 } else if let Some(m) = decode::<StateEstimate>(r.bytes) {
                     let m = n.on_estimate(&m);
-                    out.push((MotorCommand::TOPIC.service, bytes(&m).to_vec()));
+                    out.push((MotorCommand::TOPIC.service, as_bytes(&m).to_vec()));
                 } else {
                     refused += 1;
                 }
@@ -290,9 +285,9 @@ pub fn replay(stack: &LoadedStack, recorded: &[Recorded<'_>], service: Service) 
             let mut answer = |req: &MissionRequest, out: &mut Vec<(&'static str, Vec<u8>)>| {
                 let o = n.on_request(req);
                 if let Some(t) = &o.trajectory {
-                    out.push((Trajectory::TOPIC.service, bytes(&**t).to_vec()));
+                    out.push((Trajectory::TOPIC.service, as_bytes(&**t).to_vec()));
                 }
-                out.push((PlanStatus::TOPIC.service, bytes(&o.status).to_vec()));
+                out.push((PlanStatus::TOPIC.service, as_bytes(&o.status).to_vec()));
             };
             if let Some(m) = &stack.mission {
                 answer(&PlannerNode::initial_request(m)?, &mut out);

@@ -90,6 +90,20 @@ fn positive(v: &[f64]) -> Result<(), String> {
 }
 
 impl Timing {
+    /// The minimum-time optimiser options of this `[timing]` table (defaults for what it
+    /// leaves out).
+    pub fn min_time_options(&self) -> crate::MinTimeOptions {
+        let d = crate::MinTimeOptions::default();
+        crate::MinTimeOptions {
+            samples_per_segment: self.samples_per_segment.unwrap_or(d.samples_per_segment),
+            max_iterations: self.max_iterations.unwrap_or(d.max_iterations),
+            tolerance: self.tolerance.unwrap_or(d.tolerance),
+            min_segment_time: self.min_segment_time.unwrap_or(d.min_segment_time),
+            max_total_time: self.max_total_time.unwrap_or(d.max_total_time),
+            initial_times: self.initial_times.clone(),
+        }
+    }
+
     /// The vehicle the optimiser plans against: `vehicle` with its motor bounds moved in
     /// by [`Timing::thrust_margin`] (unchanged without one). The optimiser validates it,
     /// so a margin that leaves no room to hover is reported as a vehicle error.

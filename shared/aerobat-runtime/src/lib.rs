@@ -148,6 +148,41 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Logs on the 1st, 2nd, 4th, 8th... occurrence of a repeated problem (`count` is how
+/// many so far): no flood of warnings at 1 kHz, and the count says how often.
+pub fn log_sparse(count: u64, what: &str, why: &dyn std::fmt::Display) {
+    if count.is_power_of_two() {
+        tracing::warn!(count, "{what}: {why}");
+    }
+}
+
+/// A service's own warnings: the first [`Warnings::LOUD`] at warn level, the rest at
+/// debug level (a persistent fault in a 1 kHz loop must not flood the log).
+#[derive(Debug, Default)]
+pub struct Warnings {
+    count: u64,
+}
+
+impl Warnings {
+    /// Warnings logged at warn level.
+    pub const LOUD: u64 = 10;
+
+    /// Logs one warning.
+    pub fn warn(&mut self, what: std::fmt::Arguments) {
+        self.count += 1;
+        if self.count <= Self::LOUD {
+            tracing::warn!("{what}");
+        } else {
+            tracing::debug!("{what}");
+        }
+    }
+
+    /// Warnings so far.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+}
+
 /// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (absolute, so a loop of such
 /// sleeps does not drift); returns early on a signal (check for termination).
 pub fn sleep_until_ns(deadline_ns: u64) {
