@@ -8,7 +8,9 @@
 //! counted), then flushed per `recorder.flush_interval_s` on the monotonic clock. The
 //! health topic interleaves one publisher per service, so its MCAP sequence is the
 //! recorder's own count (the payload keeps each service's `seq`) and its gaps are
-//! counted per service.
+//! counted per service. Topics named in `recorder.keep_every` are thinned: every message
+//! is received and counted for gaps, only those whose `seq` is a multiple of N are
+//! written (the sidecar's `received` and `recorded` then differ by design).
 //!
 //! The file is `<stack.recordings>/<recorder.file>`, or `flight-<UTC>.mcap` when the name
 //! is empty. On SIGINT/SIGTERM: one more drain, `finish()`, and a sidecar `<file>.json`
@@ -169,7 +171,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let waitset = service.bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
     let drain_tick = lp.every(Duration::from_millis(cfg.drain_period_ms))?;
-    let mut taps = taps::open_all(&service.bus)?;
+    let mut taps = taps::open_all(&service.bus, &cfg)?;
     let mut sink = if cfg.enabled {
         let now = std::time::SystemTime::now();
         let path = summary::recording_path(&service.config().stack.recordings, &cfg.file, now);

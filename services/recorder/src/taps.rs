@@ -2,6 +2,7 @@
 
 use aerobat_bus::{Bus, BusError, Subscriber};
 use aerobat_messages::{BusMessage, Topic};
+use aerobat_nodes::config::RecorderConfig;
 use aerobat_recording::TopicStats;
 
 /// One message waiting in a [`Batch`].
@@ -77,6 +78,8 @@ struct TapOf<T: BusMessage> {
     /// Write the recorder's own count as the MCAP sequence (health: interleaved
     /// publishers; the payload keeps each publisher's own `seq`).
     local_seq: bool,
+    /// Record only the messages whose `seq` is a multiple of this (`recorder.keep_every`).
+    keep_every: u64,
     stats: TapStats,
 }
 
@@ -86,7 +89,7 @@ impl<T: BusMessage> Tap for TapOf<T> {
     }
 
     fn drain_into(&mut self, index: usize, batch: &mut Batch) -> Result<usize, BusError> {
-        let (stream, local_seq, stats) = (self.stream, self.local_seq, &mut self.stats);
+        let (stream, local_seq, keep_every, stats) = (self.stream, self.local_seq, self.keep_every, &mut self.stats);
         self.sub.drain(|m| {
             let key = stream(m);
             let i = match stats.streams.iter().position(|(k, _)| *k == key) {
@@ -97,16 +100,19 @@ impl<T: BusMessage> Tap for TapOf<T> {
                 }
             };
             stats.streams[i].1.observe_seq(m.header().seq);
+            stats.received += 1;
+            if m.header().seq % keep_every != 0 {
+                return;
+            }
             let bytes = aerobat_messages::as_bytes(m);
             batch.items.push(Pending {
                 stamp_ns: m.header().stamp_ns,
-                seq: if local_seq { stats.received } else { m.header().seq },
+                seq: if local_seq { stats.received - 1 } else { m.header().seq },
                 tap: index,
                 start: batch.bytes.len(),
                 len: bytes.len(),
             });
             batch.bytes.extend_from_slice(bytes);
-            stats.received += 1;
         })
     }
 
@@ -115,29 +121,36 @@ impl<T: BusMessage> Tap for TapOf<T> {
     }
 }
 
-fn tap<T: BusMessage>(bus: &Bus, stream: fn(&T) -> u32, local_seq: bool) -> Result<Box<dyn Tap>, BusError> {
+fn tap<T: BusMessage>(
+    bus: &Bus,
+    cfg: &RecorderConfig,
+    stream: fn(&T) -> u32,
+    local_seq: bool,
+) -> Result<Box<dyn Tap>, BusError> {
     Ok(Box::new(TapOf {
         sub: bus.polled_subscriber::<T>()?,
         stream,
         local_seq,
+        keep_every: cfg.keep_every_of(T::TOPIC.service).max(1),
         stats: TapStats { received: 0, streams: Vec::new() },
     }))
 }
 
-/// One tap per topic of `aerobat_messages::TOPICS`, in that order.
-pub fn open_all(bus: &Bus) -> Result<Vec<Box<dyn Tap>>, BusError> {
+/// One tap per topic of `aerobat_messages::TOPICS`, in that order, thinned per
+/// `cfg.keep_every`.
+pub fn open_all(bus: &Bus, cfg: &RecorderConfig) -> Result<Vec<Box<dyn Tap>>, BusError> {
     use aerobat_messages::*;
     let taps = vec![
-        tap::<Imu>(bus, |_| 0, false)?,
-        tap::<MocapPose>(bus, |_| 0, false)?,
-        tap::<SimTruth>(bus, |_| 0, false)?,
-        tap::<StateEstimate>(bus, |_| 0, false)?,
-        tap::<Trajectory>(bus, |_| 0, false)?,
-        tap::<MissionRequest>(bus, |_| 0, false)?,
-        tap::<PlanStatus>(bus, |_| 0, false)?,
-        tap::<AttitudeCommand>(bus, |_| 0, false)?,
-        tap::<MotorCommand>(bus, |_| 0, false)?,
-        tap::<ServiceHealth>(bus, |h: &ServiceHealth| h.service_id, true)?,
+        tap::<Imu>(bus, cfg, |_| 0, false)?,
+        tap::<MocapPose>(bus, cfg, |_| 0, false)?,
+        tap::<SimTruth>(bus, cfg, |_| 0, false)?,
+        tap::<StateEstimate>(bus, cfg, |_| 0, false)?,
+        tap::<Trajectory>(bus, cfg, |_| 0, false)?,
+        tap::<MissionRequest>(bus, cfg, |_| 0, false)?,
+        tap::<PlanStatus>(bus, cfg, |_| 0, false)?,
+        tap::<AttitudeCommand>(bus, cfg, |_| 0, false)?,
+        tap::<MotorCommand>(bus, cfg, |_| 0, false)?,
+        tap::<ServiceHealth>(bus, cfg, |h: &ServiceHealth| h.service_id, true)?,
     ];
     debug_assert!(taps.iter().zip(TOPICS).all(|(t, topic)| t.topic() == topic));
     Ok(taps)

@@ -107,6 +107,23 @@ pub struct RecorderConfig {
     pub drain_period_ms: u64,
     /// File name inside `stack.recordings`; empty: `flight-<UTC date and time>.mcap`.
     pub file: String,
+    /// Thinned topics: topic name -> N, record only the messages whose `header.seq` is a
+    /// multiple of N (gaps are still counted on every message received). Only the topics
+    /// of [`THINNABLE`] (a replay rebuilds or does not need them); default: none, every
+    /// message is recorded. The reference flights in `recordings/` use it to stay small.
+    pub keep_every: std::collections::BTreeMap<String, u64>,
+}
+
+/// Topics `recorder.keep_every` may thin: the state estimate (a replay of the controller
+/// or bridge then rebuilds it with the estimator node, checked on the messages kept) and
+/// the simulator's truth (no service reads it).
+pub const THINNABLE: [&str; 2] = ["aerobat/estimate", "aerobat/sim/truth"];
+
+impl RecorderConfig {
+    /// The `keep_every` of `topic` (1: every message).
+    pub fn keep_every_of(&self, topic: &str) -> u64 {
+        self.keep_every.get(topic).copied().unwrap_or(1)
+    }
 }
 
 impl Default for RecorderConfig {
@@ -116,6 +133,7 @@ impl Default for RecorderConfig {
             flush_interval_s: 1.0,
             drain_period_ms: 5,
             file: String::new(),
+            keep_every: Default::default(),
         }
     }
 }
@@ -239,6 +257,15 @@ impl StackConfig {
         }
         if r.file.contains('/') {
             return Err(("recorder.file".into(), "a file name, not a path".into()));
+        }
+        for (topic, n) in &r.keep_every {
+            let field = format!("recorder.keep_every.\"{topic}\"");
+            if !THINNABLE.contains(&topic.as_str()) {
+                return Err((field, format!("only {THINNABLE:?} can be thinned (replay needs every other message)")));
+            }
+            if *n == 0 {
+                return Err((field, "must be >= 1".into()));
+            }
         }
         let sv = &self.supervisor;
         for (i, name) in sv.services.iter().enumerate() {

@@ -7,13 +7,27 @@
 //! recorder wrote them in: for each stamp the planner's messages, then the motion-capture
 //! frames, the attitude commands, and last the IMU samples and estimates, so the node
 //! meets every input at the same point of its stream as the service did.
+//!
+//! **Several services at once.** Each replayed service takes its inputs from the
+//! recording, so a divergence is pinned on the service that made it. The exception is a
+//! thinned estimate topic (`recorder.keep_every`, used by the small reference flights):
+//! the controller and the bridge then take the estimates the replayed estimator makes
+//! (the estimator is added to the set), and the estimates are checked on the messages
+//! the recording kept (matched by `seq`).
+//!
+//! **Mid-flight.** [`Options::save_at_ns`] takes a [`Snapshot`] of every replayed node
+//! (the serde states of `state()` / `restore()`) once every input stamped up to that time
+//! is fed; [`Options::from`] restores one and replays only the inputs after its stamp,
+//! comparing the outputs after it. The same outputs as a replay from the start, bit for
+//! bit, is the test of a complete state.
 
-use crate::bridge::BridgeNode;
+use crate::bridge::{BridgeNode, BridgeState};
 use crate::config::LoadedStack;
-use crate::controller::ControllerNode;
-use crate::estimator::EstimatorNode;
-use crate::planner::PlannerNode;
+use crate::controller::{ControllerNode, ControllerState};
+use crate::estimator::{EstimatorNode, EstimatorNodeState};
+use crate::planner::{PlannerNode, PlannerState};
 use crate::NodeError;
+use serde::{Deserialize, Serialize};
 use aerobat_messages::fields::Fields;
 use aerobat_messages::*;
 
@@ -49,7 +63,23 @@ impl Service {
         }
     }
 
-    fn outputs(self) -> Vec<&'static str> {
+    /// The topics the service reads.
+    pub fn inputs(self) -> Vec<&'static str> {
+        match self {
+            Service::Estimator => vec![Imu::TOPIC.service, MocapPose::TOPIC.service],
+            Service::Controller => vec![
+                StateEstimate::TOPIC.service,
+                Trajectory::TOPIC.service,
+                PlanStatus::TOPIC.service,
+                MissionRequest::TOPIC.service,
+            ],
+            Service::Bridge => vec![StateEstimate::TOPIC.service, AttitudeCommand::TOPIC.service],
+            Service::Planner => vec![MissionRequest::TOPIC.service],
+        }
+    }
+
+    /// The topics the service publishes (and a replay compares).
+    pub fn outputs(self) -> Vec<&'static str> {
         match self {
             Service::Estimator => vec![StateEstimate::TOPIC.service],
             Service::Controller => vec![AttitudeCommand::TOPIC.service],
@@ -110,7 +140,8 @@ pub struct Recorded<'a> {
     pub bytes: &'a [u8],
 }
 
-fn decode<T: BusMessage>(b: &[u8]) -> Option<T> {
+/// Decodes a payload of exactly `size_of::<T>()` bytes.
+pub fn decode<T: BusMessage>(b: &[u8]) -> Option<T> {
     (b.len() == size_of::<T>()).then(|| {
         // SAFETY: the length matches, every bit pattern of these plain-data types is a
         // value (BusMessage contract), and read_unaligned copes with any alignment.
@@ -118,16 +149,18 @@ fn decode<T: BusMessage>(b: &[u8]) -> Option<T> {
     })
 }
 
-fn stamp_of(b: &[u8]) -> u64 {
+/// `header.stamp_ns` of a payload (every message starts with its header), ns.
+pub fn stamp_of(b: &[u8]) -> u64 {
     b.get(..8).map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
 }
 
-fn seq_of(b: &[u8]) -> u64 {
+/// `header.seq` of a payload.
+pub fn seq_of(b: &[u8]) -> u64 {
     b.get(8..16).map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
 }
 
-/// Feeding priority within one stamp (see the module docs).
-fn priority(topic: &str) -> u8 {
+/// Feeding priority within one stamp (see the module docs): lower first.
+pub fn priority(topic: &str) -> u8 {
     if topic == Trajectory::TOPIC.service || topic == PlanStatus::TOPIC.service || topic == MissionRequest::TOPIC.service {
         0
     } else if topic == MocapPose::TOPIC.service {
@@ -197,122 +230,351 @@ fn diff(topic: &'static str, index: usize, rec: Option<&[u8]>, mine: Option<&[u8
     }
 }
 
-/// Replays `service` on the recorded messages (in recorded order; see the module docs
-/// for the feeding order) with the nodes built from `stack`.
-pub fn replay(stack: &LoadedStack, recorded: &[Recorded<'_>], service: Service) -> Result<Report, NodeError> {
-    let c = &stack.config;
-    let v = &stack.vehicle;
-    // inputs in protocol order: by stamp, then priority, then recorded order
-    let inputs: Vec<&str> = match service {
-        Service::Estimator => vec![Imu::TOPIC.service, MocapPose::TOPIC.service],
-        Service::Controller => vec![
-            StateEstimate::TOPIC.service,
-            Trajectory::TOPIC.service,
-            PlanStatus::TOPIC.service,
-            MissionRequest::TOPIC.service,
-        ],
-        Service::Bridge => vec![StateEstimate::TOPIC.service, AttitudeCommand::TOPIC.service],
-        Service::Planner => vec![MissionRequest::TOPIC.service],
-    };
-    let mut feed: Vec<(u64, u8, usize, &Recorded<'_>)> = recorded
+
+/// The saved states of the replayed nodes at one stamp: where a replay can start
+/// mid-flight (JSON with serde; every float round-trips exactly).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Snapshot {
+    /// [`SNAPSHOT_FORMAT`].
+    pub format: String,
+    /// Every input stamped at or before this was fed, none after, ns.
+    pub stamp_ns: u64,
+    /// The estimator node's state, if it was replayed.
+    pub estimator: Option<EstimatorNodeState>,
+    /// The controller node's state, if it was replayed.
+    pub controller: Option<ControllerState>,
+    /// The bridge node's state, if it was replayed.
+    pub bridge: Option<BridgeState>,
+    /// The planner node's state, if it was replayed.
+    pub planner: Option<PlannerState>,
+}
+
+/// The format name a [`Snapshot`] carries.
+pub const SNAPSHOT_FORMAT: &str = "aerobat-replay-state/1";
+
+/// How to replay.
+#[derive(Clone, Debug, Default)]
+pub struct Options<'a> {
+    /// Start mid-flight from these saved states (replays the inputs after its stamp).
+    pub from: Option<&'a Snapshot>,
+    /// Save the nodes' states once every input stamped up to this is fed, ns.
+    pub save_at_ns: Option<u64>,
+}
+
+/// Why a replay could not run (a divergence is not an error: it is in the [`Report`]).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ReplayError {
+    /// A node refused the recorded stack config (or a saved state).
+    #[error("{service}: {source}")]
+    Node {
+        /// The service.
+        service: &'static str,
+        /// The node's error.
+        source: NodeError,
+    },
+    /// The snapshot does not fit this replay.
+    #[error("saved state: {0}")]
+    Snapshot(String),
+}
+
+/// What a replay found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    /// One report per replayed service, in [`Service::ALL`] order.
+    pub reports: Vec<Report>,
+    /// Services replayed besides the ones asked for, and why.
+    pub added: Vec<(Service, String)>,
+    /// The states saved at [`Options::save_at_ns`].
+    pub snapshot: Option<Snapshot>,
+}
+
+impl Outcome {
+    /// The first report with a divergence.
+    pub fn divergence(&self) -> Option<&Report> {
+        self.reports.iter().find(|r| r.divergence.is_some())
+    }
+}
+
+/// The replayed nodes (one per service of the set).
+struct Nodes {
+    est: Option<EstimatorNode>,
+    ctl: Option<ControllerNode>,
+    br: Option<BridgeNode>,
+    pl: Option<PlannerNode>,
+    /// Refused inputs per service, in [`Service::ALL`] order.
+    refused: [usize; 4],
+    out: Vec<(&'static str, Vec<u8>)>,
+}
+
+impl Nodes {
+    fn snapshot(&self, stamp_ns: u64) -> Snapshot {
+        Snapshot {
+            format: SNAPSHOT_FORMAT.into(),
+            stamp_ns,
+            estimator: self.est.as_ref().map(EstimatorNode::state),
+            controller: self.ctl.as_ref().map(ControllerNode::state),
+            bridge: self.br.as_ref().map(BridgeNode::state),
+            planner: self.pl.as_ref().map(PlannerNode::state),
+        }
+    }
+
+    fn restore(&mut self, s: &Snapshot) -> Result<(), ReplayError> {
+        if s.format != SNAPSHOT_FORMAT {
+            return Err(ReplayError::Snapshot(format!("format `{}`, expected `{SNAPSHOT_FORMAT}`", s.format)));
+        }
+        let missing = |name: &str| {
+            ReplayError::Snapshot(format!(
+                "it holds no {name} state (save it with the {name} among the replayed services)"
+            ))
+        };
+        let node = |service: &'static str| move |source| ReplayError::Node { service, source };
+        if let Some(n) = self.est.as_mut() {
+            n.restore(s.estimator.as_ref().ok_or_else(|| missing("estimator"))?).map_err(node("estimator"))?;
+        }
+        if let Some(n) = self.ctl.as_mut() {
+            n.restore(s.controller.as_ref().ok_or_else(|| missing("controller"))?).map_err(node("controller"))?;
+        }
+        if let Some(n) = self.br.as_mut() {
+            n.restore(s.bridge.as_ref().ok_or_else(|| missing("bridge"))?).map_err(node("bridge"))?;
+        }
+        if let Some(n) = self.pl.as_mut() {
+            n.restore(s.planner.clone().ok_or_else(|| missing("planner"))?).map_err(node("planner"))?;
+        }
+        Ok(())
+    }
+
+    fn on_estimate(&mut self, e: &StateEstimate) {
+        if let Some(n) = self.ctl.as_mut() {
+            match n.on_estimate(e) {
+                Ok(Some(a)) => self.out.push((AttitudeCommand::TOPIC.service, as_bytes(&a).to_vec())),
+                Ok(None) => {}
+                Err(_) => self.refused[1] += 1,
+            }
+        }
+        if let Some(n) = self.br.as_mut() {
+            let m = n.on_estimate(e);
+            self.out.push((MotorCommand::TOPIC.service, as_bytes(&m).to_vec()));
+        }
+    }
+
+    fn answer(&mut self, req: &MissionRequest) {
+        if let Some(n) = self.pl.as_mut() {
+            let o = n.on_request(req);
+            if let Some(t) = &o.trajectory {
+                self.out.push((Trajectory::TOPIC.service, as_bytes(&**t).to_vec()));
+            }
+            self.out.push((PlanStatus::TOPIC.service, as_bytes(&o.status).to_vec()));
+        }
+    }
+
+    /// Feeds one recorded input to every node that reads it; `derived_estimates`: the
+    /// estimator's outputs go on to the controller and bridge.
+    fn feed(&mut self, r: &Recorded<'_>, derived_estimates: bool) {
+        let t = r.topic;
+        if t == MocapPose::TOPIC.service {
+            if let Some(n) = self.est.as_mut() {
+                match decode::<MocapPose>(r.bytes) {
+                    Some(m) if n.on_mocap(&m).is_ok() => {}
+                    _ => self.refused[0] += 1,
+                }
+            }
+        } else if t == Imu::TOPIC.service {
+            let Some(n) = self.est.as_mut() else { return };
+            match decode::<Imu>(r.bytes).map(|m| n.on_imu(&m)) {
+                Some(Ok(e)) => {
+                    self.out.push((StateEstimate::TOPIC.service, as_bytes(&e).to_vec()));
+                    if derived_estimates {
+                        self.on_estimate(&e);
+                    }
+                }
+                _ => self.refused[0] += 1,
+            }
+        } else if t == StateEstimate::TOPIC.service {
+            match decode::<StateEstimate>(r.bytes) {
+                Some(e) => self.on_estimate(&e),
+                None => {
+                    self.refused[1] += usize::from(self.ctl.is_some());
+                    self.refused[2] += usize::from(self.br.is_some());
+                }
+            }
+        } else if t == AttitudeCommand::TOPIC.service {
+            if let Some(n) = self.br.as_mut() {
+                match decode::<AttitudeCommand>(r.bytes) {
+                    Some(m) if n.on_attitude_command(&m).is_ok() => {}
+                    _ => self.refused[2] += 1,
+                }
+            }
+        } else if t == Trajectory::TOPIC.service {
+            if let Some(n) = self.ctl.as_mut() {
+                if decode::<Trajectory>(r.bytes).map(|m| n.on_trajectory(&m).is_ok()) != Some(true) {
+                    self.refused[1] += 1;
+                }
+            }
+        } else if t == PlanStatus::TOPIC.service {
+            if let Some(n) = self.ctl.as_mut() {
+                if decode::<PlanStatus>(r.bytes).map(|m| n.on_plan_status(&m).is_ok()) != Some(true) {
+                    self.refused[1] += 1;
+                }
+            }
+        } else if t == MissionRequest::TOPIC.service {
+            let Some(m) = decode::<MissionRequest>(r.bytes) else {
+                self.refused[1] += usize::from(self.ctl.is_some());
+                self.refused[3] += usize::from(self.pl.is_some());
+                return;
+            };
+            if let Some(n) = self.ctl.as_mut() {
+                if n.on_mission_request(&m).is_err() {
+                    self.refused[1] += 1;
+                }
+            }
+            self.answer(&m);
+        }
+    }
+}
+
+/// The recorded inputs of `services` (without the topics in `skip`) stamped after
+/// `after_ns`, in feeding order (by stamp, then [`priority`], then recorded order):
+/// indices into `recorded`.
+pub fn feed_order(recorded: &[Recorded<'_>], services: &[Service], skip: &[&str], after_ns: Option<u64>) -> Vec<usize> {
+    let inputs: Vec<&str> = services.iter().flat_map(|s| s.inputs()).filter(|t| !skip.contains(t)).collect();
+    let mut feed: Vec<(u64, u8, usize)> = recorded
         .iter()
         .enumerate()
         .filter(|(_, r)| inputs.contains(&r.topic))
-        .map(|(i, r)| (stamp_of(r.bytes), priority(r.topic), i, r))
+        .map(|(i, r)| (stamp_of(r.bytes), priority(r.topic), i))
+        .filter(|(s, _, _)| after_ns.is_none_or(|a| *s > a))
         .collect();
-    feed.sort_by_key(|(s, p, i, _)| (*s, *p, *i));
-    let mut out: Vec<(&'static str, Vec<u8>)> = Vec::new();
-    let mut refused = 0;
-    match service {
-        Service::Estimator => {
-            let mut n = EstimatorNode::new(&c.estimator, &c.sim)?;
-            for (_, _, _, r) in &feed {
-                if r.topic == MocapPose::TOPIC.service {
-                    match decode::<MocapPose>(r.bytes) {
-                        Some(m) if n.on_mocap(&m).is_ok() => {}
-                        _ => refused += 1,
-                    }
-                } else if let Some(m) = decode::<Imu>(r.bytes) {
-                    match n.on_imu(&m) {
-                        Ok(e) => out.push((StateEstimate::TOPIC.service, as_bytes(&e).to_vec())),
-                        Err(_) => refused += 1,
-                    }
-                } else {
-                    refused += 1;
-                }
-            }
-        }
-        Service::Controller => {
-            let mut n = ControllerNode::new(v, &c.controller, c.planner.plan_delay_s, stack.mission.is_some())?
-                .with_realtime(c.stack.clock == crate::ClockMode::Realtime);
-            for (_, _, _, r) in &feed {
-                let ok = match r.topic {
-                    t if t == Trajectory::TOPIC.service => decode::<Trajectory>(r.bytes).map(|m| n.on_trajectory(&m).is_ok()),
-                    t if t == PlanStatus::TOPIC.service => decode::<PlanStatus>(r.bytes).map(|m| n.on_plan_status(&m).is_ok()),
-                    t if t == MissionRequest::TOPIC.service => decode::<MissionRequest>(r.bytes).map(|m| n.on_mission_request(&m).is_ok()),
-                    _ => decode::<StateEstimate>(r.bytes).map(|m| match n.on_estimate(&m) {
-                        Ok(Some(a)) => {
-                            out.push((AttitudeCommand::TOPIC.service, as_bytes(&a).to_vec()));
-                            true
-                        }
-                        Ok(None) => true,
-                        Err(_) => false,
-                    }),
-                };
-                if ok != Some(true) {
-                    refused += 1;
-                }
-            }
-        }
-        Service::Bridge => {
-            let mut n = BridgeNode::new(v, &c.bridge, c.controller.period_ms)?;
-            for (_, _, _, r) in &feed {
-                if r.topic == AttitudeCommand::TOPIC.service {
-                    match decode::<AttitudeCommand>(r.bytes) {
-                        Some(m) if n.on_attitude_command(&m).is_ok() => {}
-                        _ => refused += 1,
-                    }
-                } else if let Some(m) = decode::<StateEstimate>(r.bytes) {
-                    let m = n.on_estimate(&m);
-                    out.push((MotorCommand::TOPIC.service, as_bytes(&m).to_vec()));
-                } else {
-                    refused += 1;
-                }
-            }
-        }
-        Service::Planner => {
-            let mut n = PlannerNode::new(v, &c.planner, c.stack.home, c.stack.home_yaw_deg)?;
-            let mut answer = |req: &MissionRequest, out: &mut Vec<(&'static str, Vec<u8>)>| {
-                let o = n.on_request(req);
-                if let Some(t) = &o.trajectory {
-                    out.push((Trajectory::TOPIC.service, as_bytes(&**t).to_vec()));
-                }
-                out.push((PlanStatus::TOPIC.service, as_bytes(&o.status).to_vec()));
-            };
-            if let Some(m) = &stack.mission {
-                answer(&PlannerNode::initial_request(m)?, &mut out);
-            }
-            for (_, _, _, r) in &feed {
-                match decode::<MissionRequest>(r.bytes) {
-                    Some(m) => answer(&m, &mut out),
-                    None => refused += 1,
-                }
-            }
-        }
+    feed.sort_unstable();
+    feed.into_iter().map(|(_, _, i)| i).collect()
+}
+
+/// The replay set for `asked`: the services asked for, plus the estimator when the
+/// estimate topic is thinned and the controller or bridge reads it; and whether the
+/// estimates are derived.
+pub fn replay_set(stack: &LoadedStack, asked: &[Service]) -> (Vec<Service>, Vec<(Service, String)>, bool) {
+    let keep = stack.config.recorder.keep_every_of(StateEstimate::TOPIC.service);
+    let reads = asked.iter().any(|s| matches!(s, Service::Controller | Service::Bridge));
+    let derived = keep > 1 && reads;
+    let mut added = Vec::new();
+    if derived && !asked.contains(&Service::Estimator) {
+        added.push((
+            Service::Estimator,
+            format!(
+                "the recording keeps 1 estimate in {keep} (recorder.keep_every): the replayed estimator makes the others"
+            ),
+        ));
     }
-    // compare per output topic, in order
+    let set = Service::ALL
+        .into_iter()
+        .filter(|s| asked.contains(s) || (derived && *s == Service::Estimator))
+        .collect();
+    (set, added, derived)
+}
+
+/// Compares `service`'s replayed outputs with the recorded ones after `after_ns`, per
+/// output topic in order; a thinned topic (`recorder.keep_every` = N) is compared on the
+/// replayed messages whose `seq` is a multiple of N. A recording that ends mid-step may
+/// hold inputs whose outputs were not recorded: the recorded messages are the ones
+/// compared.
+pub fn compare(
+    stack: &LoadedStack,
+    service: Service,
+    recorded: &[Recorded<'_>],
+    replayed: &[(&'static str, Vec<u8>)],
+    after_ns: Option<u64>,
+    refused: usize,
+) -> Report {
+    let after = |b: &[u8]| after_ns.is_none_or(|a| stamp_of(b) > a);
     let mut compared = 0;
     for topic in service.outputs() {
-        let rec: Vec<&[u8]> = recorded.iter().filter(|r| r.topic == topic).map(|r| r.bytes).collect();
-        let mine: Vec<&[u8]> = out.iter().filter(|(t, _)| *t == topic).map(|(_, b)| b.as_slice()).collect();
-        // a recording that ends mid-step may hold a few inputs whose outputs were not
-        // recorded: compare what the recording has
-        for k in 0..rec.len() {
-            if let Some(d) = diff(topic, k, Some(rec[k]), mine.get(k).copied()) {
-                return Ok(Report { service, compared, divergence: Some(d), refused });
+        let keep = stack.config.recorder.keep_every_of(topic).max(1);
+        let rec: Vec<&[u8]> =
+            recorded.iter().filter(|r| r.topic == topic && after(r.bytes)).map(|r| r.bytes).collect();
+        let mine: Vec<&[u8]> = replayed
+            .iter()
+            .filter(|(t, b)| *t == topic && after(b) && seq_of(b) % keep == 0)
+            .map(|(_, b)| b.as_slice())
+            .collect();
+        for (k, r) in rec.iter().enumerate() {
+            if let Some(d) = diff(topic, k, Some(r), mine.get(k).copied()) {
+                return Report { service, compared, divergence: Some(d), refused };
             }
             compared += 1;
         }
     }
-    Ok(Report { service, compared, divergence: None, refused })
+    Report { service, compared, divergence: None, refused }
+}
+
+/// Replays `services` on the recorded messages with the nodes built from `stack` (the
+/// config they flew with), in the step protocol's order, and compares every output.
+pub fn replay(
+    stack: &LoadedStack,
+    recorded: &[Recorded<'_>],
+    services: &[Service],
+    options: &Options<'_>,
+) -> Result<Outcome, ReplayError> {
+    let c = &stack.config;
+    let v = &stack.vehicle;
+    let (set, added, derived) = replay_set(stack, services);
+    let has = |s: Service| set.contains(&s);
+    let node = |service: &'static str| move |source| ReplayError::Node { service, source };
+    let mut nodes = Nodes {
+        est: has(Service::Estimator)
+            .then(|| EstimatorNode::new(&c.estimator, &c.sim))
+            .transpose()
+            .map_err(node("estimator"))?,
+        ctl: has(Service::Controller)
+            .then(|| {
+                ControllerNode::new(v, &c.controller, c.planner.plan_delay_s, stack.mission.is_some())
+                    .map(|n| n.with_realtime(c.stack.clock == crate::ClockMode::Realtime))
+            })
+            .transpose()
+            .map_err(node("controller"))?,
+        br: has(Service::Bridge)
+            .then(|| BridgeNode::new(v, &c.bridge, c.controller.period_ms))
+            .transpose()
+            .map_err(node("bridge"))?,
+        pl: has(Service::Planner)
+            .then(|| PlannerNode::new(v, &c.planner, c.stack.home, c.stack.home_yaw_deg))
+            .transpose()
+            .map_err(node("planner"))?,
+        refused: [0; 4],
+        out: Vec::new(),
+    };
+    let from = options.from.map(|s| s.stamp_ns);
+    match options.from {
+        Some(s) => nodes.restore(s)?,
+        None => {
+            // the start mission of the config: request 0, stamped 0, answered first
+            if let (Some(m), true) = (&stack.mission, nodes.pl.is_some()) {
+                nodes.answer(&PlannerNode::initial_request(m).map_err(node("planner"))?);
+            }
+        }
+    }
+    let skip: &[&str] = if derived { &[StateEstimate::TOPIC.service] } else { &[] };
+    let order = feed_order(recorded, &set, skip, from);
+    let mut snapshot = None;
+    for i in order {
+        let r = &recorded[i];
+        if let Some(at) = options.save_at_ns {
+            if snapshot.is_none() && stamp_of(r.bytes) > at {
+                snapshot = Some(nodes.snapshot(at));
+            }
+        }
+        nodes.feed(r, derived);
+    }
+    if let (Some(at), None) = (options.save_at_ns, &snapshot) {
+        let end = recorded.iter().map(|r| stamp_of(r.bytes)).max().unwrap_or(0);
+        return Err(ReplayError::Snapshot(format!(
+            "cannot save at {at} ns: the recording ends at {end} ns"
+        )));
+    }
+    let reports = set
+        .iter()
+        .map(|&s| {
+            let k = Service::ALL.iter().position(|x| *x == s).unwrap_or(0);
+            compare(stack, s, recorded, &nodes.out, from, nodes.refused[k])
+        })
+        .collect();
+    Ok(Outcome { reports, added, snapshot })
 }

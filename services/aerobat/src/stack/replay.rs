@@ -1,10 +1,11 @@
 //! `aerobat replay FILE.mcap`: feeds a recording's inputs to services' nodes (in-process,
 //! the library code the service processes run) and compares every output with the
-//! recorded one (`aerobat_nodes::replay`).
+//! recorded one (`aerobat_nodes::replay`). `--save-state FILE --at T` saves the replayed
+//! nodes' states at `T` s; `--from-state FILE` starts mid-flight from such a file.
 
 use crate::error::CliError;
-use aerobat_nodes::replay::{replay, Recorded, Service};
-use aerobat_nodes::StackConfig;
+use aerobat_nodes::replay::{replay, Options, Outcome, Recorded, Service, Snapshot};
+use aerobat_nodes::{LoadedStack, StackConfig};
 use std::path::{Path, PathBuf};
 
 /// `aerobat replay` arguments.
@@ -19,67 +20,122 @@ pub struct ReplayArgs {
     /// `aerobat fly` writes next to the recording).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Save the replayed services' states (JSON) at `--at` seconds of the flight.
+    #[arg(long, value_name = "FILE", requires = "at")]
+    pub save_state: Option<PathBuf>,
+    /// Flight time for `--save-state`, s (the recording's stamps).
+    #[arg(long, value_name = "SECONDS", requires = "save_state")]
+    pub at: Option<f64>,
+    /// Start mid-flight from states saved by `--save-state`: replays and compares only
+    /// what comes after their time.
+    #[arg(long, value_name = "FILE", conflicts_with = "save_state")]
+    pub from_state: Option<PathBuf>,
 }
 
-/// Runs the replay; the text to print, or an error (exit 1) at the first divergence.
-pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
-    let services = if args.services.is_empty() {
-        Service::ALL.to_vec()
-    } else {
-        args.services
-            .iter()
-            .map(|s| {
-                Service::parse(s).ok_or_else(|| {
-                    CliError::input(format!(
-                        "`{s}` cannot be replayed: one of estimator, controller, bridge, planner"
-                    ))
-                })
+/// The services named on the command line (default: all four).
+pub fn services(names: &[String]) -> Result<Vec<Service>, CliError> {
+    if names.is_empty() {
+        return Ok(Service::ALL.to_vec());
+    }
+    names
+        .iter()
+        .map(|s| {
+            Service::parse(s).ok_or_else(|| {
+                CliError::input(format!("`{s}` cannot be replayed: one of estimator, controller, bridge, planner"))
             })
-            .collect::<Result<Vec<_>, _>>()?
-    };
-    let cfg_path = args
-        .config
-        .clone()
-        .unwrap_or_else(|| default_config(&args.recording));
-    let stack = StackConfig::load(&cfg_path).map_err(|e| CliError::input(e.to_string()))?;
-    let rec = aerobat_recording::open(&args.recording).map_err(|e| {
-        CliError::input(format!("recording `{}`: {e}", args.recording.display()))
-    })?;
+        })
+        .collect()
+}
+
+/// The recording's stack config: `--config`, else the one `fly` wrote next to it.
+pub fn stack_of(args: &ReplayArgs) -> Result<LoadedStack, CliError> {
+    let cfg_path = args.config.clone().unwrap_or_else(|| default_config(&args.recording));
+    StackConfig::load(&cfg_path).map_err(|e| CliError::input(e.to_string()))
+}
+
+/// Opens a recording; a cut or damaged one with a warning saying what was recovered.
+pub fn open(path: &Path) -> Result<aerobat_recording::Recording, CliError> {
+    let rec = aerobat_recording::open(path)
+        .map_err(|e| CliError::input(format!("recording `{}`: {e}", path.display())))?;
     let recovery = rec.recovery();
-    let mut text = String::new();
     if !recovery.complete {
         eprintln!(
             "warning: recording `{}` is not complete ({}); replaying the {} messages recovered",
-            args.recording.display(),
+            path.display(),
             recovery.error.as_deref().unwrap_or("unfinished"),
             recovery.messages_recovered
         );
     }
-    let msgs: Vec<Recorded<'_>> = rec
-        .messages()
-        .iter()
-        .map(|m| Recorded { topic: &m.topic, bytes: &m.payload })
-        .collect();
-    for s in services {
-        let r = replay(&stack, &msgs, s).map_err(|e| CliError::input(format!("{}: {e}", s.name())))?;
-        match r.divergence {
-            None => text.push_str(&format!(
-                "{}: all {} outputs matched bit for bit{}\n",
-                s.name(),
+    Ok(rec)
+}
+
+fn read_snapshot(path: &Path) -> Result<Snapshot, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::input(format!("saved state `{}`: cannot read it: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| CliError::input(format!("saved state `{}`: {e}", path.display())))
+}
+
+/// Runs the replay; the text to print, or an error (exit 1) at the first divergence.
+pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
+    let asked = services(&args.services)?;
+    let stack = stack_of(args)?;
+    let rec = open(&args.recording)?;
+    let msgs: Vec<Recorded<'_>> =
+        rec.messages().iter().map(|m| Recorded { topic: &m.topic, bytes: &m.payload }).collect();
+    let from = args.from_state.as_deref().map(read_snapshot).transpose()?;
+    let save_at_ns = match args.at {
+        Some(t) if !(t.is_finite() && t >= 0.0) => {
+            return Err(CliError::input(format!("--at {t}: a flight time >= 0 s")))
+        }
+        t => t.map(aerobat_messages::s_to_ns),
+    };
+    let options = Options { from: from.as_ref(), save_at_ns };
+    let outcome = replay(&stack, &msgs, &asked, &options).map_err(|e| CliError::input(e.to_string()))?;
+    if let (Some(path), Some(s)) = (&args.save_state, &outcome.snapshot) {
+        let text = serde_json::to_string(s).map_err(|e| CliError::failure(format!("saving the state: {e}")))?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| CliError::input(format!("saved state `{}`: cannot write it: {e}", path.display())))?;
+    }
+    let mut text = report(&outcome, from.as_ref().map(|s| s.stamp_ns));
+    if let Some(path) = &args.save_state {
+        text.push_str(&format!("saved the states at {} s to {}\n", args.at.unwrap_or(0.0), path.display()));
+    }
+    match outcome.divergence() {
+        None => Ok(text),
+        Some(r) => {
+            print!("{text}");
+            Err(CliError::failure(format!(
+                "{}: first divergence after {} equal outputs: {}",
+                r.service.name(),
                 r.compared,
-                if r.refused > 0 { format!(" ({} inputs refused, as recorded)", r.refused) } else { String::new() }
-            )),
-            Some(d) => {
-                print!("{text}");
-                return Err(CliError::failure(format!(
-                    "{}: first divergence after {} equal outputs: {d}",
-                    s.name(),
-                    r.compared
-                )));
-            }
+                r.divergence.as_ref().map(|d| d.to_string()).unwrap_or_default()
+            )))
         }
     }
-    Ok(text)
+}
+
+/// The lines `aerobat replay` prints: one per service that matched (up to the first
+/// that diverged), and the services added to the set.
+pub fn report(o: &Outcome, from_ns: Option<u64>) -> String {
+    let mut text = String::new();
+    if let Some(t) = from_ns {
+        text.push_str(&format!("starting mid-flight from the states saved at {} s\n", t as f64 * 1e-9));
+    }
+    for (s, why) in &o.added {
+        text.push_str(&format!("note: {} replayed too: {why}\n", s.name()));
+    }
+    for r in &o.reports {
+        if r.divergence.is_some() {
+            break;
+        }
+        text.push_str(&format!(
+            "{}: all {} outputs matched bit for bit{}\n",
+            r.service.name(),
+            r.compared,
+            if r.refused > 0 { format!(" ({} inputs refused, as recorded)", r.refused) } else { String::new() }
+        ));
+    }
+    text
 }
 
 /// The stack config `aerobat fly` writes next to a recording.
