@@ -103,11 +103,13 @@
 
 mod reader;
 mod recorder;
+mod repack;
 mod sink;
 mod stats;
 
 pub use reader::{open, ReadError, RecordedMessage, Recording, Recovery, SchemaInfo, TopicInfo};
 pub use recorder::{Compression, Recorder, RecorderError, RecorderOptions, TopicId};
+pub use repack::repack;
 pub use stats::{RecorderStats, SeqEvent, TopicStats};
 
 /// The CDR encapsulation header written before every payload: representation `CDR_LE`

@@ -38,6 +38,14 @@ pub struct RecorderOptions {
     /// Also `fdatasync` the file at each flush, so that a power loss (not only a killed
     /// process, which loses nothing the kernel already has) loses at most one flush interval.
     pub sync_on_flush: bool,
+    /// zstd level (1..=22; 0: zstd's default, 3). Higher packs tighter and costs more CPU:
+    /// the live recorder keeps the default, [`repack`](crate::repack) of a finished file
+    /// can afford 19.
+    pub compression_level: u32,
+    /// Write a message index after each chunk (16 bytes per message, uncompressed): lets a
+    /// reader seek to a time inside a chunk. Readers work without (they read whole chunks,
+    /// found through the chunk indexes); off halves a small file.
+    pub message_indexes: bool,
 }
 
 impl RecorderOptions {
@@ -48,13 +56,16 @@ impl RecorderOptions {
 }
 
 impl Default for RecorderOptions {
-    /// 1 MiB zstd chunks, a flush every second, no `fdatasync`.
+    /// 1 MiB zstd chunks at zstd's default level with message indexes, a flush every
+    /// second, no `fdatasync`.
     fn default() -> Self {
         Self {
             chunk_size: Self::DEFAULT_CHUNK_SIZE,
             compression: Compression::Zstd,
             flush_interval_ns: Self::DEFAULT_FLUSH_INTERVAL_NS,
             sync_on_flush: false,
+            compression_level: 0,
+            message_indexes: true,
         }
     }
 }
@@ -74,6 +85,14 @@ impl TopicId {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RecorderError {
+    /// [`repack`](crate::repack) could not copy a recording faithfully.
+    #[error("repacking into {}: {reason}", path.display())]
+    Repack {
+        /// The new file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
     /// The file could not be created (missing or unwritable directory, read-only file system).
     #[error("cannot create recording {}: {source}", path.display())]
     Create {
@@ -228,6 +247,8 @@ impl Recorder {
         let write_options = WriteOptions::new()
             .compression(compression)
             .compression_threads(0)
+            .compression_level(options.compression_level.min(22))
+            .emit_message_indexes(options.message_indexes)
             .chunk_size(Some(options.chunk_size.max(1)))
             .disable_seeking(true)
             .library(concat!("aerobat-recording/", env!("CARGO_PKG_VERSION")));

@@ -183,3 +183,29 @@ fn python_rejects_a_chunk_with_a_bad_crc() {
         out["error"]
     );
 }
+
+#[test]
+fn python_decodes_a_repacked_file_without_message_indexes() {
+    // GIVEN a flight recorded with the live recorder's options
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("flight.mcap");
+    let written = test_flight(3000);
+    write_file(&path, RecorderOptions::default(), &written);
+    let src = aerobat_recording::open(&path).unwrap();
+
+    // WHEN it is repacked at zstd level 19 without message indexes
+    let packed = dir.path().join("packed.mcap");
+    let options = RecorderOptions { compression_level: 19, message_indexes: false, ..RecorderOptions::default() };
+    let stats = aerobat_recording::repack(&src, &packed, options).unwrap();
+
+    // THEN the file is smaller, holds every message, and Python's indexed and streaming
+    // readers decode every field of every message
+    let (before, after) = (std::fs::metadata(&path).unwrap().len(), std::fs::metadata(&packed).unwrap().len());
+    assert!(after < before, "repacked {after} bytes, recorded {before}");
+    assert_eq!(stats.messages, written.len() as u64);
+    for streaming in [false, true] {
+        let out = python_decode(&packed, streaming);
+        assert_eq!(out["error"], Value::Null, "{}", out["error"]);
+        assert_decoded(out["messages"].as_array().unwrap(), &written);
+    }
+}
