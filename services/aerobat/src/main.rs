@@ -20,6 +20,7 @@ mod error;
 mod load;
 mod output;
 mod plan;
+mod references;
 mod sim;
 mod stack;
 
@@ -56,6 +57,9 @@ enum Command {
     /// Feed a recording's inputs to services (in-process) and compare every output with
     /// the recorded one, bit for bit; exit 1 at the first divergence.
     Replay(stack::replay::ReplayArgs),
+    /// Replay the reference flights of `recordings/` (`--remake`: fly them again, print
+    /// what changed, replace the files).
+    References(references::ReferencesArgs),
     /// Send a mission to a running stack; prints the planner's answer.
     Mission {
         /// The mission file (TOML).
@@ -110,6 +114,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             return Ok(());
         }
         Command::Replay(a) => return stack::replay::run(&a).map(|t| print!("{t}")),
+        Command::References(a) => return references::run(&a).map(|_| ()),
         Command::Status(a) => return stack::status::run(&a.prefix()).map(|t| print!("{t}")),
         Command::Mission { file, stack: a } => {
             return stack::mission::run(&file, &a.prefix()).map(|t| print!("{t}"))

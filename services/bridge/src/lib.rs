@@ -110,7 +110,7 @@ impl Shell<'_> {
     }
 }
 
-/// Runs the service until SIGINT or SIGTERM.
+/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("bridge", args)?;
     // iceoryx2 installs its SIGINT/SIGTERM handler lazily, at the first check: do it now,
@@ -119,8 +119,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         return Ok(());
     }
     let cfg = service.config().bridge.clone();
-    let node = BridgeNode::new(&service.stack.vehicle, &cfg, service.config().controller.period_ms)
+    let mut node = BridgeNode::new(&service.stack.vehicle, &cfg, service.config().controller.period_ms)
         .map_err(|source| RuntimeError::Node { service: "bridge", source })?;
+    aerobat_runtime::restore_saved_state("bridge", |snap| snap.bridge.as_ref().map(|st| node.restore(st)))?;
     let backend = backend::open(cfg.backend, &service.bus)?;
     tracing::info!(backend = backend.name(), "autopilot backend open");
     let estimates = service.bus.subscriber::<StateEstimate>()?;

@@ -77,13 +77,13 @@ impl Shell {
     }
 }
 
-/// Runs the service until SIGINT or SIGTERM.
+/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("controller", args)?;
     let lockstep = service.lockstep();
     let cfg = service.config().clone();
     let plan_timeout = Duration::from_millis(cfg.lockstep.plan_timeout_ms);
-    let node = ControllerNode::new(
+    let mut node = ControllerNode::new(
         &service.stack.vehicle,
         &cfg.controller,
         cfg.planner.plan_delay_s,
@@ -94,6 +94,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         source,
     })?
     .with_realtime(!lockstep);
+    aerobat_runtime::restore_saved_state("controller", |snap| snap.controller.as_ref().map(|st| node.restore(st)))?;
     let bus = &service.bus;
     let estimates = bus.subscriber::<StateEstimate>()?;
     let trajectories = bus.subscriber::<Trajectory>()?;

@@ -29,7 +29,7 @@ fn health_status(estimate_status: u8) -> u8 {
     }
 }
 
-/// Runs the service until SIGINT or SIGTERM.
+/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("estimator", args)?;
     let cfg = service.config().clone();
@@ -38,6 +38,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
             service: "estimator",
             source,
         })?;
+    aerobat_runtime::restore_saved_state("estimator", |snap| snap.estimator.as_ref().map(|st| node.restore(st)))?;
     let bus = &service.bus;
     let imu = bus.subscriber::<Imu>()?;
     let mocap = bus.subscriber::<MocapPose>()?;

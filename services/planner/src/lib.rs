@@ -19,7 +19,8 @@ use std::time::{Duration, Instant};
 /// health.
 const HEARTBEAT: Duration = Duration::from_millis(100);
 
-/// Runs the service until SIGINT or SIGTERM.
+/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`: restored,
+/// without planning the start mission).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("planner", args)?;
     let stack = &service.stack;
@@ -29,7 +30,10 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
             service: "planner",
             source,
         })?;
+    // restored mid-flight: the start mission was answered before the saved state
+    let restored = aerobat_runtime::restore_saved_state("planner", |snap| snap.planner.clone().map(|st| node.restore(st)))?;
     let initial = match &stack.mission {
+        Some(_) if restored => None,
         Some(m) => Some(PlannerNode::initial_request(m).map_err(|source| {
             RuntimeError::Node {
                 service: "planner",

@@ -55,21 +55,25 @@ struct Sink {
 }
 
 impl Sink {
-    fn create(path: &Path, flush_interval_s: f64) -> Sink {
+    fn create(path: &Path, cfg: &aerobat_nodes::config::RecorderConfig) -> Sink {
         let opened = path
             .parent()
             .map_or(Ok(()), std::fs::create_dir_all)
             .map_err(|e| format!("cannot create the recordings folder of {}: {e}", path.display()))
             .and_then(|()| {
                 let options = RecorderOptions {
-                    flush_interval_ns: s_to_ns(flush_interval_s),
+                    flush_interval_ns: s_to_ns(cfg.flush_interval_s),
                     ..RecorderOptions::default()
                 };
                 let mut r = Recorder::create(path, options).map_err(|e| e.to_string())?;
                 let ids = TOPICS
                     .iter()
-                    .map(|t| r.add_topic(t.service, t.schema_name, t.schema, aerobat_messages::MESSAGE_ENCODING))
-                    .collect::<Result<Vec<_>, _>>()
+                    .map(|t| {
+                        let id = r.add_topic(t.service, t.schema_name, t.schema, aerobat_messages::MESSAGE_ENCODING)?;
+                        r.set_seq_stride(id, cfg.keep_every_of(t.service));
+                        Ok(id)
+                    })
+                    .collect::<Result<Vec<_>, aerobat_recording::RecorderError>>()
                     .map_err(|e| e.to_string())?;
                 Ok((r, ids))
             });
@@ -176,7 +180,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         let now = std::time::SystemTime::now();
         let path = summary::recording_path(&service.config().stack.recordings, &cfg.file, now);
         tracing::info!(path = %path.display(), "recording to");
-        Some(Sink::create(&path, cfg.flush_interval_s))
+        Some(Sink::create(&path, &cfg))
     } else {
         tracing::info!("recording disabled (recorder.enabled = false)");
         None

@@ -88,3 +88,23 @@ macro_rules! impl_fields {
     };
 }
 pub(crate) use impl_fields;
+
+/// The fields of the payload type of `topic` (an iceoryx2 service name of
+/// [`crate::TOPICS`]), or `None` for an unknown topic.
+pub fn of_topic(topic: &str) -> Option<Vec<Field>> {
+    use crate::*;
+    let f = match topic {
+        t if t == Imu::TOPIC.service => Imu::fields(),
+        t if t == MocapPose::TOPIC.service => MocapPose::fields(),
+        t if t == SimTruth::TOPIC.service => SimTruth::fields(),
+        t if t == StateEstimate::TOPIC.service => StateEstimate::fields(),
+        t if t == Trajectory::TOPIC.service => Trajectory::fields(),
+        t if t == MissionRequest::TOPIC.service => MissionRequest::fields(),
+        t if t == PlanStatus::TOPIC.service => PlanStatus::fields(),
+        t if t == AttitudeCommand::TOPIC.service => AttitudeCommand::fields(),
+        t if t == MotorCommand::TOPIC.service => MotorCommand::fields(),
+        t if t == ServiceHealth::TOPIC.service => ServiceHealth::fields(),
+        _ => return None,
+    };
+    Some(f)
+}

@@ -741,3 +741,15 @@ fn stamps_convert() {
         assert_eq!(s_to_ns(ns_to_s(k)), k);
     }
 }
+
+#[test]
+fn fields_of_every_topic_span_its_payload() {
+    // GIVEN every topic WHEN its fields are listed by name THEN they end at the payload's
+    // size (the topic table's, an independent source) and an unknown topic has none
+    for t in TOPICS {
+        let f = crate::fields::of_topic(t.service).unwrap_or_else(|| panic!("{}", t.service));
+        let end = f.iter().map(|x| x.offset + x.size).max().unwrap();
+        assert_eq!(end, t.size, "{}", t.service);
+    }
+    assert!(crate::fields::of_topic("aerobat/nope").is_none());
+}

@@ -28,7 +28,7 @@ use crate::estimator::{EstimatorNode, EstimatorNodeState};
 use crate::planner::{PlannerNode, PlannerState};
 use crate::NodeError;
 use serde::{Deserialize, Serialize};
-use aerobat_messages::fields::Fields;
+use aerobat_messages::fields::Field;
 use aerobat_messages::*;
 
 /// A service whose node can be replayed.
@@ -172,9 +172,9 @@ pub fn priority(topic: &str) -> u8 {
     }
 }
 
-/// The field of `T` holding byte `off`, with the decoded values of both messages.
-fn field_at<T: Fields>(off: usize, a: &[u8], b: &[u8]) -> (String, String, String) {
-    for f in T::fields() {
+/// The field (of `fields`) holding byte `off`, with the decoded values of both messages.
+fn field_at(off: usize, a: &[u8], b: &[u8], fields: &[Field]) -> (String, String, String) {
+    for f in fields {
         if off >= f.offset && off < f.offset + f.size {
             let elem = if f.ros_type.starts_with("float64") || f.ros_type.starts_with("uint64") { 8 } else { 1 };
             let i = (off - f.offset) / elem;
@@ -208,14 +208,7 @@ fn diff(topic: &'static str, index: usize, rec: Option<&[u8]>, mine: Option<&[u8
         (Some(a), Some(b)) if a == b => None,
         (Some(a), Some(b)) if a.len() == b.len() => {
             let off = a.iter().zip(b).position(|(x, y)| x != y).unwrap_or(0);
-            let (field, recorded, replayed) = match topic {
-                t if t == StateEstimate::TOPIC.service => field_at::<StateEstimate>(off, a, b),
-                t if t == AttitudeCommand::TOPIC.service => field_at::<AttitudeCommand>(off, a, b),
-                t if t == MotorCommand::TOPIC.service => field_at::<MotorCommand>(off, a, b),
-                t if t == PlanStatus::TOPIC.service => field_at::<PlanStatus>(off, a, b),
-                t if t == Trajectory::TOPIC.service => field_at::<Trajectory>(off, a, b),
-                _ => (format!("byte {off}"), "?".into(), "?".into()),
-            };
+            let (field, recorded, replayed) = field_at(off, a, b, &aerobat_messages::fields::of_topic(topic).unwrap_or_default());
             Some(Divergence { topic, index, seq, stamp_ns, field, recorded, replayed })
         }
         (a, b) => Some(Divergence {
@@ -577,4 +570,30 @@ pub fn replay(
         })
         .collect();
     Ok(Outcome { reports, added, snapshot })
+}
+
+impl Snapshot {
+    /// Parses a snapshot (JSON) and checks its format.
+    pub fn from_json(text: &str) -> Result<Snapshot, String> {
+        let s: Snapshot = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        if s.format != SNAPSHOT_FORMAT {
+            return Err(format!("format `{}`, expected `{SNAPSHOT_FORMAT}`", s.format));
+        }
+        Ok(s)
+    }
+
+    /// The snapshot as JSON (every float round-trips exactly).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+
+    /// Whether it holds the state of `service`.
+    pub fn has(&self, service: Service) -> bool {
+        match service {
+            Service::Estimator => self.estimator.is_some(),
+            Service::Controller => self.controller.is_some(),
+            Service::Bridge => self.bridge.is_some(),
+            Service::Planner => self.planner.is_some(),
+        }
+    }
 }

@@ -345,6 +345,14 @@ impl Recorder {
         Ok(TopicId(self.topics.len() - 1))
     }
 
+    /// Declares `topic` thinned to every `stride`-th sequence number: its gaps are counted
+    /// against that step (a thinned topic has none of its own).
+    pub fn set_seq_stride(&mut self, topic: TopicId, stride: u64) {
+        if let Some(t) = self.topics.get_mut(topic.0) {
+            t.stats.stride = stride.max(1);
+        }
+    }
+
     /// Writes one message: the CDR encapsulation header `[0, 1, 0, 0]` (little-endian CDR)
     /// followed by `payload`, which must already be laid out as CDR (a `#[repr(C)]` struct of
     /// little-endian primitives and fixed arrays, padding described in the schema).

@@ -57,6 +57,9 @@ pub struct TopicStats {
     pub log_time_clamped: u64,
     /// Messages refused because the recorder had failed or finished.
     pub dropped: u64,
+    /// Expected step between consecutive sequence numbers: 1, or N for a topic thinned
+    /// to every N-th message (0 counts as 1).
+    pub stride: u64,
 }
 
 impl TopicStats {
@@ -73,7 +76,7 @@ impl TopicStats {
         let event = match self.last_seq {
             None => SeqEvent::InOrder,
             Some(previous) => {
-                let expected = previous.wrapping_add(1);
+                let expected = previous.wrapping_add(self.stride.max(1));
                 if seq == expected {
                     SeqEvent::InOrder
                 } else if seq > expected {
@@ -179,6 +182,18 @@ mod tests {
         assert_eq!((stats.gaps, stats.missing), (3, 4));
         assert_eq!((stats.restarts, stats.backwards), (1, 2));
         assert_eq!((stats.first_seq, stats.last_seq), (Some(5), Some(4)));
+    }
+
+    #[test]
+    fn a_thinned_stream_counts_gaps_in_its_own_steps() {
+        // GIVEN a topic thinned to every 10th sequence number
+        let mut stats = TopicStats { stride: 10, ..TopicStats::new("/t") };
+        // WHEN the kept numbers come, one of them lost, then a restart
+        let events: Vec<SeqEvent> = [0, 10, 20, 40, 50, 0].iter().map(|&s| stats.observe_seq(s)).collect();
+        // THEN only the lost one is a gap (of 10 numbers) and the return to 0 a restart
+        assert_eq!(events[3], SeqEvent::Gap { expected: 30, missing: 10 });
+        assert_eq!(events[5], SeqEvent::Restart { previous: 50 });
+        assert_eq!((stats.gaps, stats.missing, stats.restarts), (1, 10, 1));
     }
 
     #[test]

@@ -196,7 +196,7 @@ fn python_decodes_a_repacked_file_without_message_indexes() {
     // WHEN it is repacked at zstd level 19 without message indexes
     let packed = dir.path().join("packed.mcap");
     let options = RecorderOptions { compression_level: 19, message_indexes: false, ..RecorderOptions::default() };
-    let stats = aerobat_recording::repack(&src, &packed, options).unwrap();
+    let stats = aerobat_recording::repack(&src, &packed, options, |_| true).unwrap();
 
     // THEN the file is smaller, holds every message, and Python's indexed and streaming
     // readers decode every field of every message

@@ -443,3 +443,40 @@ impl PeriodHistogram {
         )
     }
 }
+
+/// The environment variable naming a saved state (an `aerobat_nodes::replay::Snapshot`
+/// JSON file, written by `aerobat replay --save-state`) that the estimator, controller,
+/// bridge and planner services restore their node from at start: a replay over processes
+/// that starts mid-flight. Unset or empty: no restore.
+pub const RESTORE_ENV: &str = "AEROBAT_RESTORE";
+
+/// Reads a saved state file; the error names the file.
+pub fn read_saved_state(path: &std::path::Path) -> Result<aerobat_nodes::replay::Snapshot, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("saved state `{}`: cannot read it: {e}", path.display()))?;
+    aerobat_nodes::replay::Snapshot::from_json(&text).map_err(|e| format!("saved state `{}`: {e}", path.display()))
+}
+
+/// Mid-flight start of `service`: when [`RESTORE_ENV`] names a saved state, `restore`
+/// takes its part of it (`None`: the file holds no state of this service) into the node.
+/// True when restored; the error names the variable, the file and the service.
+pub fn restore_saved_state(
+    service: &'static str,
+    restore: impl FnOnce(&aerobat_nodes::replay::Snapshot) -> Option<Result<(), aerobat_nodes::NodeError>>,
+) -> Result<bool, RuntimeError> {
+    let path = match std::env::var_os(RESTORE_ENV) {
+        Some(p) if !p.is_empty() => PathBuf::from(p),
+        _ => return Ok(false),
+    };
+    let at = |why: String| RuntimeError::Other(format!("{RESTORE_ENV}: {why}"));
+    let snap = read_saved_state(&path).map_err(at)?;
+    let at = |why: String| at(format!("saved state `{}`: {why}", path.display()));
+    match restore(&snap) {
+        None => Err(at(format!("it holds no `{service}` state"))),
+        Some(Err(e)) => Err(at(format!("`{service}` refused: {e}"))),
+        Some(Ok(())) => {
+            tracing::info!(stamp_ns = snap.stamp_ns, "restored from `{}`", path.display());
+            Ok(true)
+        }
+    }
+}

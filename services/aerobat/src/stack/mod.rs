@@ -1,9 +1,10 @@
-//! The stack commands: `launch`, `fly`, `status`, `mission` and the hidden `service`
-//! (one service process, started by the supervisor).
+//! The stack commands: `launch`, `fly`, `status`, `mission`, `replay` and the hidden
+//! `service` (one service process, started by the supervisor or by a replay).
 
 pub mod fly;
 pub mod mission;
 pub mod replay;
+pub mod replay_ipc;
 pub mod status;
 pub mod supervisor;
 

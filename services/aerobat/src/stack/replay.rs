@@ -1,7 +1,12 @@
-//! `aerobat replay FILE.mcap`: feeds a recording's inputs to services' nodes (in-process,
-//! the library code the service processes run) and compares every output with the
-//! recorded one (`aerobat_nodes::replay`). `--save-state FILE --at T` saves the replayed
-//! nodes' states at `T` s; `--from-state FILE` starts mid-flight from such a file.
+//! `aerobat replay FILE.mcap`: feeds a recording's inputs to services and compares every
+//! output with the recorded one, bit for bit. By default through the real service
+//! processes over iceoryx2, in lock-step ([`super::replay_ipc`]); with `--in-process`
+//! through the services' nodes in this process, without IPC (`aerobat_nodes::replay`, the
+//! library code the processes run). Both pick the same set of services, compare with the
+//! same function, print the same lines ([`report`]) and the same first divergence (exit
+//! 1); bad input exits 2. `--save-state FILE --at T` saves the replayed nodes' states at
+//! `T` s (in-process); `--from-state FILE` starts mid-flight from such a file (both ways:
+//! the processes restore their nodes from it, `AEROBAT_RESTORE`).
 
 use crate::error::CliError;
 use aerobat_nodes::replay::{replay, Options, Outcome, Recorded, Service, Snapshot};
@@ -20,14 +25,19 @@ pub struct ReplayArgs {
     /// `aerobat fly` writes next to the recording).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Save the replayed services' states (JSON) at `--at` seconds of the flight.
+    /// Replay in this process (the services' nodes, no IPC) instead of through the
+    /// service processes over iceoryx2: the same comparison, faster.
+    #[arg(long)]
+    pub in_process: bool,
+    /// Save the replayed services' states (JSON) at `--at` seconds of the flight. Runs
+    /// in-process (implies `--in-process`); the file starts either kind of replay.
     #[arg(long, value_name = "FILE", requires = "at")]
     pub save_state: Option<PathBuf>,
     /// Flight time for `--save-state`, s (the recording's stamps).
     #[arg(long, value_name = "SECONDS", requires = "save_state")]
     pub at: Option<f64>,
     /// Start mid-flight from states saved by `--save-state`: replays and compares only
-    /// what comes after their time.
+    /// what comes after their time (the service processes restore their nodes from it).
     #[arg(long, value_name = "FILE", conflicts_with = "save_state")]
     pub from_state: Option<PathBuf>,
 }
@@ -50,6 +60,14 @@ pub fn services(names: &[String]) -> Result<Vec<Service>, CliError> {
 /// The recording's stack config: `--config`, else the one `fly` wrote next to it.
 pub fn stack_of(args: &ReplayArgs) -> Result<LoadedStack, CliError> {
     let cfg_path = args.config.clone().unwrap_or_else(|| default_config(&args.recording));
+    if args.config.is_none() && !cfg_path.exists() {
+        return Err(CliError::input(format!(
+            "recording `{}`: its stack config `{}` (written next to it by `aerobat fly`) is missing: \
+             give the config the services ran with as --config FILE",
+            args.recording.display(),
+            cfg_path.display()
+        )));
+    }
     StackConfig::load(&cfg_path).map_err(|e| CliError::input(e.to_string()))
 }
 
@@ -70,12 +88,11 @@ pub fn open(path: &Path) -> Result<aerobat_recording::Recording, CliError> {
 }
 
 fn read_snapshot(path: &Path) -> Result<Snapshot, CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::input(format!("saved state `{}`: cannot read it: {e}", path.display())))?;
-    serde_json::from_str(&text).map_err(|e| CliError::input(format!("saved state `{}`: {e}", path.display())))
+    aerobat_runtime::read_saved_state(path).map_err(CliError::input)
 }
 
-/// Runs the replay; the text to print, or an error (exit 1) at the first divergence.
+/// Runs the replay (through the service processes, or in-process with `--in-process` or
+/// `--save-state`); the text to print, or an error (exit 1) at the first divergence.
 pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
     let asked = services(&args.services)?;
     let stack = stack_of(args)?;
@@ -89,11 +106,19 @@ pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
         }
         t => t.map(aerobat_messages::s_to_ns),
     };
-    let options = Options { from: from.as_ref(), save_at_ns };
-    let outcome = replay(&stack, &msgs, &asked, &options).map_err(|e| CliError::input(e.to_string()))?;
+    let outcome = if args.in_process || args.save_state.is_some() {
+        let options = Options { from: from.as_ref(), save_at_ns };
+        replay(&stack, &msgs, &asked, &options).map_err(|e| CliError::input(e.to_string()))?
+    } else {
+        let from = args
+            .from_state
+            .as_deref()
+            .zip(from.as_ref())
+            .map(|(path, snapshot)| super::replay_ipc::FromState { path, snapshot });
+        super::replay_ipc::replay(&stack, &msgs, &asked, from)?
+    };
     if let (Some(path), Some(s)) = (&args.save_state, &outcome.snapshot) {
-        let text = serde_json::to_string(s).map_err(|e| CliError::failure(format!("saving the state: {e}")))?;
-        std::fs::write(path, text + "\n")
+        std::fs::write(path, s.to_json() + "\n")
             .map_err(|e| CliError::input(format!("saved state `{}`: cannot write it: {e}", path.display())))?;
     }
     let mut text = report(&outcome, from.as_ref().map(|s| s.stamp_ns));

@@ -43,6 +43,7 @@ pub struct Supervisor {
     cfg: SupervisorConfig,
     slots: Vec<Slot>,
     log: Option<PathBuf>,
+    env: Vec<(String, String)>,
 }
 
 impl Supervisor {
@@ -75,7 +76,15 @@ impl Supervisor {
                 })
                 .collect(),
             log,
+            env: Vec::new(),
         })
+    }
+
+    /// The same, with extra environment variables for every service it starts (a replay
+    /// mid-flight: `AEROBAT_RESTORE`).
+    pub fn with_env(mut self, env: Vec<(String, String)>) -> Self {
+        self.env = env;
+        self
     }
 
     fn spawn(&self, name: &str) -> Result<Child, CliError> {
@@ -84,7 +93,7 @@ impl Supervisor {
 
     fn spawn_with(&self, name: &str, env: &[(String, String)]) -> Result<Child, CliError> {
         let mut cmd = Command::new(&self.exe);
-        cmd.envs(env.iter().map(|(k, v)| (k, v)));
+        cmd.envs(self.env.iter().chain(env).map(|(k, v)| (k, v)));
         cmd.arg("service")
             .arg(name)
             .arg("--config")
@@ -220,6 +229,28 @@ impl Supervisor {
             }
         }
         restarted
+    }
+
+    /// Reaps the services that exited, without restarting them (a replay, where a dead
+    /// service is an error): their names and exit statuses.
+    pub fn exited(&mut self) -> Vec<(String, String)> {
+        let mut gone = Vec::new();
+        for s in &mut self.slots {
+            let why = match s.child.as_mut().map(|c| c.try_wait()) {
+                Some(Ok(Some(status))) => status.to_string(),
+                Some(Err(e)) => format!("cannot be waited for: {e}"),
+                _ => continue,
+            };
+            s.child = None;
+            s.restart_at = None;
+            gone.push((s.name.clone(), why));
+        }
+        gone
+    }
+
+    /// The process ids of the services running now, by name.
+    pub fn pids(&self) -> Vec<(String, u32)> {
+        self.slots.iter().filter_map(|s| s.child.as_ref().map(|c| (s.name.clone(), c.id()))).collect()
     }
 
     /// Restarts so far per service.
