@@ -11,6 +11,10 @@
 //!   service, supervised and restarted), `aerobat fly` flies one mission on the built-in
 //!   simulator in lock-step and prints a flight summary, `aerobat status` lists the
 //!   running services, `aerobat mission FILE` sends a mission to a running stack.
+//! * `aerobat replay FILE.mcap` replays a recording through the services (processes or
+//!   in-process) and compares every output; `aerobat references` does it for the
+//!   reference flights of `recordings/` (`--remake`: fly them again).
+//! * `aerobat plot FILE.mcap --out DIR` draws the paper's figures from a recording (SVG, PNG).
 //!
 //! Results go to stdout, logs and progress to stderr (`RUST_LOG` filters them). Exit codes:
 //! 0 success, 2 bad usage or input (a file that is missing or invalid), 1 the planner or
@@ -21,6 +25,7 @@ mod load;
 mod output;
 mod plan;
 mod references;
+mod plot;
 mod sim;
 mod stack;
 
@@ -54,9 +59,13 @@ enum Command {
     Fly(stack::fly::FlyArgs),
     /// The running services of a stack: status, rates, message ages, counters.
     Status(stack::StackArgs),
-    /// Feed a recording's inputs to services (in-process) and compare every output with
-    /// the recorded one, bit for bit; exit 1 at the first divergence.
+    /// Feed a recording's inputs to services (their processes over iceoryx2, or
+    /// in-process) and compare every output with the recorded one, bit for bit; exit 1 at
+    /// the first divergence.
     Replay(stack::replay::ReplayArgs),
+    /// Draw figures like the paper's from a recording (x-z path, motors, z, roll,
+    /// estimator error) as SVG and PNG files in `--out`.
+    Plot(plot::PlotArgs),
     /// Replay the reference flights of `recordings/` (`--remake`: fly them again, print
     /// what changed, replace the files).
     References(references::ReferencesArgs),
@@ -114,6 +123,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             return Ok(());
         }
         Command::Replay(a) => return stack::replay::run(&a).map(|t| print!("{t}")),
+        Command::Plot(a) => return plot::run(&a).map(|t| print!("{t}")),
         Command::References(a) => return references::run(&a).map(|_| ()),
         Command::Status(a) => return stack::status::run(&a.prefix()).map(|t| print!("{t}")),
         Command::Mission { file, stack: a } => {
