@@ -280,3 +280,50 @@ fn process_replay_of_the_bridge_on_a_thinned_recording_adds_the_estimator() {
     assert!(n[0].1 >= 500 && n[1].1 >= 5000 && n[1].1 > 9 * n[0].1, "{n:?}");
     assert_eq!(text, inp.stdout());
 }
+
+#[test]
+fn a_recording_with_a_damaged_chunk_replays_up_to_it() {
+    // GIVEN a recorded climb (several 1 MiB chunks) and two copies with one byte flipped
+    // (inside a zstd chunk: its CRC no longer matches): in a chunk of the middle, and in
+    // the first chunk of the flight's data
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("climb.mcap");
+    let f = aerobat().args(["fly", "--mission", "config/missions/climb-1m.toml", "--out"]).arg(&rec).output().unwrap();
+    assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
+    let bytes = std::fs::read(&rec).unwrap();
+    let cfg = std::fs::read(format!("{}.stack.toml", rec.display())).unwrap();
+    let damaged = |name: &str, at: usize| {
+        let mut b = bytes.clone();
+        b[at] ^= 0x40;
+        let p = dir.path().join(name);
+        std::fs::write(&p, b).unwrap();
+        std::fs::write(format!("{}.stack.toml", p.display()), &cfg).unwrap();
+        p
+    };
+    let mut chunks = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
+    chunks.retain(|c| c.message_end_time > 0); // the flight's data (not the stamp-0 plan)
+    chunks.sort_by_key(|c| c.message_start_time);
+    assert!(chunks.len() >= 3, "{chunks:?}");
+    let middle = |c: &mcap::records::ChunkIndex| (c.chunk_start_offset + c.chunk_length / 2) as usize;
+    let late = damaged("late.mcap", middle(&chunks[chunks.len() / 2]));
+    let early = damaged("early.mcap", middle(&chunks[0]));
+
+    // WHEN every service is replayed from the one damaged late
+    let r = aerobat().arg("replay").arg(&late).arg("--in-process").output().unwrap();
+    // THEN it says the file is damaged, where the replayable part ends, and replays that
+    // part bit for bit (fewer motor commands than the whole flight's 6500)
+    let out = String::from_utf8_lossy(&r.stdout).to_string();
+    let err = String::from_utf8_lossy(&r.stderr).to_string();
+    assert!(r.status.success(), "{out}{err}");
+    assert!(err.contains("not complete") && err.contains("damaged chunk") && err.contains("replaying the"), "{err}");
+    let bridge = out.lines().find(|l| l.starts_with("bridge:")).unwrap_or_else(|| panic!("{out}"));
+    let n: usize = bridge.split_whitespace().nth(2).unwrap().parse().unwrap();
+    assert!(n > 1000 && n < 6000, "{bridge}");
+
+    // WHEN the one damaged in its first chunk is replayed
+    let r = aerobat().arg("replay").arg(&early).arg("--in-process").output().unwrap();
+    // THEN nothing can be replayed from the start: exit 2, saying why
+    let err = String::from_utf8_lossy(&r.stderr).to_string();
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("are missing") && err.contains("flight's start"), "{err}");
+}

@@ -15,7 +15,7 @@
 use crate::error::CliError;
 use crate::stack::fly::{self, FlyArgs};
 use aerobat_messages::BusMessage;
-use aerobat_nodes::replay::{replay, Options, Recorded, Service};
+use aerobat_nodes::replay::{replay, Options, Service};
 use aerobat_nodes::StackConfig;
 use aerobat_recording::{Recording, RecorderOptions};
 use serde::Deserialize;
@@ -107,9 +107,9 @@ fn check(dir: &Path, name: &str) -> Result<String, CliError> {
     }
     let stack = StackConfig::load(fly::with_suffix(&rec_path, ".stack.toml")).map_err(|e| CliError::input(e.to_string()))?;
     let rec = crate::stack::replay::open(&rec_path)?;
-    let msgs: Vec<Recorded<'_>> =
-        rec.messages().iter().map(|m| Recorded { topic: &m.topic, bytes: &m.payload }).collect();
-    let o = replay(&stack, &msgs, &Service::ALL, &Options::default()).map_err(|e| CliError::input(e.to_string()))?;
+    let all = crate::stack::replay::recorded(&rec);
+    let msgs = crate::stack::replay::complete(&rec_path, &all, false)?;
+    let o = replay(&stack, msgs, &Service::ALL, &Options::default()).map_err(|e| CliError::input(e.to_string()))?;
     if let Some(r) = o.divergence() {
         return Err(CliError::failure(format!(
             "reference `{}`: {} diverges after {} equal outputs: {}\n(if the change is meant, re-make the references: \

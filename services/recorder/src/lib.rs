@@ -2,7 +2,7 @@
 //! (`aerobat_recording::Recorder`, raw payload bytes as `ros2msg`/`cdr`).
 //!
 //! One subscriber per topic, drained every `recorder.drain_period_ms` (wall clock; the
-//! 1 kHz topics buffer 2048 samples, so nothing is lost at 5 ms). Each drain is merged
+//! 1 kHz topics buffer 8192 samples, 0.4 s of wall time at 20x real time). Each drain is merged
 //! across topics and recorded in stamp order (log and publish time = `header.stamp_ns`;
 //! a message stamped before one already written keeps the file's latest log time and is
 //! counted), then flushed per `recorder.flush_interval_s` on the monotonic clock. The

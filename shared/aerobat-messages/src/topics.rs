@@ -31,10 +31,12 @@ pub struct Qos {
 }
 
 impl Qos {
-    /// A 1 kHz topic: 2048 samples of buffer (2 s in real time, 0.1 s of wall time in a
-    /// lock-step flight at 20 times real time).
+    /// A 1 kHz topic: 8192 samples of buffer (8 s in real time, 0.4 s of wall time in a
+    /// lock-step flight at 20 times real time: the recorder, which the lock-step chain
+    /// does not wait for, drains every 5 ms, and on a loaded 2-core machine it was seen
+    /// descheduled for more than the 0.1 s that 2048 samples gave).
     pub const FAST: Qos = Qos {
-        subscriber_buffer: 2048,
+        subscriber_buffer: 8192,
         history: 0,
         max_publishers: 4,
         max_subscribers: 8,
@@ -42,9 +44,9 @@ impl Qos {
         max_loaned: 2,
         max_borrowed: 2,
     };
-    /// A 100 Hz topic: 256 samples (2.5 s in real time).
+    /// A 100 Hz topic: 1024 samples (10 s in real time, 0.5 s of wall time at 20x).
     pub const MEDIUM: Qos = Qos {
-        subscriber_buffer: 256,
+        subscriber_buffer: 1024,
         ..Qos::FAST
     };
     /// A sporadic topic whose newest sample a late subscriber needs (history 1).

@@ -597,3 +597,62 @@ impl Snapshot {
         }
     }
 }
+
+/// Where a recording stops being replayable: the first message of a topic whose
+/// sequence numbers jump forward (a chunk the reader rejected, or messages the recorder
+/// lost), or a topic that does not start at sequence 0 (the file's start is missing).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Hole {
+    /// The topic.
+    pub topic: &'static str,
+    /// The last stamp before the hole on that topic, ns (what is replayed ends there);
+    /// `None` when the topic's first messages are missing.
+    pub last_ns: Option<u64>,
+    /// Sequence numbers missing.
+    pub missing: u64,
+}
+
+/// The part of `recorded` (in log-time order) that can be replayed from the flight's
+/// start: every message up to the first [`Hole`] in the topics that are never thinned and
+/// always contiguous from 0 (IMU, motion capture, motor commands), and the hole if there
+/// is one. After a hole the nodes would meet their inputs with some missing, so nothing
+/// after it can match; a hole at the start leaves nothing.
+pub fn complete_prefix<'a, 'b>(recorded: &'b [Recorded<'a>]) -> (&'b [Recorded<'a>], Option<Hole>) {
+    let earlier = |a: &Hole, b: &Hole| match (a.last_ns, b.last_ns) {
+        (None, Some(_)) => true,
+        (Some(x), Some(y)) => x < y,
+        _ => false,
+    };
+    let mut hole: Option<Hole> = None;
+    for topic in [Imu::TOPIC.service, MocapPose::TOPIC.service, MotorCommand::TOPIC.service] {
+        let mut prev: Option<(u64, u64)> = None;
+        for r in recorded.iter().filter(|r| r.topic == topic) {
+            let (seq, stamp) = (seq_of(r.bytes), stamp_of(r.bytes));
+            let found = match prev {
+                None if seq > 0 => Some(Hole { topic, last_ns: None, missing: seq }),
+                Some((p, last_ns)) if seq > p + 1 => Some(Hole { topic, last_ns: Some(last_ns), missing: seq - p - 1 }),
+                _ => None,
+            };
+            if let Some(h) = found {
+                if hole.as_ref().is_none_or(|old| earlier(&h, old)) {
+                    hole = Some(h);
+                }
+                break;
+            }
+            prev = Some((seq, stamp));
+        }
+    }
+    match &hole {
+        None => (recorded, None),
+        Some(Hole { last_ns: None, .. }) => (&recorded[..0], hole),
+        Some(Hole { last_ns: Some(last), .. }) => {
+            // log-time order: the first message stamped after the hole's start (health is
+            // logged at the stack time reached, whatever its own stamp)
+            let end = recorded
+                .iter()
+                .position(|r| stamp_of(r.bytes) > *last && r.topic != ServiceHealth::TOPIC.service)
+                .unwrap_or(recorded.len());
+            (&recorded[..end], hole)
+        }
+    }
+}

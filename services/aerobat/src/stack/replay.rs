@@ -87,6 +87,45 @@ pub fn open(path: &Path) -> Result<aerobat_recording::Recording, CliError> {
     Ok(rec)
 }
 
+/// The messages of a recording, for the replay.
+pub fn recorded(rec: &aerobat_recording::Recording) -> Vec<Recorded<'_>> {
+    rec.messages().iter().map(|m| Recorded { topic: &m.topic, bytes: &m.payload }).collect()
+}
+
+/// The part of a recording's messages that can be replayed: up to the first hole (a
+/// damaged chunk the reader skipped), with a warning saying where it is; all of them
+/// when the replay starts mid-flight (`mid_flight`: from a saved state, the inputs after
+/// it are what counts). An error when the flight's start is missing.
+pub fn complete<'a, 'b>(path: &Path, all: &'b [Recorded<'a>], mid_flight: bool) -> Result<&'b [Recorded<'a>], CliError> {
+    let (part, hole) = aerobat_nodes::replay::complete_prefix(all);
+    match hole {
+        None => Ok(part),
+        Some(_) if mid_flight => Ok(all),
+        Some(h) => match h.last_ns {
+            None => Err(CliError::input(format!(
+                "recording `{}`: its first {} messages of `{}` are missing (a damaged first chunk, or a recorder \
+                 started late): nothing can be replayed from the flight's start (a saved state can start it later: \
+                 --from-state)",
+                path.display(),
+                h.missing,
+                h.topic
+            ))),
+            Some(last) => {
+                eprintln!(
+                    "warning: recording `{}`: {} messages of `{}` are missing after t = {:.3} s (a damaged chunk); \
+                     replaying the {} messages before them",
+                    path.display(),
+                    h.missing,
+                    h.topic,
+                    last as f64 * 1e-9,
+                    part.len()
+                );
+                Ok(part)
+            }
+        },
+    }
+}
+
 fn read_snapshot(path: &Path) -> Result<Snapshot, CliError> {
     aerobat_runtime::read_saved_state(path).map_err(CliError::input)
 }
@@ -97,8 +136,8 @@ pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
     let asked = services(&args.services)?;
     let stack = stack_of(args)?;
     let rec = open(&args.recording)?;
-    let msgs: Vec<Recorded<'_>> =
-        rec.messages().iter().map(|m| Recorded { topic: &m.topic, bytes: &m.payload }).collect();
+    let all = recorded(&rec);
+    let msgs = complete(&args.recording, &all, args.from_state.is_some())?;
     let from = args.from_state.as_deref().map(read_snapshot).transpose()?;
     let save_at_ns = match args.at {
         Some(t) if !(t.is_finite() && t >= 0.0) => {
