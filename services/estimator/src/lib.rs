@@ -47,8 +47,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut lp = EventLoop::new(&waitset);
     let on_imu = lp.on_message(&imu)?;
     // also a fallback: samples whose wake-up came late (or, rarely, never) are handled
-    // within 20 ms anyway (results depend only on stamps, so this changes no output)
-    let tick = lp.every(FALLBACK)?;
+    // within 20 ms anyway (results depend only on stamps, so this changes no output),
+    // and the health heartbeat goes on while no sample comes
+    lp.recheck_every(FALLBACK)?;
     service.ready();
     let health = &mut service.health;
 
@@ -92,12 +93,6 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         let exit = lp.run(|wake| {
             match wake {
                 Wake::Message(t) if t == on_imu => {
-                    if let Err(e) = step(health) {
-                        result = Err(e);
-                        return Control::Stop;
-                    }
-                }
-                Wake::Tick(t) if t == tick => {
                     if let Err(e) = step(health) {
                         result = Err(e);
                         return Control::Stop;

@@ -7,29 +7,41 @@
 //! loop); the subscriber wakes on the notification, drains the sample and records
 //! `now - stamp`. The first `WARMUP` samples are dropped.
 //!
-//! Also printed: the publisher's cost of one `publish` call; a ping-pong between two
-//! event loops with no pause (half the round trip); and the floor of this machine, the
-//! same paced pattern over a bare Unix datagram socket pair without iceoryx2.
+//! Three ways for the subscriber's loop to wait are measured, one after the other:
+//! `EventLoop`'s single-listener path (the loop blocks in `select(2)` on the one
+//! listener, no allocation per wake-up), the same with a deadline and a timer attached
+//! (as the bridge runs it), and the same single listener forced through iceoryx2's
+//! `WaitSet` (`EventLoop::force_waitset`: the loop as it was before the single-listener
+//! path). Also printed: the publisher's cost of one `publish` call; a ping-pong between
+//! two event loops with no pause (half the round trip); and the floor of this machine,
+//! the same paced pattern over a bare Unix datagram socket pair without iceoryx2.
 //!
 //! `cargo bench -p aerobat-bus --bench latency` (samples: `AEROBAT_BENCH_SAMPLES`,
-//! default 10000). Measured on the project's 2-core machine (a VM; other sessions' builds
-//! sharing it, load average about 1.3), five runs:
+//! default 10000; `AEROBAT_BENCH_VARIANTS=waitset,direct,...` runs only those one-hop
+//! variants, in that order: `direct`, `direct-timers`, `waitset`). Measured on the
+//! project's 2-core machine (a VM; other sessions' builds sharing it, load average
+//! 0.3-1.9), runs of 10000 samples:
 //!
 //! | what | p50 | p90 | p99 |
 //! | --- | --- | --- | --- |
-//! | one hop, 1 kHz paced, subscriber asleep in its `WaitSet` | 22-29 us | 41-50 us | 87-133 us |
-//! | `publish` call (loan, write, send, notify) | 10-13 us | | 51-68 us |
-//! | ping-pong, half round trip, threads free to use both CPUs | 40-50 us | 52-63 us | 102-120 us |
-//! | ping-pong, both threads on one CPU (`taskset -c 0`) | 8.7 us | 9.7 us | 34 us |
-//! | raw iceoryx2 without this crate, paced (throwaway program) | 21-25 us | 40-45 us | 95-114 us |
-//! | floor: bare Unix datagram, paced | 10-12 us | 23-26 us | 44-59 us |
+//! | one hop, 1 kHz paced, single-listener loop (6 runs) | 20-31 us | 38-46 us | 68-106 us |
+//! | the same with a 50 ms deadline and a 20 ms timer (3 runs) | 26-30 us | 43-47 us | 83-125 us |
+//! | the same listener through the `WaitSet` (6 runs) | 21-29 us | 41-47 us | 78-118 us |
+//! | before the single-listener path: one hop, `WaitSet` (2 runs) | 24-27 us | 43-47 us | 93-113 us |
+//! | `publish` call (loan, write, send, notify) | 9-12 us | | 42-53 us |
+//! | ping-pong, half round trip, threads free to use both CPUs | 42-47 us | 48-55 us | 103-119 us |
+//! | ping-pong, both threads on one CPU (`taskset -c 0`, earlier) | 8.7 us | 9.7 us | 34 us |
+//! | raw iceoryx2 without this crate, paced (throwaway program, earlier) | 21-25 us | 40-45 us | 95-114 us |
+//! | floor: bare Unix datagram, paced | 6-12 us | 19-25 us | 40-72 us |
 //!
-//! The crate adds nothing measurable over raw iceoryx2 (the same pattern with iceoryx2's
-//! own `WaitSet`, listener and notifier gives the same numbers). About half of a hop is
-//! iceoryx2's notification (`notify` alone costs ~9 us when the listener's thread
-//! sleeps), the rest is this VM waking an idle vCPU: a bare socket wake-up already has a
-//! p99 near 50 us. The 50 us p99 target is met by a hot hop on one CPU, not by a hop
-//! that wakes an idle CPU here.
+//! Alternating the variants in one run (`waitset,direct` three times) gave p99 99, 85,
+//! 84 us for the `WaitSet` and 68, 81, 81 us for the single-listener loop: the
+//! single-listener path removes the per-wake-up allocation without costing latency, but
+//! it does not change where a hop's time goes. About half of it is iceoryx2's
+//! notification (`notify` alone costs ~9 us when the listener's thread sleeps), the rest
+//! is this VM waking an idle vCPU: a bare socket wake-up already has a p99 of 40-70 us.
+//! The 50 us p99 target is met by a hot hop on one CPU, not by a hop that wakes an idle
+//! CPU here. (Under a load average of 4, p99 was 157-932 us for all three variants.)
 
 use aerobat_bus::{unique_prefix, Bus, BusConfig, Control, EventLoop, Wake};
 use aerobat_messages::{Header, Imu, MotorCommand};
@@ -51,13 +63,62 @@ fn percentile(sorted: &[u64], p: f64) -> f64 {
     sorted[i] as f64 / 1000.0
 }
 
+/// How the subscriber's loop waits.
+#[derive(Clone, Copy, Debug)]
+enum Variant {
+    /// One listener: the loop blocks on it directly (no allocation per wake-up).
+    Direct,
+    /// One listener with a deadline plus a timer, as the bridge runs it: still direct.
+    DirectDeadlineTimer,
+    /// The same single listener through iceoryx2's `WaitSet` (`force_waitset`), the
+    /// loop before the single-listener path.
+    WaitSet,
+}
+
+impl Variant {
+    fn label(self) -> &'static str {
+        match self {
+            Variant::Direct => "one_hop_wakeup/imu single-listener loop",
+            Variant::DirectDeadlineTimer => {
+                "one_hop_wakeup/imu single-listener loop + deadline 50 ms + timer 20 ms"
+            }
+            Variant::WaitSet => "one_hop_wakeup/imu WaitSet loop",
+        }
+    }
+}
+
 fn main() {
     let n: usize = std::env::var("AEROBAT_BENCH_SAMPLES")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(10_000);
-    let total = n + WARMUP;
     now_ns();
+    // AEROBAT_BENCH_VARIANTS: which one-hop variants, in which order (a comma list of
+    // direct, direct-timers, waitset); default all three.
+    let variants: Vec<Variant> = match std::env::var("AEROBAT_BENCH_VARIANTS") {
+        Ok(list) => list
+            .split(',')
+            .filter_map(|v| match v.trim() {
+                "direct" => Some(Variant::Direct),
+                "direct-timers" => Some(Variant::DirectDeadlineTimer),
+                "waitset" => Some(Variant::WaitSet),
+                _ => None,
+            })
+            .collect(),
+        Err(_) => vec![Variant::Direct, Variant::DirectDeadlineTimer, Variant::WaitSet],
+    };
+    for v in variants {
+        one_hop(n, v);
+    }
+    if std::env::var_os("AEROBAT_BENCH_VARIANTS").is_none() {
+        ping_pong(n);
+        unix_datagram_floor(n);
+    }
+}
+
+/// The paced one-hop measurement with the subscriber's loop waiting as `variant` says.
+fn one_hop(n: usize, variant: Variant) {
+    let total = n + WARMUP;
     let prefix = unique_prefix("bench");
     let (ready_tx, ready_rx) = mpsc::channel();
     let sub_prefix = prefix.clone();
@@ -66,7 +127,21 @@ fn main() {
         let sub = bus.subscriber::<Imu>().unwrap();
         let waitset = bus.waitset().unwrap();
         let mut lp = EventLoop::new(&waitset);
-        let token = lp.on_message(&sub).unwrap();
+        let token = match variant {
+            Variant::Direct => lp.on_message(&sub).unwrap(),
+            Variant::DirectDeadlineTimer => {
+                let t = lp
+                    .on_message_with_deadline(&sub, Duration::from_millis(50))
+                    .unwrap();
+                lp.every(Duration::from_millis(20)).unwrap();
+                t
+            }
+            Variant::WaitSet => {
+                lp.force_waitset();
+                lp.on_message(&sub).unwrap()
+            }
+        };
+        assert_eq!(lp.uses_waitset(), matches!(variant, Variant::WaitSet));
         let mut lat = Vec::with_capacity(total);
         let mut wakes = 0u64;
         ready_tx.send(()).unwrap();
@@ -88,7 +163,7 @@ fn main() {
     let bus = Bus::new(BusConfig::new("bench_pub").with_prefix(prefix)).unwrap();
     let publisher = bus.publisher::<Imu>().unwrap();
     ready_rx.recv().unwrap();
-    // Let the subscriber block in its WaitSet first.
+    // Let the subscriber block in its loop first.
     std::thread::sleep(Duration::from_millis(50));
     let start = Instant::now();
     let mut cost = Vec::with_capacity(total);
@@ -110,7 +185,8 @@ fn main() {
     l.sort_unstable();
     let mean = l.iter().sum::<u64>() as f64 / l.len() as f64 / 1000.0;
     println!(
-        "one_hop_wakeup/imu ({} samples at ~{:.0} Hz, {} wake-ups): p50 {:.1} us, p90 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us, mean {:.1} us",
+        "{} ({} samples at ~{:.0} Hz, {} wake-ups): p50 {:.1} us, p90 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us, mean {:.1} us",
+        variant.label(),
         l.len(),
         total as f64 / elapsed.as_secs_f64(),
         wakes,
@@ -122,12 +198,10 @@ fn main() {
         mean,
     );
     println!(
-        "publish_call/imu (loan, write, send, notify; publisher side): p50 {:.1} us, p99 {:.1} us",
+        "  publish_call/imu (loan, write, send, notify; publisher side): p50 {:.1} us, p99 {:.1} us",
         percentile(&cost, 0.50),
         percentile(&cost, 0.99),
     );
-    ping_pong(n);
-    unix_datagram_floor(n);
 }
 
 /// The floor of this machine: the same paced pattern over a bare Unix datagram socket

@@ -24,11 +24,15 @@
 //! * **Publish, then notify.** iceoryx2's publish-subscribe ports cannot wake a `WaitSet`
 //!   by themselves, so every topic is paired with an event service of the same name: a
 //!   [`Publisher`] `send`s the sample and then `notify`s; a [`Subscriber`] owns the
-//!   matching listener. Consumers block in a [`EventLoop`] (iceoryx2 `WaitSet`:
-//!   `attach_notification`, `attach_deadline`, `attach_interval`), which drains the
-//!   listener of every topic that woke it before it calls back, so it never spins; the
-//!   callback then drains the samples ([`Subscriber::drain`]). Nothing here polls with
-//!   sleeps.
+//!   matching listener. Consumers block in an [`EventLoop`], which drains the listener of
+//!   every topic that woke it before it calls back, so it never spins; the callback then
+//!   drains the samples ([`Subscriber::drain`]). A loop on one listener (the estimator,
+//!   controller, bridge, planner) blocks in `select(2)` on that listener's descriptor and
+//!   derives its ticks and deadlines from the monotonic clock: no heap allocation per
+//!   wake-up. A loop on several listeners or timers only uses an iceoryx2 `WaitSet`
+//!   (`attach_notification`, `attach_deadline`, `attach_interval`), which allocates a
+//!   small `Vec` per wake-up. No wait lasts longer than 20 ms, so a termination request
+//!   or a lost wake-up is seen within that. Nothing here polls with sleeps.
 //! * **Stamps are the publisher's.** The bus copies payloads and never touches
 //!   `Header::stamp_ns` or `Header::seq`: in lock-step the stamps are simulated time.
 //! * **Signals.** By default iceoryx2's own SIGINT/SIGTERM handling stays on: a
@@ -69,13 +73,12 @@
 //!
 //! ## Measured (bench `benches/latency.rs`, 2-core VM shared with other builds)
 //! One hop publish -> subscriber wake-up with event wake-ups (no busy polling), 1 kHz
-//! paced: p50 22-29 us, p99 87-133 us; the same through raw iceoryx2: p50 21-25 us, p99
-//! 95-114 us; a bare Unix datagram wake-up on this machine: p50 ~11 us, p99 44-59 us. A
-//! hot hop with both threads on one CPU: p50 8.7 us, p99 34 us. Details in the bench.
-//!
-//! ## Not done here
-//! iceoryx2's `WaitSet::wait_and_process_once` allocates a small `Vec` per wake-up, so a
-//! 1 kHz loop built on [`EventLoop`] is not allocation-free inside iceoryx2.
+//! paced, through a single-listener [`EventLoop`]: p50 20-31 us, p99 68-106 us (through
+//! a `WaitSet`: p50 21-29 us, p99 78-118 us); a bare Unix datagram wake-up on this
+//! machine: p50 6-12 us, p99 40-72 us, the floor of a hop that wakes an idle vCPU. A hot
+//! hop with both threads on one CPU: p50 8.7 us, p99 34 us. Details in the bench.
+//! Allocations per wake-up: 0 on the single-listener path, 2 through a `WaitSet`
+//! (`tests/alloc.rs`).
 
 #![warn(missing_docs)]
 
