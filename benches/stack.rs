@@ -4,7 +4,9 @@
 //! * lock-step speed: simulated time per wall time of the hover mission (14 s of flight
 //!   with take-off and landing), recorder and monitor running; target at least 20x;
 //! * real-time jitter: the sim service's 1 kHz tick periods during a real-time flight
-//!   (its log line `1 kHz tick period: ...`); target p99 within 200 us of 1 ms.
+//!   (its log line `1 kHz tick period: ...`); target p99 within 200 us of 1 ms. Flown
+//!   twice: with normal scheduling, and with `stack.realtime_priority = 50` (SCHED_FIFO
+//!   for the 1 kHz services, as on a flight computer; it says so if it may not).
 //!
 //! `cargo bench --bench stack`
 
@@ -44,14 +46,29 @@ fn main() {
         rtf[rtf.len() - 1],
         rtf.len()
     );
-    let (s, log) = fly(dir.path(), "realtime", &["--realtime"]);
-    let line = log
-        .lines()
-        .find(|l| l.contains("1 kHz tick period"))
-        .unwrap_or("no tick-period line in the sim's log");
-    println!(
-        "real-time hover: {} (target p99 within 200 us of 1000 us); tracking max {:.3} m",
-        line.trim(),
-        s["tracking_max_m"].as_f64().unwrap_or(f64::NAN)
-    );
+    // the shipped config with real-time priority, its paths made absolute
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("config/stack.toml")).unwrap();
+    let mut cfg = aerobat_nodes::StackConfig::parse(&text, "config/stack.toml").unwrap();
+    cfg.resolve_paths(&root.join("config"));
+    cfg.stack.realtime_priority = 50;
+    let rt_config = dir.path().join("realtime-priority.toml");
+    std::fs::write(&rt_config, cfg.to_toml()).unwrap();
+    let rt_config = rt_config.display().to_string();
+    for (tag, extra) in [
+        ("normal scheduling", vec!["--realtime"]),
+        ("SCHED_FIFO 50", vec!["--realtime", "--config", rt_config.as_str()]),
+    ] {
+        let (s, log) = fly(dir.path(), &format!("realtime-{}", tag.len()), &extra);
+        let line = log
+            .lines()
+            .find(|l| l.contains("1 kHz tick period"))
+            .unwrap_or("no tick-period line in the sim's log");
+        let fifo = if log.contains("no real-time scheduling") { " (priority refused)" } else { "" };
+        println!(
+            "real-time hover, {tag}{fifo}: {} (target p99 within 200 us of 1000 us); tracking max {:.3} m",
+            line.trim(),
+            s["tracking_max_m"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
 }

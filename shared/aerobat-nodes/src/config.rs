@@ -56,6 +56,12 @@ pub struct StackSection {
     pub home: [f64; 2],
     /// Heading at start, deg.
     pub home_yaw_deg: f64,
+    /// Real-time clock only: `SCHED_FIFO` priority (1..=99) of the services whose loops
+    /// run at 1 kHz or on its messages (sim, estimator, controller, bridge), so a tick
+    /// or an estimate is served as soon as it is due; 0 (default): normal scheduling.
+    /// Needs the right to it (root, `CAP_SYS_NICE`, or systemd's `LimitRTPRIO`); without
+    /// it the service warns and runs with normal scheduling.
+    pub realtime_priority: u8,
 }
 
 impl Default for StackSection {
@@ -69,6 +75,7 @@ impl Default for StackSection {
             recordings: "../recordings".into(),
             home: [0.0, 0.0],
             home_yaw_deg: 0.0,
+            realtime_priority: 0,
         }
     }
 }
@@ -232,6 +239,9 @@ impl StackConfig {
                 "stack.prefix".into(),
                 format!("`{}`: use letters, digits, `_` and `-` only", s.prefix),
             ));
+        }
+        if s.realtime_priority > 99 {
+            return Err(("stack.realtime_priority".into(), format!("{}: 0 (off) or 1..=99", s.realtime_priority)));
         }
         if !(s.home.iter().all(|v| v.is_finite()) && s.home_yaw_deg.is_finite()) {
             return Err(("stack.home".into(), "must be finite".into()));

@@ -107,6 +107,16 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
     // request: do it now, so that a SIGTERM during start-up ends the service cleanly.
     let _ = bus.termination_requested();
     let health = Health::new(&bus, name)?;
+    let priority = stack.config.stack.realtime_priority;
+    if stack.config.stack.clock == ClockMode::Realtime && priority > 0 && REALTIME_SERVICES.contains(&name) {
+        match set_fifo_priority(priority) {
+            Ok(()) => tracing::info!(priority, "real-time scheduling (SCHED_FIFO)"),
+            Err(e) => tracing::warn!(
+                priority,
+                "no real-time scheduling ({e}: needs root, CAP_SYS_NICE or LimitRTPRIO): normal scheduling"
+            ),
+        }
+    }
     tracing::info!(
         service = name,
         prefix = bus.prefix(),
@@ -120,6 +130,22 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
         bus,
         health,
     })
+}
+
+/// The services that take `stack.realtime_priority` (their loops run at 1 kHz or on its
+/// messages; the planner's optimisations and the recorder's compression must not).
+pub const REALTIME_SERVICES: [&str; 4] = ["sim", "estimator", "controller", "bridge"];
+
+/// Puts this process under `SCHED_FIFO` at `priority` (1..=99); the error is the
+/// operating system's.
+pub fn set_fifo_priority(priority: u8) -> Result<(), std::io::Error> {
+    let param = libc::sched_param { sched_priority: i32::from(priority) };
+    // SAFETY: sched_setscheduler reads the valid sched_param; pid 0 is this process.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
 }
 
 /// Logging to stderr with `RUST_LOG` (default `info`); a second call does nothing.
