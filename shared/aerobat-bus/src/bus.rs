@@ -552,3 +552,45 @@ transient!(
     EventOpenError,
     EventCreateError
 );
+
+/// A stack's private prefix (one made by [`unique_prefix`] for one flight or replay),
+/// whose last file, iceoryx2's global management segment (a node counter that outlives
+/// every node), is removed on drop once no node is left under the prefix. Declare it
+/// before the [`Bus`] it [`own`](PrivatePrefix::own)s, so it drops after it.
+#[derive(Default)]
+pub struct PrivatePrefix(Option<Config>);
+
+impl PrivatePrefix {
+    /// Takes charge of `bus`'s prefix: call it only for a prefix no other process will
+    /// open after this one is gone.
+    pub fn own(&mut self, bus: &Bus) {
+        self.0 = Some(bus.iceoryx2_config().clone());
+    }
+}
+
+impl Drop for PrivatePrefix {
+    fn drop(&mut self) {
+        use iceoryx2::node::{Node, NodeState};
+        use iceoryx2::prelude::CallbackProgression;
+        let Some(cfg) = &self.0 else { return };
+        let mut left = 0;
+        let listed = Node::<crate::Service>::list(cfg, |state| {
+            match state {
+                NodeState::Dead(v) => {
+                    if v.try_remove_stale_resources().is_err() {
+                        left += 1;
+                    }
+                }
+                _ => left += 1,
+            }
+            CallbackProgression::Continue
+        });
+        if listed.is_ok() && left == 0 {
+            // SAFETY: no node is left under this private prefix, and no process but this
+            // one uses it (the `own` contract), so nobody uses the segment.
+            let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<crate::Service>(cfg) };
+        } else {
+            tracing::debug!("{left} node(s) left under the prefix: its management segment stays");
+        }
+    }
+}

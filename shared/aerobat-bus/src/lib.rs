@@ -88,7 +88,7 @@ mod error;
 mod event_loop;
 mod ports;
 
-pub use bus::{prefix_from_env_or, unique_prefix, Bus, BusConfig, DEFAULT_PREFIX, PREFIX_ENV};
+pub use bus::{prefix_from_env_or, unique_prefix, Bus, BusConfig, PrivatePrefix, DEFAULT_PREFIX, PREFIX_ENV};
 pub use config::{load_iceoryx2_config, ICEORYX2_CONFIG_ENV, SHIPPED_ICEORYX2_CONFIG};
 pub use error::BusError;
 pub use event_loop::{Control, EventLoop, Exit, Token, Wake};

@@ -314,7 +314,7 @@ impl StackConfig {
             if p.is_absolute() {
                 p.to_path_buf()
             } else {
-                base.join(p)
+                clean(&base.join(p))
             }
         };
         self.stack.vehicle = abs(&self.stack.vehicle);
@@ -372,4 +372,25 @@ pub fn load_mission(path: &Path) -> Result<Mission, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("mission file `{}`: cannot read it: {e}", path.display()))?;
     Mission::from_toml_str(&text).map_err(|e| format!("mission file `{}`: {e}", path.display()))
+}
+
+/// `p` with `a/..` pairs and `.` removed, lexically (`config/../recordings` ->
+/// `recordings`), so the paths a stack prints read as the user wrote the layout; a
+/// leading `..` stays.
+fn clean(p: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out: Vec<Component<'_>> = Vec::new();
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir if matches!(out.last(), Some(Component::Normal(_))) => {
+                out.pop();
+            }
+            c => out.push(c),
+        }
+    }
+    if out.is_empty() {
+        return PathBuf::from(".");
+    }
+    out.iter().collect()
 }

@@ -17,7 +17,7 @@ fn shipped_stack_config_loads_with_its_vehicle_and_mission() {
     assert_eq!(s.config.stack.clock, ClockMode::Lockstep);
     assert_eq!(s.vehicle.vehicle.name, "acl-variable-pitch");
     assert_eq!(s.mission.as_ref().unwrap().name.as_deref(), Some("climb-1m"));
-    assert!(s.config.stack.recordings.ends_with("../recordings"));
+    assert!(s.config.stack.recordings.ends_with("recordings"));
     // and every key of the file is one the defaults also have (the file documents them all)
     let defaults = StackConfig::default();
     assert_eq!(s.config.supervisor, defaults.supervisor);
@@ -79,4 +79,16 @@ fn the_resolved_config_round_trips_through_toml() {
     let back = StackConfig::parse(&text, "resolved.toml").unwrap();
     // THEN nothing changed (the supervisor hands this text to its services)
     assert_eq!(back, s.config);
+}
+
+#[test]
+fn resolved_paths_read_as_the_layout() {
+    // GIVEN the shipped config, whose recordings folder is `../recordings`
+    // WHEN loaded THEN the paths are the folders themselves, without `config/..`
+    let s = StackConfig::load(shipped()).unwrap();
+    let rec = s.config.stack.recordings.display().to_string();
+    assert!(rec.ends_with("recordings") && !rec.contains(".."), "{rec}");
+    let parent = s.config.stack.recordings.parent().unwrap();
+    assert!(parent.join("config/stack.toml").exists(), "{rec}");
+    assert!(!s.config.stack.vehicle.display().to_string().contains(".."), "{}", s.config.stack.vehicle.display());
 }

@@ -6,7 +6,6 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mcap::read::ChunkReader;
 use mcap::records::{self, op, Record};
 use mcap::Summary;
 
@@ -404,15 +403,61 @@ enum MessageProblem {
 
 /// Decompresses a chunk record body and returns its records, or the first error (bad CRC,
 /// decompression failure, a record cut by the chunk's end).
-fn chunk_records(body: &[u8]) -> Result<Vec<Record<'static>>, mcap::McapError> {
-    let Record::Chunk { header, data } = mcap::parse_record(op::CHUNK, body)? else {
-        unreachable!("parse_record(CHUNK) returns a chunk");
+/// Largest uncompressed chunk accepted, bytes: a damaged header can claim any size, and
+/// the decompressor reserves what it claims (the recorder's chunks are about 1 MiB).
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// The records of one chunk. The chunk is decompressed and its CRC checked before any
+/// record in it is parsed, and every record length is checked against what is left: a
+/// damaged chunk (a flipped bit in its header or its compressed bytes) is refused with
+/// the reason, never trusted for an allocation size.
+fn chunk_records(body: &[u8]) -> Result<Vec<Record<'static>>, String> {
+    let Record::Chunk { header, data } = mcap::parse_record(op::CHUNK, body).map_err(|e| e.to_string())? else {
+        return Err("not a chunk record".into());
     };
-    // The reader checks the CRC of the decompressed records after the last one, so collect
-    // them all before keeping any.
-    ChunkReader::new(header, &data)?
-        .map(|record| record.map(Record::into_owned))
-        .collect()
+    if header.uncompressed_size > MAX_CHUNK_BYTES || header.compressed_size > body.len() as u64 {
+        return Err(format!(
+            "implausible chunk header (uncompressed {} bytes, compressed {} bytes in a {}-byte record)",
+            header.uncompressed_size,
+            header.compressed_size,
+            body.len()
+        ));
+    }
+    let raw: Cow<'_, [u8]> = match header.compression.as_str() {
+        "" => Cow::Borrowed(&data[..]),
+        "zstd" => Cow::Owned(
+            zstd::bulk::decompress(&data, header.uncompressed_size as usize)
+                .map_err(|e| format!("zstd: {e}"))?,
+        ),
+        other => return Err(format!("compression `{other}` is not supported (zstd or none)")),
+    };
+    if raw.len() as u64 != header.uncompressed_size {
+        return Err(format!(
+            "chunk decompressed to {} bytes, its header says {}",
+            raw.len(),
+            header.uncompressed_size
+        ));
+    }
+    if header.uncompressed_crc != 0 {
+        let got = crc32(&raw);
+        if got != header.uncompressed_crc {
+            return Err(format!("Chunk CRC failed (expected {:08X}, got {got:08X})", header.uncompressed_crc));
+        }
+    }
+    let mut records = Vec::new();
+    let mut rest = &raw[..];
+    while !rest.is_empty() {
+        let (Some(&opcode), Some(len)) = (rest.first(), rest.get(1..9)) else {
+            return Err(format!("a record header cut short ({} bytes left in the chunk)", rest.len()));
+        };
+        let len = u64::from_le_bytes(len.try_into().unwrap_or([0xFF; 8]));
+        let Some(body) = usize::try_from(len).ok().and_then(|n| rest.get(9..9 + n)) else {
+            return Err(format!("a record of {len} bytes with {} left in the chunk", rest.len() - 9));
+        };
+        records.push(mcap::parse_record(opcode, body).map_err(|e| e.to_string())?.into_owned());
+        rest = &rest[9 + body.len()..];
+    }
+    Ok(records)
 }
 
 /// Reads a finished file through its summary. `Err` says why it cannot (no footer, no

@@ -385,3 +385,35 @@ fn a_file_with_only_the_header_has_no_messages() {
     assert_eq!(recording.schema("/motor").unwrap().text, MOTOR_SCHEMA);
     assert!(!recording.recovery().complete);
 }
+
+#[test]
+fn no_byte_flipped_in_a_chunk_header_makes_the_reader_panic() {
+    // GIVEN a finished zstd recording of 4 chunks
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("headers.mcap");
+    let written = test_flight(600);
+    let every = written.len() / 4 + 1;
+    record_with_flushes(&path, RecorderOptions::default(), &written, every);
+    let bytes = std::fs::read(&path).unwrap();
+    let mut chunks = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
+    chunks.sort_by_key(|c| c.chunk_start_offset);
+    let second = chunks[1].chunk_start_offset as usize;
+    let data_end = (chunks[3].chunk_start_offset + chunks[3].chunk_length) as usize;
+    // WHEN each byte of the second chunk's record header (opcode, length, times, sizes,
+    // CRC, compression name, compressed size and the first compressed bytes: 80 bytes)
+    // is flipped in turn, every bit of it (exhaustive over 80 x 8 single-bit faults), and
+    // the copy is opened through its summary and, cut before the summary, by scanning
+    for at in second..second + 80 {
+        for bit in 0..8 {
+            let mut damaged = bytes.clone();
+            damaged[at] ^= 1 << bit;
+            for copy in [&damaged[..], &damaged[..data_end]] {
+                // THEN the reader returns (no panic, no huge allocation), never with more
+                // messages than were written, and says the file is not complete
+                let r = Recording::from_bytes(&path, copy).unwrap();
+                assert!(r.messages().len() <= written.len(), "byte {at} bit {bit}");
+                assert!(!r.recovery().complete, "byte {at} bit {bit}: {:?}", r.recovery());
+            }
+        }
+    }
+}

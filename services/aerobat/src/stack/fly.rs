@@ -189,8 +189,14 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         let _ = std::fs::remove_file(f);
     }
 
+    // a fresh prefix is this flight's own: its last file goes once the stack is down
+    // (declared before the bus: dropped after it)
+    let mut private = aerobat_bus::PrivatePrefix::default();
     let bus = Bus::new(BusConfig::new("supervisor").with_prefix(prefix.clone()))
         .map_err(|e| CliError::failure(e.to_string()))?;
+    if args.prefix.is_none() {
+        private.own(&bus);
+    }
     let sub = |e: aerobat_bus::BusError| CliError::failure(e.to_string());
     let health = bus.subscriber::<ServiceHealth>().map_err(sub)?;
     let truth = bus.polled_subscriber::<SimTruth>().map_err(sub)?;

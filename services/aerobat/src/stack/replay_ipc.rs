@@ -121,9 +121,9 @@ pub fn replay(
     let cfg = lockstep_copy(stack, &config)?;
 
     // declared before the bus: dropped after it, once no node of the prefix is left
-    let mut prefix_files = PrefixFiles(None);
+    let mut prefix_files = aerobat_bus::PrivatePrefix::default();
     let bus = Bus::new(BusConfig::new("replay").with_prefix(prefix.clone())).map_err(bus_err)?;
-    prefix_files.0 = Some(bus.iceoryx2_config().clone());
+    prefix_files.own(&bus);
     let health = bus.subscriber::<ServiceHealth>().map_err(bus_err)?;
     let outputs = Outputs::open(&bus, &produced)?;
     let fed: Vec<&str> = set
@@ -670,44 +670,6 @@ fn tail(log: &Path) -> String {
         "; the last lines of its stderr:\n{}",
         lines[start..].join("\n")
     )
-}
-
-/// The prefix's last file: iceoryx2's global management segment (a node counter), which
-/// outlives every node. Removed on drop when no node is left under the prefix (it is
-/// this replay's own: no other process can be using it).
-struct PrefixFiles(Option<aerobat_bus::iceoryx2::config::Config>);
-
-impl Drop for PrefixFiles {
-    fn drop(&mut self) {
-        use aerobat_bus::iceoryx2::node::{Node, NodeState};
-        use aerobat_bus::iceoryx2::prelude::CallbackProgression;
-        let Some(cfg) = &self.0 else { return };
-        let mut left = 0;
-        let listed = Node::<aerobat_bus::Service>::list(cfg, |state| {
-            match state {
-                NodeState::Dead(v) => {
-                    if v.try_remove_stale_resources().is_err() {
-                        left += 1;
-                    }
-                }
-                _ => left += 1,
-            }
-            CallbackProgression::Continue
-        });
-        if listed.is_ok() && left == 0 {
-            // SAFETY: no node is left under this replay's unique prefix, and no process
-            // but this one knows the prefix, so nobody uses the segment.
-            let _ = unsafe {
-                aerobat_bus::iceoryx2::testing::remove_global_mgmt_segment::<aerobat_bus::Service>(
-                    cfg,
-                )
-            };
-        } else {
-            tracing::debug!(
-                "replay: {left} node(s) left under the prefix: its management segment stays"
-            );
-        }
-    }
 }
 
 /// A temporary folder for the replay's config copy and the services' logs, removed on
