@@ -31,14 +31,15 @@
 //!
 //! ## Pacing (lock-step)
 //! Inputs are fed one stamp at a time. After the inputs of stamp `t`, the replayer waits
-//! until every output the recording holds up to `t` has arrived (counted as the comparison
-//! counts them: after the saved state's stamp, on a thinned topic only `seq` multiples of
-//! `keep_every`), blocked on the output topics' events (no busy polling). So the
-//! replayer is never more than a step ahead of the services (the 1 kHz topics buffer 2048
-//! samples) and each service meets its inputs as it did in flight. The wait is bounded by
-//! `lockstep.step_timeout_ms` of wall time (`lockstep.plan_timeout_ms` for the planner's
-//! answers): then the replay goes on (a warning) and the comparison reports the missing
-//! output; a topic that timed out [`GIVE_UP_AFTER`] times is not waited for any more.
+//! until the newest output the recording holds up to `t` has arrived on each output topic
+//! (as the comparison counts them: after the saved state's stamp, on a thinned topic only
+//! `seq` multiples of `keep_every`), blocked on the output topics' events (no busy
+//! polling). So the replayer is never more than a step ahead of the services and each
+//! service meets its inputs as it did in flight. The wait is bounded by
+//! `lockstep.step_timeout_ms` of wall time but at least [`MIN_STEP_WAIT_MS`]
+//! (`lockstep.plan_timeout_ms` for the planner's answers): then the replay goes on (a
+//! warning) and the comparison reports the missing output; a topic that timed out
+//! [`GIVE_UP_AFTER`] times is not waited for any more.
 //! While waiting, a service that exits is an error naming it, with the tail of its log
 //! (a service that does not start, too; its log then stays in the temporary folder).
 //!
@@ -73,6 +74,11 @@ use std::time::{Duration, Instant};
 /// that stopped publishing, or publishes fewer messages than recorded, must not cost a
 /// timeout per stamp (its comparison fails anyway).
 pub const GIVE_UP_AFTER: u32 = 3;
+/// The shortest wall-time wait for a step's outputs, ms: a replay is not a flight, and on
+/// a loaded machine a service can be descheduled for longer than the stack's
+/// `lockstep.step_timeout_ms` (250 ms); going on too early would feed it inputs ahead of
+/// its state (a motion-capture frame beyond its queue, say) and fail a good replay.
+const MIN_STEP_WAIT_MS: u64 = 2_000;
 /// While waiting, the services are checked for having exited at least this often.
 const LIVENESS_PERIOD: Duration = Duration::from_millis(50);
 /// Lines of a service's log quoted in an error.
@@ -297,10 +303,8 @@ struct Watch {
     keep: u64,
     /// Stamps of the recorded messages compared (after the saved state), sorted.
     stamps: Vec<u64>,
-    /// Messages counted as the comparison counts them, so far.
-    have: usize,
-    /// Messages given up on at a timeout (no longer waited for).
-    forgiven: usize,
+    /// The newest stamp received among the messages the comparison counts, ns.
+    newest: Option<u64>,
     /// Wall-time bound of one wait.
     timeout: Duration,
     /// Waits that timed out.
@@ -339,14 +343,13 @@ impl Pacer {
                 let ms = if planner {
                     c.lockstep.plan_timeout_ms
                 } else {
-                    c.lockstep.step_timeout_ms
+                    c.lockstep.step_timeout_ms.max(MIN_STEP_WAIT_MS)
                 };
                 Watch {
                     topic,
                     keep: c.recorder.keep_every_of(topic).max(1),
                     stamps,
-                    have: 0,
-                    forgiven: 0,
+                    newest: None,
                     timeout: Duration::from_millis(ms),
                     timeouts: 0,
                     given_up: false,
@@ -364,7 +367,7 @@ impl Pacer {
         let after = self.from_ns.is_none_or(|a| stamp_of(bytes) > a);
         if let Some(w) = self.watches.iter_mut().find(|w| w.topic == topic) {
             if after && seq_of(bytes).is_multiple_of(w.keep) {
-                w.have += 1;
+                w.newest = w.newest.max(Some(stamp_of(bytes)));
             }
         }
         self.out.push((topic, bytes.to_vec()));
@@ -386,8 +389,12 @@ impl Pacer {
             let now = Instant::now();
             let mut next_deadline: Option<Instant> = None;
             for w in self.watches.iter_mut().filter(|w| !w.given_up) {
+                // the newest recorded output due by `stamp` (outputs come in stamp order)
                 let due = w.stamps.partition_point(|s| *s <= stamp);
-                if w.have + w.forgiven >= due {
+                let Some(&need) = due.checked_sub(1).and_then(|i| w.stamps.get(i)) else {
+                    continue;
+                };
+                if w.newest.is_some_and(|n| n >= need) {
                     continue;
                 }
                 let deadline = start + w.timeout;
@@ -395,13 +402,10 @@ impl Pacer {
                     next_deadline = Some(next_deadline.map_or(deadline, |d| d.min(deadline)));
                     continue;
                 }
-                let missing = due - w.have - w.forgiven;
-                w.forgiven += missing;
                 w.timeouts += 1;
                 tracing::warn!(
-                    "replay: {missing} `{}` output(s) stamped up to {} ns did not come within {} ms: going on",
+                    "replay: the `{}` output stamped {need} ns did not come within {} ms: going on",
                     w.topic,
-                    stamp.min(w.stamps.last().copied().unwrap_or(0)),
                     w.timeout.as_millis()
                 );
                 if w.timeouts >= GIVE_UP_AFTER {
