@@ -29,6 +29,14 @@ fn health_status(estimate_status: u8) -> u8 {
     }
 }
 
+fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose) {
+    health.received(m.header.stamp_ns);
+    if let Err(e) = node.on_mocap(m) {
+        health.rejected();
+        aerobat_runtime::log_sparse(node.stats().mocap_refused, "motion-capture frame refused", &e);
+    }
+}
+
 /// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("estimator", args)?;
@@ -53,20 +61,21 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     service.ready();
     let health = &mut service.health;
 
-    // One IMU sample at a time, each after draining the motion capture: the sim
-    // publishes a step's frame before its IMU sample, so every frame delivered by the
-    // sample's stamp has been seen when it is handled, however far ahead the sim runs.
+    // One IMU sample at a time, each after draining the motion capture received by then:
+    // the sim publishes a step's frame before its IMU sample, so once the sample is here
+    // every frame delivered by its stamp is too (draining before receiving would miss a
+    // frame published between the two: a race a loaded machine hits). Frames of later
+    // steps wait in the node's queue for their delivery stamp, so the result does not
+    // depend on how far ahead the sim runs.
     let mut step = |health: &mut Health| -> Result<(), RuntimeError> {
         imu.clear_events()?;
         loop {
-            mocap.drain(|m| {
-                health.received(m.header.stamp_ns);
-                if let Err(e) = node.on_mocap(m) {
-                    health.rejected();
-                    aerobat_runtime::log_sparse(node.stats().mocap_refused, "motion-capture frame refused", &e);
-                }
-            })?;
-            let Some(s) = imu.receive()? else { break };
+            let Some(s) = imu.receive()? else {
+                // frames without a sample yet (the first ones, or a sim holding): queued
+                mocap.drain(|m| take_mocap(&mut node, health, m))?;
+                break;
+            };
+            mocap.drain(|m| take_mocap(&mut node, health, m))?;
             health.received(s.header.stamp_ns);
             match node.on_imu(&s) {
                 Ok(estimate) => {
