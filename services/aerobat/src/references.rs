@@ -163,10 +163,11 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
     // The flight ends at the end of its trajectory (take-off, mission, landing): the stack
     // is stopped on the wall clock a little later, by a varying number of steps, so the
     // reference keeps what is the same on every run, up to the next 10 ms.
-    let plan_delay_s = {
-        let text = std::fs::read_to_string(dir.join(&list.config)).unwrap_or_default();
-        StackConfig::parse(&text, &list.config).map(|c| c.planner.plan_delay_s).unwrap_or(0.5)
-    };
+    // the stack config the flight flew with (as `fly` resolved it)
+    let resolved = fly::with_suffix(&fresh, ".stack.toml");
+    let text = std::fs::read_to_string(&resolved).map_err(|e| CliError::failure(format!("{}: {e}", resolved.display())))?;
+    let mut cfg = StackConfig::parse(&text, &resolved).map_err(|e| CliError::failure(e.to_string()))?;
+    let plan_delay_s = cfg.planner.plan_delay_s;
     let end_ns = aerobat_messages::s_to_ns(plan_delay_s + summary.planned_s).div_ceil(10_000_000) * 10_000_000;
     if flown.messages().last().is_none_or(|m| m.log_time_ns < end_ns) {
         return Err(CliError::failure(format!(
@@ -180,10 +181,7 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
     aerobat_recording::repack(&flown, &part, options, |m| m.log_time_ns <= end_ns)
         .map_err(|e| CliError::failure(e.to_string()))?;
     let new = aerobat_recording::open(&part).map_err(|e| CliError::failure(e.to_string()))?;
-    // the stack config, made portable: paths relative to `dir`, the default prefix
-    let resolved = fly::with_suffix(&fresh, ".stack.toml");
-    let text = std::fs::read_to_string(&resolved).map_err(|e| CliError::failure(format!("{}: {e}", resolved.display())))?;
-    let mut cfg = StackConfig::parse(&text, &resolved).map_err(|e| CliError::failure(e.to_string()))?;
+    // that config, made portable: paths relative to `dir`, the default prefix
     cfg.stack.vehicle = relative_to(dir, &cfg.stack.vehicle)?;
     cfg.stack.mission = cfg.stack.mission.as_deref().map(|m| relative_to(dir, m)).transpose()?;
     cfg.stack.recordings = PathBuf::from(".");

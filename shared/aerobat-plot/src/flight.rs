@@ -74,6 +74,14 @@ pub struct State {
     pub omega: Vec3,
 }
 
+impl State {
+    /// From a message's stamp (ns), position (m), velocity (m/s), attitude (normalised
+    /// here) and body rates (rad/s).
+    fn new(stamp_ns: u64, pos: [f64; 3], vel: [f64; 3], q: [f64; 4], omega: [f64; 3]) -> Self {
+        Self { stamp_ns, pos: Vec3::from(pos), vel: Vec3::from(vel), q: norm_q(q), omega: Vec3::from(omega) }
+    }
+}
+
 /// A decoded flight recording: the topics the figures use, each in stamp order.
 #[derive(Clone, Debug, Default)]
 pub struct Flight {
@@ -251,13 +259,7 @@ impl Flight {
     pub fn truth_states(&self) -> Vec<State> {
         self.truth
             .iter()
-            .map(|m| State {
-                stamp_ns: m.header.stamp_ns,
-                pos: Vec3::from(m.pos),
-                vel: Vec3::from(m.vel),
-                q: norm_q(m.q),
-                omega: Vec3::from(m.omega),
-            })
+            .map(|m| State::new(m.header.stamp_ns, m.pos, m.vel, m.q, m.omega))
             .collect()
     }
 
@@ -267,13 +269,7 @@ impl Flight {
         self.estimates
             .iter()
             .filter(|m| m.is_usable())
-            .map(|m| State {
-                stamp_ns: m.header.stamp_ns,
-                pos: Vec3::from(m.pos),
-                vel: Vec3::from(m.vel),
-                q: norm_q(m.q),
-                omega: Vec3::from(m.omega),
-            })
+            .map(|m| State::new(m.header.stamp_ns, m.pos, m.vel, m.q, m.omega))
             .collect()
     }
 
