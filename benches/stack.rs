@@ -6,7 +6,8 @@
 //! * real-time jitter: the sim service's 1 kHz tick periods during a real-time flight
 //!   (its log line `1 kHz tick period: ...`); target p99 within 200 us of 1 ms. Flown
 //!   twice: with normal scheduling, and with `stack.realtime_priority = 50` (SCHED_FIFO
-//!   for the 1 kHz services, as on a flight computer; it says so if it may not).
+//!   for the 1 kHz services, as on a flight computer; it says so if it may not). Also
+//!   printed: the heap allocations each 1 kHz service counted in its loop (target 0).
 //!
 //! `cargo bench --bench stack`
 
@@ -70,5 +71,9 @@ fn main() {
             line.trim(),
             s["tracking_max_m"].as_f64().unwrap_or(f64::NAN)
         );
+        // each 1 kHz service's heap-allocation count of the flight (`HotPath::report`)
+        for l in log.lines().filter(|l| l.contains(" 1 kHz path: ")) {
+            println!("  {}", l.trim());
+        }
     }
 }

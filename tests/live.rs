@@ -76,4 +76,16 @@ fn status_mission_and_a_nan_message_on_a_running_stack() {
     assert!(s["tracking_max_m"].as_f64().unwrap() <= 0.1, "{s}");
     assert_eq!(s["landed"], true, "{s}");
     assert!(s["plan_error"].is_null(), "the refused mission did not replace the plan: {s}");
+    // AND the recording's log times are the stack's clock throughout: a message out of
+    // stamp order (a late estimate after a short failsafe on a busy machine) is clamped
+    // now and then, but a motor command stamped on the wall clock before the first
+    // estimate once made nearly every later message older than the file's log time, and
+    // so did the injected command above (stamped u64::MAX / 2) before the recorder logged
+    // far-future stamps at the stack's clock
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{}.json", out.display())).unwrap()).unwrap();
+    let clamped = sidecar["log_time_clamped"].as_u64().unwrap();
+    let messages = sidecar["messages"].as_u64().unwrap();
+    assert!(messages > 50_000, "{sidecar}");
+    assert!(clamped * 1000 < messages, "{clamped} of {messages} log times clamped: {sidecar}");
 }

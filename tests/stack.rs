@@ -16,10 +16,28 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// Warnings, and the services' heap-allocation reports of their 1 kHz paths.
+const RUST_LOG: &str = "warn,aerobat_runtime::hot=info";
+
 fn aerobat() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_aerobat"));
-    c.current_dir(root()).env("RUST_LOG", "warn");
+    c.current_dir(root()).env("RUST_LOG", RUST_LOG);
     c
+}
+
+/// From a flight's service log, each service's 1 kHz path report: (steps counted, heap
+/// allocations), for `service` `sim`, `estimator` or `bridge`.
+fn hot_path_report(log: &str, service: &str) -> Option<(u64, u64)> {
+    let line = log.lines().find(|l| l.contains(&format!("{service} 1 kHz path: ")))?;
+    let nums: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    // "<service> 1 kHz path: N steps after a warm-up of W, A heap allocations"
+    match nums.as_slice() {
+        [1, n, _w, a] => Some((*n, *a)),
+        _ => None,
+    }
 }
 
 struct Flight {
@@ -108,6 +126,18 @@ fn lockstep_flights_of_the_reference_missions_stay_on_track() {
         assert_eq!(s["gaps"], 0, "{mission}: {}", f.stdout);
         assert!(num(s, "messages_recorded") > 1000.0, "{mission}: {}", f.stdout);
         assert!(f.recording.exists());
+        // AND the 1 kHz paths of the sim, the estimator and the bridge made no heap
+        // allocation once warmed up (each counts with its process's counting allocator
+        // and reports at stop)
+        let log = std::fs::read_to_string(format!("{}.log", f.recording.display())).unwrap_or_default();
+        for service in ["sim", "estimator", "bridge"] {
+            let report = hot_path_report(&log, service);
+            let Some((steps, allocs)) = report else {
+                panic!("{mission}: no 1 kHz path report from the {service}:\n{log}");
+            };
+            assert!(steps > 1000, "{mission}: {service} counted {steps} steps");
+            assert_eq!(allocs, 0, "{mission}: {service}: {allocs} heap allocations in {steps} steps");
+        }
     }
 }
 

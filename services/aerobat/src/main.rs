@@ -34,6 +34,11 @@ use error::CliError;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// Counts the heap allocations of the services' 1 kHz paths (`aerobat service NAME` is
+/// how the supervisor starts them; each reports its count at stop).
+#[global_allocator]
+static ALLOC: aerobat_runtime::CountingAllocator = aerobat_runtime::CountingAllocator;
+
 /// Aerobat: trajectory generation and control for variable- and fixed-pitch quadrotors
 /// (Cutler & How, AIAA GNC 2012).
 #[derive(Debug, Parser)]

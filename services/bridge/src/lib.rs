@@ -6,7 +6,9 @@
 //! node's stale-command logic decides), steps the node and sends the motor command.
 //!
 //! Without estimates for `bridge.estimate_timeout_s`: in real time, the node's open-loop
-//! failsafe on each deadline (monotonic clock); in lock-step nothing (no estimate means
+//! failsafe on each deadline, stamped on the stack's clock (the newest estimate's stamp
+//! plus the wall time since; before the first estimate nothing is sent: the motors were
+//! never commanded and stay idle); in lock-step nothing (no estimate means
 //! the sim holds too: simulated time does not pass, and the sim keeps the last motor
 //! command). Health status FAILSAFE while a failsafe is active.
 
@@ -14,10 +16,10 @@
 
 pub mod backend;
 
-use aerobat_bus::{Control, EventLoop, Exit, Subscriber, Wake};
+use aerobat_bus::{BusError, Control, EventLoop, Exit, Subscriber, Wake};
 use aerobat_messages::{AttitudeCommand, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK, HEALTH_STOPPING};
 use aerobat_nodes::bridge::BridgeNode;
-use aerobat_runtime::{monotonic_ns, wait_for, Health, RuntimeError, ServiceArgs, HEALTH_PERIOD};
+use aerobat_runtime::{wait_for, Health, HotPath, RuntimeError, ServiceArgs, HEALTH_PERIOD};
 use backend::AutopilotBackend;
 use std::time::Duration;
 
@@ -74,6 +76,8 @@ impl Shell<'_> {
                         "no attitude command for this step: going on (stale-command failsafe decides)");
                 }
                 Ok(None) => {}
+                // a stop request: the event loop ends at its next check
+                Err(BusError::Interrupted { .. }) => {}
                 Err(err) => {
                     self.health.error();
                     self.warn(format_args!("waiting for the attitude command: {err}"));
@@ -144,11 +148,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         last_code: FAILSAFE_NONE,
         last_estimate: None,
     };
+    let mut hot = HotPath::one_khz("bridge");
     loop {
         let exit = lp.run(|wake| {
             match wake {
                 Wake::Message(t) if t == on_estimate => {
-                    let r = estimates.drain(|e| shell.on_estimate(e, lockstep, step_timeout));
+                    let r = hot.step(|| estimates.drain(|e| shell.on_estimate(e, lockstep, step_timeout)));
                     if let Err(e) = r {
                         shell.health.error();
                         shell.warn(format_args!("estimates: {e}"));
@@ -161,13 +166,16 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     match r {
                         Ok(0) if !lockstep => {
                             shell.drain_commands();
-                            // on the stack's clock (the sim's, with the sim backend): the
-                            // newest estimate's stamp plus the wall time since it
-                            let now = shell.last_estimate.map_or_else(monotonic_ns, |(t, at)| {
-                                t + at.elapsed().as_nanos() as u64
-                            });
-                            let out = shell.node.on_estimate_timeout(now);
-                            shell.send(&out);
+                            // On the stack's clock (the sim's, with the sim backend): the
+                            // newest estimate's stamp plus the wall time since it. Before
+                            // the first estimate there is no stack clock to stamp with and
+                            // nothing was ever commanded: the motors stay idle (disarmed),
+                            // and nothing is sent (a wall-clock stamp would not be the
+                            // stack's time).
+                            if let Some((t, at)) = shell.last_estimate {
+                                let out = shell.node.on_estimate_timeout(t + at.elapsed().as_nanos() as u64);
+                                shell.send(&out);
+                            }
                         }
                         Ok(_) => {}
                         Err(e) => {
@@ -187,6 +195,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
             Exit::Terminated | Exit::Stopped => break,
         }
     }
+    hot.report();
     tracing::info!(failsafes = shell.node.failsafe_count(), rejected = shell.node.rejected_count(), "stopping");
     shell.health.set_status(HEALTH_STOPPING);
     shell.health.publish_now();

@@ -1,6 +1,10 @@
 //! `aerobat-bridge`: the bridge service of the flight stack, started by `aerobat launch` or by hand.
 use clap::Parser;
 
+/// Counts the heap allocations of the 1 kHz path (reported at stop).
+#[global_allocator]
+static ALLOC: aerobat_runtime::CountingAllocator = aerobat_runtime::CountingAllocator;
+
 /// The bridge service of the Aerobat flight stack.
 #[derive(Parser)]
 #[command(name = "aerobat-bridge", version)]

@@ -16,7 +16,7 @@ use aerobat_nodes::estimator::EstimatorNode;
 /// Period of the fallback drain (see `run`).
 const FALLBACK: std::time::Duration = std::time::Duration::from_millis(20);
 
-use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
+use aerobat_runtime::{Health, HotPath, RuntimeError, ServiceArgs};
 
 /// Logs a refused or failed item on its 1st, 2nd, 4th, 8th... occurrence (no flood at
 /// 1 kHz).
@@ -98,11 +98,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     };
 
     let mut result = Ok(());
+    let mut hot = HotPath::one_khz("estimator");
     loop {
         let exit = lp.run(|wake| {
             match wake {
                 Wake::Message(t) if t == on_imu => {
-                    if let Err(e) = step(health) {
+                    if let Err(e) = hot.step(|| step(health)) {
                         result = Err(e);
                         return Control::Stop;
                     }
@@ -123,6 +124,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         HEALTH_ERROR
     });
     health.publish_now();
+    hot.report();
     tracing::info!(stats = ?node.stats(), "estimator stopped");
     result
 }

@@ -5,7 +5,9 @@
 //! 1 kHz topics buffer 8192 samples, 0.4 s of wall time at 20x real time). Each drain is merged
 //! across topics and recorded in stamp order (log and publish time = `header.stamp_ns`;
 //! a message stamped before one already written keeps the file's latest log time and is
-//! counted), then flushed per `recorder.flush_interval_s` on the monotonic clock. The
+//! counted; one stamped more than 1 s ahead of the stack's clock, a bad or foreign stamp,
+//! is logged at the clock with a warning instead of being held back), then flushed per
+//! `recorder.flush_interval_s` on the monotonic clock. The
 //! health topic interleaves one publisher per service, so its MCAP sequence is the
 //! recorder's own count (the payload keeps each service's `seq`) and its gaps are
 //! counted per service. Topics named in `recorder.keep_every` are thinned: every message
@@ -36,6 +38,12 @@ use taps::{Batch, Tap};
 /// the sim publishes last in each step.
 const CLOCK_TAP: usize = 0;
 
+/// How far ahead of the stack's clock a stamp may be and still be held back for a later
+/// drain (ns). A message stamped further ahead (a bad or foreign stamp) is logged at the
+/// clock at once with a warning: held, it would wait for the end of the file, or be
+/// written at its stamp and make every later message older than the file's log time.
+const FUTURE_HORIZON_NS: u64 = 1_000_000_000;
+
 /// The batch being recorded and the messages held back for the next drain.
 #[derive(Default)]
 struct Batches {
@@ -52,6 +60,10 @@ struct Sink {
     error: Option<String>,
     /// Newest log time written, ns.
     written: u64,
+    /// Newest stack clock seen in a drain (see [`Sink::drain`]), ns.
+    clock: Option<u64>,
+    /// Messages stamped beyond the clock plus [`FUTURE_HORIZON_NS`], count.
+    future: u64,
 }
 
 impl Sink {
@@ -78,10 +90,10 @@ impl Sink {
                 Ok((r, ids))
             });
         match opened {
-            Ok((r, ids)) => Sink { path: path.into(), recorder: Some(r), ids, error: None, written: 0 },
+            Ok((r, ids)) => Sink { path: path.into(), recorder: Some(r), ids, error: None, written: 0, clock: None, future: 0 },
             Err(e) => {
                 tracing::error!(path = %path.display(), "not recording: {e}");
-                Sink { path: path.into(), recorder: None, ids: Vec::new(), error: Some(e), written: 0 }
+                Sink { path: path.into(), recorder: None, ids: Vec::new(), error: Some(e), written: 0, clock: None, future: 0 }
             }
         }
     }
@@ -126,6 +138,22 @@ impl Sink {
             (Some(i), Some(m)) => Some(i.min(m)),
             (i, m) => i.or(m),
         };
+        if let Some(c) = clock {
+            self.clock = Some(self.clock.map_or(c, |k| k.max(c)));
+        }
+        if let Some(c) = self.clock {
+            for p in batch.items.iter_mut() {
+                if p.stamp_ns > c.saturating_add(FUTURE_HORIZON_NS) {
+                    self.future += 1;
+                    aerobat_runtime::log_sparse(
+                        self.future,
+                        "a message stamped far ahead of the stack's clock is logged at the clock",
+                        &format_args!("{} stamped {} ns, clock {c} ns", taps[p.tap].topic().service, p.stamp_ns),
+                    );
+                    p.stamp_ns = c.max(self.written);
+                }
+            }
+        }
         // Health is published on the wall clock and stamped with each service's newest
         // input (0 for a service without one yet): log it at the stack time reached so
         // far, so log times stay monotonic without warnings (the payload is unchanged).

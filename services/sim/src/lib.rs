@@ -20,7 +20,7 @@ use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth};
 use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK, HEALTH_STOPPING};
 use aerobat_nodes::sim::SimNode;
 use aerobat_nodes::STEP_NS;
-use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
+use aerobat_runtime::{wait_for, Health, HotPath, RuntimeError, ServiceArgs};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -101,11 +101,28 @@ impl Shell<'_> {
     fn lockstep(&mut self, bus: &Bus, commands: &Subscriber<MotorCommand>) {
         let delay = self.node.config().motor_delay_steps;
         let mut queue: VecDeque<MotorCommand> = VecDeque::with_capacity(2 * delay as usize + 4);
+        let mut hot = HotPath::one_khz("sim");
         while !bus.termination_requested() {
+            if !hot.step(|| self.lockstep_step(bus, commands, &mut queue, delay)) {
+                break;
+            }
+        }
+        hot.report();
+    }
+
+    /// One lock-step step; `false` when a termination request ended the wait.
+    fn lockstep_step(
+        &mut self,
+        bus: &Bus,
+        commands: &Subscriber<MotorCommand>,
+        queue: &mut VecDeque<MotorCommand>,
+        delay: u64,
+    ) -> bool {
+        {
             self.publish();
             let Some(target) = self.node.step_index().checked_sub(delay).map(|j| j * STEP_NS) else {
                 self.step(None);
-                continue;
+                return true;
             };
             while queue.front().is_some_and(|c| c.header.stamp_ns < target) {
                 queue.pop_front();
@@ -133,7 +150,7 @@ impl Shell<'_> {
             let cmd = match got {
                 Ok(c) => c,
                 // a termination signal interrupts the wait: leave without a warning
-                Err(_) if bus.termination_requested() => return,
+                Err(_) if bus.termination_requested() => return false,
                 Err(e) => {
                     self.health.error();
                     self.warn(format_args!("motor commands: {e}"));
@@ -143,6 +160,7 @@ impl Shell<'_> {
             self.commands_missing(cmd.is_none());
             self.step(cmd.as_ref());
         }
+        true
     }
 
     /// Real time: one step per millisecond of `CLOCK_MONOTONIC`, sleeping to absolute
@@ -156,10 +174,12 @@ impl Shell<'_> {
         let mut periods = aerobat_runtime::PeriodHistogram::new();
         let t0 = aerobat_runtime::monotonic_ns();
         let mut done = 1u64; // steps published (the first one below)
+        let mut hot = HotPath::one_khz("sim");
         self.publish();
         while !bus.termination_requested() {
             aerobat_runtime::sleep_until_ns(t0 + done * STEP_NS);
             periods.tick();
+            hot.step(|| {
             let mut newest = None;
             let health = &mut *self.health;
             if let Err(e) = commands.drain(|c| {
@@ -184,8 +204,10 @@ impl Shell<'_> {
                 self.publish();
             }
             done = if behind > 5 { due } else { done + n };
+            });
         }
         tracing::info!("1 kHz tick period: {}", periods.report());
+        hot.report();
         Ok(())
     }
 }

@@ -1,6 +1,10 @@
 //! `aerobat-sim`: the sim service of the flight stack, started by `aerobat launch` or by hand.
 use clap::Parser;
 
+/// Counts the heap allocations of the 1 kHz path (reported at stop).
+#[global_allocator]
+static ALLOC: aerobat_runtime::CountingAllocator = aerobat_runtime::CountingAllocator;
+
 /// The sim service of the Aerobat flight stack.
 #[derive(Parser)]
 #[command(name = "aerobat-sim", version)]

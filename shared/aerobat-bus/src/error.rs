@@ -76,6 +76,14 @@ pub enum BusError {
         /// iceoryx2's error.
         why: String,
     },
+    /// A signal (a termination request, or any other) interrupted a wait before anything
+    /// arrived. Carries no text, so the 1 kHz paths do not allocate when a stop ends
+    /// their wait.
+    #[error("{service}: the wait was interrupted by a signal")]
+    Interrupted {
+        /// Service name.
+        service: &'static str,
+    },
     /// The message given to publish did not fill or validate.
     #[error(transparent)]
     Message(#[from] MessageError),

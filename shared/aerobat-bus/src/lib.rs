@@ -77,8 +77,9 @@
 //! a `WaitSet`: p50 21-29 us, p99 78-118 us); a bare Unix datagram wake-up on this
 //! machine: p50 6-12 us, p99 40-72 us, the floor of a hop that wakes an idle vCPU. A hot
 //! hop with both threads on one CPU: p50 8.7 us, p99 34 us. Details in the bench.
-//! Allocations per wake-up: 0 on the single-listener path, 2 through a `WaitSet`
-//! (`tests/alloc.rs`).
+//! Allocations per wake-up: 0 on the single-listener path, 2 through a `WaitSet`; per
+//! publish: 0 ([`Service`] recycles the block iceoryx2's `ipc::Service` allocates for
+//! every loaned sample; `tests/alloc.rs`).
 
 #![warn(missing_docs)]
 
@@ -87,6 +88,8 @@ mod config;
 mod error;
 mod event_loop;
 mod ports;
+mod pooled;
+mod service;
 
 pub use bus::{prefix_from_env_or, unique_prefix, Bus, BusConfig, PrivatePrefix, DEFAULT_PREFIX, PREFIX_ENV};
 pub use config::{load_iceoryx2_config, ICEORYX2_CONFIG_ENV, SHIPPED_ICEORYX2_CONFIG};
@@ -98,6 +101,5 @@ pub use ports::{Publisher, Subscriber};
 /// same one).
 pub use iceoryx2;
 
-/// The iceoryx2 service type the stack uses (inter-process, single-threaded ports: create
-/// a [`Bus`] per thread).
-pub type Service = iceoryx2::service::ipc::Service;
+pub use pooled::{Pooled, PooledGuard, POOLED_LAYOUTS};
+pub use service::Service;

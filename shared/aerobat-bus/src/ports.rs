@@ -3,6 +3,7 @@
 use crate::{BusError, Service};
 use aerobat_messages::{BusMessage, MessageError, Topic};
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::PortFactory as _;
 use iceoryx2::sample::Sample;
@@ -206,14 +207,18 @@ impl<T: BusMessage> Subscriber<T> {
     }
 
     /// Block up to `timeout` for a wake-up event (no sleeping loop: the listener's
-    /// file descriptor); `true` when one arrived. Drain the samples afterwards.
+    /// file descriptor); `true` when one arrived. Drain the samples afterwards. A signal
+    /// that ends the wait early is [`BusError::Interrupted`].
     pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
         let Some(l) = &self.listener else {
             return Err(self.io("wait", "a polled subscriber has no listener to wait on"));
         };
-        let n = l
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| self.io("listener timed_wait", e))?;
+        let n = l.timed_wait(|_| {}, timeout).map_err(|e| match e {
+            ListenerWaitError::InterruptSignal => BusError::Interrupted {
+                service: self.topic.service,
+            },
+            e => self.io("listener timed_wait", e),
+        })?;
         Ok(n > 0)
     }
 

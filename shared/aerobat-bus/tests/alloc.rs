@@ -1,5 +1,5 @@
-//! A single-listener `EventLoop` allocates nothing per wake-up (the one allocation per
-//! publish left is iceoryx2 0.10's, inside `loan_uninit`): a counting global
+//! A single-listener `EventLoop` allocates nothing per wake-up, receive or publish: a
+//! counting global
 //! allocator (this test binary of its own) counts the allocations of the loop's thread
 //! while a publisher thread streams 2000 `Imu` samples at ~1 kHz into a loop with a
 //! deadline and a timer, then pauses (the deadline must be missed), then sends a last
@@ -227,12 +227,13 @@ fn a_single_listener_loop_allocates_nothing_per_wake_up() {
     assert!(!o.uses_waitset, "one listener: the direct path");
     check_the_flight(&o, n);
     assert!(o.wakes as usize >= (n - WARMUP) / 2, "{} wake-ups", o.wakes);
-    // The loop, its wake-ups and the receiving allocate nothing; what is counted is
-    // iceoryx2 0.10's own `Publisher::loan_uninit`, which creates an `Arc` for every
-    // loaned sample (`ChunkMutSharedState::new`): exactly one per answer published.
+    // The loop, its wake-ups, the receiving and the publishing allocate nothing. (With
+    // iceoryx2's own `ipc::Service`, `Publisher::loan_uninit` makes an `Rc` for every
+    // loaned sample, `ChunkMutSharedState::new`: one allocation per answer published;
+    // `aerobat_bus::Service` recycles that block.)
     assert!(o.published as usize >= n - WARMUP - 1, "{} answers", o.published);
     assert_eq!(
-        o.allocs, o.published,
+        o.allocs, 0,
         "{} allocations in {} steady-state wake-ups with {} answers published",
         o.allocs, o.wakes, o.published
     );

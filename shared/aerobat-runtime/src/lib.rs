@@ -21,6 +21,9 @@ use std::time::{Duration, Instant};
 pub use aerobat_bus;
 pub use aerobat_nodes;
 
+pub mod hot;
+pub use hot::{CountingAllocator, HotPath};
+
 /// The arguments every service takes (flatten into the service's own clap parser).
 #[derive(Clone, Debug, clap::Args)]
 pub struct ServiceArgs {

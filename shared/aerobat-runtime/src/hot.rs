@@ -1,0 +1,159 @@
+//! Counting the heap allocations of a service's 1 kHz path while it flies.
+//!
+//! A binary installs [`CountingAllocator`] as its global allocator (one line in its
+//! `main.rs`: `aerobat` and the sim, estimator and bridge binaries do). A service wraps
+//! each pass of its hot loop in [`HotPath::step`]; after a warm-up (the first publish of
+//! each topic, lazy initialisation, log call sites registering), every allocation,
+//! reallocation or zeroed allocation the thread makes inside a step is counted. At stop
+//! the service logs the count with [`HotPath::report`] (info level):
+//! `sim 1 kHz path: N steps after a warm-up of W, A heap allocations`, so any flight's log
+//! shows whether its 1 kHz path allocated. Allocations outside a step (start-up, warnings
+//! on error paths that the shell takes outside, other threads) are not counted.
+//!
+//! The allocator forwards to the system allocator; counting costs one thread-local read
+//! per allocation outside a step.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+thread_local! {
+    /// Whether this thread is inside a counted step.
+    static IN_STEP: Cell<bool> = const { Cell::new(false) };
+    /// Allocations this thread made inside counted steps.
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+/// Set by the first allocation through [`CountingAllocator`]: a report can tell "none
+/// counted" from "not counting".
+static INSTALLED: AtomicBool = AtomicBool::new(false);
+
+/// The system allocator, counting the allocations made inside [`HotPath::step`].
+pub struct CountingAllocator;
+
+impl CountingAllocator {
+    #[inline]
+    fn count() {
+        if !INSTALLED.load(Ordering::Relaxed) {
+            INSTALLED.store(true, Ordering::Relaxed);
+        }
+        // const-initialised thread-locals without destructors: never allocate, usable
+        // while the thread is set up or torn down (`try_with`)
+        if IN_STEP.try_with(Cell::get).unwrap_or(false) {
+            let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        }
+    }
+}
+
+// SAFETY: every call is forwarded unchanged to `System`.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        Self::count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        Self::count();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        Self::count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+/// Whether this process allocates through [`CountingAllocator`] (known once it has
+/// allocated anything, which every service has by the time it flies).
+pub fn counting_installed() -> bool {
+    INSTALLED.load(Ordering::Relaxed)
+}
+
+/// One service's hot path: steps and the heap allocations made in them after a warm-up.
+#[derive(Debug)]
+pub struct HotPath {
+    service: &'static str,
+    what: &'static str,
+    warmup: u64,
+    steps: u64,
+    /// This thread's count when counting started.
+    base: u64,
+}
+
+impl HotPath {
+    /// The hot path `what` of `service` (for the report, e.g. `"sim"`, `"1 kHz path"`)
+    /// whose first `warmup` steps (count) are not counted.
+    pub fn new(service: &'static str, what: &'static str, warmup: u64) -> Self {
+        Self {
+            service,
+            what,
+            warmup,
+            steps: 0,
+            base: ALLOCS.with(Cell::get),
+        }
+    }
+
+    /// The 1 kHz path of the sim, estimator and bridge: a warm-up of 100 steps (0.1 s of
+    /// flight: every topic published once, the log call sites registered).
+    pub fn one_khz(service: &'static str) -> Self {
+        Self::new(service, "1 kHz path", 100)
+    }
+
+    /// Runs one pass of the hot loop, counting its allocations once the warm-up is over.
+    /// Steps do not nest (an inner step ends the counting of the outer one).
+    pub fn step<R>(&mut self, f: impl FnOnce() -> R) -> R {
+        self.steps += 1;
+        if self.steps <= self.warmup {
+            return f();
+        }
+        IN_STEP.with(|c| c.set(true));
+        let r = f();
+        IN_STEP.with(|c| c.set(false));
+        r
+    }
+
+    /// Steps counted so far (after the warm-up).
+    pub fn counted_steps(&self) -> u64 {
+        self.steps.saturating_sub(self.warmup)
+    }
+
+    /// Heap allocations in the counted steps (of this thread, since [`HotPath::new`]).
+    pub fn allocations(&self) -> u64 {
+        ALLOCS.with(Cell::get) - self.base
+    }
+
+    /// Logs the count (info; a warning when the path allocated), or that nothing was
+    /// counted because the binary does not install [`CountingAllocator`].
+    pub fn report(&self) {
+        let (service, what) = (self.service, self.what);
+        let (steps, warmup, allocs) = (self.counted_steps(), self.warmup, self.allocations());
+        if !counting_installed() {
+            tracing::info!("{service} {what}: {steps} steps; heap allocations not counted (no counting allocator)");
+        } else if allocs == 0 {
+            tracing::info!(
+                "{service} {what}: {steps} steps after a warm-up of {warmup}, 0 heap allocations"
+            );
+        } else {
+            tracing::warn!("{service} {what}: {steps} steps after a warm-up of {warmup}, {allocs} heap allocations");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // This crate's unit tests do not install the allocator (the integration test
+    // `tests/hot.rs` does): only the bookkeeping is checked here.
+    #[test]
+    fn given_a_warm_up_when_stepping_then_only_later_steps_are_counted() {
+        let mut hot = HotPath::new("test", "path", 3);
+        for i in 0..10 {
+            let r = hot.step(|| i * 2);
+            assert_eq!(r, i * 2);
+        }
+        assert_eq!(hot.counted_steps(), 7);
+        assert!(!IN_STEP.with(Cell::get), "the flag is cleared after a step");
+    }
+}

@@ -1,0 +1,57 @@
+//! `HotPath` with `CountingAllocator` installed (this test binary's global allocator):
+//! the count is checked against allocations the test makes on purpose (a known number
+//! per step), so a counter that missed or double-counted them would fail.
+
+use aerobat_runtime::hot::counting_installed;
+use aerobat_runtime::{CountingAllocator, HotPath};
+use std::hint::black_box;
+
+#[global_allocator]
+static ALLOC: CountingAllocator = CountingAllocator;
+
+#[test]
+fn allocations_inside_counted_steps_are_counted_exactly() {
+    // GIVEN a hot path with a warm-up of 5 steps
+    let mut hot = HotPath::new("test", "path", 5);
+    let mut kept: Vec<Box<u64>> = Vec::with_capacity(64);
+    // WHEN each of 20 steps makes 2 boxes (a `Vec` with room: no growth) and the code
+    // between steps allocates too
+    for i in 0..20u64 {
+        hot.step(|| {
+            kept.push(black_box(Box::new(i)));
+            kept.push(black_box(Box::new(i + 1)));
+        });
+        black_box(vec![0u8; 32]);
+    }
+    // THEN exactly the 15 counted steps' 30 boxes are counted
+    assert!(counting_installed());
+    assert_eq!(hot.counted_steps(), 15);
+    assert_eq!(hot.allocations(), 30);
+    assert_eq!(kept.len(), 40);
+}
+
+#[test]
+fn a_step_that_only_reuses_memory_counts_nothing_and_other_threads_do_not_count() {
+    // GIVEN a buffer made before counting
+    let mut hot = HotPath::new("test", "path", 0);
+    let mut buf: Vec<f64> = Vec::with_capacity(1000);
+    // WHEN steps fill and clear it while another thread allocates all along
+    let other = std::thread::spawn(|| {
+        for i in 0..10_000u64 {
+            black_box(Box::new(i));
+        }
+    });
+    for _ in 0..200 {
+        hot.step(|| {
+            buf.clear();
+            buf.extend((0..1000).map(|k| k as f64));
+        });
+    }
+    other.join().unwrap();
+    // THEN nothing is counted
+    assert_eq!(hot.counted_steps(), 200);
+    assert_eq!(hot.allocations(), 0);
+    // AND one growth past the capacity is seen: a realloc counts
+    hot.step(|| buf.extend([1.0; 10]));
+    assert_eq!(hot.allocations(), 1);
+}
