@@ -3,8 +3,12 @@
 //! `aerobat_nodes`). State estimates, trajectories, plan statuses and mission requests
 //! in; one attitude command per outer step out.
 //!
-//! On each estimate wake-up it drains mission requests, trajectories and plan statuses
-//! first, then the estimates. In lock-step, before an outer step at or after a pending
+//! It wakes once per outer period: the estimator notifies
+//! [`aerobat_messages::ESTIMATE_PERIOD_EVENT`] with the first estimate of each period,
+//! and the controller's estimate subscriber listens on that event instead of the topic's
+//! own (1 kHz) one, so the nine estimates in ten that get no outer step cost it no
+//! wake-up. On each wake-up it drains mission requests, trajectories and plan statuses
+//! first, then the estimates queued since. In lock-step, before an outer step at or after a pending
 //! request's start, it waits (at most `lockstep.plan_timeout_ms` of wall time) for the
 //! planner's status for it (and, with `PLAN_OK`, its trajectory), so that the switch
 //! happens at the same simulated time on every run. The trajectory and plan-status topics
@@ -96,7 +100,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     .with_realtime(!lockstep);
     aerobat_runtime::restore_saved_state("controller", |snap| snap.controller.as_ref().map(|st| node.restore(st)))?;
     let bus = &service.bus;
-    let estimates = bus.subscriber::<StateEstimate>()?;
+    // woken once per outer period by the estimator (ESTIMATE_PERIOD_EVENT), it drains
+    // the estimates queued since: no wake-up for the 9 in 10 that get no outer step
+    let estimates = bus.subscriber_woken_by::<StateEstimate>(aerobat_messages::ESTIMATE_PERIOD_EVENT)?;
     let trajectories = bus.subscriber::<Trajectory>()?;
     let statuses = bus.subscriber::<PlanStatus>()?;
     let requests = bus.subscriber::<MissionRequest>()?;

@@ -2,8 +2,11 @@
 //! per IMU sample out (`aerobat_nodes::estimator::EstimatorNode`, step 2 of the step
 //! protocol in `aerobat_nodes`).
 //!
-//! On each IMU wake-up it drains the motion-capture frames first (they were published
-//! before the IMU sample), then every queued IMU sample, publishing one estimate each.
+//! On each IMU wake-up it takes every queued IMU sample, each after draining the
+//! motion-capture frames received by then (the sim publishes a step's frame before its
+//! IMU sample), publishing one estimate each; the first estimate of each outer-loop
+//! period also notifies [`aerobat_messages::ESTIMATE_PERIOD_EVENT`], the controller's
+//! wake-up.
 //! Health: `HEALTH_STARTING` until the filter is initialised, `HEALTH_OK` while fusing,
 //! `HEALTH_DEGRADED` while coasting, `HEALTH_ERROR` when diverged. Both clocks behave the
 //! same (time comes from the IMU stamps).
@@ -50,7 +53,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let bus = &service.bus;
     let imu = bus.subscriber::<Imu>()?;
     let mocap = bus.subscriber::<MocapPose>()?;
-    let out = bus.publisher::<StateEstimate>()?;
+    // the controller wakes once per outer period (ESTIMATE_PERIOD_EVENT), not per estimate
+    let outer_period_ns = cfg.controller.period_ms * 1_000_000;
+    let out = bus
+        .publisher::<StateEstimate>()?
+        .with_period_event(bus, aerobat_messages::ESTIMATE_PERIOD_EVENT, outer_period_ns)?;
     let waitset = bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
     let on_imu = lp.on_message(&imu)?;

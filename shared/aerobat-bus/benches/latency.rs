@@ -73,6 +73,9 @@ enum Variant {
     /// The same single listener through iceoryx2's `WaitSet` (`force_waitset`), the
     /// loop before the single-listener path.
     WaitSet,
+    /// `Direct` while the process holds a CPU wake-up latency of 0 us (PM QoS, as
+    /// `stack.cpu_wakeup_latency_us = 0` does): idle CPUs poll instead of halting.
+    DirectPmQos,
 }
 
 impl Variant {
@@ -83,6 +86,7 @@ impl Variant {
                 "one_hop_wakeup/imu single-listener loop + deadline 50 ms + timer 20 ms"
             }
             Variant::WaitSet => "one_hop_wakeup/imu WaitSet loop",
+            Variant::DirectPmQos => "one_hop_wakeup/imu single-listener loop, CPU wake-up latency 0 us (PM QoS)",
         }
     }
 }
@@ -102,22 +106,37 @@ fn main() {
                 "direct" => Some(Variant::Direct),
                 "direct-timers" => Some(Variant::DirectDeadlineTimer),
                 "waitset" => Some(Variant::WaitSet),
+                "direct-pmqos" => Some(Variant::DirectPmQos),
                 _ => None,
             })
             .collect(),
-        Err(_) => vec![Variant::Direct, Variant::DirectDeadlineTimer, Variant::WaitSet],
+        Err(_) => vec![Variant::Direct, Variant::DirectDeadlineTimer, Variant::WaitSet, Variant::DirectPmQos],
     };
     for v in variants {
         one_hop(n, v);
     }
     if std::env::var_os("AEROBAT_BENCH_VARIANTS").is_none() {
         ping_pong(n);
-        unix_datagram_floor(n);
+        unix_datagram_floor(n, "");
+        match aerobat_bus::hold_cpu_wakeup_latency(0) {
+            Ok(_held) => unix_datagram_floor(n, ", CPU wake-up latency 0 us (PM QoS)"),
+            Err(e) => println!("floor with PM QoS: not measured ({e})"),
+        }
     }
 }
 
 /// The paced one-hop measurement with the subscriber's loop waiting as `variant` says.
 fn one_hop(n: usize, variant: Variant) {
+    let _held = match variant {
+        Variant::DirectPmQos => match aerobat_bus::hold_cpu_wakeup_latency(0) {
+            Ok(f) => Some(f),
+            Err(e) => {
+                println!("{}: not measured ({e})", variant.label());
+                return;
+            }
+        },
+        _ => None,
+    };
     let total = n + WARMUP;
     let prefix = unique_prefix("bench");
     let (ready_tx, ready_rx) = mpsc::channel();
@@ -140,6 +159,7 @@ fn one_hop(n: usize, variant: Variant) {
                 lp.force_waitset();
                 lp.on_message(&sub).unwrap()
             }
+            Variant::DirectPmQos => lp.on_message(&sub).unwrap(),
         };
         assert_eq!(lp.uses_waitset(), matches!(variant, Variant::WaitSet));
         let mut lat = Vec::with_capacity(total);
@@ -207,7 +227,7 @@ fn one_hop(n: usize, variant: Variant) {
 /// The floor of this machine: the same paced pattern over a bare Unix datagram socket
 /// pair (the kind of file descriptor iceoryx2's events wake a `WaitSet` through), no
 /// iceoryx2 at all.
-fn unix_datagram_floor(n: usize) {
+fn unix_datagram_floor(n: usize, condition: &str) {
     use std::os::unix::net::UnixDatagram;
     let total = n + WARMUP;
     let (a, b) = UnixDatagram::pair().unwrap();
@@ -228,7 +248,7 @@ fn unix_datagram_floor(n: usize) {
     let mut l = rx.join().unwrap()[WARMUP..].to_vec();
     l.sort_unstable();
     println!(
-        "floor/unix_datagram_wakeup (same pacing, no iceoryx2): p50 {:.1} us, p90 {:.1} us, p99 {:.1} us",
+        "floor/unix_datagram_wakeup (same pacing, no iceoryx2{condition}): p50 {:.1} us, p90 {:.1} us, p99 {:.1} us",
         percentile(&l, 0.50),
         percentile(&l, 0.90),
         percentile(&l, 0.99),

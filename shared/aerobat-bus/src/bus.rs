@@ -244,6 +244,17 @@ impl Bus {
         Ok(Publisher::new(topic, publisher, notifier, pubsub))
     }
 
+    /// A notifier on the event service `event` with `T`'s topic's limits (for
+    /// [`Publisher::with_period_event`]).
+    pub(crate) fn event_notifier<T: BusMessage>(
+        &self,
+        event: &'static str,
+    ) -> Result<iceoryx2::port::notifier::Notifier<Service>, BusError> {
+        let topic = T::TOPIC;
+        let factory = self.open_event_named(topic, event)?;
+        self.create_port(topic, "notifier", |_| false, || factory.notifier_builder().create())
+    }
+
     /// A subscriber (with its listener) on `T`'s topic.
     pub fn subscriber<T: BusMessage>(&self) -> Result<Subscriber<T>, BusError> {
         self.subscriber_with::<T>(true)
@@ -257,13 +268,25 @@ impl Bus {
         self.subscriber_with::<T>(false)
     }
 
+    /// A subscriber on `T`'s topic whose listener is on the event service `event`
+    /// instead of the topic's own, e.g. [`aerobat_messages::ESTIMATE_PERIOD_EVENT`]: it
+    /// wakes only when a publisher made with [`Publisher::with_period_event`] says so.
+    pub fn subscriber_woken_by<T: BusMessage>(&self, event: &'static str) -> Result<Subscriber<T>, BusError> {
+        self.subscriber_on::<T>(Some(event))
+    }
+
     fn subscriber_with<T: BusMessage>(&self, with_listener: bool) -> Result<Subscriber<T>, BusError> {
+        self.subscriber_on::<T>(with_listener.then_some(T::TOPIC.service))
+    }
+
+    /// A subscriber with its listener on the event service `event` (none: polled).
+    fn subscriber_on<T: BusMessage>(&self, event: Option<&'static str>) -> Result<Subscriber<T>, BusError> {
         use iceoryx2::port::subscriber::SubscriberCreateError as E;
         let topic = T::TOPIC;
         let pubsub = self.open_pubsub::<T>()?;
         // Create the listener first: a sample published between the two is then announced.
-        let listener = if with_listener {
-            let event = self.open_event(topic)?;
+        let listener = if let Some(event) = event {
+            let event = self.open_event_named(topic, event)?;
             Some(self.create_port(
                 topic,
                 "listener",
@@ -472,7 +495,20 @@ impl Bus {
         &self,
         topic: &'static Topic,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, BusError> {
-        let name = Self::service_name(topic)?;
+        self.open_event_named(topic, topic.service)
+    }
+
+    /// The event service `event` with `topic`'s limits (`topic` also names it in errors).
+    fn open_event_named(
+        &self,
+        topic: &'static Topic,
+        event: &'static str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, BusError> {
+        let name = ServiceName::new(event).map_err(|e| BusError::Open {
+            service: event.into(),
+            type_name: topic.type_name.into(),
+            why: format!("invalid service name: {e:?}"),
+        })?;
         let q = &topic.qos;
         self.retry(|| {
             self.node
@@ -485,7 +521,7 @@ impl Bus {
                 .map_err(|e| (event_transient(&e), format!("{e:?}")))
         })
         .map_err(|why| BusError::Open {
-            service: format!("{} (event)", topic.service),
+            service: format!("{event} (event)"),
             type_name: topic.type_name.into(),
             why: format!("{why}{}", hint(&why)),
         })

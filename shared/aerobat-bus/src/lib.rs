@@ -103,3 +103,19 @@ pub use iceoryx2;
 
 pub use pooled::{Pooled, PooledGuard, POOLED_LAYOUTS};
 pub use service::Service;
+
+/// The kernel's PM QoS device for the CPU wake-up latency.
+pub const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
+
+/// Asks the kernel to keep every CPU's wake-up latency at most `us` microseconds (PM
+/// QoS) for as long as the returned file stays open; the kernel honours the smallest
+/// request of all processes. What `cyclictest` does for its measurements; the stack's
+/// services do it with `stack.cpu_wakeup_latency_us`, the latency bench to compare.
+pub fn hold_cpu_wakeup_latency(us: u32) -> Result<std::fs::File, std::io::Error> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new().write(true).open(CPU_DMA_LATENCY)?;
+    let value = i32::try_from(us).map_err(|_| std::io::Error::other("latency beyond i32 us"))?;
+    // the device takes a binary s32
+    f.write_all(&value.to_ne_bytes())?;
+    Ok(f)
+}

@@ -18,6 +18,15 @@ pub struct Publisher<T: BusMessage> {
     factory: PubSubFactory<T>,
     subscribers: Cell<usize>,
     sent: Cell<u64>,
+    period: Option<PeriodEvent>,
+}
+
+/// The second wake-up of [`Publisher::with_period_event`].
+struct PeriodEvent {
+    notifier: Notifier<Service>,
+    period_ns: u64,
+    /// Index (`stamp / period_ns`) of the last period notified.
+    last: Cell<Option<u64>>,
 }
 
 pub(crate) type PubSubFactory<T> =
@@ -47,7 +56,27 @@ impl<T: BusMessage> Publisher<T> {
             factory,
             subscribers,
             sent: Cell::new(0),
+            period: None,
         }
+    }
+
+    /// Also notify the event service `event` (no payload) after each message that opens
+    /// a new period of `period_ns` (ns): the first message stamped in a later period than
+    /// the last notified one (so stamps that are not multiples of the period work too).
+    /// Consumers that only act once a period subscribe with
+    /// [`crate::Bus::subscriber_woken_by`] and sleep through the messages in between. The
+    /// estimator does this with [`aerobat_messages::ESTIMATE_PERIOD_EVENT`] for the
+    /// controller.
+    pub fn with_period_event(mut self, bus: &crate::Bus, event: &'static str, period_ns: u64) -> Result<Self, BusError> {
+        if period_ns == 0 {
+            return Err(self.io("with_period_event", "the period must be positive"));
+        }
+        self.period = Some(PeriodEvent {
+            notifier: bus.event_notifier::<T>(event)?,
+            period_ns,
+            last: Cell::new(None),
+        });
+        Ok(self)
     }
 
     /// Subscribers connected to the topic now (all publishers' subscribers).
@@ -92,10 +121,17 @@ impl<T: BusMessage> Publisher<T> {
         }
     }
 
-    fn notify(&self, delivered: usize) -> Result<usize, BusError> {
+    fn notify(&self, stamp_ns: u64, delivered: usize) -> Result<usize, BusError> {
         self.sent.set(self.sent.get() + 1);
         self.subscribers.set(self.subscribers());
         self.notifier.notify().map_err(|e| self.io("notify", e))?;
+        if let Some(p) = &self.period {
+            let idx = stamp_ns / p.period_ns;
+            if p.last.get().is_none_or(|l| idx > l) {
+                p.last.set(Some(idx));
+                p.notifier.notify().map_err(|e| self.io("notify the period event", e))?;
+            }
+        }
         Ok(delivered)
     }
 
@@ -111,7 +147,7 @@ impl<T: BusMessage> Publisher<T> {
             .write_payload(*msg)
             .send()
             .map_err(|e| self.io("send", e))?;
-        self.notify(delivered)
+        self.notify(msg.header().stamp_ns, delivered)
     }
 
     /// Fill a message in place in shared memory (zero copy: for the 22 KB trajectory):
@@ -135,8 +171,9 @@ impl<T: BusMessage> Publisher<T> {
         };
         let mut sample = sample;
         fill(sample.payload_mut())?;
+        let stamp_ns = sample.payload().header().stamp_ns;
         let delivered = sample.send().map_err(|e| self.io("send", e))?;
-        self.notify(delivered)
+        self.notify(stamp_ns, delivered)
     }
 }
 

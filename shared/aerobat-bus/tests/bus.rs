@@ -625,3 +625,69 @@ fn dead_node_cleanup_and_node_count() {
     assert_eq!(b.alive_nodes().unwrap(), 1);
     assert_eq!(b.cleanup_dead_nodes().unwrap(), 0, "nothing died");
 }
+
+#[test]
+fn a_period_event_wakes_its_subscriber_once_per_period_and_the_topic_event_every_time() {
+    // GIVEN an estimate publisher with a 10 ms period event, a subscriber woken by that
+    // event and one woken by the topic's own event
+    let b = bus("period");
+    let p = b
+        .publisher::<StateEstimate>()
+        .unwrap()
+        .with_period_event(&b, ESTIMATE_PERIOD_EVENT, 10_000_000)
+        .unwrap();
+    let outer = b.subscriber_woken_by::<StateEstimate>(ESTIMATE_PERIOD_EVENT).unwrap();
+    let every = b.subscriber::<StateEstimate>().unwrap();
+    // (a zero period is refused)
+    assert!(b.publisher::<StateEstimate>().unwrap().with_period_event(&b, ESTIMATE_PERIOD_EVENT, 0).is_err());
+    // WHEN estimates are published at 1 kHz for 0.1 s, with stamps 0.3 ms off the grid
+    // (a real-time estimator's), one message per call, each followed by a look at both
+    // listeners
+    let (mut outer_wakes, mut every_wakes, mut outer_msgs) = (0, 0, 0);
+    let mut woken_at = Vec::new();
+    for k in 0..100u64 {
+        let stamp = k * 1_000_000 + 300_000;
+        let mut e = StateEstimate::default();
+        e.header = Header::new(stamp, k);
+        e.q = [1.0, 0.0, 0.0, 0.0];
+        p.publish(&e).unwrap();
+        if every.clear_events().unwrap() > 0 {
+            every_wakes += 1;
+        }
+        every.drain(|_| {}).unwrap();
+        if outer.clear_events().unwrap() > 0 {
+            outer_wakes += 1;
+            woken_at.push(stamp);
+            outer_msgs += outer.drain(|_| {}).unwrap();
+        }
+    }
+    // THEN the topic's event came with every estimate, the period event once per 10 ms
+    // period, at the first estimate of each (independent oracle: the stamps' periods)
+    assert_eq!(every_wakes, 100);
+    assert_eq!(outer_wakes, 10);
+    let expected: Vec<u64> = (0..10).map(|i| i * 10_000_000 + 300_000).collect();
+    assert_eq!(woken_at, expected);
+    // AND the period subscriber got every estimate up to the last period's first one by
+    // draining when woken (the 9 after it wait for the next period)
+    assert_eq!(outer_msgs, 91);
+}
+
+#[test]
+fn a_held_cpu_wakeup_latency_is_what_the_kernel_reports() {
+    // GIVEN the PM QoS device (root's), WHEN a latency of 0 us is held
+    match aerobat_bus::hold_cpu_wakeup_latency(0) {
+        Ok(_held) => {
+            // THEN the kernel's aggregate request, read back from the device, is 0 us
+            // (its default, with no request, is 2000 s)
+            let bytes = std::fs::read(aerobat_bus::CPU_DMA_LATENCY).unwrap();
+            let now = i32::from_ne_bytes(bytes[..4].try_into().unwrap());
+            assert_eq!(now, 0);
+        }
+        // without the right to the device (or without the device), the error says why
+        // (the services then warn)
+        Err(e) => assert!(
+            matches!(e.kind(), std::io::ErrorKind::PermissionDenied | std::io::ErrorKind::NotFound),
+            "{e}"
+        ),
+    }
+}

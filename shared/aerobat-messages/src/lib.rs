@@ -70,8 +70,8 @@ pub use error::{MessageError, Problem};
 pub use fields::{Field, Fields, RosType};
 pub use msgs::*;
 pub use topics::{
-    topic_by_service, topic_by_type_name, Qos, Topic, CDR_HEADER, MESSAGE_ENCODING,
-    SCHEMA_ENCODING, TOPICS,
+    topic_by_service, topic_by_type_name, Qos, Topic, CDR_HEADER, ESTIMATE_PERIOD_EVENT,
+    MESSAGE_ENCODING, SCHEMA_ENCODING, TOPICS,
 };
 
 /// Re-export of the derive and trait used by every payload (so that users need not depend

@@ -357,6 +357,15 @@ mod idx {
     pub const HEALTH: usize = 9;
 }
 
+/// The outer loop's own wake-up: an event service without payload that a publisher of
+/// state estimates notifies, besides the estimate topic's own event, when an estimate
+/// opens a new outer-loop period (`controller.period_ms`: the first estimate stamped in
+/// a later period than the last notified one). The controller's estimate subscriber
+/// listens on it instead of the topic's event, so the controller wakes at its 100 Hz
+/// rather than at every 1 kHz estimate, and drains the estimates queued since. Its
+/// limits are the estimate topic's [`Qos`].
+pub const ESTIMATE_PERIOD_EVENT: &str = "aerobat/estimate/period";
+
 /// Every topic of the bus, one entry per payload type.
 pub const TOPICS: &[Topic] = &[
     Topic {

@@ -67,6 +67,8 @@ pub struct Service {
     pub bus: Bus,
     /// The health publisher.
     pub health: Health,
+    /// The PM QoS request of `stack.cpu_wakeup_latency_us`, held while the service runs.
+    _wakeup_latency: Option<std::fs::File>,
 }
 
 impl Service {
@@ -120,6 +122,16 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
             ),
         }
     }
+    let wakeup_latency = stack.config.stack.cpu_wakeup_latency_us.and_then(|us| match aerobat_bus::hold_cpu_wakeup_latency(us) {
+        Ok(f) => {
+            tracing::info!(us, "CPU wake-up latency held (PM QoS)");
+            Some(f)
+        }
+        Err(e) => {
+            tracing::warn!(us, "CPU wake-up latency not set ({e}: needs write access to {}): the system's setting", aerobat_bus::CPU_DMA_LATENCY);
+            None
+        }
+    });
     tracing::info!(
         service = name,
         prefix = bus.prefix(),
@@ -132,8 +144,10 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
         stack,
         bus,
         health,
+        _wakeup_latency: wakeup_latency,
     })
 }
+
 
 /// The services that take `stack.realtime_priority` (their loops run at 1 kHz or on its
 /// messages; the planner's optimisations and the recorder's compression must not).

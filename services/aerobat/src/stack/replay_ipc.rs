@@ -137,7 +137,7 @@ pub fn replay(
         .flat_map(|s| s.inputs())
         .filter(|t| !produced.contains(t))
         .collect();
-    let inputs = Inputs::open(&bus, &fed)?;
+    let inputs = Inputs::open(&bus, &fed, cfg.controller.period_ms * 1_000_000)?;
     let waitset = bus.waitset().map_err(bus_err)?;
     let mut lp = EventLoop::new(&waitset);
     outputs.attach(&mut lp)?;
@@ -527,11 +527,17 @@ struct Inputs {
 }
 
 impl Inputs {
-    fn open(bus: &Bus, topics: &[&str]) -> Result<Self, CliError> {
+    /// The publishers of `topics`; the estimates' also wakes the controller once per
+    /// outer period of `outer_period_ns` (ns), as the estimator's does.
+    fn open(bus: &Bus, topics: &[&str], outer_period_ns: u64) -> Result<Self, CliError> {
+        let estimate = publisher::<StateEstimate>(bus, topics)?
+            .map(|p| p.with_period_event(bus, aerobat_messages::ESTIMATE_PERIOD_EVENT, outer_period_ns))
+            .transpose()
+            .map_err(bus_err)?;
         Ok(Self {
             imu: publisher(bus, topics)?,
             mocap: publisher(bus, topics)?,
-            estimate: publisher(bus, topics)?,
+            estimate,
             attitude: publisher(bus, topics)?,
             trajectory: publisher(bus, topics)?,
             status: publisher(bus, topics)?,
