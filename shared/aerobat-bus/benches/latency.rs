@@ -18,7 +18,8 @@
 //!
 //! `cargo bench -p aerobat-bus --bench latency` (samples: `AEROBAT_BENCH_SAMPLES`,
 //! default 10000; `AEROBAT_BENCH_VARIANTS=waitset,direct,...` runs only those one-hop
-//! variants, in that order: `direct`, `direct-timers`, `waitset`). Measured on the
+//! variants, in that order: `direct`, `direct-timers`, `waitset`, `direct-pmqos`: the
+//! first while holding a 0 us CPU wake-up latency, which needs root). Measured on the
 //! project's 2-core machine (a VM; other sessions' builds sharing it, load average
 //! 0.3-1.9), runs of 10000 samples:
 //!
@@ -33,6 +34,9 @@
 //! | ping-pong, both threads on one CPU (`taskset -c 0`, earlier) | 8.7 us | 9.7 us | 34 us |
 //! | raw iceoryx2 without this crate, paced (throwaway program, earlier) | 21-25 us | 40-45 us | 95-114 us |
 //! | floor: bare Unix datagram, paced | 6-12 us | 19-25 us | 40-72 us |
+//! | one hop, single-listener loop, CPU wake-up latency 0 us (PM QoS; 5 runs) | 15-22 us | 22-39 us | 43-66 us |
+//! | the same, whole bench under `chrt -f 50` (3 runs) | 16 us | 20-23 us | 45-80 us |
+//! | floor with PM QoS (1 run) | 4.8 us | 17 us | 65 us |
 //!
 //! Alternating the variants in one run (`waitset,direct` three times) gave p99 99, 85,
 //! 84 us for the `WaitSet` and 68, 81, 81 us for the single-listener loop: the

@@ -76,7 +76,9 @@
 //! paced, through a single-listener [`EventLoop`]: p50 20-31 us, p99 68-106 us (through
 //! a `WaitSet`: p50 21-29 us, p99 78-118 us); a bare Unix datagram wake-up on this
 //! machine: p50 6-12 us, p99 40-72 us, the floor of a hop that wakes an idle vCPU. A hot
-//! hop with both threads on one CPU: p50 8.7 us, p99 34 us. Details in the bench.
+//! hop with both threads on one CPU: p50 8.7 us, p99 34 us. With the CPU wake-up latency
+//! held at 0 us ([`hold_cpu_wakeup_latency`], `stack.cpu_wakeup_latency_us`, as shipped):
+//! p50 15-22 us, p99 43-66 us over 5 runs. Details in the bench.
 //! Allocations per wake-up: 0 on the single-listener path, 2 through a `WaitSet`; per
 //! publish: 0 ([`Service`] recycles the block iceoryx2's `ipc::Service` allocates for
 //! every loaned sample; `tests/alloc.rs`).
