@@ -42,10 +42,12 @@ impl Shell<'_> {
     }
 
     fn take_command(&mut self, c: &AttitudeCommand) {
-        self.health.received(c.header.stamp_ns);
-        if let Err(e) = self.node.on_attitude_command(c) {
-            self.health.rejected();
-            self.warn(format_args!("attitude command refused: {e}"));
+        match self.node.on_attitude_command(c) {
+            Ok(()) => self.health.received(c.header.stamp_ns),
+            Err(e) => {
+                self.health.received_refused();
+                self.warn(format_args!("attitude command refused: {e}"));
+            }
         }
     }
 

@@ -160,8 +160,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         drain_plans(sh)?;
         let mut result = Ok(());
         estimates.drain(|e| {
-            sh.health.received(e.header.stamp_ns);
             if result.is_err() {
+                sh.health.received(e.header.stamp_ns);
                 return;
             }
             let stamp = e.header.stamp_ns;
@@ -169,7 +169,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 result = wait_plan(sh, stamp);
             }
             let before = sh.node.stats();
-            match sh.node.on_estimate(e) {
+            let stepped = sh.node.on_estimate(e);
+            match &stepped {
+                Ok(_) => sh.health.received(stamp),
+                Err(_) => sh.health.received_refused(),
+            }
+            match stepped {
                 Ok(Some(cmd)) => {
                     let after = sh.node.stats();
                     let degraded = after.unusable_estimates > before.unusable_estimates
@@ -190,7 +195,6 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 }
                 Ok(None) => {}
                 Err(err) => {
-                    sh.health.rejected();
                     aerobat_runtime::log_sparse(sh.health.current().rejected, "estimate refused", &err);
                 }
             }

@@ -33,10 +33,12 @@ fn health_status(estimate_status: u8) -> u8 {
 }
 
 fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose) {
-    health.received(m.header.stamp_ns);
-    if let Err(e) = node.on_mocap(m) {
-        health.rejected();
-        aerobat_runtime::log_sparse(node.stats().mocap_refused, "motion-capture frame refused", &e);
+    match node.on_mocap(m) {
+        Ok(_) => health.received(m.header.stamp_ns),
+        Err(e) => {
+            health.received_refused();
+            aerobat_runtime::log_sparse(node.stats().mocap_refused, "motion-capture frame refused", &e);
+        }
     }
 }
 
@@ -83,9 +85,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 break;
             };
             mocap.drain(|m| take_mocap(&mut node, health, m))?;
-            health.received(s.header.stamp_ns);
             match node.on_imu(&s) {
                 Ok(estimate) => {
+                    health.received(s.header.stamp_ns);
                     health.set_status(health_status(estimate.status));
                     match out.publish(&estimate) {
                         Ok(_) => health.published(),
@@ -96,7 +98,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     }
                 }
                 Err(e) => {
-                    health.rejected();
+                    health.received_refused();
                     aerobat_runtime::log_sparse(node.stats().imu_refused, "IMU sample refused", &e);
                 }
             }

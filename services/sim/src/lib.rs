@@ -118,48 +118,46 @@ impl Shell<'_> {
         queue: &mut VecDeque<MotorCommand>,
         delay: u64,
     ) -> bool {
-        {
-            self.publish();
-            let Some(target) = self.node.step_index().checked_sub(delay).map(|j| j * STEP_NS) else {
-                self.step(None);
-                return true;
-            };
-            while queue.front().is_some_and(|c| c.header.stamp_ns < target) {
-                queue.pop_front();
-            }
-            let health = &mut *self.health;
-            let got = if queue.front().is_some_and(|c| c.header.stamp_ns == target) {
-                Ok(Some(()))
-            } else {
-                wait_for(commands, self.timeout, |c| {
-                    health.received(c.header.stamp_ns);
-                    if c.header.stamp_ns >= target && queue.len() < queue.capacity() {
-                        queue.push_back(*c);
-                    }
-                    (c.header.stamp_ns == target).then_some(())
-                })
-            };
-            let got = got.map(|g| {
-                g.and_then(|()| {
-                    while queue.front().is_some_and(|c| c.header.stamp_ns < target) {
-                        queue.pop_front();
-                    }
-                    queue.pop_front()
-                })
-            });
-            let cmd = match got {
-                Ok(c) => c,
-                // a termination signal interrupts the wait: leave without a warning
-                Err(_) if bus.termination_requested() => return false,
-                Err(e) => {
-                    self.health.error();
-                    self.warn(format_args!("motor commands: {e}"));
-                    None
-                }
-            };
-            self.commands_missing(cmd.is_none());
-            self.step(cmd.as_ref());
+        self.publish();
+        let Some(target) = self.node.step_index().checked_sub(delay).map(|j| j * STEP_NS) else {
+            self.step(None);
+            return true;
+        };
+        while queue.front().is_some_and(|c| c.header.stamp_ns < target) {
+            queue.pop_front();
         }
+        let health = &mut *self.health;
+        let got = if queue.front().is_some_and(|c| c.header.stamp_ns == target) {
+            Ok(Some(()))
+        } else {
+            wait_for(commands, self.timeout, |c| {
+                health.received(c.header.stamp_ns);
+                if c.header.stamp_ns >= target && queue.len() < queue.capacity() {
+                    queue.push_back(*c);
+                }
+                (c.header.stamp_ns == target).then_some(())
+            })
+        };
+        let got = got.map(|g| {
+            g.and_then(|()| {
+                while queue.front().is_some_and(|c| c.header.stamp_ns < target) {
+                    queue.pop_front();
+                }
+                queue.pop_front()
+            })
+        });
+        let cmd = match got {
+            Ok(c) => c,
+            // a termination signal interrupts the wait: leave without a warning
+            Err(_) if bus.termination_requested() => return false,
+            Err(e) => {
+                self.health.error();
+                self.warn(format_args!("motor commands: {e}"));
+                None
+            }
+        };
+        self.commands_missing(cmd.is_none());
+        self.step(cmd.as_ref());
         true
     }
 
@@ -180,30 +178,30 @@ impl Shell<'_> {
             aerobat_runtime::sleep_until_ns(t0 + done * STEP_NS);
             periods.tick();
             hot.step(|| {
-            let mut newest = None;
-            let health = &mut *self.health;
-            if let Err(e) = commands.drain(|c| {
-                health.received(c.header.stamp_ns);
-                newest = Some(*c);
-            }) {
-                self.health.error();
-                self.warn(format_args!("motor commands: {e}"));
-            }
-            let k = self.node.step_index();
-            if newest.is_some() {
-                last_command_step = k;
-                self.commands_missing(false);
-            } else if k.saturating_sub(last_command_step) >= stale_steps {
-                self.commands_missing(true);
-            }
-            let due = (aerobat_runtime::monotonic_ns() - t0) / STEP_NS + 1;
-            let behind = due.saturating_sub(done);
-            let n = behind.min(5);
-            for _ in 0..n {
-                self.step(newest.as_ref());
-                self.publish();
-            }
-            done = if behind > 5 { due } else { done + n };
+                let mut newest = None;
+                let health = &mut *self.health;
+                if let Err(e) = commands.drain(|c| {
+                    health.received(c.header.stamp_ns);
+                    newest = Some(*c);
+                }) {
+                    self.health.error();
+                    self.warn(format_args!("motor commands: {e}"));
+                }
+                let k = self.node.step_index();
+                if newest.is_some() {
+                    last_command_step = k;
+                    self.commands_missing(false);
+                } else if k.saturating_sub(last_command_step) >= stale_steps {
+                    self.commands_missing(true);
+                }
+                let due = (aerobat_runtime::monotonic_ns() - t0) / STEP_NS + 1;
+                let behind = due.saturating_sub(done);
+                let n = behind.min(5);
+                for _ in 0..n {
+                    self.step(newest.as_ref());
+                    self.publish();
+                }
+                done = if behind > 5 { due } else { done + n };
             });
         }
         tracing::info!("1 kHz tick period: {}", periods.report());

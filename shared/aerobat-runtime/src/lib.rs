@@ -364,6 +364,14 @@ impl Health {
         self.newest_input_ns = self.newest_input_ns.max(stamp_ns);
         self.newest_input_wall = Some(Instant::now());
     }
+    /// One input message received and refused (invalid): counted as received and
+    /// rejected, but its stamp is not taken as the newest input (a refused message's
+    /// stamp may be anything: it must not become the health stamp).
+    pub fn received_refused(&mut self) {
+        self.msg.received += 1;
+        self.msg.rejected += 1;
+        self.newest_input_wall = Some(Instant::now());
+    }
     /// One message published.
     pub fn published(&mut self) {
         self.msg.published += 1;
