@@ -7,6 +7,9 @@
 //! Its own test binary: it runs on the wall clock and must not share the CPUs with the
 //! lock-step flights of `tests/stack.rs` (test binaries run one after the other).
 
+mod common;
+
+use common::hot_path_report;
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -40,17 +43,10 @@ fn a_real_time_flight_allocates_nothing_in_its_1_khz_loops() {
         services.push("bridge");
     }
     for service in services {
-        let line = log
-            .lines()
-            .find(|l| l.contains(&format!("{service} 1 kHz path: ")))
-            .unwrap_or_else(|| panic!("no 1 kHz path report from the {service}:\n{log}"));
-        let steps: u64 = line
-            .split(" 1 kHz path: ")
-            .nth(1)
-            .and_then(|r| r.split(' ').next())
-            .and_then(|n| n.parse().ok())
-            .unwrap_or(0);
-        assert!(steps > 5_000, "{line}");
-        assert!(line.trim_end().ends_with(", 0 heap allocations"), "{line}");
+        let Some((steps, allocs)) = hot_path_report(&log, service) else {
+            panic!("no 1 kHz path report from the {service}:\n{log}");
+        };
+        assert!(steps > 5_000, "{service}: {steps} steps");
+        assert_eq!(allocs, 0, "{service}: {allocs} heap allocations in {steps} steps");
     }
 }

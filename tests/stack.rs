@@ -6,7 +6,10 @@
 //! publish exactly its messages), a second run (determinism), and the files and fields the
 //! errors must name.
 
+mod common;
+
 use aerobat_nodes::lockstep::Lockstep;
+use common::hot_path_report;
 use aerobat_nodes::StackConfig;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,21 +26,6 @@ fn aerobat() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_aerobat"));
     c.current_dir(root()).env("RUST_LOG", RUST_LOG);
     c
-}
-
-/// From a flight's service log, each service's 1 kHz path report: (steps counted, heap
-/// allocations), for `service` `sim`, `estimator` or `bridge`.
-fn hot_path_report(log: &str, service: &str) -> Option<(u64, u64)> {
-    let line = log.lines().find(|l| l.contains(&format!("{service} 1 kHz path: ")))?;
-    let nums: Vec<u64> = line
-        .split(|c: char| !c.is_ascii_digit())
-        .filter_map(|w| w.parse().ok())
-        .collect();
-    // "<service> 1 kHz path: N steps after a warm-up of W, A heap allocations"
-    match nums.as_slice() {
-        [1, n, _w, a] => Some((*n, *a)),
-        _ => None,
-    }
 }
 
 struct Flight {

@@ -419,8 +419,13 @@ impl Bus {
     }
 
     fn service_name(topic: &Topic) -> Result<ServiceName, BusError> {
-        ServiceName::new(topic.service).map_err(|e| BusError::Open {
-            service: topic.service.into(),
+        Self::service_name_of(topic.service, topic)
+    }
+
+    /// The iceoryx2 name of the service `name`, which carries `topic` (named in errors).
+    fn service_name_of(name: &str, topic: &Topic) -> Result<ServiceName, BusError> {
+        ServiceName::new(name).map_err(|e| BusError::Open {
+            service: name.into(),
             type_name: topic.type_name.into(),
             why: format!("invalid service name: {e:?}"),
         })
@@ -504,11 +509,7 @@ impl Bus {
         topic: &'static Topic,
         event: &'static str,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, BusError> {
-        let name = ServiceName::new(event).map_err(|e| BusError::Open {
-            service: event.into(),
-            type_name: topic.type_name.into(),
-            why: format!("invalid service name: {e:?}"),
-        })?;
+        let name = Self::service_name_of(event, topic)?;
         let q = &topic.qos;
         self.retry(|| {
             self.node
