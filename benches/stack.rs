@@ -58,14 +58,21 @@ fn main() {
     let rt_config = rt_config.display().to_string();
     for (tag, extra) in [
         ("normal scheduling", vec!["--realtime"]),
-        ("SCHED_FIFO 50", vec!["--realtime", "--config", rt_config.as_str()]),
+        (
+            "SCHED_FIFO 50",
+            vec!["--realtime", "--config", rt_config.as_str()],
+        ),
     ] {
         let (s, log) = fly(dir.path(), &format!("realtime-{}", tag.len()), &extra);
         let line = log
             .lines()
             .find(|l| l.contains("1 kHz tick period"))
             .unwrap_or("no tick-period line in the sim's log");
-        let fifo = if log.contains("no real-time scheduling") { " (priority refused)" } else { "" };
+        let fifo = if log.contains("no real-time scheduling") {
+            " (priority refused)"
+        } else {
+            ""
+        };
         println!(
             "real-time hover, {tag}{fifo}: {} (target p99 within 200 us of 1000 us); tracking max {:.3} m",
             line.trim(),

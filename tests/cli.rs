@@ -31,9 +31,7 @@ position = [0.4, 0.0, 1.0]
 
 /// A fresh folder for one test.
 fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join("cli")
-        .join(name);
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli").join(name);
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -68,11 +66,7 @@ fn end_positions(mission: &Path) -> ([f64; 3], [f64; 3]) {
     let wps = v["waypoint"].as_array().unwrap();
     let pos = |w: &toml::Value| -> [f64; 3] {
         let a = w["position"].as_array().unwrap();
-        let f = |x: &toml::Value| {
-            x.as_float()
-                .or_else(|| x.as_integer().map(|i| i as f64))
-                .unwrap()
-        };
+        let f = |x: &toml::Value| x.as_float().or_else(|| x.as_integer().map(|i| i as f64)).unwrap();
         [f(&a[0]), f(&a[1]), f(&a[2])]
     };
     (pos(&wps[0]), pos(wps.last().unwrap()))
@@ -131,10 +125,7 @@ fn plan_json_samples_start_and_end_at_the_mission_end_waypoints() {
     );
     assert_eq!(j["segment_times"], serde_json::json!([0.6, 0.6]));
     assert_eq!(j["segments"].as_array().unwrap().len(), 2);
-    assert_eq!(
-        j["segments"][0]["coeffs"]["x"].as_array().unwrap().len(),
-        10
-    );
+    assert_eq!(j["segments"][0]["coeffs"]["x"].as_array().unwrap().len(), 10);
     // hover at the start: four equal motor thrusts m g / 4; ends inverted (sigma -1)
     let f0 = s[0]["motors"].as_array().unwrap();
     assert!(
@@ -164,14 +155,12 @@ fn plan_csv_has_a_header_with_units_and_one_row_per_sample() {
         .map(|l| l.split(',').next().unwrap().parse().unwrap())
         .collect();
     assert!(
-        t.len() >= 121
-            && t.windows(2)
-                .all(|w| w[1] > w[0] && w[1] - w[0] <= 0.01 + 1e-9),
+        t.len() >= 121 && t.windows(2).all(|w| w[1] > w[0] && w[1] - w[0] <= 0.01 + 1e-9),
         "{t:?}"
     );
-    assert!(lines[1..].iter().all(|l| l
-        .split(',')
-        .all(|c| c.parse::<f64>().is_ok_and(f64::is_finite))));
+    assert!(lines[1..]
+        .iter()
+        .all(|l| l.split(',').all(|c| c.parse::<f64>().is_ok_and(f64::is_finite))));
     let last: Vec<f64> = lines
         .last()
         .unwrap()
@@ -216,11 +205,7 @@ fn a_bad_mission_file_names_the_file_and_the_field() {
             "yaw_deg",
         ),
         // valid TOML, invalid flight: sigma may only switch at a free-fall waypoint
-        (
-            "sigma.toml",
-            FLIP.replace("free_fall = true\n", ""),
-            "sigma",
-        ),
+        ("sigma.toml", FLIP.replace("free_fall = true\n", ""), "sigma"),
     ] {
         let m = write(&d, name, &text_);
         let err = expect_input_error(&["plan", m.to_str().unwrap()], name, field);
@@ -260,8 +245,7 @@ fn missing_files_and_bad_usage_exit_2() {
 fn a_bad_vehicle_file_names_the_file_and_the_field() {
     let d = scratch("bad_vehicle");
     let good =
-        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-variable-pitch.toml"))
-            .unwrap();
+        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-variable-pitch.toml")).unwrap();
     let m = write(&d, "flip.toml", FLIP);
     for (name, text_, field) in [
         (
@@ -274,19 +258,10 @@ fn a_bad_vehicle_file_names_the_file_and_the_field() {
             good.replace("arm = 0.175", "arms = 0.175"),
             "arms",
         ),
-        (
-            "weak.toml",
-            good.replace("f_max = 3.0", "f_max = 1.0"),
-            "hover",
-        ),
+        ("weak.toml", good.replace("f_max = 3.0", "f_max = 1.0"), "hover"),
     ] {
         let v = write(&d, name, &text_);
-        let args = [
-            "plan",
-            m.to_str().unwrap(),
-            "--vehicle",
-            v.to_str().unwrap(),
-        ];
+        let args = ["plan", m.to_str().unwrap(), "--vehicle", v.to_str().unwrap()];
         expect_input_error(&args, name, field);
     }
 }
@@ -297,25 +272,19 @@ fn the_mission_vehicle_field_is_relative_to_the_mission_file() {
     let vdir = d.join("vehicles");
     std::fs::create_dir_all(&vdir).unwrap();
     let fixed =
-        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-fixed-pitch.toml"))
-            .unwrap();
+        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-fixed-pitch.toml")).unwrap();
     write(&vdir, "fp.toml", &fixed);
     let m = write(
         &d,
         "climb.toml",
         &format!(
             "vehicle = \"vehicles/fp.toml\"\n{}",
-            FLIP.replace("sigma = -1\n", "")
-                .replace("free_fall = true\n", "")
+            FLIP.replace("sigma = -1\n", "").replace("free_fall = true\n", "")
         ),
     );
     let o = run(&["plan", m.to_str().unwrap()]);
     assert_eq!(code(&o), 0, "{}", text(&o.stderr));
-    assert!(
-        text(&o.stdout).contains("acl-fixed-pitch"),
-        "{}",
-        text(&o.stdout)
-    );
+    assert!(text(&o.stdout).contains("acl-fixed-pitch"), "{}", text(&o.stdout));
 }
 
 /// The shipped reference missions (config/missions/*.toml), sorted.
@@ -404,11 +373,7 @@ fn sim_flies_the_mission_and_writes_the_flight_log() {
     let o = run(&["sim", m.to_str().unwrap(), "--out", csv.to_str().unwrap()]);
     assert_eq!(code(&o), 0, "{}", text(&o.stderr));
     let csv = std::fs::read_to_string(&csv).unwrap();
-    assert!(
-        csv.starts_with("t_s,pos_x_m,"),
-        "{}",
-        &csv[..80.min(csv.len())]
-    );
+    assert!(csv.starts_with("t_s,pos_x_m,"), "{}", &csv[..80.min(csv.len())]);
     assert_eq!(csv.lines().count(), rows.len() + 1);
 }
 
@@ -416,18 +381,13 @@ fn sim_flies_the_mission_and_writes_the_flight_log() {
 fn sim_refuses_bad_gains_naming_the_vehicle_file_and_the_field() {
     let d = scratch("sim_bad_gains");
     let good =
-        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-variable-pitch.toml"))
-            .unwrap();
+        std::fs::read_to_string(Path::new(ROOT).join("config/vehicles/acl-variable-pitch.toml")).unwrap();
     let kp = good
         .lines()
         .find(|l| l.trim_start().starts_with("kp = [16"))
         .expect("the position gains line")
         .to_string();
-    let v = write(
-        &d,
-        "gains.toml",
-        &good.replace(&kp, "kp = [16.0, -1.0, 16.0]"),
-    );
+    let v = write(&d, "gains.toml", &good.replace(&kp, "kp = [16.0, -1.0, 16.0]"));
     let m = write(&d, "flip.toml", FLIP);
     expect_input_error(
         &["sim", m.to_str().unwrap(), "--vehicle", v.to_str().unwrap()],
@@ -468,11 +428,7 @@ fn minimum_time_reaches_a_motor_bound_and_variable_pitch_is_faster() {
         ];
         let o = run(&args);
         assert_eq!(code(&o), 0, "{v}: {}", text(&o.stderr));
-        assert!(
-            text(&o.stdout).contains("minimum time"),
-            "{}",
-            text(&o.stdout)
-        );
+        assert!(text(&o.stdout).contains("minimum time"), "{}", text(&o.stdout));
         let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
         assert_eq!(j["timing"], "minimum-time");
         // optimal: some predicted motor thrust sits on a bound, none beyond (1 mN)
@@ -481,10 +437,7 @@ fn minimum_time_reaches_a_motor_bound_and_variable_pitch_is_faster() {
             j["min_thrust"]["thrust"].as_f64().unwrap(),
         );
         let (f_max, f_min) = (j["f_max"].as_f64().unwrap(), j["f_min"].as_f64().unwrap());
-        assert!(
-            hi <= f_max + 1e-3 && lo >= f_min - 1e-3,
-            "{v}: {lo} .. {hi}"
-        );
+        assert!(hi <= f_max + 1e-3 && lo >= f_min - 1e-3, "{v}: {lo} .. {hi}");
         assert!(
             hi > f_max - 1e-3 || lo < f_min + 1e-3,
             "{v}: no bound active: {lo} .. {hi}"
@@ -546,11 +499,7 @@ fn the_readme_examples_are_the_shipped_files_and_they_plan() {
         .skip(1)
         .map(|b| b.split("```").next().unwrap())
         .collect();
-    assert_eq!(
-        blocks.len(),
-        2,
-        "README has a vehicle and a mission example"
-    );
+    assert_eq!(blocks.len(), 2, "README has a vehicle and a mission example");
     let d = scratch("readme");
     let v = write(&d, "vehicle.toml", blocks[0]);
     let m = write(&d, "mission.toml", blocks[1]);
@@ -559,8 +508,7 @@ fn the_readme_examples_are_the_shipped_files_and_they_plan() {
         (&v, "config/vehicles/acl-variable-pitch.toml"),
         (&m, "config/missions/fig2-free-fall-inversion.toml"),
     ] {
-        let parse =
-            |p: &Path| toml::from_str::<toml::Value>(&std::fs::read_to_string(p).unwrap()).unwrap();
+        let parse = |p: &Path| toml::from_str::<toml::Value>(&std::fs::read_to_string(p).unwrap()).unwrap();
         assert_eq!(
             parse(example),
             parse(&Path::new(ROOT).join(shipped)),
@@ -568,11 +516,6 @@ fn the_readme_examples_are_the_shipped_files_and_they_plan() {
         );
     }
     // ... and the command line accepts them
-    let o = run(&[
-        "plan",
-        m.to_str().unwrap(),
-        "--vehicle",
-        v.to_str().unwrap(),
-    ]);
+    let o = run(&["plan", m.to_str().unwrap(), "--vehicle", v.to_str().unwrap()]);
     assert_eq!(code(&o), 0, "{}", text(&o.stderr));
 }

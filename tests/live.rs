@@ -12,7 +12,8 @@ use std::time::Duration;
 
 fn aerobat() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_aerobat"));
-    c.current_dir(PathBuf::from(env!("CARGO_MANIFEST_DIR"))).env("RUST_LOG", "warn");
+    c.current_dir(PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+        .env("RUST_LOG", "warn");
     c
 }
 
@@ -24,7 +25,15 @@ fn status_mission_and_a_nan_message_on_a_running_stack() {
     let summary = dir.path().join("live.json");
     // GIVEN a real-time hover of the whole stack under a known prefix
     let mut fly = aerobat()
-        .args(["fly", "--realtime", "--mission", "tests/missions/hover-long.toml", "--prefix", &prefix, "--out"])
+        .args([
+            "fly",
+            "--realtime",
+            "--mission",
+            "tests/missions/hover-long.toml",
+            "--prefix",
+            &prefix,
+            "--out",
+        ])
         .arg(&out)
         .arg("--summary")
         .arg(&summary)
@@ -60,7 +69,11 @@ fn status_mission_and_a_nan_message_on_a_running_stack() {
     // THEN the bridge counts it as rejected
     let st = aerobat().args(["status", "--prefix", &prefix]).output().unwrap();
     let text = String::from_utf8_lossy(&st.stdout).to_string();
-    let bridge = text.lines().find(|l| l.starts_with("bridge")).unwrap().to_string();
+    let bridge = text
+        .lines()
+        .find(|l| l.starts_with("bridge"))
+        .unwrap()
+        .to_string();
     // columns end with "... published received rejected errors"
     let cols: Vec<&str> = bridge.split_whitespace().collect();
     let rejected: u64 = cols[cols.len() - 2].parse().unwrap();
@@ -71,11 +84,13 @@ fn status_mission_and_a_nan_message_on_a_running_stack() {
     // delay one attitude command past the bridge's 50 ms and trip a short stale-command
     // failsafe, so the failsafe count is not the oracle here: the tracking is)
     assert!(fly.wait().unwrap().success());
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert!(s["tracking_max_m"].as_f64().unwrap() <= 0.1, "{s}");
     assert_eq!(s["landed"], true, "{s}");
-    assert!(s["plan_error"].is_null(), "the refused mission did not replace the plan: {s}");
+    assert!(
+        s["plan_error"].is_null(),
+        "the refused mission did not replace the plan: {s}"
+    );
     // AND the recording's log times are the stack's clock throughout: a message out of
     // stamp order (a late estimate after a short failsafe on a busy machine) is clamped
     // now and then, but a motor command stamped on the wall clock before the first
@@ -87,5 +102,8 @@ fn status_mission_and_a_nan_message_on_a_running_stack() {
     let clamped = sidecar["log_time_clamped"].as_u64().unwrap();
     let messages = sidecar["messages"].as_u64().unwrap();
     assert!(messages > 50_000, "{sidecar}");
-    assert!(clamped * 1000 < messages, "{clamped} of {messages} log times clamped: {sidecar}");
+    assert!(
+        clamped * 1000 < messages,
+        "{clamped} of {messages} log times clamped: {sidecar}"
+    );
 }

@@ -42,7 +42,13 @@ fn quat(a: &[f64; 4]) -> Quat {
 /// Plans a minimum-time mission for `cfg`.
 fn plan_min_time(m: &Mission, cfg: &VehicleConfig) -> Trajectory {
     let spec = m.path_spec(cfg.vehicle.gravity).expect("valid mission");
-    minimum_time(&spec, &m.timing.planning_vehicle(&cfg.vehicle), &MinTimeOptions::default()).expect("optimises").trajectory
+    minimum_time(
+        &spec,
+        &m.timing.planning_vehicle(&cfg.vehicle),
+        &MinTimeOptions::default(),
+    )
+    .expect("optimises")
+    .trajectory
 }
 
 /// Roll angle of the heading-90 missions (rad): with body x along inertial +y, a roll
@@ -77,7 +83,6 @@ fn unwrapped_roll(log: &FlightLog) -> Vec<(f64, f64)> {
     out
 }
 
-
 #[test]
 fn a_fig5_min_time_climb_variable_pitch_beats_fixed_pitch() {
     // GIVEN the 1 m hover-to-hover climb on the same waypoints
@@ -90,7 +95,11 @@ fn a_fig5_min_time_climb_variable_pitch_beats_fixed_pitch() {
     // THEN the variable-pitch path is shorter and decelerates faster than g somewhere,
     // and the fixed-pitch path never asks below f_min (dense check, 400 samples per
     // segment, independent of the optimiser's own sampling)
-    let acc_min = |tr: &Trajectory| (0..=4000).map(|k| tr.sample(tr.duration() * k as f64 / 4000.0).acc.z).fold(f64::MAX, f64::min);
+    let acc_min = |tr: &Trajectory| {
+        (0..=4000)
+            .map(|k| tr.sample(tr.duration() * k as f64 / 4000.0).acc.z)
+            .fold(f64::MAX, f64::min)
+    };
     let ev = thrust_extremes(&tv, &vp.vehicle, 400).unwrap();
     let ef = thrust_extremes(&tf, &fp.vehicle, 400).unwrap();
     println!(
@@ -98,8 +107,15 @@ fn a_fig5_min_time_climb_variable_pitch_beats_fixed_pitch() {
         tv.duration(), acc_min(&tv), ev.min.thrust, ev.max.thrust, tf.duration(), acc_min(&tf), ef.min.thrust, ef.max.thrust
     );
     assert!(tv.duration() < tf.duration());
-    assert!(acc_min(&tv) < -vp.vehicle.gravity, "variable pitch brakes harder than g");
-    assert!(ef.min.thrust >= fp.vehicle.actuator.f_min - 1e-6, "fixed pitch within f_min: {}", ef.min.thrust);
+    assert!(
+        acc_min(&tv) < -vp.vehicle.gravity,
+        "variable pitch brakes harder than g"
+    );
+    assert!(
+        ef.min.thrust >= fp.vehicle.actuator.f_min - 1e-6,
+        "fixed pitch within f_min: {}",
+        ef.min.thrust
+    );
     assert!(ev.violation(&vp.vehicle) <= 1e-6 && ef.violation(&fp.vehicle) <= 1e-6);
 }
 
@@ -126,7 +142,10 @@ fn b_fig6_variable_pitch_optimal_climb_flown_in_both_modes() {
     assert!(ov <= 2.0, "variable-pitch overshoot {ov} %");
     assert!((peak(&lv) - 1.5).max(0.0) / 1.0 * 100.0 <= 2.0 + 1e-9);
     assert!(of > ov + 5.0, "fixed pitch overshoots more: {of} % vs {ov} %");
-    assert!(lf.rows.iter().all(|r| r.motor_cmd.iter().all(|&f| f >= fp.vehicle.actuator.f_min - 1e-12)));
+    assert!(lf.rows.iter().all(|r| r
+        .motor_cmd
+        .iter()
+        .all(|&f| f >= fp.vehicle.actuator.f_min - 1e-12)));
 }
 
 #[test]
@@ -137,9 +156,19 @@ fn d_fig7_flip_at_the_apex_completes_quickly_and_ends_inverted() {
     // WHEN flown closed loop
     let log = fly(&cfg, &tr);
     let roll = unwrapped_roll(&log);
-    let first = |deg: f64| roll.iter().find(|(_, r)| r.abs().to_degrees() >= deg).map(|(t, _)| *t).expect("reaches it");
+    let first = |deg: f64| {
+        roll.iter()
+            .find(|(_, r)| r.abs().to_degrees() >= deg)
+            .map(|(t, _)| *t)
+            .expect("reaches it")
+    };
     let (t10, t45, t135, t170) = (first(10.0), first(45.0), first(135.0), first(170.0));
-    let peak_rate = log.rows.iter().map(|r| r.omega_d[0].abs()).fold(0.0, f64::max).to_degrees();
+    let peak_rate = log
+        .rows
+        .iter()
+        .map(|r| r.omega_d[0].abs())
+        .fold(0.0, f64::max)
+        .to_degrees();
     println!(
         "Figs. 7-8: flip {:.3} s from 45 to 135 deg, {:.3} s from 10 to 170 deg, commanded roll rate peak {peak_rate:.0} deg/s, maneuver {:.3} s; paper: under 0.4 s, about 1200 deg/s",
         t135 - t45, t170 - t10, tr.duration()
@@ -162,7 +191,15 @@ fn e_fig3_backflip_ends_upright_after_one_full_turn() {
     let m = mission("backflip-360.toml");
     let tr = plan_fixed(&m, &cfg);
     // WHEN flown closed loop, with 3 s to settle in hover afterwards
-    let log = simulate(&cfg, &tr, &SimOptions { settle_time: 3.0, ..SimOptions::default() }).expect("simulates");
+    let log = simulate(
+        &cfg,
+        &tr,
+        &SimOptions {
+            settle_time: 3.0,
+            ..SimOptions::default()
+        },
+    )
+    .expect("simulates");
     if std::env::var("AEROBAT_DEBUG_E").is_ok() {
         for r in log.rows.iter().step_by(50) {
             eprintln!("t={:.2} pos=({:.2},{:.2}) ref=({:.2},{:.2}) roll={:.0} roll_d={:.0} f={:.2} held={} sig={} cmd={:.1?} pred={:.1?}", r.t, r.pos[0], r.pos[2], r.ref_pos[0], r.ref_pos[2], roll_of(&quat(&r.q)).to_degrees(), roll_of(&quat(&r.q_d)).to_degrees(), r.f_total, r.held, r.ref_sigma, r.motor_cmd, r.motor_predicted);
@@ -172,17 +209,28 @@ fn e_fig3_backflip_ends_upright_after_one_full_turn() {
     let turned = roll.last().unwrap().1 - roll[0].1;
     let ideal = thrust_extremes(&tr, &cfg.vehicle, 400).unwrap();
     let s = &log.summary;
-    let (cmin, cmax) = (s.cmd_thrust_min.iter().cloned().fold(f64::MAX, f64::min), s.cmd_thrust_max.iter().cloned().fold(f64::MIN, f64::max));
+    let (cmin, cmax) = (
+        s.cmd_thrust_min.iter().cloned().fold(f64::MAX, f64::min),
+        s.cmd_thrust_max.iter().cloned().fold(f64::MIN, f64::max),
+    );
     let apex = log.rows.iter().map(|r| r.pos[2]).fold(f64::MIN, f64::max);
     println!(
         "Figs. 3-4: backflip {:.2} s, {:.2} m along x, apex {:.3} m above start, turned {:.1} deg; ideal motor thrusts {:.2}..{:.2} N, simulated commands {cmin:.2}..{cmax:.2} N, {:.3} s at a bound; tracking RMS {:.3} m, max {:.3} m; paper: about -1..2.6 N ideal, touching +-3 N in simulation",
         tr.duration(), 4.2, apex - 1.0, turned.to_degrees(), ideal.min.thrust, ideal.max.thrust, s.time_at_bound, s.pos_err_rms, s.pos_err_max
     );
     // THEN it turns one full backward roll, and ends upright in hover at the last waypoint
-    assert!((turned.abs().to_degrees() - 360.0).abs() < 10.0, "turned {} deg", turned.to_degrees());
+    assert!(
+        (turned.abs().to_degrees() - 360.0).abs() < 10.0,
+        "turned {} deg",
+        turned.to_degrees()
+    );
     let last = log.rows.last().unwrap();
     assert!(quat(&last.q).body_z().z > 0.999, "ends upright");
-    assert!((Vec3::from(last.pos) - Vec3::new(4.2, 0.0, 1.0)).norm() < 0.02, "ends at {:?}", last.pos);
+    assert!(
+        (Vec3::from(last.pos) - Vec3::new(4.2, 0.0, 1.0)).norm() < 0.02,
+        "ends at {:?}",
+        last.pos
+    );
     assert!(Vec3::from(last.vel).norm() < 0.02, "ends in hover");
     assert!(s.pos_err_max < 1.0, "tracking within 1 m: {}", s.pos_err_max);
     // and the simulated commands respect Eq. 5 while the ideal ones are reported
@@ -215,7 +263,15 @@ fn c_fig2_free_fall_node_with_sigma_switch_ends_hovering_inverted() {
     // WHEN flown closed loop (3 s to settle afterwards) THEN it tracks the path, rolls
     // over through free fall and ends hovering inverted at the last waypoint: body z
     // down, thrust -m g.
-    let log = simulate(&cfg, &tr, &SimOptions { settle_time: 3.0, ..SimOptions::default() }).expect("simulates");
+    let log = simulate(
+        &cfg,
+        &tr,
+        &SimOptions {
+            settle_time: 3.0,
+            ..SimOptions::default()
+        },
+    )
+    .expect("simulates");
     if std::env::var("AEROBAT_DEBUG").is_ok() {
         for r in log.rows.iter().step_by(20) {
             let (ro, _, _) = quat(&r.q).to_euler();
@@ -230,8 +286,16 @@ fn c_fig2_free_fall_node_with_sigma_switch_ends_hovering_inverted() {
     let last = log.rows.last().unwrap();
     let bz = quat(&last.q).body_z();
     assert!(bz.z < -0.999, "final body z {bz}");
-    assert!((Vec3::from(last.pos) - Vec3::new(0.4, 0.0, 1.0)).norm() < 0.01, "final position {:?}", last.pos);
-    assert!((last.f_total + mg).abs() < 0.05 * mg, "final thrust {} N", last.f_total);
+    assert!(
+        (Vec3::from(last.pos) - Vec3::new(0.4, 0.0, 1.0)).norm() < 0.01,
+        "final position {:?}",
+        last.pos
+    );
+    assert!(
+        (last.f_total + mg).abs() < 0.05 * mg,
+        "final thrust {} N",
+        last.f_total
+    );
     // and the body axis turned continuously: no step between ticks larger than the
     // rate the motors can produce (here: 0.05 rad per 1 ms tick = 50 rad/s)
     for w in log.rows.windows(2) {
@@ -249,14 +313,33 @@ fn braking_harder_than_gravity_with_a_lateral_error_stays_upright() {
     // outer loop's docs)
     let cfg = vehicle("acl-variable-pitch.toml");
     let tr = plan_min_time(&mission("climb-1m.toml"), &cfg);
-    let mut start = aerobat_model::PlantState::hover(&cfg.vehicle, tr.sample(0.0).pos + Vec3::new(0.005, -0.003, 0.0), 0.0);
+    let mut start = aerobat_model::PlantState::hover(
+        &cfg.vehicle,
+        tr.sample(0.0).pos + Vec3::new(0.005, -0.003, 0.0),
+        0.0,
+    );
     start.t = 0.0;
-    let log = simulate(&cfg, &tr, &SimOptions { initial_state: Some(start), ..SimOptions::default() }).expect("simulates");
+    let log = simulate(
+        &cfg,
+        &tr,
+        &SimOptions {
+            initial_state: Some(start),
+            ..SimOptions::default()
+        },
+    )
+    .expect("simulates");
     // WHEN flown THEN the vehicle never turns over (it reverses its thrust instead), and
     // still overshoots the climb by at most 2 %
-    let max_tilt = log.rows.iter().map(|r| quat(&r.q).body_z().z.clamp(-1.0, 1.0).acos()).fold(0.0, f64::max).to_degrees();
+    let max_tilt = log
+        .rows
+        .iter()
+        .map(|r| quat(&r.q).body_z().z.clamp(-1.0, 1.0).acos())
+        .fold(0.0, f64::max)
+        .to_degrees();
     let min_thrust = log.rows.iter().map(|r| r.f_total).fold(f64::MAX, f64::min);
-    println!("braking with a lateral error: max tilt {max_tilt:.2} deg, least commanded thrust {min_thrust:.2} N");
+    println!(
+        "braking with a lateral error: max tilt {max_tilt:.2} deg, least commanded thrust {min_thrust:.2} N"
+    );
     assert!(max_tilt < 10.0, "tilted {max_tilt} deg");
     assert!(min_thrust < 0.0, "it brakes with negative thrust");
     assert!(log.summary.overshoot_pct.unwrap() <= 2.0);

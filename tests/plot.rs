@@ -34,11 +34,7 @@ fn check_figure(dir: &Path, name: &str) {
     );
     assert_eq!(svg.matches("<svg").count(), 1, "{name}.svg");
     assert!(
-        svg.contains(if name == "path-xz" {
-            "x (m)"
-        } else {
-            "time (s)"
-        }),
+        svg.contains(if name == "path-xz" { "x (m)" } else { "time (s)" }),
         "{name}.svg"
     );
     let png = std::fs::read(dir.join(format!("{name}.png"))).unwrap();

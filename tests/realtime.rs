@@ -24,14 +24,24 @@ fn a_real_time_flight_allocates_nothing_in_its_1_khz_loops() {
     let st = Command::new(env!("CARGO_BIN_EXE_aerobat"))
         .current_dir(&root)
         .env("RUST_LOG", "warn,aerobat_runtime::hot=info")
-        .args(["fly", "--realtime", "--mission", "config/missions/hover.toml", "--out"])
+        .args([
+            "fly",
+            "--realtime",
+            "--mission",
+            "config/missions/hover.toml",
+            "--out",
+        ])
         .arg(&out)
         .arg("--summary")
         .arg(&summary)
         .output()
         .unwrap();
     let log = std::fs::read_to_string(format!("{}.log", out.display())).unwrap_or_default();
-    assert!(st.status.success(), "fly failed:\n{}\n{log}", String::from_utf8_lossy(&st.stderr));
+    assert!(
+        st.status.success(),
+        "fly failed:\n{}\n{log}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["landed"], true, "{s}");
     // WHEN it has landed and stopped THEN each 1 kHz loop reports 0 heap allocations

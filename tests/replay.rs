@@ -49,7 +49,11 @@ impl Replay {
     }
     /// The `error: ...` line.
     fn error_line(&self) -> String {
-        self.stderr().lines().find(|l| l.starts_with("error: ")).unwrap_or_default().to_string()
+        self.stderr()
+            .lines()
+            .find(|l| l.starts_with("error: "))
+            .unwrap_or_default()
+            .to_string()
     }
 }
 
@@ -69,8 +73,15 @@ fn replay(rec: &Path, args: &[&str]) -> Replay {
     let prefix = format!("aerobat_replay_{}_", child.id());
     let out = child.wait_with_output().unwrap();
     let wall = t0.elapsed();
-    let pgrep = Command::new("pgrep").args(["-f", &format!("service .*--prefix {prefix}")]).output().unwrap();
-    assert!(pgrep.stdout.is_empty(), "service processes left behind: {}", String::from_utf8_lossy(&pgrep.stdout));
+    let pgrep = Command::new("pgrep")
+        .args(["-f", &format!("service .*--prefix {prefix}")])
+        .output()
+        .unwrap();
+    assert!(
+        pgrep.stdout.is_empty(),
+        "service processes left behind: {}",
+        String::from_utf8_lossy(&pgrep.stdout)
+    );
     let leftovers = |dir: &Path| -> Vec<String> {
         std::fs::read_dir(dir)
             .map(|d| {
@@ -82,12 +93,26 @@ fn replay(rec: &Path, args: &[&str]) -> Replay {
             .unwrap_or_default()
     };
     let failed_service = String::from_utf8_lossy(&out.stderr).contains("its log is in");
-    for dir in [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2"), Path::new("/tmp/iceoryx2/services")] {
-        assert!(leftovers(dir).is_empty(), "left in {}: {:?}", dir.display(), leftovers(dir));
+    for dir in [
+        Path::new("/dev/shm"),
+        Path::new("/tmp/iceoryx2"),
+        Path::new("/tmp/iceoryx2/services"),
+    ] {
+        assert!(
+            leftovers(dir).is_empty(),
+            "left in {}: {:?}",
+            dir.display(),
+            leftovers(dir)
+        );
     }
     if !failed_service {
         let tmp = std::env::temp_dir();
-        assert!(leftovers(&tmp).is_empty(), "left in {}: {:?}", tmp.display(), leftovers(&tmp));
+        assert!(
+            leftovers(&tmp).is_empty(),
+            "left in {}: {:?}",
+            tmp.display(),
+            leftovers(&tmp)
+        );
     }
     eprintln!("replay {args:?}: {:.2} s", wall.as_secs_f64());
     Replay { out, wall }
@@ -121,8 +146,16 @@ fn replay_reproduces_a_stack_flight_and_catches_a_changed_gain() {
     let r = aerobat().arg("replay").arg(&rec).output().unwrap();
     let text = String::from_utf8_lossy(&r.stdout).to_string();
     assert!(r.status.success(), "{text}{}", String::from_utf8_lossy(&r.stderr));
-    for (service, at_least) in [("estimator", 5000), ("controller", 500), ("bridge", 5000), ("planner", 2)] {
-        let line = text.lines().find(|l| l.starts_with(service)).unwrap_or_else(|| panic!("{text}"));
+    for (service, at_least) in [
+        ("estimator", 5000),
+        ("controller", 500),
+        ("bridge", 5000),
+        ("planner", 2),
+    ] {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(service))
+            .unwrap_or_else(|| panic!("{text}"));
         let n: usize = line.split_whitespace().nth(2).unwrap().parse().unwrap();
         assert!(n >= at_least && line.contains("matched bit for bit"), "{line}");
     }
@@ -131,7 +164,11 @@ fn replay_reproduces_a_stack_flight_and_catches_a_changed_gain() {
     let cfg = std::fs::read_to_string(format!("{}.stack.toml", rec.display())).unwrap();
     assert!(cfg.contains("feedforward_lead_s = 0.015"));
     let changed = dir.path().join("changed.toml");
-    std::fs::write(&changed, cfg.replace("feedforward_lead_s = 0.015", "feedforward_lead_s = 0.02")).unwrap();
+    std::fs::write(
+        &changed,
+        cfg.replace("feedforward_lead_s = 0.015", "feedforward_lead_s = 0.02"),
+    )
+    .unwrap();
     let r = aerobat()
         .arg("replay")
         .arg(&rec)
@@ -143,21 +180,44 @@ fn replay_reproduces_a_stack_flight_and_catches_a_changed_gain() {
     // 100 Hz), naming the topic and the field with both values
     let err = String::from_utf8_lossy(&r.stderr).to_string();
     assert_eq!(r.status.code(), Some(1), "{err}");
-    assert!(err.contains("aerobat/attitude_command message 50") && err.contains("stamp 500000000 ns"), "{err}");
-    assert!(err.contains("`q_d[") || err.contains("`f_total`") || err.contains("`omega_d["), "{err}");
+    assert!(
+        err.contains("aerobat/attitude_command message 50") && err.contains("stamp 500000000 ns"),
+        "{err}"
+    );
+    assert!(
+        err.contains("`q_d[") || err.contains("`f_total`") || err.contains("`omega_d["),
+        "{err}"
+    );
 
     // WHEN the recording is cut in the middle of a chunk
     let bytes = std::fs::read(&rec).unwrap();
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    std::fs::copy(format!("{}.stack.toml", rec.display()), format!("{}.stack.toml", cut.display())).unwrap();
-    let r = aerobat().arg("replay").arg(&cut).args(["--service", "estimator", "--service", "bridge"]).output().unwrap();
+    std::fs::copy(
+        format!("{}.stack.toml", rec.display()),
+        format!("{}.stack.toml", cut.display()),
+    )
+    .unwrap();
+    let r = aerobat()
+        .arg("replay")
+        .arg(&cut)
+        .args(["--service", "estimator", "--service", "bridge"])
+        .output()
+        .unwrap();
     // THEN it says what was recovered and replays that part, which still matches
     let out = String::from_utf8_lossy(&r.stdout).to_string();
     let err = String::from_utf8_lossy(&r.stderr).to_string();
     assert!(r.status.success(), "{out}{err}");
     assert!(err.contains("not complete") && err.contains("recovered"), "{err}");
-    let n: usize = out.lines().next().unwrap().split_whitespace().nth(2).unwrap().parse().unwrap();
+    let n: usize = out
+        .lines()
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .nth(2)
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(n > 100 && n < 5000, "{out}");
 }
 
@@ -176,7 +236,12 @@ fn process_replay_of_the_four_services_matches_every_output_like_the_in_process_
     assert!(inp.out.status.success(), "{}{}", inp.stdout(), inp.stderr());
     let n = counts(&ipc.stdout());
     let names: Vec<&str> = n.iter().map(|(s, _)| s.as_str()).collect();
-    assert_eq!(names, ["estimator", "controller", "bridge", "planner"], "{}", ipc.stdout());
+    assert_eq!(
+        names,
+        ["estimator", "controller", "bridge", "planner"],
+        "{}",
+        ipc.stdout()
+    );
     for ((s, k), at_least) in n.iter().zip([5000, 500, 5000, 2]) {
         assert!(*k >= at_least, "{s}: {k}");
     }
@@ -194,7 +259,11 @@ fn process_replay_catches_a_changed_feedforward_lead_at_the_in_process_message()
     let cfg = std::fs::read_to_string(format!("{}.stack.toml", rec.display())).unwrap();
     assert!(cfg.contains("feedforward_lead_s = 0.015"));
     let changed = dir.path().join("changed.toml");
-    std::fs::write(&changed, cfg.replace("feedforward_lead_s = 0.015", "feedforward_lead_s = 0.02")).unwrap();
+    std::fs::write(
+        &changed,
+        cfg.replace("feedforward_lead_s = 0.015", "feedforward_lead_s = 0.02"),
+    )
+    .unwrap();
     let args = ["--service", "controller", "--config", changed.to_str().unwrap()];
 
     // WHEN the controller process is replayed with it, and the node in-process
@@ -206,7 +275,10 @@ fn process_replay_catches_a_changed_feedforward_lead_at_the_in_process_message()
     assert_eq!(ipc.out.status.code(), Some(1), "{}", ipc.stderr());
     assert_eq!(inp.out.status.code(), Some(1), "{}", inp.stderr());
     let err = ipc.error_line();
-    assert!(err.contains("aerobat/attitude_command message 50") && err.contains("stamp 500000000 ns"), "{err}");
+    assert!(
+        err.contains("aerobat/attitude_command message 50") && err.contains("stamp 500000000 ns"),
+        "{err}"
+    );
     assert_eq!(err, inp.error_line());
     assert_eq!(ipc.stdout(), inp.stdout());
 }
@@ -230,7 +302,12 @@ fn process_replay_starts_mid_flight_from_states_saved_in_process() {
     // does not plan the start mission again: nothing of it after 3.0 s)
     assert!(ipc.out.status.success(), "{}{}", ipc.stdout(), ipc.stderr());
     assert!(inp.out.status.success(), "{}{}", inp.stdout(), inp.stderr());
-    assert!(ipc.stdout().starts_with("starting mid-flight from the states saved at 3 s"), "{}", ipc.stdout());
+    assert!(
+        ipc.stdout()
+            .starts_with("starting mid-flight from the states saved at 3 s"),
+        "{}",
+        ipc.stdout()
+    );
     let n = counts(&ipc.stdout());
     assert_eq!(n, counts(&inp.stdout()));
     assert_eq!(n.len(), 4, "{}", ipc.stdout());
@@ -242,11 +319,18 @@ fn process_replay_starts_mid_flight_from_states_saved_in_process() {
     // only) THEN the process replay refuses it as bad input (exit 2), naming the file
     let only = dir.path().join("controller-only.json");
     let only_arg = only.to_str().unwrap();
-    let s = replay(&rec, &["--service", "controller", "--save-state", only_arg, "--at", "3.0"]);
+    let s = replay(
+        &rec,
+        &["--service", "controller", "--save-state", only_arg, "--at", "3.0"],
+    );
     assert!(s.out.status.success(), "{}", s.stderr());
     let r = replay(&rec, &["--from-state", only_arg]);
     assert_eq!(r.out.status.code(), Some(2), "{}", r.stderr());
-    assert!(r.error_line().contains(only_arg) && r.error_line().contains("estimator"), "{}", r.stderr());
+    assert!(
+        r.error_line().contains(only_arg) && r.error_line().contains("estimator"),
+        "{}",
+        r.stderr()
+    );
 }
 
 #[test]
@@ -256,9 +340,18 @@ fn process_replay_of_the_bridge_on_a_thinned_recording_adds_the_estimator() {
     let base = std::fs::read_to_string(root().join("config/stack.toml")).unwrap();
     let config_dir = root().join("config");
     let mut thin = base
-        .replace("vehicle = \"vehicles/", &format!("vehicle = \"{}/vehicles/", config_dir.display()))
-        .replace("mission = \"missions/", &format!("mission = \"{}/missions/", config_dir.display()))
-        .replace("recordings = \"../recordings\"", &format!("recordings = \"{}\"", dir.path().display()));
+        .replace(
+            "vehicle = \"vehicles/",
+            &format!("vehicle = \"{}/vehicles/", config_dir.display()),
+        )
+        .replace(
+            "mission = \"missions/",
+            &format!("mission = \"{}/missions/", config_dir.display()),
+        )
+        .replace(
+            "recordings = \"../recordings\"",
+            &format!("recordings = \"{}\"", dir.path().display()),
+        );
     assert_ne!(thin, base);
     thin.push_str("\n[recorder.keep_every]\n\"aerobat/estimate\" = 10\n\"aerobat/sim/truth\" = 10\n");
     let thin_cfg = dir.path().join("thin.toml");
@@ -274,9 +367,16 @@ fn process_replay_of_the_bridge_on_a_thinned_recording_adds_the_estimator() {
     assert!(ipc.out.status.success(), "{}{}", ipc.stdout(), ipc.stderr());
     assert!(inp.out.status.success(), "{}{}", inp.stdout(), inp.stderr());
     let text = ipc.stdout();
-    assert!(text.starts_with("note: estimator replayed too: the recording keeps 1 estimate in 10"), "{text}");
+    assert!(
+        text.starts_with("note: estimator replayed too: the recording keeps 1 estimate in 10"),
+        "{text}"
+    );
     let n = counts(&text);
-    assert_eq!(n.iter().map(|(s, _)| s.as_str()).collect::<Vec<_>>(), ["estimator", "bridge"], "{text}");
+    assert_eq!(
+        n.iter().map(|(s, _)| s.as_str()).collect::<Vec<_>>(),
+        ["estimator", "bridge"],
+        "{text}"
+    );
     assert!(n[0].1 >= 500 && n[1].1 >= 5000 && n[1].1 > 9 * n[0].1, "{n:?}");
     assert_eq!(text, inp.stdout());
 }
@@ -288,7 +388,11 @@ fn a_recording_with_a_damaged_chunk_replays_up_to_it() {
     // the first chunk of the flight's data
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("climb.mcap");
-    let f = aerobat().args(["fly", "--mission", "config/missions/climb-1m.toml", "--out"]).arg(&rec).output().unwrap();
+    let f = aerobat()
+        .args(["fly", "--mission", "config/missions/climb-1m.toml", "--out"])
+        .arg(&rec)
+        .output()
+        .unwrap();
     assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
     let bytes = std::fs::read(&rec).unwrap();
     let cfg = std::fs::read(format!("{}.stack.toml", rec.display())).unwrap();
@@ -309,21 +413,40 @@ fn a_recording_with_a_damaged_chunk_replays_up_to_it() {
     let early = damaged("early.mcap", middle(&chunks[0]));
 
     // WHEN every service is replayed from the one damaged late
-    let r = aerobat().arg("replay").arg(&late).arg("--in-process").output().unwrap();
+    let r = aerobat()
+        .arg("replay")
+        .arg(&late)
+        .arg("--in-process")
+        .output()
+        .unwrap();
     // THEN it says the file is damaged, where the replayable part ends, and replays that
     // part bit for bit (fewer motor commands than the whole flight's 6500)
     let out = String::from_utf8_lossy(&r.stdout).to_string();
     let err = String::from_utf8_lossy(&r.stderr).to_string();
     assert!(r.status.success(), "{out}{err}");
-    assert!(err.contains("not complete") && err.contains("damaged chunk") && err.contains("replaying the"), "{err}");
-    let bridge = out.lines().find(|l| l.starts_with("bridge:")).unwrap_or_else(|| panic!("{out}"));
+    assert!(
+        err.contains("not complete") && err.contains("damaged chunk") && err.contains("replaying the"),
+        "{err}"
+    );
+    let bridge = out
+        .lines()
+        .find(|l| l.starts_with("bridge:"))
+        .unwrap_or_else(|| panic!("{out}"));
     let n: usize = bridge.split_whitespace().nth(2).unwrap().parse().unwrap();
     assert!(n > 1000 && n < 6000, "{bridge}");
 
     // WHEN the one damaged in its first chunk is replayed
-    let r = aerobat().arg("replay").arg(&early).arg("--in-process").output().unwrap();
+    let r = aerobat()
+        .arg("replay")
+        .arg(&early)
+        .arg("--in-process")
+        .output()
+        .unwrap();
     // THEN nothing can be replayed from the start: exit 2, saying why
     let err = String::from_utf8_lossy(&r.stderr).to_string();
     assert_eq!(r.status.code(), Some(2), "{err}");
-    assert!(err.contains("are missing") && err.contains("flight's start"), "{err}");
+    assert!(
+        err.contains("are missing") && err.contains("flight's start"),
+        "{err}"
+    );
 }

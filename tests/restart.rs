@@ -32,7 +32,13 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
     let mut fly = Command::new(env!("CARGO_BIN_EXE_aerobat"))
         .current_dir(&root)
         .env("RUST_LOG", "warn")
-        .args(["fly", "--realtime", "--mission", "tests/missions/hover-long.toml", "--out"])
+        .args([
+            "fly",
+            "--realtime",
+            "--mission",
+            "tests/missions/hover-long.toml",
+            "--out",
+        ])
         .arg(&out)
         .arg("--summary")
         .arg(&summary)
@@ -50,7 +56,10 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
             assert!(t0.elapsed() < Duration::from_secs(5), "{service} is not running");
             std::thread::sleep(Duration::from_millis(50));
         };
-        let ok = Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap();
+        let ok = Command::new("kill")
+            .args(["-9", &pid.to_string()])
+            .status()
+            .unwrap();
         assert!(ok.success());
         killed.push((service, pid));
         std::thread::sleep(Duration::from_millis(1500));
@@ -61,8 +70,7 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
     let status = fly.wait().unwrap();
     let log = std::fs::read_to_string(format!("{}.log", out.display())).unwrap_or_default();
     assert!(status.success(), "fly failed; service log:\n{log}");
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     // AND the vehicle stayed within 0.3 m of the reference, landed, and every restart is
     // counted
     let max = s["tracking_max_m"].as_f64().unwrap();
@@ -72,7 +80,11 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
     // AND both recordings are readable: the killed recorder's file up to its last flush,
     // the restarted one's (`restart-1.mcap`) complete
     let first = aerobat_recording::open(&out).expect("the killed recorder's file opens");
-    assert!(first.recovery().messages_recovered > 1000, "{:?}", first.recovery());
+    assert!(
+        first.recovery().messages_recovered > 1000,
+        "{:?}",
+        first.recovery()
+    );
     let second = aerobat_recording::open(dir.path().join("restart-1.mcap")).expect("second file opens");
     assert!(second.recovery().complete, "{:?}", second.recovery());
     assert!(second.messages().len() > 1000);

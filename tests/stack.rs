@@ -9,8 +9,8 @@
 mod common;
 
 use aerobat_nodes::lockstep::Lockstep;
-use common::hot_path_report;
 use aerobat_nodes::StackConfig;
+use common::hot_path_report;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -74,7 +74,9 @@ fn topics(path: &Path) -> BTreeMap<String, Vec<Vec<u8>>> {
     let mut m: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
     for msg in rec.messages() {
         if &*msg.topic != "aerobat/health" {
-            m.entry(msg.topic.to_string()).or_default().push(msg.payload.clone());
+            m.entry(msg.topic.to_string())
+                .or_default()
+                .push(msg.payload.clone());
         }
     }
     m
@@ -107,7 +109,11 @@ fn lockstep_flights_of_the_reference_missions_stay_on_track() {
         assert!(f.ok, "{mission}: fly failed\n{}\n{}", f.stdout, f.stderr);
         let s = &f.summary;
         let max = num(s, "tracking_max_m");
-        assert!(max <= *bound, "{mission}: tracking max {max} m > {bound} m\n{}", f.stdout);
+        assert!(
+            max <= *bound,
+            "{mission}: tracking max {max} m > {bound} m\n{}",
+            f.stdout
+        );
         assert!(num(s, "tracking_rms_m") <= bound / 3.0, "{mission}: {}", f.stdout);
         assert_eq!(s["landed"], true, "{mission}: {}", f.stdout);
         assert_eq!(s["failsafe_episodes"], 0, "{mission}: {}", f.stdout);
@@ -124,7 +130,10 @@ fn lockstep_flights_of_the_reference_missions_stay_on_track() {
                 panic!("{mission}: no 1 kHz path report from the {service}:\n{log}");
             };
             assert!(steps > 1000, "{mission}: {service} counted {steps} steps");
-            assert_eq!(allocs, 0, "{mission}: {service}: {allocs} heap allocations in {steps} steps");
+            assert_eq!(
+                allocs, 0,
+                "{mission}: {service}: {allocs} heap allocations in {steps} steps"
+            );
         }
     }
 }
@@ -151,7 +160,14 @@ fn a_lockstep_flight_is_deterministic_and_equals_the_in_process_runner() {
     // does not make deterministic)
     let dir = tempfile::tempdir().unwrap();
     let cfg = patient_config(dir.path());
-    let args = ["--mission", "config/missions/climb-1m.toml", "--seed", "7", "--config", &cfg];
+    let args = [
+        "--mission",
+        "config/missions/climb-1m.toml",
+        "--seed",
+        "7",
+        "--config",
+        &cfg,
+    ];
     let a = fly(dir.path(), "a", &args);
     let b = fly(dir.path(), "b", &args);
     assert!(a.ok && b.ok, "{}\n{}\n{}", a.stdout, a.stderr, b.stderr);
@@ -176,16 +192,23 @@ fn a_lockstep_flight_is_deterministic_and_equals_the_in_process_runner() {
     let mut mine: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
     for _ in 0..imu_a {
         let errors = run.step(|p| {
-            mine.entry(p.topic().to_string()).or_default().push(p.bytes().to_vec())
+            mine.entry(p.topic().to_string())
+                .or_default()
+                .push(p.bytes().to_vec())
         });
         assert!(errors.is_empty(), "{errors:?}");
     }
     for (topic, ma) in &ta {
-        let mm = mine.get(topic).unwrap_or_else(|| panic!("{topic} not in the runner"));
+        let mm = mine
+            .get(topic)
+            .unwrap_or_else(|| panic!("{topic} not in the runner"));
         let n = ma.len().min(mm.len());
         assert!(n * 10 >= ma.len() * 9, "{topic}: {} vs {}", ma.len(), mm.len());
         for k in 0..n {
-            assert!(ma[k] == mm[k], "{topic}: message {k} differs from the in-process runner");
+            assert!(
+                ma[k] == mm[k],
+                "{topic}: message {k} differs from the in-process runner"
+            );
         }
     }
 }
@@ -207,7 +230,10 @@ fn a_malformed_stack_config_names_the_file_and_the_field() {
         // THEN it refuses to start (exit 2) naming the file and the field
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{cmd}: {err}");
-        assert!(err.contains("stack.toml") && err.contains("bridge.command_timeout_s"), "{cmd}: {err}");
+        assert!(
+            err.contains("stack.toml") && err.contains("bridge.command_timeout_s"),
+            "{cmd}: {err}"
+        );
     }
 }
 
@@ -227,6 +253,10 @@ fn an_infeasible_start_mission_is_reported_with_the_planners_reason() {
     );
     // THEN fly fails with the planner's reason and the vehicle never left the ground
     assert!(!f.ok);
-    assert!(f.stderr.contains("the planner refused the mission"), "{}", f.stderr);
+    assert!(
+        f.stderr.contains("the planner refused the mission"),
+        "{}",
+        f.stderr
+    );
     assert_eq!(f.summary["landed"], true);
 }

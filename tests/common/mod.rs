@@ -3,7 +3,9 @@
 /// From a flight's service log, the 1 kHz path report of `service` (`sim`, `estimator`
 /// or `bridge`, `aerobat_runtime::hot`): (steps counted, heap allocations).
 pub fn hot_path_report(log: &str, service: &str) -> Option<(u64, u64)> {
-    let line = log.lines().find(|l| l.contains(&format!("{service} 1 kHz path: ")))?;
+    let line = log
+        .lines()
+        .find(|l| l.contains(&format!("{service} 1 kHz path: ")))?;
     let nums: Vec<u64> = line
         .split(|c: char| !c.is_ascii_digit())
         .filter_map(|w| w.parse().ok())

@@ -50,12 +50,10 @@ impl Input {
     /// Reads the mission and its vehicle.
     pub fn load(mission_path: &Path, vehicle_flag: Option<&Path>) -> Result<Self, CliError> {
         let text = read(mission_path, "mission")?;
-        let mission = Mission::from_toml_str(&text).map_err(|e| {
-            CliError::input(format!("mission file `{}`: {e}", mission_path.display()))
-        })?;
+        let mission = Mission::from_toml_str(&text)
+            .map_err(|e| CliError::input(format!("mission file `{}`: {e}", mission_path.display())))?;
         let vehicle_path = vehicle_path(mission_path, &mission, vehicle_flag);
-        let config =
-            VehicleConfig::load(&vehicle_path).map_err(|e| CliError::input(e.to_string()))?;
+        let config = VehicleConfig::load(&vehicle_path).map_err(|e| CliError::input(e.to_string()))?;
         tracing::info!(
             "mission `{}`, vehicle `{}` ({})",
             mission_path.display(),
@@ -93,13 +91,12 @@ impl Input {
                     CliError::failure(msg)
                 }
             }
-            PlanError::TooFewWaypoints(_)
-            | PlanError::BadTimes(_)
-            | PlanError::InvalidOption(_) => CliError::input(format!("mission file `{file}`: {e}")),
-            PlanError::Vehicle(_) => CliError::input(format!(
-                "vehicle file `{}`: {e}",
-                self.vehicle_path.display()
-            )),
+            PlanError::TooFewWaypoints(_) | PlanError::BadTimes(_) | PlanError::InvalidOption(_) => {
+                CliError::input(format!("mission file `{file}`: {e}"))
+            }
+            PlanError::Vehicle(_) => {
+                CliError::input(format!("vehicle file `{}`: {e}", self.vehicle_path.display()))
+            }
             // infeasible, no convergence, overflow: valid input the planner cannot fly
             _ => CliError::failure(format!(
                 "mission file `{file}` cannot be planned for vehicle `{}`: {e}",

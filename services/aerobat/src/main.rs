@@ -24,8 +24,8 @@ mod error;
 mod load;
 mod output;
 mod plan;
-mod references;
 mod plot;
+mod references;
 mod sim;
 mod stack;
 

@@ -35,12 +35,8 @@ pub fn format_of(path: &Path) -> Result<Format, CliError> {
 
 /// Writes `bytes` to `path`, creating its folder; the error names the file.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
-    let fail = |e: std::io::Error| {
-        CliError::input(format!(
-            "cannot write output file `{}`: {e}",
-            path.display()
-        ))
-    };
+    let fail =
+        |e: std::io::Error| CliError::input(format!("cannot write output file `{}`: {e}", path.display()));
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(fail)?;
     }
@@ -156,9 +152,8 @@ pub fn write_plan(path: &Path, input: &Input, p: &Planned) -> Result<(), CliErro
                 ),
                 samples,
             };
-            serde_json::to_vec_pretty(&out).map_err(|e| {
-                CliError::failure(format!("cannot encode `{}`: {e}", path.display()))
-            })?
+            serde_json::to_vec_pretty(&out)
+                .map_err(|e| CliError::failure(format!("cannot encode `{}`: {e}", path.display())))?
         }
     };
     write_file(path, &bytes)

@@ -134,15 +134,16 @@ pub struct OptimiserStats {
 pub fn plan(input: &Input) -> Result<Planned, CliError> {
     let m = &input.mission;
     let vehicle = input.vehicle();
-    let spec = m
-        .path_spec(vehicle.gravity)
-        .map_err(|e| input.plan_error(&e))?;
+    let spec = m.path_spec(vehicle.gravity).map_err(|e| input.plan_error(&e))?;
     let opts = m.timing.min_time_options();
     let start = Instant::now();
     let (trajectory, optimiser) = match m.timing.fixed_times() {
         Some(times) => (spec.solve(times).map_err(|e| input.plan_error(&e))?, None),
         None => {
-            tracing::info!("optimising {} segment times for minimum time within the motor bounds (Sec. IV.A) ...", spec.segments());
+            tracing::info!(
+                "optimising {} segment times for minimum time within the motor bounds (Sec. IV.A) ...",
+                spec.segments()
+            );
             let planning = m.timing.planning_vehicle(vehicle);
             let sol = minimum_time(&spec, &planning, &opts).map_err(|e| input.plan_error(&e))?;
             let stats = OptimiserStats {
@@ -159,8 +160,8 @@ pub fn plan(input: &Input) -> Result<Planned, CliError> {
         trajectory.duration(),
         solve_seconds
     );
-    let ex = thrust_extremes(&trajectory, vehicle, opts.samples_per_segment)
-        .map_err(|e| input.plan_error(&e))?;
+    let ex =
+        thrust_extremes(&trajectory, vehicle, opts.samples_per_segment).map_err(|e| input.plan_error(&e))?;
     Ok(Planned {
         trajectory,
         mode: m.timing.mode,
@@ -178,12 +179,7 @@ pub fn report(input: &Input, p: &Planned) -> String {
     let mut s = String::new();
     let name = input.mission.name.as_deref().unwrap_or("(unnamed)");
     let _ = writeln!(s, "mission     {name} ({})", input.mission_path.display());
-    let _ = writeln!(
-        s,
-        "vehicle     {} ({})",
-        v.name,
-        input.vehicle_path.display()
-    );
+    let _ = writeln!(s, "vehicle     {} ({})", v.name, input.vehicle_path.display());
     let mode = match p.mode {
         TimingMode::Fixed => "fixed segment times (closed form, Sec. IV)".to_string(),
         TimingMode::MinimumTime => match p.optimiser {
@@ -196,22 +192,14 @@ pub fn report(input: &Input, p: &Planned) -> String {
     };
     let _ = writeln!(s, "timing      {mode}");
     let _ = writeln!(s, "total time  {:.4} s", tr.duration());
-    let times: Vec<String> = tr
-        .segment_times()
-        .iter()
-        .map(|t| format!("{t:.4}"))
-        .collect();
+    let times: Vec<String> = tr.segment_times().iter().map(|t| format!("{t:.4}")).collect();
     let _ = writeln!(s, "segments    {} s", times.join(", "));
     let (lo, hi) = (v.actuator.f_min, v.actuator.f_max);
     for (label, e, bound, over) in [
         ("max thrust", &p.max, hi, p.max.thrust > hi + 1e-9),
         ("min thrust", &p.min, lo, p.min.thrust < lo - 1e-9),
     ] {
-        let flag = if over {
-            "  EXCEEDS the motor bound"
-        } else {
-            ""
-        };
+        let flag = if over { "  EXCEEDS the motor bound" } else { "" };
         let _ = writeln!(
             s,
             "{label}  {:+.3} N, motor {} at t = {:.3} s, segment {} (bound {bound:+.2} N){flag}",

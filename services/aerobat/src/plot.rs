@@ -52,9 +52,7 @@ fn vehicle(args: &PlotArgs) -> Result<Option<VehicleParams>, CliError> {
         Ok(s) => Ok(Some(s.vehicle.vehicle)),
         Err(e) if explicit => Err(CliError::input(e.to_string())),
         Err(e) => {
-            eprintln!(
-                "warning: {e}: the vehicle is unknown (no nominal thrusts, no thrust limits)"
-            );
+            eprintln!("warning: {e}: the vehicle is unknown (no nominal thrusts, no thrust limits)");
             Ok(None)
         }
     }
@@ -71,16 +69,20 @@ pub fn run(args: &PlotArgs) -> Result<String, CliError> {
     }
     if let (Some(a), Some(b)) = (args.from, args.to) {
         if a >= b {
-            return Err(CliError::input(format!(
-                "--from {a} s must be before --to {b} s"
-            )));
+            return Err(CliError::input(format!("--from {a} s must be before --to {b} s")));
         }
     }
-    if let Some(bad) = args.figures.iter().find(|f| !aerobat_plot::FIGURES.contains(&f.as_str())) {
-        return Err(CliError::input(format!("--figure {bad}: one of {}", aerobat_plot::FIGURES.join(", "))));
+    if let Some(bad) = args
+        .figures
+        .iter()
+        .find(|f| !aerobat_plot::FIGURES.contains(&f.as_str()))
+    {
+        return Err(CliError::input(format!(
+            "--figure {bad}: one of {}",
+            aerobat_plot::FIGURES.join(", ")
+        )));
     }
-    let rec =
-        aerobat_recording::open(&args.recording).map_err(|e| CliError::input(e.to_string()))?;
+    let rec = aerobat_recording::open(&args.recording).map_err(|e| CliError::input(e.to_string()))?;
     let recovery = rec.recovery();
     if !recovery.complete {
         eprintln!(

@@ -17,7 +17,7 @@ use crate::stack::fly::{self, FlyArgs};
 use aerobat_messages::BusMessage;
 use aerobat_nodes::replay::{replay, Options, Service};
 use aerobat_nodes::StackConfig;
-use aerobat_recording::{Recording, RecorderOptions};
+use aerobat_recording::{RecorderOptions, Recording};
 use serde::Deserialize;
 use std::path::{Component, Path, PathBuf};
 
@@ -61,12 +61,21 @@ struct Flight {
 }
 
 fn load_list(path: &Path) -> Result<List, CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::input(format!("reference list `{}`: cannot read it: {e}", path.display())))?;
-    let list: List =
-        toml::from_str(&text).map_err(|e| CliError::input(format!("reference list `{}`: {e}", path.display())))?;
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        CliError::input(format!(
+            "reference list `{}`: cannot read it: {e}",
+            path.display()
+        ))
+    })?;
+    let list: List = toml::from_str(&text)
+        .map_err(|e| CliError::input(format!("reference list `{}`: {e}", path.display())))?;
     for (i, f) in list.flight.iter().enumerate() {
-        if f.name.is_empty() || !f.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+        if f.name.is_empty()
+            || !f
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
             return Err(CliError::input(format!(
                 "reference list `{}`: flight[{i}].name `{}`: use letters, digits, `-` and `_`",
                 path.display(),
@@ -84,12 +93,23 @@ pub fn run(args: &ReferencesArgs) -> Result<String, CliError> {
     let dir = args.list.parent().unwrap_or(Path::new(".")).to_path_buf();
     for name in &args.only {
         if !list.flight.iter().any(|f| &f.name == name) {
-            return Err(CliError::input(format!("--only {name}: not in `{}`", args.list.display())));
+            return Err(CliError::input(format!(
+                "--only {name}: not in `{}`",
+                args.list.display()
+            )));
         }
     }
     let mut text = String::new();
-    for f in list.flight.iter().filter(|f| args.only.is_empty() || args.only.contains(&f.name)) {
-        let line = if args.remake { remake(&dir, &list, f)? } else { check(&dir, &f.name)? };
+    for f in list
+        .flight
+        .iter()
+        .filter(|f| args.only.is_empty() || args.only.contains(&f.name))
+    {
+        let line = if args.remake {
+            remake(&dir, &list, f)?
+        } else {
+            check(&dir, &f.name)?
+        };
         print!("{line}");
         text.push_str(&line);
     }
@@ -105,11 +125,13 @@ fn check(dir: &Path, name: &str) -> Result<String, CliError> {
             rec_path.display()
         )));
     }
-    let stack = StackConfig::load(fly::with_suffix(&rec_path, ".stack.toml")).map_err(|e| CliError::input(e.to_string()))?;
+    let stack = StackConfig::load(fly::with_suffix(&rec_path, ".stack.toml"))
+        .map_err(|e| CliError::input(e.to_string()))?;
     let rec = crate::stack::replay::open(&rec_path)?;
     let all = crate::stack::replay::recorded(&rec);
     let msgs = crate::stack::replay::complete(&rec_path, &all, false)?;
-    let o = replay(&stack, msgs, &Service::ALL, &Options::default()).map_err(|e| CliError::input(e.to_string()))?;
+    let o = replay(&stack, msgs, &Service::ALL, &Options::default())
+        .map_err(|e| CliError::input(e.to_string()))?;
     if let Some(r) = o.divergence() {
         return Err(CliError::failure(format!(
             "reference `{}`: {} diverges after {} equal outputs: {}\n(if the change is meant, re-make the references: \
@@ -120,8 +142,15 @@ fn check(dir: &Path, name: &str) -> Result<String, CliError> {
             r.divergence.as_ref().map(|d| d.to_string()).unwrap_or_default()
         )));
     }
-    let counts: Vec<String> = o.reports.iter().map(|r| format!("{} {}", r.service.name(), r.compared)).collect();
-    Ok(format!("{name}: every output matched bit for bit ({})\n", counts.join(", ")))
+    let counts: Vec<String> = o
+        .reports
+        .iter()
+        .map(|r| format!("{} {}", r.service.name(), r.compared))
+        .collect();
+    Ok(format!(
+        "{name}: every output matched bit for bit ({})\n",
+        counts.join(", ")
+    ))
 }
 
 /// Flies reference `f` again into a temporary folder, reports the changes against the
@@ -138,7 +167,8 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
         cfg.resolve_paths(config.parent().unwrap_or(Path::new(".")));
         cfg.planner.climb_speed_mps = v;
         config = tmp.path().join("stack.toml");
-        std::fs::write(&config, cfg.to_toml()).map_err(|e| CliError::failure(format!("{}: {e}", config.display())))?;
+        std::fs::write(&config, cfg.to_toml())
+            .map_err(|e| CliError::failure(format!("{}: {e}", config.display())))?;
     }
     let summary = fly::run(&FlyArgs {
         mission: Some(dir.join(&f.mission)),
@@ -165,10 +195,12 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
     // reference keeps what is the same on every run, up to the next 10 ms.
     // the stack config the flight flew with (as `fly` resolved it)
     let resolved = fly::with_suffix(&fresh, ".stack.toml");
-    let text = std::fs::read_to_string(&resolved).map_err(|e| CliError::failure(format!("{}: {e}", resolved.display())))?;
+    let text = std::fs::read_to_string(&resolved)
+        .map_err(|e| CliError::failure(format!("{}: {e}", resolved.display())))?;
     let mut cfg = StackConfig::parse(&text, &resolved).map_err(|e| CliError::failure(e.to_string()))?;
     let plan_delay_s = cfg.planner.plan_delay_s;
-    let end_ns = aerobat_messages::s_to_ns(plan_delay_s + summary.planned_s).div_ceil(10_000_000) * 10_000_000;
+    let end_ns =
+        aerobat_messages::s_to_ns(plan_delay_s + summary.planned_s).div_ceil(10_000_000) * 10_000_000;
     if flown.messages().last().is_none_or(|m| m.log_time_ns < end_ns) {
         return Err(CliError::failure(format!(
             "reference flight `{}` was stopped before the end of its trajectory ({} s)",
@@ -177,13 +209,22 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
         )));
     }
     let part = fly::with_suffix(&rec_path, ".part");
-    let options = RecorderOptions { compression_level: 19, message_indexes: false, ..RecorderOptions::default() };
+    let options = RecorderOptions {
+        compression_level: 19,
+        message_indexes: false,
+        ..RecorderOptions::default()
+    };
     aerobat_recording::repack(&flown, &part, options, |m| m.log_time_ns <= end_ns)
         .map_err(|e| CliError::failure(e.to_string()))?;
     let new = aerobat_recording::open(&part).map_err(|e| CliError::failure(e.to_string()))?;
     // that config, made portable: paths relative to `dir`, the default prefix
     cfg.stack.vehicle = relative_to(dir, &cfg.stack.vehicle)?;
-    cfg.stack.mission = cfg.stack.mission.as_deref().map(|m| relative_to(dir, m)).transpose()?;
+    cfg.stack.mission = cfg
+        .stack
+        .mission
+        .as_deref()
+        .map(|m| relative_to(dir, m))
+        .transpose()?;
     cfg.stack.recordings = PathBuf::from(".");
     cfg.stack.prefix = aerobat_nodes::config::StackSection::default().prefix;
     let cfg_text = format!(
@@ -195,7 +236,12 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
     );
     let cfg_path = fly::with_suffix(&rec_path, ".stack.toml");
     let old_cfg = std::fs::read_to_string(&cfg_path).ok();
-    let old = rec_path.exists().then(|| aerobat_recording::open(&rec_path)).transpose().ok().flatten();
+    let old = rec_path
+        .exists()
+        .then(|| aerobat_recording::open(&rec_path))
+        .transpose()
+        .ok()
+        .flatten();
     let changes = match &old {
         Some(old) => changes(old, &new),
         None => vec!["new reference".to_string()],
@@ -216,12 +262,14 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
     }
     if cfg_changed {
         out.push_str(&format!("  {} rewritten\n", cfg_path.display()));
-        std::fs::write(&cfg_path, &cfg_text).map_err(|e| CliError::input(format!("{}: {e}", cfg_path.display())))?;
+        std::fs::write(&cfg_path, &cfg_text)
+            .map_err(|e| CliError::input(format!("{}: {e}", cfg_path.display())))?;
     }
     if changes.is_empty() {
         let _ = std::fs::remove_file(&part);
     } else {
-        std::fs::rename(&part, &rec_path).map_err(|e| CliError::input(format!("{}: {e}", rec_path.display())))?;
+        std::fs::rename(&part, &rec_path)
+            .map_err(|e| CliError::input(format!("{}: {e}", rec_path.display())))?;
         let size = std::fs::metadata(&rec_path).map(|m| m.len()).unwrap_or(0);
         out.push_str(&format!("  wrote {} ({} kB)\n", rec_path.display(), size / 1000));
     }
@@ -240,8 +288,14 @@ fn changes(old: &Recording, new: &Recording) -> Vec<String> {
         if topic.service == aerobat_messages::ServiceHealth::TOPIC.service {
             continue;
         }
-        let a: Vec<&[u8]> = old.topic_messages(topic.service).map(|m| m.payload.as_slice()).collect();
-        let b: Vec<&[u8]> = new.topic_messages(topic.service).map(|m| m.payload.as_slice()).collect();
+        let a: Vec<&[u8]> = old
+            .topic_messages(topic.service)
+            .map(|m| m.payload.as_slice())
+            .collect();
+        let b: Vec<&[u8]> = new
+            .topic_messages(topic.service)
+            .map(|m| m.payload.as_slice())
+            .collect();
         if a == b {
             continue;
         }
@@ -269,15 +323,24 @@ fn largest_change<'a>(
     pairs: impl Iterator<Item = (&'a [u8], &'a [u8])>,
 ) -> Option<(String, f64)> {
     let mut best: Option<(String, f64)> = None;
-    let f64_at = |m: &[u8], at: usize| m.get(at..at + 8).map(|s| f64::from_le_bytes(s.try_into().unwrap_or([0; 8])));
+    let f64_at = |m: &[u8], at: usize| {
+        m.get(at..at + 8)
+            .map(|s| f64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
+    };
     for (a, b) in pairs {
         for f in fields.iter().filter(|f| f.ros_type.starts_with("float64")) {
             for i in 0..f.size / 8 {
                 let at = f.offset + 8 * i;
-                let (Some(x), Some(y)) = (f64_at(a, at), f64_at(b, at)) else { continue };
+                let (Some(x), Some(y)) = (f64_at(a, at), f64_at(b, at)) else {
+                    continue;
+                };
                 let d = (x - y).abs();
                 if d.is_finite() && best.as_ref().is_none_or(|(_, m)| d > *m) {
-                    let name = if f.size > 8 { format!("{}[{i}]", f.name) } else { f.name.to_string() };
+                    let name = if f.size > 8 {
+                        format!("{}[{i}]", f.name)
+                    } else {
+                        f.name.to_string()
+                    };
                     best = Some((name, d));
                 }
             }
@@ -288,9 +351,8 @@ fn largest_change<'a>(
 
 /// `target` as a path relative to the folder `base` (both made absolute first).
 fn relative_to(base: &Path, target: &Path) -> Result<PathBuf, CliError> {
-    let abs = |p: &Path| {
-        std::fs::canonicalize(p).map_err(|e| CliError::input(format!("`{}`: {e}", p.display())))
-    };
+    let abs =
+        |p: &Path| std::fs::canonicalize(p).map_err(|e| CliError::input(format!("`{}`: {e}", p.display())));
     let (base, target) = (abs(base)?, abs(target)?);
     let b: Vec<Component> = base.components().collect();
     let t: Vec<Component> = target.components().collect();

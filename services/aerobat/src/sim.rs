@@ -4,9 +4,7 @@ use crate::error::CliError;
 use crate::load::Input;
 use crate::output::{format_of, write_file, Format};
 use crate::plan::Planned;
-use aerobat_flight::{
-    simulate, FlightLog, FlightSummary, SimError, SimOptions, INNER_PERIOD, OUTER_DIVIDER,
-};
+use aerobat_flight::{simulate, FlightLog, FlightSummary, SimError, SimOptions, INNER_PERIOD, OUTER_DIVIDER};
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
@@ -61,10 +59,9 @@ pub fn run(input: &Input, planned: &Planned, out: Option<&Path>) -> Result<(), C
 
 fn sim_error(input: &Input, e: &SimError) -> CliError {
     match e {
-        SimError::Config(..) => CliError::input(format!(
-            "vehicle file `{}`: {e}",
-            input.vehicle_path.display()
-        )),
+        SimError::Config(..) => {
+            CliError::input(format!("vehicle file `{}`: {e}", input.vehicle_path.display()))
+        }
         _ => CliError::failure(format!(
             "simulating mission file `{}`: {e}",
             input.mission_path.display()
@@ -117,11 +114,7 @@ pub fn report(s: &FlightSummary, input: &Input) -> String {
         "failsafes   {} (position loop {}, attitude loop {}); free-fall holds {} steps",
         s.failsafe_count, s.outer_failsafes, s.inner_failsafes, s.held_steps
     );
-    let _ = writeln!(
-        o,
-        "commanded   {}",
-        range(&s.cmd_thrust_min, &s.cmd_thrust_max)
-    );
+    let _ = writeln!(o, "commanded   {}", range(&s.cmd_thrust_min, &s.cmd_thrust_max));
     let _ = writeln!(o, "actual      {}", range(&s.thrust_min, &s.thrust_max));
     o
 }

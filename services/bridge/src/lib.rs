@@ -17,7 +17,9 @@
 pub mod backend;
 
 use aerobat_bus::{BusError, Control, EventLoop, Exit, Subscriber, Wake};
-use aerobat_messages::{AttitudeCommand, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK, HEALTH_STOPPING};
+use aerobat_messages::{
+    AttitudeCommand, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK, HEALTH_STOPPING,
+};
 use aerobat_nodes::bridge::BridgeNode;
 use aerobat_runtime::{wait_for, Health, HotPath, RuntimeError, ServiceArgs, HEALTH_PERIOD};
 use backend::AutopilotBackend;
@@ -112,7 +114,8 @@ impl Shell<'_> {
             self.last_code = out.failsafe;
         }
         let failsafe = self.node.failsafe() != FAILSAFE_NONE;
-        self.health.set_status(if failsafe { HEALTH_FAILSAFE } else { HEALTH_OK });
+        self.health
+            .set_status(if failsafe { HEALTH_FAILSAFE } else { HEALTH_OK });
     }
 }
 
@@ -125,8 +128,15 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         return Ok(());
     }
     let cfg = service.config().bridge.clone();
-    let mut node = BridgeNode::new(&service.stack.vehicle, &cfg, service.config().controller.period_ms)
-        .map_err(|source| RuntimeError::Node { service: "bridge", source })?;
+    let mut node = BridgeNode::new(
+        &service.stack.vehicle,
+        &cfg,
+        service.config().controller.period_ms,
+    )
+    .map_err(|source| RuntimeError::Node {
+        service: "bridge",
+        source,
+    })?;
     aerobat_runtime::restore_saved_state("bridge", |snap| snap.bridge.as_ref().map(|st| node.restore(st)))?;
     let backend = backend::open(cfg.backend, &service.bus)?;
     tracing::info!(backend = backend.name(), "autopilot backend open");
@@ -198,7 +208,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         }
     }
     hot.report();
-    tracing::info!(failsafes = shell.node.failsafe_count(), rejected = shell.node.rejected_count(), "stopping");
+    tracing::info!(
+        failsafes = shell.node.failsafe_count(),
+        rejected = shell.node.rejected_count(),
+        "stopping"
+    );
     shell.health.set_status(HEALTH_STOPPING);
     shell.health.publish_now();
     Ok(())

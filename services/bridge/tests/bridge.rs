@@ -41,7 +41,10 @@ fn start(config: &Path, prefix: &str) -> Child {
 fn wait_subscribed<T: BusMessage>(p: &Publisher<T>) {
     let t0 = Instant::now();
     while p.subscribers() == 0 {
-        assert!(t0.elapsed() < Duration::from_secs(20), "the bridge never subscribed");
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the bridge never subscribed"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
 }
@@ -54,7 +57,10 @@ fn next_motor(sub: &Subscriber<MotorCommand>, f: impl Fn(&MotorCommand) -> bool)
 }
 
 fn stop(mut child: Child) -> (std::process::ExitStatus, String) {
-    Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
     let t0 = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
@@ -116,7 +122,16 @@ fn rig(clock: &str, step_timeout_ms: u64) -> Rig {
     let child = start(&config, &prefix);
     wait_subscribed(&est);
     wait_subscribed(&cmd);
-    Rig { _dir: dir, est, cmd, motors, child, m_g: v.mass * v.gravity, g: v.gravity, _bus: bus }
+    Rig {
+        _dir: dir,
+        est,
+        cmd,
+        motors,
+        child,
+        m_g: v.mass * v.gravity,
+        g: v.gravity,
+        _bus: bus,
+    }
 }
 
 #[test]

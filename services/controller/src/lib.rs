@@ -16,8 +16,8 @@
 //! current plan on its first drains.
 use aerobat_bus::{Control, EventLoop, Exit, Subscriber, Wake};
 use aerobat_messages::{
-    AttitudeCommand, MissionRequest, PlanStatus, StateEstimate, Trajectory, HEALTH_DEGRADED,
-    HEALTH_ERROR, HEALTH_OK, HEALTH_STOPPING, PLAN_PLANNING,
+    AttitudeCommand, MissionRequest, PlanStatus, StateEstimate, Trajectory, HEALTH_DEGRADED, HEALTH_ERROR,
+    HEALTH_OK, HEALTH_STOPPING, PLAN_PLANNING,
 };
 use aerobat_nodes::controller::{ControllerNode, PlanResolution, PlanWait};
 use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
@@ -44,11 +44,7 @@ impl Shell {
     fn trajectory(&mut self, t: &Trajectory) {
         self.health.received(t.header.stamp_ns);
         match self.node.on_trajectory(t) {
-            Ok(()) => tracing::debug!(
-                trajectory = t.trajectory_id,
-                start_ns = t.start_ns,
-                "trajectory"
-            ),
+            Ok(()) => tracing::debug!(trajectory = t.trajectory_id, start_ns = t.start_ns, "trajectory"),
             Err(e) => {
                 self.health.rejected();
                 tracing::warn!("trajectory refused: {e}");
@@ -66,11 +62,7 @@ impl Shell {
                 s.reason()
             ),
             Ok(PlanResolution::Ok) => {
-                tracing::info!(
-                    request = s.request_id,
-                    trajectory = s.trajectory_id,
-                    "planned"
-                )
+                tracing::info!(request = s.request_id, trajectory = s.trajectory_id, "planned")
             }
             Ok(_) => {}
             Err(e) => {
@@ -98,7 +90,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         source,
     })?
     .with_realtime(!lockstep);
-    aerobat_runtime::restore_saved_state("controller", |snap| snap.controller.as_ref().map(|st| node.restore(st)))?;
+    aerobat_runtime::restore_saved_state("controller", |snap| {
+        snap.controller.as_ref().map(|st| node.restore(st))
+    })?;
     let bus = &service.bus;
     // woken once per outer period by the estimator (ESTIMATE_PERIOD_EVENT), it drains
     // the estimates queued since: no wake-up for the 9 in 10 that get no outer step

@@ -12,8 +12,8 @@
 //! same (time comes from the IMU stamps).
 use aerobat_bus::{Control, EventLoop, Exit, Wake};
 use aerobat_messages::{
-    Imu, MocapPose, StateEstimate, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK,
-    HEALTH_DEGRADED, HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING, HEALTH_STOPPING,
+    Imu, MocapPose, StateEstimate, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK, HEALTH_DEGRADED,
+    HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING, HEALTH_STOPPING,
 };
 use aerobat_nodes::estimator::EstimatorNode;
 /// Period of the fallback drain (see `run`).
@@ -46,20 +46,23 @@ fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose) {
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("estimator", args)?;
     let cfg = service.config().clone();
-    let mut node =
-        EstimatorNode::new(&cfg.estimator, &cfg.sim).map_err(|source| RuntimeError::Node {
-            service: "estimator",
-            source,
-        })?;
-    aerobat_runtime::restore_saved_state("estimator", |snap| snap.estimator.as_ref().map(|st| node.restore(st)))?;
+    let mut node = EstimatorNode::new(&cfg.estimator, &cfg.sim).map_err(|source| RuntimeError::Node {
+        service: "estimator",
+        source,
+    })?;
+    aerobat_runtime::restore_saved_state("estimator", |snap| {
+        snap.estimator.as_ref().map(|st| node.restore(st))
+    })?;
     let bus = &service.bus;
     let imu = bus.subscriber::<Imu>()?;
     let mocap = bus.subscriber::<MocapPose>()?;
     // the controller wakes once per outer period (ESTIMATE_PERIOD_EVENT), not per estimate
     let outer_period_ns = cfg.controller.period_ms * 1_000_000;
-    let out = bus
-        .publisher::<StateEstimate>()?
-        .with_period_event(bus, aerobat_messages::ESTIMATE_PERIOD_EVENT, outer_period_ns)?;
+    let out = bus.publisher::<StateEstimate>()?.with_period_event(
+        bus,
+        aerobat_messages::ESTIMATE_PERIOD_EVENT,
+        outer_period_ns,
+    )?;
     let waitset = bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
     let on_imu = lp.on_message(&imu)?;
@@ -93,7 +96,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                         Ok(_) => health.published(),
                         Err(e) => {
                             health.error();
-                            aerobat_runtime::log_sparse(health.current().errors, "publishing the estimate failed", &e);
+                            aerobat_runtime::log_sparse(
+                                health.current().errors,
+                                "publishing the estimate failed",
+                                &e,
+                            );
                         }
                     }
                 }

@@ -8,9 +8,7 @@
 //! milliseconds, well within `planner.plan_delay_s`.
 
 use aerobat_bus::{Control, EventLoop, Publisher, Wake};
-use aerobat_messages::{
-    MissionRequest, PlanStatus, Trajectory, HEALTH_OK, HEALTH_STOPPING, PLAN_OK,
-};
+use aerobat_messages::{MissionRequest, PlanStatus, Trajectory, HEALTH_OK, HEALTH_STOPPING, PLAN_OK};
 use aerobat_nodes::planner::{PlanOutput, PlannerNode};
 use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
 use std::time::{Duration, Instant};
@@ -25,21 +23,24 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("planner", args)?;
     let stack = &service.stack;
     let s = &stack.config.stack;
-    let mut node = PlannerNode::new(&stack.vehicle, &stack.config.planner, s.home, s.home_yaw_deg)
-        .map_err(|source| RuntimeError::Node {
+    let mut node = PlannerNode::new(&stack.vehicle, &stack.config.planner, s.home, s.home_yaw_deg).map_err(
+        |source| RuntimeError::Node {
             service: "planner",
             source,
-        })?;
+        },
+    )?;
     // restored mid-flight: the start mission was answered before the saved state
-    let restored = aerobat_runtime::restore_saved_state("planner", |snap| snap.planner.clone().map(|st| node.restore(st)))?;
+    let restored = aerobat_runtime::restore_saved_state("planner", |snap| {
+        snap.planner.clone().map(|st| node.restore(st))
+    })?;
     let initial = match &stack.mission {
         Some(_) if restored => None,
-        Some(m) => Some(PlannerNode::initial_request(m).map_err(|source| {
-            RuntimeError::Node {
+        Some(m) => Some(
+            PlannerNode::initial_request(m).map_err(|source| RuntimeError::Node {
                 service: "planner",
                 source,
-            }
-        })?),
+            })?,
+        ),
         None => None,
     };
     let trajectories = service.bus.publisher::<Trajectory>()?;
@@ -49,7 +50,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     // A restarted planner must not plan the start mission again (its trajectory would
     // start in the past): if estimates are flowing, the stack is already flying it.
     let flying = {
-        let estimates = service.bus.polled_subscriber::<aerobat_messages::StateEstimate>()?;
+        let estimates = service
+            .bus
+            .polled_subscriber::<aerobat_messages::StateEstimate>()?;
         let _ = service.bus.wait(std::time::Duration::from_millis(100));
         estimates.latest()?.is_some_and(|e| e.header.stamp_ns > 0)
     };
@@ -123,7 +126,10 @@ fn answer(
     match statuses.publish(&out.status) {
         Ok(_) => health.published(),
         Err(e) => {
-            tracing::error!("cannot publish the plan status of request {}: {e}", req.request_id);
+            tracing::error!(
+                "cannot publish the plan status of request {}: {e}",
+                req.request_id
+            );
             health.error();
         }
     }
@@ -144,7 +150,11 @@ fn answer(
             st.segment_count,
             out.trajectory.as_ref().map_or(0, |t| t.start_ns),
             pieces.join(", "),
-            if out.reason.is_empty() { String::new() } else { format!(" ({})", out.reason) }
+            if out.reason.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", out.reason)
+            }
         );
     } else {
         tracing::warn!(

@@ -3,9 +3,7 @@
 //! SIGTERM ends the process cleanly.
 
 use aerobat_bus::{unique_prefix, Bus, BusConfig, Subscriber};
-use aerobat_messages::{
-    BusMessage, Header, MissionRequest, PlanStatus, Trajectory, PLAN_INVALID, PLAN_OK,
-};
+use aerobat_messages::{BusMessage, Header, MissionRequest, PlanStatus, Trajectory, PLAN_INVALID, PLAN_OK};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -45,7 +43,8 @@ fn the_service_plans_the_start_mission_for_late_subscribers_and_answers_requests
         format!(
             "[stack]\nvehicle = \"{}\"\nmission = \"{}\"\nrecordings = \"{}\"\n",
             root.join("config/vehicles/acl-variable-pitch.toml").display(),
-            root.join("config/missions/fig2-free-fall-inversion.toml").display(),
+            root.join("config/missions/fig2-free-fall-inversion.toml")
+                .display(),
             dir.join("rec").display()
         ),
     )
@@ -92,7 +91,11 @@ fn the_service_plans_the_start_mission_for_late_subscribers_and_answers_requests
     };
     let st = answered.expect("status of request 42");
     assert_eq!(st.status, PLAN_INVALID);
-    assert!(st.reason().contains("waypoints[1].position[0]"), "{}", st.reason());
+    assert!(
+        st.reason().contains("waypoints[1].position[0]"),
+        "{}",
+        st.reason()
+    );
 
     // AND SIGTERM ends it with success
     let ok = Command::new("kill")

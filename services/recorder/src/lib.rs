@@ -27,7 +27,9 @@ pub mod summary;
 pub mod taps;
 
 use aerobat_bus::{Control, EventLoop, Exit, Wake};
-use aerobat_messages::{s_to_ns, BusMessage, MotorCommand, ServiceHealth, HEALTH_ERROR, HEALTH_STOPPING, TOPICS};
+use aerobat_messages::{
+    s_to_ns, BusMessage, MotorCommand, ServiceHealth, HEALTH_ERROR, HEALTH_STOPPING, TOPICS,
+};
 use aerobat_recording::{Recorder, RecorderOptions, TopicId};
 use aerobat_runtime::{monotonic_ns, Health, RuntimeError, ServiceArgs};
 use std::path::{Path, PathBuf};
@@ -81,7 +83,12 @@ impl Sink {
                 let ids = TOPICS
                     .iter()
                     .map(|t| {
-                        let id = r.add_topic(t.service, t.schema_name, t.schema, aerobat_messages::MESSAGE_ENCODING)?;
+                        let id = r.add_topic(
+                            t.service,
+                            t.schema_name,
+                            t.schema,
+                            aerobat_messages::MESSAGE_ENCODING,
+                        )?;
                         r.set_seq_stride(id, cfg.keep_every_of(t.service));
                         Ok(id)
                     })
@@ -90,10 +97,26 @@ impl Sink {
                 Ok((r, ids))
             });
         match opened {
-            Ok((r, ids)) => Sink { path: path.into(), recorder: Some(r), ids, error: None, written: 0, clock: None, future: 0 },
+            Ok((r, ids)) => Sink {
+                path: path.into(),
+                recorder: Some(r),
+                ids,
+                error: None,
+                written: 0,
+                clock: None,
+                future: 0,
+            },
             Err(e) => {
                 tracing::error!(path = %path.display(), "not recording: {e}");
-                Sink { path: path.into(), recorder: None, ids: Vec::new(), error: Some(e), written: 0, clock: None, future: 0 }
+                Sink {
+                    path: path.into(),
+                    recorder: None,
+                    ids: Vec::new(),
+                    error: Some(e),
+                    written: 0,
+                    clock: None,
+                    future: 0,
+                }
             }
         }
     }
@@ -131,9 +154,15 @@ impl Sink {
         // drained one after the other while the chain runs on, so the older one bounds
         // what every topic has delivered), else the newest IMU sample (no bridge).
         let newest = |tap: Option<usize>| {
-            batch.items[carried..].iter().filter(|p| Some(p.tap) == tap).map(|p| p.stamp_ns).max()
+            batch.items[carried..]
+                .iter()
+                .filter(|p| Some(p.tap) == tap)
+                .map(|p| p.stamp_ns)
+                .max()
         };
-        let motor_tap = taps.iter().position(|t| t.topic().service == MotorCommand::TOPIC.service);
+        let motor_tap = taps
+            .iter()
+            .position(|t| t.topic().service == MotorCommand::TOPIC.service);
         let clock = match (newest(Some(CLOCK_TAP)), newest(motor_tap)) {
             (Some(i), Some(m)) => Some(i.min(m)),
             (i, m) => i.or(m),
@@ -148,7 +177,11 @@ impl Sink {
                     aerobat_runtime::log_sparse(
                         self.future,
                         "a message stamped far ahead of the stack's clock is logged at the clock",
-                        &format_args!("{} stamped {} ns, clock {c} ns", taps[p.tap].topic().service, p.stamp_ns),
+                        &format_args!(
+                            "{} stamped {} ns, clock {c} ns",
+                            taps[p.tap].topic().service,
+                            p.stamp_ns
+                        ),
                     );
                     p.stamp_ns = c.max(self.written);
                 }

@@ -38,8 +38,12 @@ impl Batch {
 
     /// Appends item `p` of `from` (its bytes copied).
     pub fn push_from(&mut self, from: &Batch, p: &Pending) {
-        self.items.push(Pending { start: self.bytes.len(), ..*p });
-        self.bytes.extend_from_slice(&from.bytes[p.start..p.start + p.len]);
+        self.items.push(Pending {
+            start: self.bytes.len(),
+            ..*p
+        });
+        self.bytes
+            .extend_from_slice(&from.bytes[p.start..p.start + p.len]);
     }
 }
 
@@ -89,7 +93,8 @@ impl<T: BusMessage> Tap for TapOf<T> {
     }
 
     fn drain_into(&mut self, index: usize, batch: &mut Batch) -> Result<usize, BusError> {
-        let (stream, local_seq, keep_every, stats) = (self.stream, self.local_seq, self.keep_every, &mut self.stats);
+        let (stream, local_seq, keep_every, stats) =
+            (self.stream, self.local_seq, self.keep_every, &mut self.stats);
         self.sub.drain(|m| {
             let key = stream(m);
             let i = match stats.streams.iter().position(|(k, _)| *k == key) {
@@ -107,7 +112,11 @@ impl<T: BusMessage> Tap for TapOf<T> {
             let bytes = aerobat_messages::as_bytes(m);
             batch.items.push(Pending {
                 stamp_ns: m.header().stamp_ns,
-                seq: if local_seq { stats.received - 1 } else { m.header().seq },
+                seq: if local_seq {
+                    stats.received - 1
+                } else {
+                    m.header().seq
+                },
                 tap: index,
                 start: batch.bytes.len(),
                 len: bytes.len(),
@@ -132,7 +141,10 @@ fn tap<T: BusMessage>(
         stream,
         local_seq,
         keep_every: cfg.keep_every_of(T::TOPIC.service).max(1),
-        stats: TapStats { received: 0, streams: Vec::new() },
+        stats: TapStats {
+            received: 0,
+            streams: Vec::new(),
+        },
     }))
 }
 

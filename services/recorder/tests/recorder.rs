@@ -11,8 +11,7 @@ const MS: u64 = 1_000_000;
 
 fn bytes_of<T: BusMessage>(m: &T) -> Vec<u8> {
     // SAFETY: bus messages are repr(C) plain data without implicit padding.
-    unsafe { std::slice::from_raw_parts((m as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
-        .to_vec()
+    unsafe { std::slice::from_raw_parts((m as *const T).cast::<u8>(), std::mem::size_of::<T>()) }.to_vec()
 }
 
 /// A stack config for the recorder in `dir` with `prefix`.
@@ -49,7 +48,10 @@ fn start(config: &Path, prefix: &str) -> Child {
 fn wait_subscribed<T: BusMessage>(p: &Publisher<T>) {
     let t0 = Instant::now();
     while p.subscribers() == 0 {
-        assert!(t0.elapsed() < Duration::from_secs(20), "the recorder never subscribed");
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the recorder never subscribed"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
 }
@@ -57,7 +59,10 @@ fn wait_subscribed<T: BusMessage>(p: &Publisher<T>) {
 /// SIGTERM, then the exit status and stderr (SIGKILL after 20 s).
 fn stop(mut child: Child) -> (std::process::ExitStatus, String) {
     let pid = child.id().to_string();
-    Command::new("kill").args(["-TERM", &pid]).status().expect("kill runs");
+    Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .expect("kill runs");
     let t0 = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
@@ -97,7 +102,11 @@ fn every_published_message_comes_back_byte_identical_without_gaps() {
     let (mut imus, mut ests, mut cmds, mut motors) = (vec![], vec![], vec![], vec![]);
     for k in 0..1500u64 {
         let x = k as f64;
-        let imu = Imu { header: Header::new(k * MS, k), gyro: [x, -x, 0.5 * x], accel: [0.0, 0.0, 9.81 + x] };
+        let imu = Imu {
+            header: Header::new(k * MS, k),
+            gyro: [x, -x, 0.5 * x],
+            accel: [0.0, 0.0, 9.81 + x],
+        };
         imu_pub.publish(&imu).unwrap();
         imus.push(imu);
         if k < 800 {
@@ -111,7 +120,12 @@ fn every_published_message_comes_back_byte_identical_without_gaps() {
             };
             est_pub.publish(&e).unwrap();
             ests.push(e);
-            let m = MotorCommand { header: Header::new(k * MS, k), thrust: [x, 1.0, 2.0, -x], armed: 1, ..MotorCommand::default() };
+            let m = MotorCommand {
+                header: Header::new(k * MS, k),
+                thrust: [x, 1.0, 2.0, -x],
+                armed: 1,
+                ..MotorCommand::default()
+            };
             motor_pub.publish(&m).unwrap();
             motors.push(m);
         }
@@ -143,7 +157,9 @@ fn every_published_message_comes_back_byte_identical_without_gaps() {
     let rec = aerobat_recording::open(&path).expect("recording opens");
     assert!(rec.recovery().complete, "{:?}", rec.recovery());
     for t in TOPICS {
-        let info = rec.topic(t.service).unwrap_or_else(|| panic!("topic {} missing", t.service));
+        let info = rec
+            .topic(t.service)
+            .unwrap_or_else(|| panic!("topic {} missing", t.service));
         assert_eq!(info.schema.as_ref().map(|s| s.name.as_str()), Some(t.schema_name));
     }
     fn check<T: BusMessage>(rec: &aerobat_recording::Recording, sent: &[T]) {
@@ -151,7 +167,13 @@ fn every_published_message_comes_back_byte_identical_without_gaps() {
         got.sort_by_key(|m| m.seq);
         assert_eq!(got.len(), sent.len(), "{}", T::TOPIC.service);
         for (m, s) in got.iter().zip(sent) {
-            assert_eq!(m.payload, bytes_of(s), "{} seq {}", T::TOPIC.service, s.header().seq);
+            assert_eq!(
+                m.payload,
+                bytes_of(s),
+                "{} seq {}",
+                T::TOPIC.service,
+                s.header().seq
+            );
             assert_eq!(m.publish_time_ns, s.header().stamp_ns);
             // merged in stamp order across topics: no log time had to be clamped
             assert_eq!(m.log_time_ns, s.header().stamp_ns);
@@ -168,7 +190,15 @@ fn every_published_message_comes_back_byte_identical_without_gaps() {
     assert_eq!(side["gaps"], 0, "{side}");
     assert_eq!(side["missing"], 0, "{side}");
     assert_eq!(side["log_time_clamped"], 0, "{side}");
-    let topic = |name: &str| side["topics"].as_array().unwrap().iter().find(|t| t["topic"] == name).unwrap().clone();
+    let topic = |name: &str| {
+        side["topics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["topic"] == name)
+            .unwrap()
+            .clone()
+    };
     assert_eq!(topic("aerobat/imu")["received"], 1500);
     assert_eq!(topic("aerobat/imu")["recorded"], 1500);
     assert_eq!(topic("aerobat/attitude_command")["recorded"], 150);
@@ -188,18 +218,28 @@ fn an_unwritable_file_is_an_error_but_the_recorder_runs_and_exits_0() {
     // WHEN it runs (it still subscribes: draining and dropping) and messages arrive
     wait_subscribed(&imu_pub);
     for k in 0..10u64 {
-        imu_pub.publish(&Imu { header: Header::new(k * MS, k), ..Imu::default() }).unwrap();
+        imu_pub
+            .publish(&Imu {
+                header: Header::new(k * MS, k),
+                ..Imu::default()
+            })
+            .unwrap();
     }
     let (status, stderr) = stop(child);
     // THEN the error names the path at error level, it exits 0, and the sidecar says
     // the recording was not finished
     assert!(status.success(), "exit {status}: {stderr}");
-    assert!(stderr.contains("ERROR") && stderr.contains("blocked.mcap"), "{stderr}");
-    let side: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("blocked.mcap.json")).unwrap(),
-    )
-    .unwrap();
+    assert!(
+        stderr.contains("ERROR") && stderr.contains("blocked.mcap"),
+        "{stderr}"
+    );
+    let side: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("blocked.mcap.json")).unwrap())
+            .unwrap();
     assert_eq!(side["finished"], false, "{side}");
-    assert!(side["error"].as_str().is_some_and(|e| e.contains("blocked.mcap")), "{side}");
+    assert!(
+        side["error"].as_str().is_some_and(|e| e.contains("blocked.mcap")),
+        "{side}"
+    );
     assert!(side["received"].as_u64().unwrap() >= 10, "{side}");
 }

@@ -231,7 +231,9 @@ fn resume_truth() -> Result<Option<SimTruth>, RuntimeError> {
     let field = |k: &str| bad(format!("`{k}` missing or malformed"));
     Ok(Some(SimTruth {
         header: aerobat_messages::Header::new(
-            v.get("stamp_ns").and_then(|x| x.as_u64()).ok_or_else(|| field("stamp_ns"))?,
+            v.get("stamp_ns")
+                .and_then(|x| x.as_u64())
+                .ok_or_else(|| field("stamp_ns"))?,
             0,
         ),
         pos: arr(&v, "pos").ok_or_else(|| field("pos"))?,
@@ -239,7 +241,10 @@ fn resume_truth() -> Result<Option<SimTruth>, RuntimeError> {
         q: arr(&v, "q").ok_or_else(|| field("q"))?,
         omega: arr(&v, "omega").ok_or_else(|| field("omega"))?,
         thrust: arr(&v, "thrust").ok_or_else(|| field("thrust"))?,
-        landed: v.get("landed").and_then(|x| x.as_u64()).ok_or_else(|| field("landed"))? as u8,
+        landed: v
+            .get("landed")
+            .and_then(|x| x.as_u64())
+            .ok_or_else(|| field("landed"))? as u8,
         pad: [0; 7],
     }))
 }
@@ -260,17 +265,14 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         service: "sim",
         source,
     };
-    let mut node = SimNode::new(
-        &stack.vehicle,
-        &stack.config.sim,
-        s.home,
-        s.home_yaw_deg,
-        s.seed,
-    )
-    .map_err(node_err)?;
+    let mut node =
+        SimNode::new(&stack.vehicle, &stack.config.sim, s.home, s.home_yaw_deg, s.seed).map_err(node_err)?;
     if let Some(truth) = resume_truth()? {
         node.resume_from(&truth).map_err(node_err)?;
-        tracing::info!(step = node.step_index(), "resuming the world from the newest truth");
+        tracing::info!(
+            step = node.step_index(),
+            "resuming the world from the newest truth"
+        );
     }
     let commands = bus.subscriber::<MotorCommand>()?;
     health.set_status(HEALTH_OK);

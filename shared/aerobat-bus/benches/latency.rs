@@ -90,7 +90,9 @@ impl Variant {
                 "one_hop_wakeup/imu single-listener loop + deadline 50 ms + timer 20 ms"
             }
             Variant::WaitSet => "one_hop_wakeup/imu WaitSet loop",
-            Variant::DirectPmQos => "one_hop_wakeup/imu single-listener loop, CPU wake-up latency 0 us (PM QoS)",
+            Variant::DirectPmQos => {
+                "one_hop_wakeup/imu single-listener loop, CPU wake-up latency 0 us (PM QoS)"
+            }
         }
     }
 }
@@ -114,7 +116,12 @@ fn main() {
                 _ => None,
             })
             .collect(),
-        Err(_) => vec![Variant::Direct, Variant::DirectDeadlineTimer, Variant::WaitSet, Variant::DirectPmQos],
+        Err(_) => vec![
+            Variant::Direct,
+            Variant::DirectDeadlineTimer,
+            Variant::WaitSet,
+            Variant::DirectPmQos,
+        ],
     };
     for v in variants {
         one_hop(n, v);

@@ -7,8 +7,8 @@ use aerobat_messages::{BusMessage, Topic};
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder, NodeState};
 use iceoryx2::prelude::{
-    CallbackProgression, MessagingPattern, NodeName, SemanticString, ServiceName,
-    SignalHandlingMode, WaitSet, WaitSetBuilder, ZeroCopySend,
+    CallbackProgression, MessagingPattern, NodeName, SemanticString, ServiceName, SignalHandlingMode,
+    WaitSet, WaitSetBuilder, ZeroCopySend,
 };
 use iceoryx2::service::builder::event::{EventCreateError, EventOpenError, EventOpenOrCreateError};
 use iceoryx2::service::builder::publish_subscribe::{
@@ -146,22 +146,19 @@ impl Bus {
         })?;
         let (mut config, origin) = load_iceoryx2_config(cfg.iceoryx2_config.as_deref())?;
         config.global.prefix =
-            iceoryx2::prelude::FileName::new(cfg.prefix.as_bytes()).map_err(|e| {
-                BusError::InvalidPrefix {
-                    prefix: cfg.prefix.clone(),
-                    why: format!("{e:?}"),
-                }
+            iceoryx2::prelude::FileName::new(cfg.prefix.as_bytes()).map_err(|e| BusError::InvalidPrefix {
+                prefix: cfg.prefix.clone(),
+                why: format!("{e:?}"),
             })?;
         if let Some(root) = &cfg.root_path {
             let mut s = root.display().to_string();
             if !s.ends_with('/') {
                 s.push('/');
             }
-            let path =
-                iceoryx2::prelude::Path::new(s.as_bytes()).map_err(|e| BusError::Config {
-                    path: s.clone(),
-                    why: format!("root path: {e:?}"),
-                })?;
+            let path = iceoryx2::prelude::Path::new(s.as_bytes()).map_err(|e| BusError::Config {
+                path: s.clone(),
+                why: format!("root path: {e:?}"),
+            })?;
             std::fs::create_dir_all(&s).map_err(|e| BusError::Config {
                 path: s.clone(),
                 why: format!("root path: {e}"),
@@ -178,8 +175,7 @@ impl Bus {
             prefix: cfg.prefix.clone(),
             why,
         };
-        let name =
-            NodeName::new(&cfg.node_name).map_err(|e| node_err(format!("node name: {e:?}")))?;
+        let name = NodeName::new(&cfg.node_name).map_err(|e| node_err(format!("node name: {e:?}")))?;
         let node = NodeBuilder::new()
             .name(&name)
             .config(&config)
@@ -235,12 +231,8 @@ impl Bus {
                     .create()
             },
         )?;
-        let notifier = self.create_port(
-            topic,
-            "notifier",
-            |_| false,
-            || event.notifier_builder().create(),
-        )?;
+        let notifier =
+            self.create_port(topic, "notifier", |_| false, || event.notifier_builder().create())?;
         Ok(Publisher::new(topic, publisher, notifier, pubsub))
     }
 
@@ -252,7 +244,12 @@ impl Bus {
     ) -> Result<iceoryx2::port::notifier::Notifier<Service>, BusError> {
         let topic = T::TOPIC;
         let factory = self.open_event_named(topic, event)?;
-        self.create_port(topic, "notifier", |_| false, || factory.notifier_builder().create())
+        self.create_port(
+            topic,
+            "notifier",
+            |_| false,
+            || factory.notifier_builder().create(),
+        )
     }
 
     /// A subscriber (with its listener) on `T`'s topic.
@@ -287,12 +284,7 @@ impl Bus {
         // Create the listener first: a sample published between the two is then announced.
         let listener = if let Some(event) = event {
             let event = self.open_event_named(topic, event)?;
-            Some(self.create_port(
-                topic,
-                "listener",
-                |_| false,
-                || event.listener_builder().create(),
-            )?)
+            Some(self.create_port(topic, "listener", |_| false, || event.listener_builder().create())?)
         } else {
             None
         };
@@ -450,10 +442,8 @@ impl Bus {
 
     fn open_pubsub<T: BusMessage>(
         &self,
-    ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>,
-        BusError,
-    > {
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>, BusError>
+    {
         let topic = T::TOPIC;
         let name = Self::service_name(topic)?;
         let q = &topic.qos;

@@ -18,9 +18,7 @@ use iceoryx2::prelude::{
 };
 use iceoryx2::waitset::WaitSetRunResult;
 use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
-use iceoryx2_bb_posix::file_descriptor_set::{
-    FileDescriptorSet, FileDescriptorSetWaitError, FileEvent,
-};
+use iceoryx2_bb_posix::file_descriptor_set::{FileDescriptorSet, FileDescriptorSetWaitError, FileEvent};
 use iceoryx2_bb_posix::signal::SignalHandler;
 use std::cell::{Cell, OnceCell};
 use std::time::{Duration, Instant};
@@ -355,9 +353,7 @@ impl<'w, 'a> EventLoop<'w, 'a> {
     pub fn on_message<T: BusMessage>(&mut self, sub: &'a Subscriber<T>) -> Result<Token, BusError> {
         let waitset: &'w WaitSet<Service> = self.waitset;
         let listener = Self::listener_of(sub)?;
-        let guard = waitset
-            .attach_notification(listener)
-            .map_err(Self::attach_err)?;
+        let guard = waitset.attach_notification(listener).map_err(Self::attach_err)?;
         let now = self.now();
         Ok(self.push(Entry::Listener {
             guard,
@@ -462,11 +458,7 @@ impl<'w, 'a> EventLoop<'w, 'a> {
     }
 
     /// Block until the next wake-up (or `timeout`), call `f` for its events, return.
-    pub fn run_once(
-        &self,
-        timeout: Duration,
-        mut f: impl FnMut(Wake) -> Control,
-    ) -> Result<Exit, BusError> {
+    pub fn run_once(&self, timeout: Duration, mut f: impl FnMut(Wake) -> Control) -> Result<Exit, BusError> {
         let until = Some(self.now().saturating_add(timeout.as_nanos()));
         match self.single_listener() {
             Some(i) => self.run_direct(i, until, &mut f),
@@ -710,9 +702,7 @@ impl<'w, 'a> EventLoop<'w, 'a> {
                 return Ok(Exit::Terminated);
             }
             let now = self.now();
-            let mut wake_at = now
-                .saturating_add(max_wait)
-                .min(until.unwrap_or(u128::MAX));
+            let mut wake_at = now.saturating_add(max_wait).min(until.unwrap_or(u128::MAX));
             if let Some(r) = self.recheck {
                 for e in &self.entries {
                     if let Entry::Listener { last_message, .. } = e {

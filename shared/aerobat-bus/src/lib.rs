@@ -89,8 +89,8 @@ mod bus;
 mod config;
 mod error;
 mod event_loop;
-mod ports;
 mod pooled;
+mod ports;
 mod service;
 
 pub use bus::{prefix_from_env_or, unique_prefix, Bus, BusConfig, PrivatePrefix, DEFAULT_PREFIX, PREFIX_ENV};

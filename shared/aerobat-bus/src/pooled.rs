@@ -102,12 +102,7 @@ impl Pool {
         match spare {
             Some(cell) => {
                 // SAFETY: as above; the list was empty.
-                unsafe {
-                    block
-                        .as_ptr()
-                        .cast::<*mut u8>()
-                        .write(core::ptr::null_mut())
-                };
+                unsafe { block.as_ptr().cast::<*mut u8>().write(core::ptr::null_mut()) };
                 cell.set(FreeList {
                     size: layout.size(),
                     align: layout.align(),
@@ -160,8 +155,7 @@ impl<T> Pooled<T> {
         let slot = Layout::new::<Slot<T>>();
         let link = Layout::new::<*mut u8>();
         // cannot fail: both are valid layouts and the maximum of two powers of two is one
-        Layout::from_size_align(slot.size().max(link.size()), slot.align().max(link.align()))
-            .unwrap_or(slot)
+        Layout::from_size_align(slot.size().max(link.size()), slot.align().max(link.align())).unwrap_or(slot)
     }
 
     /// Moves `value` into a block from the thread's pool (or a new one).
@@ -427,8 +421,8 @@ mod tests {
                 }};
             }
             let addrs = sizes!(
-                1, 9, 17, 25, 33, 41, 49, 57, 65, 73, 81, 89, 97, 105, 113, 121, 129, 137, 145,
-                153, 161, 169, 177, 185
+                1, 9, 17, 25, 33, 41, 49, 57, 65, 73, 81, 89, 97, 105, 113, 121, 129, 137, 145, 153, 161,
+                169, 177, 185
             );
             let reused = addrs.chunks(2).filter(|p| p[0] == p[1]).count();
             // all of the first POOLED_LAYOUTS were reused; the others may or may not get

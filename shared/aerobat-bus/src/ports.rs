@@ -67,7 +67,12 @@ impl<T: BusMessage> Publisher<T> {
     /// [`crate::Bus::subscriber_woken_by`] and sleep through the messages in between. The
     /// estimator does this with [`aerobat_messages::ESTIMATE_PERIOD_EVENT`] for the
     /// controller.
-    pub fn with_period_event(mut self, bus: &crate::Bus, event: &'static str, period_ns: u64) -> Result<Self, BusError> {
+    pub fn with_period_event(
+        mut self,
+        bus: &crate::Bus,
+        event: &'static str,
+        period_ns: u64,
+    ) -> Result<Self, BusError> {
         if period_ns == 0 {
             return Err(self.io("with_period_event", "the period must be positive"));
         }
@@ -129,7 +134,9 @@ impl<T: BusMessage> Publisher<T> {
             let idx = stamp_ns / p.period_ns;
             if p.last.get().is_none_or(|l| idx > l) {
                 p.last.set(Some(idx));
-                p.notifier.notify().map_err(|e| self.io("notify the period event", e))?;
+                p.notifier
+                    .notify()
+                    .map_err(|e| self.io("notify the period event", e))?;
             }
         }
         Ok(delivered)
@@ -139,10 +146,7 @@ impl<T: BusMessage> Publisher<T> {
     /// listeners. Returns the number of subscribers it was delivered to. The message is
     /// sent as given: stamping, sequencing and validating are the caller's.
     pub fn publish(&self, msg: &T) -> Result<usize, BusError> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| self.io("loan", e))?;
+        let sample = self.publisher.loan_uninit().map_err(|e| self.io("loan", e))?;
         let delivered = sample
             .write_payload(*msg)
             .send()
@@ -157,10 +161,7 @@ impl<T: BusMessage> Publisher<T> {
         &self,
         fill: impl FnOnce(&mut T) -> Result<(), MessageError>,
     ) -> Result<usize, BusError> {
-        let mut sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| self.io("loan", e))?;
+        let mut sample = self.publisher.loan_uninit().map_err(|e| self.io("loan", e))?;
         let slot = sample.payload_mut();
         // SAFETY: `BusMessage` types are plain data for which all-zero bytes are a valid
         // value (trait contract, tested for every message), so after zeroing the slot
@@ -236,9 +237,7 @@ impl<T: BusMessage> Subscriber<T> {
     /// it calls back; call it when polling by hand).
     pub fn clear_events(&self) -> Result<u64, BusError> {
         match &self.listener {
-            Some(l) => l
-                .try_wait(|_| {})
-                .map_err(|e| self.io("listener try_wait", e)),
+            Some(l) => l.try_wait(|_| {}).map_err(|e| self.io("listener try_wait", e)),
             None => Ok(0),
         }
     }
@@ -261,10 +260,7 @@ impl<T: BusMessage> Subscriber<T> {
 
     /// The next sample, borrowed from shared memory (no copy), or `None`.
     pub fn receive_sample(&self) -> Result<Option<Sample<Service, T, ()>>, BusError> {
-        let s = self
-            .subscriber
-            .receive()
-            .map_err(|e| self.io("receive", e))?;
+        let s = self.subscriber.receive().map_err(|e| self.io("receive", e))?;
         if s.is_some() {
             self.received.set(self.received.get() + 1);
         }
@@ -291,10 +287,7 @@ impl<T: BusMessage> Subscriber<T> {
 
     /// As [`Subscriber::drain`], each sample passed through `validate()` first: `f` gets
     /// `Ok(msg)` or the error naming the bad field.
-    pub fn drain_validated(
-        &self,
-        mut f: impl FnMut(Result<&T, MessageError>),
-    ) -> Result<usize, BusError> {
+    pub fn drain_validated(&self, mut f: impl FnMut(Result<&T, MessageError>)) -> Result<usize, BusError> {
         self.drain(|m| f(m.validate().map(|()| m)))
     }
 

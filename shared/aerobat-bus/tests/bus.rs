@@ -66,12 +66,7 @@ fn every_message_type_round_trips() {
     );
     round_trip(
         &bus,
-        MocapPose::new(
-            h,
-            1_224_567_890,
-            &Vec3::new(1.0, 2.0, 3.0),
-            &Quat::from_yaw(0.7),
-        ),
+        MocapPose::new(h, 1_224_567_890, &Vec3::new(1.0, 2.0, 3.0), &Quat::from_yaw(0.7)),
     );
     round_trip(
         &bus,
@@ -113,10 +108,7 @@ fn every_message_type_round_trips() {
         &bus,
         Trajectory::from_planner(h, 7, 3, 5_000_000_000, &trajectory(9)).unwrap(),
     );
-    round_trip(
-        &bus,
-        MissionRequest::from_mission(h, 3, &mission()).unwrap(),
-    );
+    round_trip(&bus, MissionRequest::from_mission(h, 3, &mission()).unwrap());
     round_trip(&bus, PlanStatus::new(h, 3, PLAN_OK, 7, 1.04, 2, ""));
     round_trip(
         &bus,
@@ -210,9 +202,7 @@ fn another_version_is_refused_at_open() {
     }
     let text = err.to_string();
     assert!(
-        text.contains("aerobat/imu")
-            && text.contains("aerobat::ImuV2")
-            && text.contains("aerobat::ImuV1"),
+        text.contains("aerobat/imu") && text.contains("aerobat::ImuV2") && text.contains("aerobat::ImuV1"),
         "{text}"
     );
     // And the other way round: a V2 stack refuses a V1 publisher.
@@ -491,13 +481,9 @@ fn services_carry_the_table_qos_whoever_opens_first() {
     // A subscriber creates the service; its limits are the table's.
     let _sub = b.subscriber::<StateEstimate>().unwrap();
     let name = ServiceName::new(StateEstimate::TOPIC.service).unwrap();
-    let d = aerobat_bus::Service::details(
-        &name,
-        b.iceoryx2_config(),
-        MessagingPattern::PublishSubscribe,
-    )
-    .unwrap()
-    .expect("service exists");
+    let d = aerobat_bus::Service::details(&name, b.iceoryx2_config(), MessagingPattern::PublishSubscribe)
+        .unwrap()
+        .expect("service exists");
     let ps = d.static_details.publish_subscribe();
     let q = StateEstimate::TOPIC.qos;
     assert_eq!(ps.subscriber_max_buffer_size(), q.subscriber_buffer);
@@ -558,10 +544,7 @@ fn the_shipped_iceoryx2_config_is_complete_and_known() {
     keys(&back, String::new(), &mut b);
     a.sort();
     b.sort();
-    assert_eq!(
-        a, b,
-        "keys of config/iceoryx2.toml vs iceoryx2 0.10's Config"
-    );
+    assert_eq!(a, b, "keys of config/iceoryx2.toml vs iceoryx2 0.10's Config");
     assert_eq!(file, back, "values survive the round trip");
     // The file is iceoryx2's defaults apart from the prefix.
     let mut defaults = iceoryx2::config::Config::default();
@@ -636,10 +619,16 @@ fn a_period_event_wakes_its_subscriber_once_per_period_and_the_topic_event_every
         .unwrap()
         .with_period_event(&b, ESTIMATE_PERIOD_EVENT, 10_000_000)
         .unwrap();
-    let outer = b.subscriber_woken_by::<StateEstimate>(ESTIMATE_PERIOD_EVENT).unwrap();
+    let outer = b
+        .subscriber_woken_by::<StateEstimate>(ESTIMATE_PERIOD_EVENT)
+        .unwrap();
     let every = b.subscriber::<StateEstimate>().unwrap();
     // (a zero period is refused)
-    assert!(b.publisher::<StateEstimate>().unwrap().with_period_event(&b, ESTIMATE_PERIOD_EVENT, 0).is_err());
+    assert!(b
+        .publisher::<StateEstimate>()
+        .unwrap()
+        .with_period_event(&b, ESTIMATE_PERIOD_EVENT, 0)
+        .is_err());
     // WHEN estimates are published at 1 kHz for 0.1 s, with stamps 0.3 ms off the grid
     // (a real-time estimator's), one message per call, each followed by a look at both
     // listeners
@@ -686,7 +675,10 @@ fn a_held_cpu_wakeup_latency_is_what_the_kernel_reports() {
         // without the right to the device (or without the device), the error says why
         // (the services then warn)
         Err(e) => assert!(
-            matches!(e.kind(), std::io::ErrorKind::PermissionDenied | std::io::ErrorKind::NotFound),
+            matches!(
+                e.kind(),
+                std::io::ErrorKind::PermissionDenied | std::io::ErrorKind::NotFound
+            ),
             "{e}"
         ),
     }

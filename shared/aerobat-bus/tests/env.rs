@@ -28,11 +28,7 @@ fn the_environment_sets_the_prefix() {
         .unwrap();
     assert_eq!(sub.receive().unwrap().map(|m| m.header.stamp_ns), Some(5));
     std::env::set_var(PREFIX_ENV, "");
-    assert_eq!(
-        BusConfig::new("c").prefix,
-        DEFAULT_PREFIX,
-        "empty means unset"
-    );
+    assert_eq!(BusConfig::new("c").prefix, DEFAULT_PREFIX, "empty means unset");
     std::env::remove_var(PREFIX_ENV);
     assert_eq!(prefix_from_env_or("from_config_"), "from_config_");
 }

@@ -46,9 +46,7 @@ fn zero_periods_are_refused() {
     let e = lp.every(Duration::ZERO).unwrap_err();
     assert!(matches!(e, BusError::Io { .. }), "{e}");
     assert!(e.to_string().contains("timer"), "{e}");
-    let e = lp
-        .on_message_with_deadline(&imu, Duration::ZERO)
-        .unwrap_err();
+    let e = lp.on_message_with_deadline(&imu, Duration::ZERO).unwrap_err();
     assert!(e.to_string().contains("aerobat/imu"), "names the topic: {e}");
     assert!(lp.set_max_wait(Duration::ZERO).is_err());
     assert!(lp.recheck_every(Duration::ZERO).is_err());
@@ -239,7 +237,10 @@ fn a_recheck_reports_a_silent_topic_as_a_message() {
         })
         .unwrap();
         // every 20 ms for 600 ms: about 30 (late, never early)
-        assert!((10..=31).contains(&rechecks), "{force_waitset}: {rechecks} re-checks");
+        assert!(
+            (10..=31).contains(&rechecks),
+            "{force_waitset}: {rechecks} re-checks"
+        );
         // a re-check is no sample: the 500 ms deadline was still missed once
         assert_eq!(missed, 1, "{force_waitset}");
     }

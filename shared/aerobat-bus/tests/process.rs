@@ -32,12 +32,7 @@ fn child_publisher() {
 
 fn spawn(prefix: &str) -> Child {
     Command::new(std::env::current_exe().unwrap())
-        .args([
-            "child_publisher",
-            "--exact",
-            "--nocapture",
-            "--test-threads=1",
-        ])
+        .args(["child_publisher", "--exact", "--nocapture", "--test-threads=1"])
         .env(CHILD_ENV, prefix)
         .stdout(Stdio::null())
         .spawn()

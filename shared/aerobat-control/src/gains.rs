@@ -154,10 +154,7 @@ mod tests {
         let g: ControlGains = toml::from_str(TEXT).unwrap();
         assert_eq!(g.position.kp, [16.0; 3]);
         assert_eq!(g.attitude.kd, [0.25, 0.25, 0.15]);
-        assert_eq!(
-            g.position.feedback_rate_filter,
-            DEFAULT_FEEDBACK_RATE_FILTER
-        );
+        assert_eq!(g.position.feedback_rate_filter, DEFAULT_FEEDBACK_RATE_FILTER);
         assert!(g.validate().is_ok());
         // and an unknown key is refused with its name in the message
         let e = toml::from_str::<ControlGains>(&TEXT.replace("free_fall_force", "freefall"))

@@ -1,9 +1,7 @@
 //! The attitude loop of Sec. III: Eq. 14 (thrust projection), Eqs. 20-22 (quaternion
 //! error feedback) and the inverse of Eq. 4 within the bounds of Eq. 5.
 
-use crate::{
-    check_sigma, diag, finite, finite1, unit, AttitudeCommand, AttitudeGains, ControlError,
-};
+use crate::{check_sigma, diag, finite, finite1, unit, AttitudeCommand, AttitudeGains, ControlError};
 use aerobat_math::{Quat, Vec3};
 use aerobat_model::{Mixer, VehicleParams};
 use serde::{Deserialize, Serialize};
@@ -64,12 +62,7 @@ impl InnerLoop {
 
     /// Eq. 14 and Eq. 22 for the command `cmd` and the measured attitude `q` and body
     /// rates `omega` (rad/s): the thrust (N) and body moments (N m) before allocation.
-    pub fn demand(
-        &self,
-        cmd: &AttitudeCommand,
-        q: &Quat,
-        omega: &Vec3,
-    ) -> Result<(f64, Vec3), ControlError> {
+    pub fn demand(&self, cmd: &AttitudeCommand, q: &Quat, omega: &Vec3) -> Result<(f64, Vec3), ControlError> {
         let q_d = unit(&cmd.q_d, "command.q_d")?;
         finite(&cmd.omega_d, "command.omega_d")?;
         finite1(cmd.f_total, "command.f_total")?;
@@ -81,8 +74,7 @@ impl InnerLoop {
         // Eq. 21 in the Eq. 1 convention (crate docs): q_e = q_d (x) q*.
         let q_e = q_d * q.conj();
         // Eq. 22.
-        let m = -q_e.w * diag(&self.gains.kp, &q_e.vec())
-            - diag(&self.gains.kd, &(omega - cmd.omega_d));
+        let m = -q_e.w * diag(&self.gains.kp, &q_e.vec()) - diag(&self.gains.kd, &(omega - cmd.omega_d));
         finite(&m, "moment demand")?;
         Ok((f, m))
     }
@@ -156,10 +148,9 @@ impl InnerLoop {
 }
 
 fn min_max(v: &[f64; 4]) -> (f64, f64) {
-    v.iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-            (a.min(x), b.max(x))
-        })
+    v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+        (a.min(x), b.max(x))
+    })
 }
 
 #[cfg(test)]
@@ -190,8 +181,7 @@ mod tests {
     /// `axis`, built with nalgebra (body-to-inertial `R_d = R Rot(axis, angle)`), an
     /// oracle independent of this crate's quaternion algebra.
     fn turned_in_body(q: &Quat, axis: &Vec3, angle: f64) -> Quat {
-        let r =
-            q.to_nalgebra() * UnitQuaternion::from_axis_angle(&Unit::new_normalize(*axis), angle);
+        let r = q.to_nalgebra() * UnitQuaternion::from_axis_angle(&Unit::new_normalize(*axis), angle);
         Quat::from_nalgebra(&r)
     }
 
@@ -261,11 +251,7 @@ mod tests {
         ] {
             for f_total in [5.69, -5.69] {
                 for alpha in [0.0, 0.3, 1.0, 2.0, PI] {
-                    for axis in [
-                        Vec3::x(),
-                        Vec3::new(1.0, 1.0, 0.0),
-                        Vec3::new(0.3, -1.0, 0.2),
-                    ] {
+                    for axis in [Vec3::x(), Vec3::new(1.0, 1.0, 0.0), Vec3::new(0.3, -1.0, 0.2)] {
                         let q = turned_in_body(&q_d, &axis, alpha);
                         let (f, _) = il.demand(&cmd(q_d, f_total), &q, &Vec3::zeros()).unwrap();
                         // cos of the angle between the body z axes, second method: nalgebra
@@ -304,11 +290,7 @@ mod tests {
         // GIVEN a demand the motors can meet THEN it is met exactly (mixer round trip).
         let m = il.allocate(6.0, &Vec3::new(0.1, -0.05, 0.01)).unwrap();
         let (f, mm) = mix.forward(&m.thrust);
-        assert!(
-            (f - 6.0).abs() < 1e-12
-                && (mm - Vec3::new(0.1, -0.05, 0.01)).norm() < 1e-12
-                && !m.saturated
-        );
+        assert!((f - 6.0).abs() < 1e-12 && (mm - Vec3::new(0.1, -0.05, 0.01)).norm() < 1e-12 && !m.saturated);
         // GIVEN full thrust with a roll moment THEN the roll moment is kept whole and the
         // thrust gives way (4 f_max = 12 N cannot be kept with a motor difference).
         let m = il.allocate(12.0, &Vec3::new(0.2, 0.0, 0.0)).unwrap();
@@ -359,11 +341,7 @@ mod tests {
             Err(ControlError::NotFinite("command.f_total"))
         );
         assert_eq!(
-            il.update(
-                &cmd(q, 5.0),
-                &Quat::new(f64::NAN, 0.0, 0.0, 0.0),
-                &Vec3::zeros()
-            ),
+            il.update(&cmd(q, 5.0), &Quat::new(f64::NAN, 0.0, 0.0, 0.0), &Vec3::zeros()),
             Err(ControlError::NotFinite("attitude"))
         );
         assert_eq!(
@@ -386,8 +364,7 @@ mod tests {
     fn any_quat() -> impl Strategy<Value = Quat> {
         prop_oneof![
             prop::array::uniform4(-1.0f64..1.0).prop_map(Quat::from_array),
-            prop::array::uniform4(prop::num::f64::NORMAL | prop::num::f64::ZERO)
-                .prop_map(Quat::from_array),
+            prop::array::uniform4(prop::num::f64::NORMAL | prop::num::f64::ZERO).prop_map(Quat::from_array),
         ]
     }
 

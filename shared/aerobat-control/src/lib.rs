@@ -77,9 +77,7 @@ mod gains;
 mod inner;
 mod outer;
 
-pub use gains::{
-    AttitudeGains, ControlGains, GainsError, PositionGains, DEFAULT_FEEDBACK_RATE_FILTER,
-};
+pub use gains::{AttitudeGains, ControlGains, GainsError, PositionGains, DEFAULT_FEEDBACK_RATE_FILTER};
 pub use inner::{InnerLoop, MotorCommand};
 pub use outer::{OuterLoop, OuterState};
 

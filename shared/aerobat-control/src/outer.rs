@@ -2,8 +2,7 @@
 //! (Eqs. 16-19) and the free-fall hold.
 
 use crate::{
-    check_reference, diag, finite, finite1, unit, AttitudeCommand, ControlError, PositionGains,
-    StateEstimate,
+    check_reference, diag, finite, finite1, unit, AttitudeCommand, ControlError, PositionGains, StateEstimate,
 };
 use aerobat_math::{FlatOutput, Quat, Vec3};
 use aerobat_model::flatness::{attitude_from_force, body_rates};
@@ -186,8 +185,16 @@ impl OuterLoop {
         // The sign to fly with (see the type docs), from the previous command's axis and
         // the force demand without the new integral step.
         let reversible = self.capacity_down > 0.0;
-        let prev_sigma = if st.sigma == 0.0 { reference.sigma } else { st.sigma };
-        let prev_ref = if st.ref_sigma == 0.0 { reference.sigma } else { st.ref_sigma };
+        let prev_sigma = if st.sigma == 0.0 {
+            reference.sigma
+        } else {
+            st.sigma
+        };
+        let prev_ref = if st.ref_sigma == 0.0 {
+            reference.sigma
+        } else {
+            st.ref_sigma
+        };
         let f0 = self.mass
             * (reference.acc
                 + self.feedback(
@@ -386,9 +393,7 @@ mod tests {
             let mut ol = OuterLoop::new(&p, &gains()).unwrap();
             let r = FlatOutput::hover(Vec3::new(1.0, -2.0, 1.5), yaw);
             for _ in 0..5 {
-                let c = ol
-                    .update(&at(r.pos, Quat::from_yaw(yaw)), &r, 0.01)
-                    .unwrap();
+                let c = ol.update(&at(r.pos, Quat::from_yaw(yaw)), &r, 0.01).unwrap();
                 assert!((c.f_total - mg).abs() < 1e-12);
                 let oracle = Quat::from_nalgebra(&UnitQuaternion::from_euler_angles(0.0, 0.0, yaw));
                 assert!(c.q_d.angle_to(&oracle) < 1e-7, "yaw {yaw}: {:?}", c.q_d);
@@ -419,8 +424,7 @@ mod tests {
         let g = gains();
         let (kp, ki, kd) = (g.kp[0], g.ki[0], g.kd[0]);
         assert!(g.kp == [kp; 3] && g.ki == [ki; 3] && g.kd == [kd; 3]);
-        let by_hand =
-            p.mass * (r.acc - kp * e_p - ki * e_p * dt - kd * est.vel + Vec3::new(0.0, 0.0, 9.81));
+        let by_hand = p.mass * (r.acc - kp * e_p - ki * e_p * dt - kd * est.vel + Vec3::new(0.0, 0.0, 9.81));
         assert!((c.f_total - by_hand.norm()).abs() < 1e-12);
         assert!((c.q_d.body_z() - by_hand.normalize()).norm() < 1e-12);
         assert!((ol.state().integral - e_p * dt).norm() < 1e-15);
@@ -434,9 +438,7 @@ mod tests {
         let mut ol = OuterLoop::new(&p, &gains()).unwrap();
         let mut r = FlatOutput::hover(Vec3::zeros(), 0.4);
         r.sigma = -1.0;
-        let c = ol
-            .update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01)
-            .unwrap();
+        let c = ol.update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01).unwrap();
         assert!((c.f_total + p.mass * p.gravity).abs() < 1e-12);
         assert!((c.q_d.body_z() + Vec3::z()).norm() < 1e-12);
         assert_eq!(c.sigma, -1.0);
@@ -453,18 +455,14 @@ mod tests {
         r.acc = Vec3::new(3.0, 0.0, 0.0);
         r.jerk = Vec3::new(0.0, 2.0, 0.0);
         r.yaw_rate = 0.5;
-        let first = ol
-            .update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01)
-            .unwrap();
+        let first = ol.update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01).unwrap();
         assert!(!first.held && first.omega_d.norm() > 0.1);
         let mut ff = FlatOutput::hover(Vec3::zeros(), 1.0);
         ff.acc = Vec3::new(0.0, 0.0, -9.81);
         ff.t = 0.01;
         let integral = ol.state().integral;
         for _ in 0..3 {
-            let c = ol
-                .update(&at(Vec3::zeros(), Quat::IDENTITY), &ff, 0.01)
-                .unwrap();
+            let c = ol.update(&at(Vec3::zeros(), Quat::IDENTITY), &ff, 0.01).unwrap();
             assert!(c.held);
             assert_eq!(c.q_d, first.q_d);
             assert_eq!(c.omega_d, first.omega_d);
@@ -482,7 +480,11 @@ mod tests {
             .unwrap();
         assert!(!c.held && c.sigma == -1.0);
         assert!((c.q_d.body_z() - Vec3::z()).norm() < 1e-9);
-        assert!((c.q_d.to_euler().2 - 1.0).abs() < 1e-9, "heading {:?}", c.q_d.to_euler());
+        assert!(
+            (c.q_d.to_euler().2 - 1.0).abs() < 1e-9,
+            "heading {:?}",
+            c.q_d.to_euler()
+        );
         let expect = p.mass * (-20.0 + 9.81);
         assert!((c.f_total - expect).abs() < 1e-9);
     }
@@ -505,15 +507,12 @@ mod tests {
             r.yaw_rate = 1.9;
             r.acc = Vec3::new(4.0 * (0.5 * t).cos(), 4.0 * (0.5 * t).sin(), 0.0);
             r.t = t;
-            let c = ol
-                .update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01)
-                .unwrap();
+            let c = ol.update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01).unwrap();
             if let Some(pq) = prev {
                 assert!(c.q_d.dot(&pq) > 0.99, "k = {k}");
             }
             prev = Some(c.q_d);
-            let raw =
-                attitude_from_force(&(p.mass * (r.acc + p.gravity_vector())), 1.0, r.yaw).unwrap();
+            let raw = attitude_from_force(&(p.mass * (r.acc + p.gravity_vector())), 1.0, r.yaw).unwrap();
             if let Some(rp) = raw_prev {
                 if raw.dot(&rp) < 0.0 {
                     raw_flips += 1;
@@ -541,8 +540,8 @@ mod tests {
             assert!(ol.state().integral.z.abs() <= lim);
         }
         assert_eq!(ol.state().integral.z, -lim); // e_p = z - z_d = -0.3 < 0
-        // GIVEN an error so large that ||F|| exceeds 4 f_max (12 N) WHEN it persists
-        // THEN the integral does not move at all (it would only grow).
+                                                 // GIVEN an error so large that ||F|| exceeds 4 f_max (12 N) WHEN it persists
+                                                 // THEN the integral does not move at all (it would only grow).
         let mut ol = OuterLoop::new(&p, &gains()).unwrap();
         for _ in 0..100 {
             let c = ol
@@ -603,10 +602,7 @@ mod tests {
             })
         );
         for dt in [0.0, -0.01, nan, f64::INFINITY] {
-            assert!(matches!(
-                ol.update(&est, &r, dt),
-                Err(ControlError::InvalidDt(_))
-            ));
+            assert!(matches!(ol.update(&est, &r, dt), Err(ControlError::InvalidDt(_))));
         }
         let mut e = est;
         e.pos.x = 1e308; // finite, but k_p e_p overflows
@@ -667,9 +663,7 @@ mod tests {
             r.acc = Vec3::new(j * t, 0.0, 0.0);
             r.jerk = Vec3::new(j, 0.0, 0.0);
             r.t = t;
-            let c = ol
-                .update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01)
-                .unwrap();
+            let c = ol.update(&at(Vec3::zeros(), Quat::IDENTITY), &r, 0.01).unwrap();
             let ax = j * t;
             assert!(
                 (c.omega_d.y - j * g / (g * g + ax * ax)).abs() < 1e-9,

@@ -39,12 +39,7 @@ fn sample() -> impl Strategy<Value = FlatOutput> {
 }
 
 fn estimate() -> impl Strategy<Value = StateEstimate> {
-    (vec3(), vec3(), quat(), vec3()).prop_map(|(pos, vel, q, omega)| StateEstimate {
-        pos,
-        vel,
-        q,
-        omega,
-    })
+    (vec3(), vec3(), quat(), vec3()).prop_map(|(pos, vel, q, omega)| StateEstimate { pos, vel, q, omega })
 }
 
 proptest! {

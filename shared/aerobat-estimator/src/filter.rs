@@ -365,10 +365,7 @@ impl Estimator {
             oldest: if s.len > 0 { s.entry(0).t } else { f64::NAN },
             newest: s.t.unwrap_or(f64::NAN),
         };
-        if self.len == 0
-            || m.t < self.entry(0).t - TIME_EPS
-            || m.t > self.entry(self.len - 1).t + TIME_EPS
-        {
+        if self.len == 0 || m.t < self.entry(0).t - TIME_EPS || m.t > self.entry(self.len - 1).t + TIME_EPS {
             return Err(window(self));
         }
         // the newest stored step at or before the stamp
@@ -473,13 +470,7 @@ impl Estimator {
 
     /// Gated EKF update with position and attitude. `Ok(d2)` when fused, `Err(d2)` when
     /// the gate (or a non-positive-definite innovation covariance) refused it.
-    fn correct(
-        &self,
-        x: &mut Nominal,
-        p: &mut Covariance,
-        pos: &Vec3,
-        q_meas: &Quat,
-    ) -> Result<f64, f64> {
+    fn correct(&self, x: &mut Nominal, p: &mut Covariance, pos: &Vec3, q_meas: &Quat) -> Result<f64, f64> {
         let mut h = Mat6x15::zeros();
         h.fixed_view_mut::<3, 3>(0, IDX_POS).fill_with_identity();
         h.fixed_view_mut::<3, 3>(3, IDX_ATT).fill_with_identity();
@@ -572,13 +563,7 @@ impl Estimator {
             return None;
         }
         let t = self.t?;
-        let var = |i: usize| {
-            Vec3::new(
-                self.p[(i, i)],
-                self.p[(i + 1, i + 1)],
-                self.p[(i + 2, i + 2)],
-            )
-        };
+        let var = |i: usize| Vec3::new(self.p[(i, i)], self.p[(i + 1, i + 1)], self.p[(i + 2, i + 2)]);
         let gyro = self.last_imu.map_or(Vec3::zeros(), |s| s.gyro);
         Some(Estimate {
             t,
@@ -671,14 +656,7 @@ impl Estimator {
 /// * `dv' = -R [a]x dtheta - R dba - R n_a`
 /// * `dtheta' = -[w]x dtheta - dbg - n_g`
 /// * `dbg' = w_g`, `dba' = w_a`
-fn propagate(
-    x: &mut Nominal,
-    p: &mut Covariance,
-    prev: &ImuSample,
-    cur: &ImuSample,
-    dt: f64,
-    n: &Noise,
-) {
+fn propagate(x: &mut Nominal, p: &mut Covariance, prev: &ImuSample, cur: &ImuSample, dt: f64, n: &Noise) {
     let w0 = prev.gyro - x.gyro_bias;
     let w1 = cur.gyro - x.gyro_bias;
     let a0 = prev.accel - x.accel_bias;
@@ -696,8 +674,7 @@ fn propagate(
     // F = I + A dt, with the exact rotation for the attitude block.
     let mut f = Covariance::identity();
     let i3 = Mat3::identity();
-    f.fixed_view_mut::<3, 3>(IDX_POS, IDX_VEL)
-        .copy_from(&(i3 * dt));
+    f.fixed_view_mut::<3, 3>(IDX_POS, IDX_VEL).copy_from(&(i3 * dt));
     f.fixed_view_mut::<3, 3>(IDX_VEL, IDX_ATT)
         .copy_from(&(-r0 * skew(&a) * dt));
     f.fixed_view_mut::<3, 3>(IDX_VEL, IDX_ACCEL_BIAS)

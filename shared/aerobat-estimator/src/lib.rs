@@ -106,8 +106,8 @@ mod params;
 pub mod so3;
 
 pub use filter::{
-    Covariance, Estimate, Estimator, EstimatorHealth, EstimatorState, HistoryEntry, MocapOutcome,
-    Nominal, Status, IDX_ACCEL_BIAS, IDX_ATT, IDX_GYRO_BIAS, IDX_POS, IDX_VEL,
+    Covariance, Estimate, Estimator, EstimatorHealth, EstimatorState, HistoryEntry, MocapOutcome, Nominal,
+    Status, IDX_ACCEL_BIAS, IDX_ATT, IDX_GYRO_BIAS, IDX_POS, IDX_VEL,
 };
 pub use params::{EstimatorParams, CHI2_6DOF_9999};
 
@@ -141,9 +141,7 @@ pub enum EstimatorError {
     #[error("motion-capture frame is not finite or its quaternion is not (near) unit")]
     InvalidMocap,
     /// The frame's stamp lies before the stored IMU history or after the filter time.
-    #[error(
-        "motion-capture frame taken at t = {t} s is outside the IMU history [{oldest}, {newest}] s"
-    )]
+    #[error("motion-capture frame taken at t = {t} s is outside the IMU history [{oldest}, {newest}] s")]
     MocapOutsideHistory {
         /// Stamp of the frame, s.
         t: f64,
@@ -153,9 +151,7 @@ pub enum EstimatorError {
         newest: f64,
     },
     /// The frame is not after the newest fused frame (or in the same IMU step).
-    #[error(
-        "motion-capture frame taken at t = {t} s is not after the last fused frame ({last} s)"
-    )]
+    #[error("motion-capture frame taken at t = {t} s is not after the last fused frame ({last} s)")]
     MocapOutOfOrder {
         /// Stamp of the frame, s.
         t: f64,

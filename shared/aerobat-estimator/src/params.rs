@@ -98,10 +98,7 @@ impl EstimatorParams {
             ("estimator.accel_noise_density", self.accel_noise_density),
             ("estimator.mocap_position_sigma", self.mocap_position_sigma),
             ("estimator.mocap_attitude_sigma", self.mocap_attitude_sigma),
-            (
-                "estimator.initial_velocity_sigma",
-                self.initial_velocity_sigma,
-            ),
+            ("estimator.initial_velocity_sigma", self.initial_velocity_sigma),
             ("estimator.gate_chi2", self.gate_chi2),
             ("estimator.coasting_after", self.coasting_after),
             ("estimator.max_position_std", self.max_position_std),
@@ -112,18 +109,9 @@ impl EstimatorParams {
             }
         }
         let non_negative = [
-            (
-                "estimator.gyro_bias_random_walk",
-                self.gyro_bias_random_walk,
-            ),
-            (
-                "estimator.accel_bias_random_walk",
-                self.accel_bias_random_walk,
-            ),
-            (
-                "estimator.initial_gyro_bias_sigma",
-                self.initial_gyro_bias_sigma,
-            ),
+            ("estimator.gyro_bias_random_walk", self.gyro_bias_random_walk),
+            ("estimator.accel_bias_random_walk", self.accel_bias_random_walk),
+            ("estimator.initial_gyro_bias_sigma", self.initial_gyro_bias_sigma),
             (
                 "estimator.initial_accel_bias_sigma",
                 self.initial_accel_bias_sigma,

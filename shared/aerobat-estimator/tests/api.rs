@@ -63,8 +63,7 @@ fn starts_uninitialised_and_the_first_delayed_frame_initialises_at_the_present()
     assert!((h.time_since_mocap.unwrap() - 0.005).abs() < 1e-12);
     // initial sigmas (0.5 mm, 0.5 m/s) propagated over the 5 ms since the frame
     let p = EstimatorParams::default();
-    let expect =
-        (p.mocap_position_sigma.powi(2) + (p.initial_velocity_sigma * 0.005).powi(2)).sqrt();
+    let expect = (p.mocap_position_sigma.powi(2) + (p.initial_velocity_sigma * 0.005).powi(2)).sqrt();
     assert!(
         (h.position_std.x / expect - 1.0).abs() < 0.01,
         "{} vs {expect}",
@@ -98,10 +97,7 @@ fn invalid_input_is_refused_and_leaves_the_state_untouched() {
     }
     for dt in [0.0, -1e-3, f64::NAN, f64::INFINITY] {
         assert!(
-            matches!(
-                est.predict(&hover_imu(t), dt),
-                Err(EstimatorError::InvalidDt(_))
-            ),
+            matches!(est.predict(&hover_imu(t), dt), Err(EstimatorError::InvalidDt(_))),
             "dt {dt}"
         );
     }
@@ -148,10 +144,7 @@ fn invalid_input_is_refused_and_leaves_the_state_untouched() {
 /// The first `n` frames of a seeded motion capture over the backflip, stamped on the
 /// 1 kHz grid, plus the truth and the IMU samples.
 fn flip_data(seconds: f64) -> (Vec<Truth>, Vec<ImuSample>, Vec<MocapSample>) {
-    let truth: Vec<Truth> = fly_backflip(0.0)
-        .into_iter()
-        .filter(|s| s.t <= seconds)
-        .collect();
+    let truth: Vec<Truth> = fly_backflip(0.0).into_iter().filter(|s| s.t <= seconds).collect();
     let setup = Setup::conservative(4);
     let mut sim = Sim::new(&setup);
     let imu: Vec<ImuSample> = truth
@@ -211,14 +204,9 @@ fn delayed_fusion_equals_fusion_on_time() {
     }
     let (ea, eb) = (a.estimate().unwrap(), b.estimate().unwrap());
     assert!(
-        (ea.pos - eb.pos).norm() < 1e-9
-            && (ea.vel - eb.vel).norm() < 1e-9
-            && ea.q.angle_to(&eb.q) < 1e-9
+        (ea.pos - eb.pos).norm() < 1e-9 && (ea.vel - eb.vel).norm() < 1e-9 && ea.q.angle_to(&eb.q) < 1e-9
     );
-    assert!(
-        (ea.gyro_bias - eb.gyro_bias).norm() < 1e-9
-            && (ea.accel_bias - eb.accel_bias).norm() < 1e-9
-    );
+    assert!((ea.gyro_bias - eb.gyro_bias).norm() < 1e-9 && (ea.accel_bias - eb.accel_bias).norm() < 1e-9);
     assert!((a.covariance() - b.covariance()).abs().max() < 1e-12);
     // (without compensation the 10 ms lag costs a 3 m/s vehicle ~3 cm)
     assert!(c_err > 0.01, "uncompensated latency error {c_err} m");
@@ -235,10 +223,7 @@ fn frames_between_imu_steps_split_the_step() {
     let t_end = truth.last().unwrap().t;
     let frames: Vec<MocapSample> = frames
         .iter()
-        .map(|m| MocapSample {
-            t: m.t + 4e-4,
-            ..*m
-        })
+        .map(|m| MocapSample { t: m.t + 4e-4, ..*m })
         .filter(|m| m.t + 0.0106 <= t_end + 1e-9)
         .collect();
     let params = EstimatorParams::matched(
@@ -288,10 +273,7 @@ fn restore_refuses_a_corrupt_snapshot() {
     let good = est.state();
     let mut bad = good.clone();
     bad.nominal.vel.x = f64::NAN;
-    assert!(matches!(
-        est.restore(&bad),
-        Err(EstimatorError::InvalidState(_))
-    ));
+    assert!(matches!(est.restore(&bad), Err(EstimatorError::InvalidState(_))));
     let mut bad = good.clone();
     bad.history.swap(3, 4);
     assert!(est

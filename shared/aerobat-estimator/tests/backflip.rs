@@ -54,10 +54,7 @@ fn backflip_accuracy_with_conservative_sensors() {
         .map(|r| r.truth.omega.norm())
         .fold(0.0, f64::max)
         .to_degrees();
-    assert!(
-        max_rate > 500.0,
-        "the manoeuvre is a real flip: {max_rate} deg/s"
-    );
+    assert!(max_rate > 500.0, "the manoeuvre is a real flip: {max_rate} deg/s");
     assert!(run
         .outcomes
         .iter()
@@ -104,12 +101,7 @@ fn consistency_nees_within_chi_square_band() {
     let k0 = (SCORE_FROM / DT) as usize;
     let instants: Vec<usize> = (k0..truth.len()).step_by(50).collect();
     let mf = m as f64;
-    let band = |z: f64| {
-        (
-            chi2_quantile(9.0 * mf, -z) / mf,
-            chi2_quantile(9.0 * mf, z) / mf,
-        )
-    };
+    let band = |z: f64| (chi2_quantile(9.0 * mf, -z) / mf, chi2_quantile(9.0 * mf, z) / mf);
     let (lo95, hi95) = band(1.960);
     let (lo99, hi99) = band(2.576);
     let mut inside = 0;
@@ -122,10 +114,7 @@ fn consistency_nees_within_chi_square_band() {
         for r in &runs {
             let (row, e) = (&r.rows[k], r.rows[k].est.unwrap());
             for (b, var) in [e.pos_var, e.vel_var, e.att_var].iter().enumerate() {
-                blocks[b] += (0..3)
-                    .map(|j| row.err[3 * b + j].powi(2) / var[j])
-                    .sum::<f64>()
-                    / mf;
+                blocks[b] += (0..3).map(|j| row.err[3 * b + j].powi(2) / var[j]).sum::<f64>() / mf;
             }
         }
     }
@@ -165,10 +154,7 @@ fn same_seed_same_bits() {
     for (ra, rb) in a.rows.iter().zip(&b.rows) {
         assert_eq!(ra.err.map(f64::to_bits), rb.err.map(f64::to_bits));
     }
-    assert_ne!(
-        a.final_bits,
-        run(&truth, &Setup::conservative(8)).final_bits
-    );
+    assert_ne!(a.final_bits, run(&truth, &Setup::conservative(8)).final_bits);
 }
 
 #[test]

@@ -46,19 +46,11 @@ fn check_dropout(truth: &[Truth], start: f64, seed: u64) -> (f64, f64) {
     assert!(worst <= 0.05, "worst position error {worst} m");
     // Ok again once the first frame after the dropout is fused (taken at `end`, fused
     // `latency` later), and the position is re-acquired within 5 mm in 0.1 s
-    for r in run
-        .rows
-        .iter()
-        .filter(|r| r.truth.t >= end + latency + 1e-6)
-    {
+    for r in run.rows.iter().filter(|r| r.truth.t >= end + latency + 1e-6) {
         assert_eq!(r.health.status, Status::Ok, "t = {:.3}", r.truth.t);
     }
     let after = run.rows.iter().find(|r| r.truth.t >= end + 0.1).unwrap();
-    assert!(
-        pos_err(after) < 5e-3,
-        "{} m after re-acquisition",
-        pos_err(after)
-    );
+    assert!(pos_err(after) < 5e-3, "{} m after re-acquisition", pos_err(after));
     assert_eq!(run.rows.last().unwrap().health.rejected, 0);
     let worst_in = coasting.iter().map(|r| pos_err(r)).fold(0.0, f64::max);
     println!(
@@ -108,9 +100,7 @@ fn outlier_one_metre_off_is_rejected_and_counted() {
     // pulled (error stays < 5 mm) and the status stays Ok.
     let truth = fly_backflip(0.0);
     let mut setup = Setup::conservative(5);
-    setup
-        .outliers
-        .push((2.0, Vec3::new(0.6, -0.6, 0.28f64.sqrt())));
+    setup.outliers.push((2.0, Vec3::new(0.6, -0.6, 0.28f64.sqrt())));
     let run = run(&truth, &setup);
     let rejected: Vec<_> = run
         .outcomes

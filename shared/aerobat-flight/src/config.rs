@@ -69,11 +69,7 @@ impl VehicleConfig {
             message: e.to_string().trim_end().to_string(),
         })?;
         cfg.validate()
-            .map_err(|(field, reason)| ConfigError::Invalid {
-                path,
-                field,
-                reason,
-            })?;
+            .map_err(|(field, reason)| ConfigError::Invalid { path, field, reason })?;
         Ok(cfg)
     }
 

@@ -25,4 +25,6 @@ mod sim;
 
 pub use config::{ConfigError, VehicleConfig};
 pub use log::{FlightLog, FlightSummary, LogRow, CSV_HEADER};
-pub use sim::{simulate, Hover, Reference, SimError, SimOptions, DEFAULT_FEEDFORWARD_LEAD, INNER_PERIOD, OUTER_DIVIDER};
+pub use sim::{
+    simulate, Hover, Reference, SimError, SimOptions, DEFAULT_FEEDFORWARD_LEAD, INNER_PERIOD, OUTER_DIVIDER,
+};

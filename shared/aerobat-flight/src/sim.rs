@@ -2,9 +2,7 @@
 
 use crate::log::{FlightLog, LogRow, SummaryBuilder};
 use crate::VehicleConfig;
-use aerobat_control::{
-    AttitudeCommand, ControlError, InnerLoop, MotorCommand, OuterLoop, StateEstimate,
-};
+use aerobat_control::{AttitudeCommand, ControlError, InnerLoop, MotorCommand, OuterLoop, StateEstimate};
 use aerobat_math::{FlatOutput, Vec3};
 use aerobat_model::flatness;
 use aerobat_model::{Plant, PlantState};
@@ -219,8 +217,7 @@ pub fn simulate(
     let start = opts
         .initial_state
         .unwrap_or_else(|| initial_state(config, &first));
-    let mut plant =
-        Plant::new(p.clone(), PlantState { t: 0.0, ..start }).with_max_step(opts.plant_max_step);
+    let mut plant = Plant::new(p.clone(), PlantState { t: 0.0, ..start }).with_max_step(opts.plant_max_step);
 
     let ticks = ((duration + opts.settle_time) / INNER_PERIOD).round() as u64;
     let mut log = FlightLog::with_capacity((ticks as usize) / opts.log_decimation + 1, &p.name);
@@ -284,14 +281,8 @@ pub fn simulate(
         let predicted = flatness::invert(&r, p, min_force).ok().map(|f| f.motors);
         summary.tick(&s, &r, &motors.thrust);
         if k % opts.log_decimation as u64 == 0 {
-            log.rows.push(LogRow::new(
-                t,
-                &s,
-                &r,
-                cmd.as_ref(),
-                &motors.thrust,
-                predicted,
-            ));
+            log.rows
+                .push(LogRow::new(t, &s, &r, cmd.as_ref(), &motors.thrust, predicted));
         }
         if k < ticks {
             plant.step(&motors.thrust, INNER_PERIOD);

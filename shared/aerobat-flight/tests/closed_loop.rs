@@ -42,9 +42,7 @@ fn hover_holds_for_both_vehicles() {
         let hover = cfg.vehicle.mass * cfg.vehicle.gravity / 4.0;
         assert!(s.pos_err_max < 1e-6, "{}: {s:?}", cfg.vehicle.name);
         for i in 0..4 {
-            assert!(
-                (s.thrust_min[i] - hover).abs() < 1e-6 && (s.thrust_max[i] - hover).abs() < 1e-6
-            );
+            assert!((s.thrust_min[i] - hover).abs() < 1e-6 && (s.thrust_max[i] - hover).abs() < 1e-6);
         }
         assert_eq!((s.failsafe_count, s.held_steps), (0, 0));
         assert_eq!(s.time_at_bound, 0.0);
@@ -106,10 +104,7 @@ fn inverted_hover_holds_with_negative_thrust() {
         },
     );
     assert!(err(log.rows.last().unwrap()) < 2e-3, "{:?}", log.summary);
-    assert!(log
-        .rows
-        .iter()
-        .all(|r| Quat::from_array(r.q).body_z().z < -0.9));
+    assert!(log.rows.iter().all(|r| Quat::from_array(r.q).body_z().z < -0.9));
     assert!(log
         .rows
         .iter()
@@ -148,11 +143,7 @@ fn circle_is_tracked_to_a_fraction_of_a_millimetre() {
     assert!(s.pos_err_rms < 2e-3 && s.pos_err_max < 4e-3, "{s:?}");
     assert_eq!(s.failsafe_count, 0);
     // the vehicle really went round: it passed through (-1, 0) and (0, 1)
-    let near = |p: Vec3| {
-        log.rows
-            .iter()
-            .any(|r| (Vec3::from(r.pos) - p).norm() < 0.01)
-    };
+    let near = |p: Vec3| log.rows.iter().any(|r| (Vec3::from(r.pos) - p).norm() < 0.01);
     assert!(near(Vec3::new(-1.0, 0.0, 1.0)) && near(Vec3::new(0.0, 1.0, 1.0)));
     // and the fixed-pitch vehicle, about six times slower in attitude, within 5 mm
     let log = fly(
@@ -192,10 +183,7 @@ fn variable_pitch_climbs_with_far_less_overshoot_than_fixed_pitch() {
     let vp = fly(&variable_pitch(), &s, &SimOptions::default()).summary;
     let fp = fly(&fixed_pitch(), &s, &SimOptions::default()).summary;
     let (ov, of) = (vp.overshoot_pct.unwrap(), fp.overshoot_pct.unwrap());
-    assert!(
-        ov < 2.0 && of > 5.0 * ov && of > 5.0,
-        "vp {ov} %, fp {of} %"
-    );
+    assert!(ov < 2.0 && of > 5.0 * ov && of > 5.0, "vp {ov} %, fp {of} %");
     // variable pitch used negative thrust to brake; fixed pitch sat on f_min instead
     assert!(vp.cmd_thrust_min.iter().all(|f| *f < 0.0), "{vp:?}");
     assert!(fp.cmd_thrust_min.iter().all(|f| *f == 0.15), "{fp:?}");
@@ -225,17 +213,9 @@ fn large_initial_error_converges_without_nan() {
         let name = &cfg.vehicle.name;
         assert!(all_finite(&log), "{name}");
         assert_eq!(log.summary.failsafe_count, 0);
-        let zmin = log
-            .rows
-            .iter()
-            .map(|r| r.pos[2])
-            .fold(f64::INFINITY, f64::min);
+        let zmin = log.rows.iter().map(|r| r.pos[2]).fold(f64::INFINITY, f64::min);
         assert!(zmin > -2.5, "{name}: fell to z = {zmin}");
-        assert!(
-            log.summary.pos_err_final < 1e-2,
-            "{name}: {:?}",
-            log.summary
-        );
+        assert!(log.summary.pos_err_final < 1e-2, "{name}: {:?}", log.summary);
     }
 }
 
@@ -323,10 +303,7 @@ fn summary_agrees_with_the_log_rows() {
         .fold(f64::NEG_INFINITY, f64::max);
     let overshoot = 100.0 * (peak - b.z).max(0.0) / (b - a).norm();
     let su = &log.summary;
-    assert!(
-        (su.pos_err_rms - rms).abs() < 1e-12
-            && (su.overshoot_pct.unwrap() - overshoot).abs() < 1e-9
-    );
+    assert!((su.pos_err_rms - rms).abs() < 1e-12 && (su.overshoot_pct.unwrap() - overshoot).abs() < 1e-9);
     let at_bound = log
         .rows
         .iter()

@@ -82,8 +82,7 @@ fn syntax_and_schema_errors_name_the_file_key_and_line() {
     // GIVEN a file with an unknown key, one with a wrong type and one with broken syntax
     // WHEN loaded THEN the message holds the path, the key and the line number.
     let text = shipped_text("acl-fixed-pitch");
-    let line_of =
-        |t: &str, needle: &str| t.lines().position(|l| l.starts_with(needle)).unwrap() + 1;
+    let line_of = |t: &str, needle: &str| t.lines().position(|l| l.starts_with(needle)).unwrap() + 1;
     let unknown = text.replace("arm = 0.175", "arms = 0.175");
     let wrong_type = text.replace("free_fall_force = 0.3", "free_fall_force = \"low\"");
     let syntax = text.replace("gravity = 9.81", "gravity = = 9.81");
@@ -106,10 +105,7 @@ fn syntax_and_schema_errors_name_the_file_key_and_line() {
     // and a missing file names its path
     let missing = std::env::temp_dir().join("aerobat-no-such-vehicle.toml");
     let e = VehicleConfig::load(&missing).unwrap_err();
-    assert!(
-        matches!(e, ConfigError::Io { .. })
-            && e.to_string().contains("aerobat-no-such-vehicle.toml")
-    );
+    assert!(matches!(e, ConfigError::Io { .. }) && e.to_string().contains("aerobat-no-such-vehicle.toml"));
 }
 
 #[test]
@@ -134,9 +130,7 @@ fn csv_and_json_hold_every_row_with_units() {
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines[0], CSV_HEADER);
     assert!(
-        CSV_HEADER.contains("t_s")
-            && CSV_HEADER.contains("f_total_N")
-            && CSV_HEADER.contains("pred_f4_N")
+        CSV_HEADER.contains("t_s") && CSV_HEADER.contains("f_total_N") && CSV_HEADER.contains("pred_f4_N")
     );
     let cols = CSV_HEADER.split(',').count();
     assert_eq!(cols, 46);
@@ -144,10 +138,7 @@ fn csv_and_json_hold_every_row_with_units() {
     assert!(lines[1..]
         .iter()
         .all(|l| l.split(',').count() == cols && l.split(',').all(|x| x.parse::<f64>().is_ok())));
-    assert_eq!(
-        lines[2].split(',').next().unwrap().parse::<f64>().unwrap(),
-        0.01
-    );
+    assert_eq!(lines[2].split(',').next().unwrap().parse::<f64>().unwrap(), 0.01);
     let mut json = Vec::new();
     log.write_json(&mut json).unwrap();
     let v: serde_json::Value = serde_json::from_slice(&json).unwrap();

@@ -54,7 +54,12 @@ impl Neg for Quat {
 
 impl Quat {
     /// The identity attitude (body axes along the inertial axes).
-    pub const IDENTITY: Quat = Quat { w: 1.0, x: 0.0, y: 0.0, z: 0.0 };
+    pub const IDENTITY: Quat = Quat {
+        w: 1.0,
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+    };
 
     /// From components, scalar first (no normalisation).
     #[inline]
@@ -253,7 +258,12 @@ impl Quat {
             let s = -half.sin() / n;
             Self::new(half.cos(), s * omega_b.x, s * omega_b.y, s * omega_b.z)
         } else {
-            Self::new(1.0, -0.5 * dt * omega_b.x, -0.5 * dt * omega_b.y, -0.5 * dt * omega_b.z)
+            Self::new(
+                1.0,
+                -0.5 * dt * omega_b.x,
+                -0.5 * dt * omega_b.y,
+                -0.5 * dt * omega_b.z,
+            )
         };
         (dq * *self).normalized()
     }

@@ -290,18 +290,10 @@ impl Trajectory {
     /// Fill in place from a planned trajectory (headers and ids untouched; unused
     /// segment slots zeroed). Fails, leaving `self` unchanged, when the plan has no
     /// segment or more than [`MAX_SEGMENTS`], or does not pass [`Trajectory::validate`].
-    pub fn fill_from_planner(
-        &mut self,
-        t: &aerobat_planner::Trajectory,
-    ) -> Result<(), MessageError> {
+    pub fn fill_from_planner(&mut self, t: &aerobat_planner::Trajectory) -> Result<(), MessageError> {
         let n = t.segments.len();
         if n > MAX_SEGMENTS {
-            return Err(MessageError::too_many(
-                "Trajectory",
-                "segments",
-                n,
-                MAX_SEGMENTS,
-            ));
+            return Err(MessageError::too_many("Trajectory", "segments", n, MAX_SEGMENTS));
         }
         if n == 0 {
             return Err(MessageError::out_of_range(
@@ -360,9 +352,7 @@ impl Trajectory {
 
     /// Total duration, s (end of the last segment in use).
     pub fn duration(&self) -> f64 {
-        self.used_segments()
-            .last()
-            .map_or(0.0, |s| s.start + s.duration)
+        self.used_segments().last().map_or(0.0, |s| s.start + s.duration)
     }
 
     /// As the planner's trajectory (validated first).
@@ -426,12 +416,7 @@ impl Trajectory {
                 }
             }
             if s.sigma != 1.0 && s.sigma != -1.0 {
-                return Err(MessageError::out_of_range(
-                    M,
-                    field("sigma"),
-                    s.sigma,
-                    "+1 or -1",
-                ));
+                return Err(MessageError::out_of_range(M, field("sigma"), s.sigma, "+1 or -1"));
             }
             if (s.start - end).abs() > 1e-9 * (1.0 + end.abs()) {
                 return Err(MessageError::invalid(
@@ -595,25 +580,19 @@ impl MissionRequest {
             aerobat_planner::TimingMode::MinimumTime => TIMING_MINIMUM_TIME,
             aerobat_planner::TimingMode::Fixed => TIMING_FIXED,
         };
-        let list =
-            |field: &'static str, v: &Option<Vec<f64>>, dst: &mut [f64; MAX_MISSION_SEGMENTS]| {
-                match v {
-                    None => Ok(0u32),
-                    Some(v) if v.len() == n - 1 => {
-                        dst[..v.len()].copy_from_slice(v);
-                        Ok(v.len() as u32)
-                    }
-                    Some(v) => Err(MessageError::invalid(
-                        M,
-                        field,
-                        format!(
-                            "{} entries for {} segments (one per segment)",
-                            v.len(),
-                            n - 1
-                        ),
-                    )),
-                }
-            };
+        let list = |field: &'static str, v: &Option<Vec<f64>>, dst: &mut [f64; MAX_MISSION_SEGMENTS]| match v
+        {
+            None => Ok(0u32),
+            Some(v) if v.len() == n - 1 => {
+                dst[..v.len()].copy_from_slice(v);
+                Ok(v.len() as u32)
+            }
+            Some(v) => Err(MessageError::invalid(
+                M,
+                field,
+                format!("{} entries for {} segments (one per segment)", v.len(), n - 1),
+            )),
+        };
         r.segment_times_count = list("segment_times", &t.segment_times, &mut r.segment_times)?;
         r.initial_times_count = list("initial_times", &t.initial_times, &mut r.initial_times)?;
         let f = |v: Option<f64>| (flag(v.is_some()), v.unwrap_or(0.0));
@@ -652,9 +631,8 @@ impl MissionRequest {
     /// As a mission (validated first; the planner still checks the mission itself).
     pub fn to_mission(&self) -> Result<aerobat_planner::Mission, MessageError> {
         self.validate()?;
-        let list = |count: u32, v: &[f64; MAX_MISSION_SEGMENTS]| {
-            (count > 0).then(|| v[..count as usize].to_vec())
-        };
+        let list =
+            |count: u32, v: &[f64; MAX_MISSION_SEGMENTS]| (count > 0).then(|| v[..count as usize].to_vec());
         let f = |has: u8, v: f64| (has == 1).then_some(v);
         let timing = aerobat_planner::Timing {
             mode: if self.timing_mode == TIMING_FIXED {
@@ -746,23 +724,11 @@ impl MissionRequest {
             }
         }
         for (field, count, v) in [
-            (
-                "segment_times",
-                self.segment_times_count,
-                &self.segment_times,
-            ),
-            (
-                "initial_times",
-                self.initial_times_count,
-                &self.initial_times,
-            ),
+            ("segment_times", self.segment_times_count, &self.segment_times),
+            ("initial_times", self.initial_times_count, &self.initial_times),
         ] {
             if v[count as usize..].iter().any(|x| *x != 0.0) {
-                return Err(MessageError::invalid(
-                    M,
-                    field,
-                    "unused entries must be zero",
-                ));
+                return Err(MessageError::invalid(M, field, "unused entries must be zero"));
             }
         }
         c.pad("pad", &self.pad)?;
@@ -802,12 +768,7 @@ impl PlanStatus {
     /// See [`crate::BusMessage::validate`].
     pub fn validate(&self) -> Result<(), MessageError> {
         let c = Check("PlanStatus");
-        c.code(
-            "status",
-            self.status.into(),
-            PLAN_FAILED.into(),
-            "0..=4 (PLAN_*)",
-        )?;
+        c.code("status", self.status.into(), PLAN_FAILED.into(), "0..=4 (PLAN_*)")?;
         c.finite("total_time", self.total_time)?;
         if self.total_time < 0.0 {
             return Err(MessageError::out_of_range(
@@ -866,7 +827,12 @@ impl AttitudeCommand {
         c.finite("f_total", self.f_total)?;
         c.sigma("sigma", self.sigma)?;
         c.flag("held", self.held)?;
-        c.code("mode", self.mode as u64, ATTITUDE_MODE_FLY as u64, "0 (idle) or 1 (fly)")?;
+        c.code(
+            "mode",
+            self.mode as u64,
+            ATTITUDE_MODE_FLY as u64,
+            "0 (idle) or 1 (fly)",
+        )?;
         c.pad("pad", &self.pad)
     }
 }
@@ -929,12 +895,7 @@ impl ServiceHealth {
         let c = Check(M);
         c.finite("rate_hz", self.rate_hz)?;
         if self.rate_hz < 0.0 {
-            return Err(MessageError::out_of_range(
-                M,
-                "rate_hz",
-                self.rate_hz,
-                ">= 0 Hz",
-            ));
+            return Err(MessageError::out_of_range(M, "rate_hz", self.rate_hz, ">= 0 Hz"));
         }
         c.finite("last_input_age", self.last_input_age)?;
         if !(self.last_input_age >= 0.0 || self.last_input_age == -1.0) {

@@ -83,12 +83,7 @@ impl MessageError {
     }
 
     /// Too many entries for a fixed array.
-    pub fn too_many(
-        message: &'static str,
-        field: impl Into<String>,
-        count: usize,
-        max: usize,
-    ) -> Self {
+    pub fn too_many(message: &'static str, field: impl Into<String>, count: usize, max: usize) -> Self {
         Self {
             message,
             field: field.into(),
@@ -97,11 +92,7 @@ impl MessageError {
     }
 
     /// Any other problem.
-    pub fn invalid(
-        message: &'static str,
-        field: impl Into<String>,
-        why: impl Into<String>,
-    ) -> Self {
+    pub fn invalid(message: &'static str, field: impl Into<String>, why: impl Into<String>) -> Self {
         Self {
             message,
             field: field.into(),
@@ -129,11 +120,7 @@ impl Check {
     pub fn finite_n(&self, field: &'static str, v: &[f64]) -> Result<(), MessageError> {
         for (i, x) in v.iter().enumerate() {
             if !x.is_finite() {
-                return Err(MessageError::not_finite(
-                    self.0,
-                    format!("{field}[{i}]"),
-                    *x,
-                ));
+                return Err(MessageError::not_finite(self.0, format!("{field}[{i}]"), *x));
             }
         }
         Ok(())
@@ -215,11 +202,7 @@ impl Check {
         if v.iter().all(|b| *b == 0) {
             Ok(())
         } else {
-            Err(MessageError::invalid(
-                self.0,
-                field,
-                "padding bytes must be zero",
-            ))
+            Err(MessageError::invalid(self.0, field, "padding bytes must be zero"))
         }
     }
 
@@ -236,11 +219,7 @@ impl Check {
         }
         match core::str::from_utf8(&v[..end]) {
             Ok(_) => Ok(()),
-            Err(e) => Err(MessageError::invalid(
-                self.0,
-                field,
-                format!("not UTF-8 ({e})"),
-            )),
+            Err(e) => Err(MessageError::invalid(self.0, field, format!("not UTF-8 ({e})"))),
         }
     }
 }

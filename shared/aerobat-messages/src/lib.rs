@@ -70,8 +70,8 @@ pub use error::{MessageError, Problem};
 pub use fields::{Field, Fields, RosType};
 pub use msgs::*;
 pub use topics::{
-    topic_by_service, topic_by_type_name, Qos, Topic, CDR_HEADER, ESTIMATE_PERIOD_EVENT,
-    MESSAGE_ENCODING, SCHEMA_ENCODING, TOPICS,
+    topic_by_service, topic_by_type_name, Qos, Topic, CDR_HEADER, ESTIMATE_PERIOD_EVENT, MESSAGE_ENCODING,
+    SCHEMA_ENCODING, TOPICS,
 };
 
 /// Re-export of the derive and trait used by every payload (so that users need not depend
@@ -87,9 +87,7 @@ pub use iceoryx2::prelude::ZeroCopySend;
 /// describe exactly this type (its `type_name` equal to the `#[type_name]` of the
 /// `ZeroCopySend` derive). Every type of this crate is checked by its tests; a test-only
 /// type elsewhere must keep the same rules.
-pub unsafe trait BusMessage:
-    ZeroCopySend + Copy + core::fmt::Debug + Send + 'static
-{
+pub unsafe trait BusMessage: ZeroCopySend + Copy + core::fmt::Debug + Send + 'static {
     /// The entry of [`TOPICS`] this payload is published on.
     const TOPIC: &'static Topic;
 

@@ -143,19 +143,11 @@ pub fn parse(text: &str) -> Result<Schema, SchemaError> {
         }
         let mut parts = line.split_whitespace();
         if parts.clone().skip(1).any(|p| p.contains('=')) {
-            return Err(err(
-                line_no,
-                "constants are not used in fixed-size payloads",
-            ));
+            return Err(err(line_no, "constants are not used in fixed-size payloads"));
         }
         let (ty, name) = match (parts.next(), parts.next(), parts.next()) {
             (Some(t), Some(n), None) => (t, n),
-            _ => {
-                return Err(err(
-                    line_no,
-                    format!("expected `type name`, found `{line}`"),
-                ))
-            }
+            _ => return Err(err(line_no, format!("expected `type name`, found `{line}`"))),
         };
         if !valid_name(name) {
             return Err(err(line_no, format!("invalid field name `{name}`")));
@@ -251,12 +243,7 @@ impl Schema {
         Ok(offset)
     }
 
-    fn first_offset(
-        &self,
-        def: &MsgDef,
-        offset: usize,
-        depth: usize,
-    ) -> Result<usize, SchemaError> {
+    fn first_offset(&self, def: &MsgDef, offset: usize, depth: usize) -> Result<usize, SchemaError> {
         if depth > 16 {
             return Err(err(0, "nesting too deep (recursive definition?)"));
         }

@@ -21,13 +21,7 @@ fn assert_no_padding<T: Fields>() {
     let fields = T::fields();
     let mut end = 0;
     for f in &fields {
-        assert_eq!(
-            f.offset,
-            end,
-            "{}: gap before field {}",
-            T::ROS_NAME,
-            f.name
-        );
+        assert_eq!(f.offset, end, "{}: gap before field {}", T::ROS_NAME, f.name);
         end = f.offset + f.size;
     }
     assert_eq!(
@@ -56,23 +50,11 @@ fn check_topic<T: BusMessage + Fields>() {
     );
     assert_eq!(topic.size, core::mem::size_of::<T>());
     assert_no_padding::<T>();
-    assert_eq!(
-        core::mem::align_of::<T>(),
-        8,
-        "{}: 8-byte aligned",
-        topic.service
-    );
+    assert_eq!(core::mem::align_of::<T>(), 8, "{}: 8-byte aligned", topic.service);
     // SAFETY: type_name only returns a static string.
     let name = unsafe { <T as ZeroCopySend>::type_name() };
-    assert_eq!(
-        name, topic.type_name,
-        "{}: #[type_name] vs table",
-        topic.service
-    );
-    assert_eq!(
-        topic.schema_name,
-        format!("aerobat_msgs/msg/{}", T::ROS_NAME)
-    );
+    assert_eq!(name, topic.type_name, "{}: #[type_name] vs table", topic.service);
+    assert_eq!(topic.schema_name, format!("aerobat_msgs/msg/{}", T::ROS_NAME));
     assert!(
         topic.schema.starts_with(&format!("# {}:", topic.type_name)),
         "{}: the schema's first line names the type",
@@ -160,11 +142,7 @@ fn names_are_unique_versioned_and_valid() {
     let mut types = HashSet::new();
     let mut schemas = HashSet::new();
     for t in TOPICS {
-        assert!(
-            services.insert(t.service),
-            "duplicate service {}",
-            t.service
-        );
+        assert!(services.insert(t.service), "duplicate service {}", t.service);
         assert!(types.insert(t.type_name), "duplicate type {}", t.type_name);
         assert!(
             schemas.insert(t.schema_name),
@@ -180,10 +158,7 @@ fn names_are_unique_versioned_and_valid() {
             t.service
         );
         // "aerobat::NameV<digits>"
-        let rest = t
-            .type_name
-            .strip_prefix("aerobat::")
-            .expect("aerobat:: prefix");
+        let rest = t.type_name.strip_prefix("aerobat::").expect("aerobat:: prefix");
         let v = rest.rfind('V').expect("a version suffix V<n>");
         assert!(
             v > 0 && rest[v + 1..].parse::<u32>().is_ok(),
@@ -201,11 +176,7 @@ fn qos_fits_recorder_and_replay() {
         let q = &t.qos;
         assert!(q.subscriber_buffer >= q.history.max(1), "{}", t.service);
         // A subscriber that drains every 100 ms loses nothing at the nominal rate.
-        assert!(
-            q.subscriber_buffer as f64 >= 0.1 * t.rate_hz,
-            "{}",
-            t.service
-        );
+        assert!(q.subscriber_buffer as f64 >= 0.1 * t.rate_hz, "{}", t.service);
         assert!(q.max_publishers >= 2, "{}: live + replay", t.service);
         assert!(
             q.max_subscribers >= 4,
@@ -281,9 +252,8 @@ fn cdr_bytes_are_the_payload_bytes() {
         cdr.extend_from_slice(&v.to_le_bytes());
     }
     // SAFETY: Imu is repr(C) plain data without padding (checked above).
-    let raw = unsafe {
-        core::slice::from_raw_parts(&m as *const Imu as *const u8, core::mem::size_of::<Imu>())
-    };
+    let raw =
+        unsafe { core::slice::from_raw_parts(&m as *const Imu as *const u8, core::mem::size_of::<Imu>()) };
     assert_eq!(raw, &cdr[..]);
 }
 
@@ -310,10 +280,7 @@ fn validate_names_the_field() {
     assert_eq!(field_of(mocap.validate().unwrap_err()), "MocapPose.q");
     mocap.q = Quat::IDENTITY.to_array();
     mocap.measured_ns = 2_000_000;
-    assert_eq!(
-        field_of(mocap.validate().unwrap_err()),
-        "MocapPose.measured_ns"
-    );
+    assert_eq!(field_of(mocap.validate().unwrap_err()), "MocapPose.measured_ns");
 
     let mut att = AttitudeCommand {
         header: h,
@@ -324,22 +291,13 @@ fn validate_names_the_field() {
     };
     att.validate().unwrap();
     att.sigma = 0.5;
-    assert_eq!(
-        field_of(att.validate().unwrap_err()),
-        "AttitudeCommand.sigma"
-    );
+    assert_eq!(field_of(att.validate().unwrap_err()), "AttitudeCommand.sigma");
     att.sigma = -1.0;
     att.f_total = f64::INFINITY;
-    assert_eq!(
-        field_of(att.validate().unwrap_err()),
-        "AttitudeCommand.f_total"
-    );
+    assert_eq!(field_of(att.validate().unwrap_err()), "AttitudeCommand.f_total");
     att.f_total = 1.0;
     att.held = 2;
-    assert_eq!(
-        field_of(att.validate().unwrap_err()),
-        "AttitudeCommand.held"
-    );
+    assert_eq!(field_of(att.validate().unwrap_err()), "AttitudeCommand.held");
 
     let mut motor = MotorCommand {
         header: h,
@@ -349,16 +307,10 @@ fn validate_names_the_field() {
     };
     motor.validate().unwrap();
     motor.failsafe = 9;
-    assert_eq!(
-        field_of(motor.validate().unwrap_err()),
-        "MotorCommand.failsafe"
-    );
+    assert_eq!(field_of(motor.validate().unwrap_err()), "MotorCommand.failsafe");
     motor.failsafe = FAILSAFE_NONE;
     motor.thrust[3] = f64::NEG_INFINITY;
-    assert_eq!(
-        field_of(motor.validate().unwrap_err()),
-        "MotorCommand.thrust[3]"
-    );
+    assert_eq!(field_of(motor.validate().unwrap_err()), "MotorCommand.thrust[3]");
     motor.thrust[3] = 0.0;
     motor.pad[0] = 1;
     assert_eq!(field_of(motor.validate().unwrap_err()), "MotorCommand.pad");
@@ -372,16 +324,10 @@ fn validate_names_the_field() {
     };
     est.validate().unwrap();
     est.status = 4;
-    assert_eq!(
-        field_of(est.validate().unwrap_err()),
-        "StateEstimate.status"
-    );
+    assert_eq!(field_of(est.validate().unwrap_err()), "StateEstimate.status");
     est.status = ESTIMATE_COASTING;
     est.pos_var[1] = -1e-3;
-    assert_eq!(
-        field_of(est.validate().unwrap_err()),
-        "StateEstimate.pos_var[1]"
-    );
+    assert_eq!(field_of(est.validate().unwrap_err()), "StateEstimate.pos_var[1]");
     est.pos_var[1] = 0.0;
     est.time_since_mocap = -0.5;
     assert_eq!(
@@ -415,26 +361,12 @@ fn validate_names_the_field() {
     );
     health.service_id = SERVICE_SIM;
     health.status = 6;
-    assert_eq!(
-        field_of(health.validate().unwrap_err()),
-        "ServiceHealth.status"
-    );
+    assert_eq!(field_of(health.validate().unwrap_err()), "ServiceHealth.status");
     health.status = HEALTH_OK;
     health.rate_hz = f64::NAN;
-    assert_eq!(
-        field_of(health.validate().unwrap_err()),
-        "ServiceHealth.rate_hz"
-    );
+    assert_eq!(field_of(health.validate().unwrap_err()), "ServiceHealth.rate_hz");
 
-    let mut ps = PlanStatus::new(
-        h,
-        3,
-        PLAN_INFEASIBLE,
-        0,
-        0.0,
-        0,
-        "motor 2 exceeds f_max = 3 N",
-    );
+    let mut ps = PlanStatus::new(h, 3, PLAN_INFEASIBLE, 0, 0.0, 0, "motor 2 exceeds f_max = 3 N");
     ps.validate().unwrap();
     assert_eq!(ps.reason(), "motor 2 exceeds f_max = 3 N");
     ps.status = 5;
@@ -454,9 +386,8 @@ fn default_messages_are_all_zero_bytes() {
     fn zero<T: BusMessage + Default + PartialEq>() {
         let d = T::default();
         // SAFETY: plain data without padding (checked in every_schema_matches_its_struct).
-        let raw = unsafe {
-            core::slice::from_raw_parts(&d as *const T as *const u8, core::mem::size_of::<T>())
-        };
+        let raw =
+            unsafe { core::slice::from_raw_parts(&d as *const T as *const u8, core::mem::size_of::<T>()) };
         assert!(raw.iter().all(|b| *b == 0), "{}", T::TOPIC.service);
     }
     all_types!(zero);
@@ -506,10 +437,7 @@ fn trajectory_round_trip_and_limits() {
     let t65 = planned(MAX_SEGMENTS + 2);
     let e = Trajectory::from_planner(Header::default(), 1, 0, 0, &t65).unwrap_err();
     assert_eq!(e.problem, Problem::TooMany { count: 65, max: 64 });
-    assert!(
-        e.to_string().contains("Trajectory.segments: 65 entries"),
-        "{e}"
-    );
+    assert!(e.to_string().contains("Trajectory.segments: 65 entries"), "{e}");
 
     // Empty, bad numbers.
     let empty = aerobat_planner::Trajectory { segments: vec![] };
@@ -535,16 +463,10 @@ fn trajectory_round_trip_and_limits() {
     );
     let mut bad = m;
     bad.segments[7].sigma = 1.0;
-    assert_eq!(
-        field_of(bad.validate().unwrap_err()),
-        "Trajectory.segments[7]"
-    );
+    assert_eq!(field_of(bad.validate().unwrap_err()), "Trajectory.segments[7]");
     let mut bad = m;
     bad.segment_count = 65;
-    assert_eq!(
-        field_of(bad.validate().unwrap_err()),
-        "Trajectory.segment_count"
-    );
+    assert_eq!(field_of(bad.validate().unwrap_err()), "Trajectory.segment_count");
 
     // A failed fill leaves the message as it was.
     let mut keep = m;
@@ -628,10 +550,7 @@ fn mission_request_limits() {
     );
     let mut r2 = r;
     r2.timing_mode = 2;
-    assert_eq!(
-        field_of(r2.validate().unwrap_err()),
-        "MissionRequest.timing_mode"
-    );
+    assert_eq!(field_of(r2.validate().unwrap_err()), "MissionRequest.timing_mode");
     let mut r2 = r;
     r2.segment_times_count = 4;
     assert_eq!(

@@ -24,10 +24,9 @@ fn nested(ros: &str) -> (Vec<Field>, usize) {
             TrajectorySegment::fields(),
             core::mem::size_of::<TrajectorySegment>(),
         ),
-        "aerobat_msgs/MissionWaypoint" => (
-            MissionWaypoint::fields(),
-            core::mem::size_of::<MissionWaypoint>(),
-        ),
+        "aerobat_msgs/MissionWaypoint" => {
+            (MissionWaypoint::fields(), core::mem::size_of::<MissionWaypoint>())
+        }
         other => panic!("unknown nested type {other}"),
     }
 }
@@ -51,12 +50,7 @@ fn flatten(fields: &[Field], base: usize, prefix: &str, out: &mut Vec<(String, S
             match count {
                 Some(n) => {
                     for i in 0..n {
-                        flatten(
-                            &sub,
-                            base + f.offset + i * size,
-                            &format!("{name}[{i}]."),
-                            out,
-                        )
+                        flatten(&sub, base + f.offset + i * size, &format!("{name}[{i}]."), out)
                     }
                 }
                 None => flatten(&sub, base + f.offset, &format!("{name}."), out),
@@ -66,11 +60,7 @@ fn flatten(fields: &[Field], base: usize, prefix: &str, out: &mut Vec<(String, S
             match count {
                 Some(n) => {
                     for i in 0..n {
-                        out.push((
-                            format!("{name}[{i}]"),
-                            elem.to_string(),
-                            base + f.offset + i * sz,
-                        ));
+                        out.push((format!("{name}[{i}]"), elem.to_string(), base + f.offset + i * sz));
                     }
                 }
                 None => out.push((name, elem.to_string(), base + f.offset)),

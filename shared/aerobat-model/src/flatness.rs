@@ -42,7 +42,12 @@ use aerobat_math::{FlatOutput, Quat, Vec3};
 pub const SINGULAR_EPS: f64 = 1e-9;
 
 /// Half turn about the body x axis (roll by pi), Eq. 1 convention.
-const ROLL_PI: Quat = Quat { w: 0.0, x: -1.0, y: 0.0, z: 0.0 };
+const ROLL_PI: Quat = Quat {
+    w: 0.0,
+    x: -1.0,
+    y: 0.0,
+    z: 0.0,
+};
 
 /// Eqs. 9-13 with sigma: desired attitude for the inertial force direction `f_i`
 /// (any non-zero length, N or m/s^2), `sigma` (+1 upright, -1 inverted) and yaw `yaw`
@@ -146,7 +151,14 @@ pub fn invert(s: &FlatOutput, p: &VehicleParams, min_force: f64) -> Result<FlatS
     let moments = j * omega_dot + omega.cross(&(j * omega));
     let f_total = s.sigma * norm;
     let motors = p.mixer().inverse(f_total, &moments);
-    Ok(FlatState { q, omega, omega_dot, f_total, moments, motors })
+    Ok(FlatState {
+        q,
+        omega,
+        omega_dot,
+        f_total,
+        moments,
+        motors,
+    })
 }
 
 #[cfg(test)]
@@ -163,7 +175,14 @@ mod tests {
             arm: 0.175,
             yaw_coefficient: 0.01,
             gravity: 9.81,
-            actuator: ActuatorParams { f_min: -3.0, f_max: 3.0, kind: ActuatorKind::VariablePitch { rate_limit: 85.0, lag: 0.015 } },
+            actuator: ActuatorParams {
+                f_min: -3.0,
+                f_max: 3.0,
+                kind: ActuatorKind::VariablePitch {
+                    rate_limit: 85.0,
+                    lag: 0.015,
+                },
+            },
         }
     }
 
@@ -189,10 +208,26 @@ mod tests {
         FlatOutput {
             t,
             pos: Vec3::new(a * (w * t).sin(), 0.7 * (1.1 * t).cos(), 0.3 * (0.9 * t).sin()),
-            vel: Vec3::new(a * w * (w * t).cos(), -0.77 * (1.1 * t).sin(), 0.27 * (0.9 * t).cos()),
-            acc: Vec3::new(-a * w * w * (w * t).sin(), -0.847 * (1.1 * t).cos(), -0.243 * (0.9 * t).sin()),
-            jerk: Vec3::new(-a * w.powi(3) * (w * t).cos(), 0.9317 * (1.1 * t).sin(), -0.2187 * (0.9 * t).cos()),
-            snap: Vec3::new(a * w.powi(4) * (w * t).sin(), 1.02487 * (1.1 * t).cos(), 0.19683 * (0.9 * t).sin()),
+            vel: Vec3::new(
+                a * w * (w * t).cos(),
+                -0.77 * (1.1 * t).sin(),
+                0.27 * (0.9 * t).cos(),
+            ),
+            acc: Vec3::new(
+                -a * w * w * (w * t).sin(),
+                -0.847 * (1.1 * t).cos(),
+                -0.243 * (0.9 * t).sin(),
+            ),
+            jerk: Vec3::new(
+                -a * w.powi(3) * (w * t).cos(),
+                0.9317 * (1.1 * t).sin(),
+                -0.2187 * (0.9 * t).cos(),
+            ),
+            snap: Vec3::new(
+                a * w.powi(4) * (w * t).sin(),
+                1.02487 * (1.1 * t).cos(),
+                0.19683 * (0.9 * t).sin(),
+            ),
             yaw: 0.4 * (1.3 * t).sin(),
             yaw_rate: 0.52 * (1.3 * t).cos(),
             yaw_acc: -0.676 * (1.3 * t).sin(),
@@ -216,14 +251,27 @@ mod tests {
                 // rate from finite differences of the attitude
                 let qp = sp.q.same_hemisphere_as(&s0.q);
                 let qm = sm.q.same_hemisphere_as(&s0.q);
-                let qdot = Quat::new((qp.w - qm.w) / (2.0 * h), (qp.x - qm.x) / (2.0 * h), (qp.y - qm.y) / (2.0 * h), (qp.z - qm.z) / (2.0 * h));
+                let qdot = Quat::new(
+                    (qp.w - qm.w) / (2.0 * h),
+                    (qp.x - qm.x) / (2.0 * h),
+                    (qp.y - qm.y) / (2.0 * h),
+                    (qp.z - qm.z) / (2.0 * h),
+                );
                 let model = s0.q.derivative(&s0.omega);
-                let err = (qdot.w - model.w).abs() + (qdot.x - model.x).abs() + (qdot.y - model.y).abs() + (qdot.z - model.z).abs();
+                let err = (qdot.w - model.w).abs()
+                    + (qdot.x - model.x).abs()
+                    + (qdot.y - model.y).abs()
+                    + (qdot.z - model.z).abs();
                 assert!(err < 1e-5, "t={t} sigma={sigma} err={err}");
                 let wd = (sp.omega - sm.omega) / (2.0 * h);
-                assert!((wd - s0.omega_dot).norm() < 1e-4 * (1.0 + wd.norm()), "t={t}: {wd} vs {}", s0.omega_dot);
+                assert!(
+                    (wd - s0.omega_dot).norm() < 1e-4 * (1.0 + wd.norm()),
+                    "t={t}: {wd} vs {}",
+                    s0.omega_dot
+                );
                 // Eq. 2 reproduced by the commanded thrust
-                let acc = s0.q.body_to_inertial(&Vec3::new(0.0, 0.0, s0.f_total)) / p.mass - p.gravity_vector();
+                let acc =
+                    s0.q.body_to_inertial(&Vec3::new(0.0, 0.0, s0.f_total)) / p.mass - p.gravity_vector();
                 assert!((acc - sample(t, sigma).acc).norm() < 1e-9);
                 // the motors reproduce thrust and moments (Eq. 4)
                 let (ft, m) = p.mixer().forward(&s0.motors);

@@ -30,7 +30,11 @@ impl Mixer {
         let (d, c) = (self.arm, self.yaw_coeff);
         (
             f[0] + f[1] + f[2] + f[3],
-            Vec3::new(d * (f[0] - f[2]), d * (f[1] - f[3]), c * (-f[0] + f[1] - f[2] + f[3])),
+            Vec3::new(
+                d * (f[0] - f[2]),
+                d * (f[1] - f[3]),
+                c * (-f[0] + f[1] - f[2] + f[3]),
+            ),
         )
     }
 
@@ -43,7 +47,12 @@ impl Mixer {
         let even = 0.5 * (f_total + yaw); // f2 + f4
         let rx = m.x / self.arm; // f1 - f3
         let ry = m.y / self.arm; // f2 - f4
-        [0.5 * (odd + rx), 0.5 * (even + ry), 0.5 * (odd - rx), 0.5 * (even - ry)]
+        [
+            0.5 * (odd + rx),
+            0.5 * (even + ry),
+            0.5 * (odd - rx),
+            0.5 * (even - ry),
+        ]
     }
 }
 
@@ -61,7 +70,12 @@ mod tests {
         // THEN it equals Eq. 4 (the derivation of vehicle.md).
         let (d, c) = (0.175, 0.01);
         let mix = Mixer::new(d, c);
-        let pos = [Vec3::new(0.0, d, 0.0), Vec3::new(-d, 0.0, 0.0), Vec3::new(0.0, -d, 0.0), Vec3::new(d, 0.0, 0.0)];
+        let pos = [
+            Vec3::new(0.0, d, 0.0),
+            Vec3::new(-d, 0.0, 0.0),
+            Vec3::new(0.0, -d, 0.0),
+            Vec3::new(d, 0.0, 0.0),
+        ];
         let spin = [-1.0, 1.0, -1.0, 1.0];
         let f = [0.3, 1.7, -0.4, 2.2];
         let mut m = Vec3::zeros();

@@ -16,7 +16,10 @@ pub struct ParamError {
 
 impl ParamError {
     fn new(field: &str, reason: impl Into<String>) -> Self {
-        Self { field: field.to_string(), reason: reason.into() }
+        Self {
+            field: field.to_string(),
+            reason: reason.into(),
+        }
     }
 }
 
@@ -85,7 +88,10 @@ impl VehicleParams {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(ParamError::new(name, format!("must be a finite number > 0, got {v}")))
+                Err(ParamError::new(
+                    name,
+                    format!("must be a finite number > 0, got {v}"),
+                ))
             }
         };
         pos("vehicle.mass", self.mass)?;
@@ -96,7 +102,10 @@ impl VehicleParams {
         if a + b < c || a + c < b || b + c < a {
             return Err(ParamError::new(
                 "vehicle.inertia",
-                format!("{:?} violates the triangle inequality of a rigid body", self.inertia),
+                format!(
+                    "{:?} violates the triangle inequality of a rigid body",
+                    self.inertia
+                ),
             ));
         }
         pos("vehicle.arm", self.arm)?;
@@ -104,7 +113,10 @@ impl VehicleParams {
         pos("vehicle.gravity", self.gravity)?;
         let act = &self.actuator;
         if !act.f_min.is_finite() {
-            return Err(ParamError::new("actuator.f_min", format!("must be finite, got {}", act.f_min)));
+            return Err(ParamError::new(
+                "actuator.f_min",
+                format!("must be finite, got {}", act.f_min),
+            ));
         }
         pos("actuator.f_max", act.f_max)?;
         if act.f_min >= act.f_max {
@@ -123,7 +135,10 @@ impl VehicleParams {
                 if act.f_min < 0.0 {
                     return Err(ParamError::new(
                         "actuator.f_min",
-                        format!("a fixed-pitch rotor cannot push backwards: f_min must be >= 0, got {} N", act.f_min),
+                        format!(
+                            "a fixed-pitch rotor cannot push backwards: f_min must be >= 0, got {} N",
+                            act.f_min
+                        ),
                     ));
                 }
             }
@@ -191,7 +206,14 @@ mod tests {
             arm: 0.175,
             yaw_coefficient: 0.01,
             gravity: 9.81,
-            actuator: ActuatorParams { f_min: -3.0, f_max: 3.0, kind: ActuatorKind::VariablePitch { rate_limit: 85.0, lag: 0.015 } },
+            actuator: ActuatorParams {
+                f_min: -3.0,
+                f_max: 3.0,
+                kind: ActuatorKind::VariablePitch {
+                    rate_limit: 85.0,
+                    lag: 0.015,
+                },
+            },
         }
     }
 

@@ -26,7 +26,14 @@ impl PlantState {
     /// (upright) of the given vehicle.
     pub fn hover(params: &VehicleParams, pos: Vec3, yaw: f64) -> Self {
         let h = params.hover_thrust_per_motor();
-        Self { t: 0.0, pos, vel: Vec3::zeros(), q: Quat::from_yaw(yaw), omega: Vec3::zeros(), thrust: [h; 4] }
+        Self {
+            t: 0.0,
+            pos,
+            vel: Vec3::zeros(),
+            q: Quat::from_yaw(yaw),
+            omega: Vec3::zeros(),
+            thrust: [h; 4],
+        }
     }
 
     /// True when every component is finite.
@@ -67,8 +74,20 @@ impl Plant {
     /// New plant in `state`. `params` must have passed [`VehicleParams::validate`].
     pub fn new(params: VehicleParams, state: PlantState) -> Self {
         let j = params.inertia_matrix();
-        let j_inv = Mat3::from_diagonal(&Vec3::new(1.0 / params.inertia[0], 1.0 / params.inertia[1], 1.0 / params.inertia[2]));
-        Self { mixer: params.mixer(), g: params.gravity_vector(), j, j_inv, max_step: 1e-3, state, params }
+        let j_inv = Mat3::from_diagonal(&Vec3::new(
+            1.0 / params.inertia[0],
+            1.0 / params.inertia[1],
+            1.0 / params.inertia[2],
+        ));
+        Self {
+            mixer: params.mixer(),
+            g: params.gravity_vector(),
+            j,
+            j_inv,
+            max_step: 1e-3,
+            state,
+            params,
+        }
     }
 
     /// Sets the longest RK4 step, s (clamped to 1 ms at most).
@@ -122,11 +141,19 @@ impl Plant {
         let mut thrust_dot = [0.0; 4];
         for i in 0..4 {
             thrust_dot[i] = match self.params.actuator.kind {
-                ActuatorKind::VariablePitch { rate_limit, lag } => ((cmd[i] - s.thrust[i]) / lag).clamp(-rate_limit, rate_limit),
+                ActuatorKind::VariablePitch { rate_limit, lag } => {
+                    ((cmd[i] - s.thrust[i]) / lag).clamp(-rate_limit, rate_limit)
+                }
                 ActuatorKind::FixedPitch { time_constant } => (cmd[i] - s.thrust[i]) / time_constant,
             };
         }
-        Deriv { vel: s.vel, acc, qdot: s.q.derivative(&s.omega), omega_dot, thrust_dot }
+        Deriv {
+            vel: s.vel,
+            acc,
+            qdot: s.q.derivative(&s.omega),
+            omega_dot,
+            thrust_dot,
+        }
     }
 
     fn advance(s: &PlantState, d: &Deriv, h: f64) -> PlantState {
@@ -138,7 +165,12 @@ impl Plant {
             t: s.t + h,
             pos: s.pos + d.vel * h,
             vel: s.vel + d.acc * h,
-            q: Quat::new(s.q.w + h * d.qdot.w, s.q.x + h * d.qdot.x, s.q.y + h * d.qdot.y, s.q.z + h * d.qdot.z),
+            q: Quat::new(
+                s.q.w + h * d.qdot.w,
+                s.q.x + h * d.qdot.x,
+                s.q.y + h * d.qdot.y,
+                s.q.z + h * d.qdot.z,
+            ),
             omega: s.omega + d.omega_dot * h,
             thrust,
         }
@@ -153,7 +185,12 @@ impl Plant {
         let w = |a: f64, b: f64, c: f64, d: f64| (a + 2.0 * b + 2.0 * c + d) / 6.0;
         let mut thrust_dot = [0.0; 4];
         for i in 0..4 {
-            thrust_dot[i] = w(k1.thrust_dot[i], k2.thrust_dot[i], k3.thrust_dot[i], k4.thrust_dot[i]);
+            thrust_dot[i] = w(
+                k1.thrust_dot[i],
+                k2.thrust_dot[i],
+                k3.thrust_dot[i],
+                k4.thrust_dot[i],
+            );
         }
         let avg = Deriv {
             vel: (k1.vel + 2.0 * k2.vel + 2.0 * k3.vel + k4.vel) / 6.0,
@@ -186,12 +223,22 @@ mod tests {
             arm: 0.175,
             yaw_coefficient: 0.01,
             gravity: 9.81,
-            actuator: ActuatorParams { f_min, f_max: 3.0, kind },
+            actuator: ActuatorParams {
+                f_min,
+                f_max: 3.0,
+                kind,
+            },
         }
     }
 
     fn vp() -> VehicleParams {
-        vehicle(ActuatorKind::VariablePitch { rate_limit: 85.0, lag: 0.015 }, -3.0)
+        vehicle(
+            ActuatorKind::VariablePitch {
+                rate_limit: 85.0,
+                lag: 0.015,
+            },
+            -3.0,
+        )
     }
 
     #[test]

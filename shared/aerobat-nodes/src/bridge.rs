@@ -64,7 +64,10 @@ impl BridgeConfig {
             if v > 0.0 && v.is_finite() {
                 Ok(())
             } else {
-                Err((format!("bridge.{name}"), format!("must be finite and > 0, got {v}")))
+                Err((
+                    format!("bridge.{name}"),
+                    format!("must be finite and > 0, got {v}"),
+                ))
             }
         };
         pos("command_timeout_s", self.command_timeout_s)?;
@@ -495,10 +498,7 @@ impl BridgeNode {
 
     fn set_phase(&mut self, p: Phase) {
         let entered = matches!(p, Phase::StaleDescent | Phase::BadEstimate { .. });
-        let was = matches!(
-            self.st.phase,
-            Phase::StaleDescent | Phase::BadEstimate { .. }
-        );
+        let was = matches!(self.st.phase, Phase::StaleDescent | Phase::BadEstimate { .. });
         if entered && !was {
             self.st.failsafe_count += 1;
         }

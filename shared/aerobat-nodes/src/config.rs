@@ -228,11 +228,8 @@ impl StackConfig {
             path: path.clone(),
             message: e.to_string().trim_end().to_string(),
         })?;
-        cfg.validate().map_err(|(field, reason)| ConfigError::Invalid {
-            path,
-            field,
-            reason,
-        })?;
+        cfg.validate()
+            .map_err(|(field, reason)| ConfigError::Invalid { path, field, reason })?;
         Ok(cfg)
     }
 
@@ -251,7 +248,10 @@ impl StackConfig {
             ));
         }
         if s.realtime_priority > 99 {
-            return Err(("stack.realtime_priority".into(), format!("{}: 0 (off) or 1..=99", s.realtime_priority)));
+            return Err((
+                "stack.realtime_priority".into(),
+                format!("{}: 0 (off) or 1..=99", s.realtime_priority),
+            ));
         }
         if !(s.home.iter().all(|v| v.is_finite()) && s.home_yaw_deg.is_finite()) {
             return Err(("stack.home".into(), "must be finite".into()));
@@ -281,7 +281,10 @@ impl StackConfig {
         for (topic, n) in &r.keep_every {
             let field = format!("recorder.keep_every.\"{topic}\"");
             if !THINNABLE.contains(&topic.as_str()) {
-                return Err((field, format!("only {THINNABLE:?} can be thinned (replay needs every other message)")));
+                return Err((
+                    field,
+                    format!("only {THINNABLE:?} can be thinned (replay needs every other message)"),
+                ));
             }
             if *n == 0 {
                 return Err((field, "must be >= 1".into()));
@@ -297,10 +300,7 @@ impl StackConfig {
             }
         }
         if sv.restart_backoff_s.is_empty()
-            || sv
-                .restart_backoff_s
-                .iter()
-                .any(|b| !(b.is_finite() && *b >= 0.0))
+            || sv.restart_backoff_s.iter().any(|b| !(b.is_finite() && *b >= 0.0))
         {
             return Err((
                 "supervisor.restart_backoff_s".into(),
@@ -348,12 +348,11 @@ impl StackConfig {
     /// Loads the vehicle and mission files of an already resolved config; `path` names
     /// the stack config in errors.
     pub fn load_referenced(self, path: &Path) -> Result<LoadedStack, ConfigError> {
-        let vehicle =
-            VehicleConfig::load(&self.stack.vehicle).map_err(|e| ConfigError::Referenced {
-                path: path.to_path_buf(),
-                field: "stack.vehicle",
-                message: e.to_string(),
-            })?;
+        let vehicle = VehicleConfig::load(&self.stack.vehicle).map_err(|e| ConfigError::Referenced {
+            path: path.to_path_buf(),
+            field: "stack.vehicle",
+            message: e.to_string(),
+        })?;
         let mission = match &self.stack.mission {
             None => None,
             Some(m) => Some(load_mission(m).map_err(|message| ConfigError::Referenced {

@@ -31,8 +31,8 @@ use aerobat_control::{OuterLoop, OuterState};
 use aerobat_flight::VehicleConfig;
 use aerobat_math::{FlatOutput, Quat};
 use aerobat_messages::{
-    AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory,
-    ATTITUDE_MODE_IDLE, PLAN_PLANNING,
+    AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory, ATTITUDE_MODE_IDLE,
+    PLAN_PLANNING,
 };
 use serde::{Deserialize, Serialize};
 
@@ -82,10 +82,7 @@ impl ControllerConfig {
             return Err(("controller.landed_height_m".into(), "must be > 0 m".into()));
         }
         if !(self.landed_speed_mps > 0.0 && self.landed_speed_mps.is_finite()) {
-            return Err((
-                "controller.landed_speed_mps".into(),
-                "must be > 0 m/s".into(),
-            ));
+            return Err(("controller.landed_speed_mps".into(), "must be > 0 m/s".into()));
         }
         Ok(())
     }
@@ -369,11 +366,7 @@ impl ControllerNode {
             start_ns: r.header.stamp_ns.saturating_add(self.plan_delay_ns),
             status_ok: false,
         };
-        if let Some(old) = self
-            .pending
-            .iter_mut()
-            .find(|q| q.request_id == p.request_id)
-        {
+        if let Some(old) = self.pending.iter_mut().find(|q| q.request_id == p.request_id) {
             *old = p;
             return Ok(());
         }
@@ -409,11 +402,7 @@ impl ControllerNode {
             .flatten()
             .any(|p| p.request_id == s.request_id && p.trajectory_id == s.trajectory_id);
         if ok && !arrived {
-            if let Some(p) = self
-                .pending
-                .iter_mut()
-                .find(|p| p.request_id == s.request_id)
-            {
+            if let Some(p) = self.pending.iter_mut().find(|p| p.request_id == s.request_id) {
                 p.status_ok = true;
             }
         } else {
@@ -438,8 +427,7 @@ impl ControllerNode {
             .map(|p| p.start_ns)
             .or(start_ns);
         self.pending.retain(|p| {
-            p.request_id == id
-                || (start.is_none_or(|s| p.start_ns > s) && !(p.request_id == 0 && id != 0))
+            p.request_id == id || (start.is_none_or(|s| p.start_ns > s) && !(p.request_id == 0 && id != 0))
         });
     }
 
@@ -686,9 +674,7 @@ impl ControllerNode {
                 .validate()
                 .map_err(|e| bad(format!("last command: {e}")))?;
         }
-        self.outer
-            .restore(&s.outer)
-            .map_err(|e| bad(e.to_string()))?;
+        self.outer.restore(&s.outer).map_err(|e| bad(e.to_string()))?;
         self.active = s.active.clone();
         self.next = s.next.clone();
         self.pending.clear();

@@ -344,11 +344,7 @@ impl EstimatorNode {
             filter: self.filter.state(),
             last_imu_ns: self.last_imu_ns,
             seq: self.seq,
-            queue: self.queue[..self.queued]
-                .iter()
-                .flatten()
-                .copied()
-                .collect(),
+            queue: self.queue[..self.queued].iter().flatten().copied().collect(),
             stats: self.stats,
         }
     }

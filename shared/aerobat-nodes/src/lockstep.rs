@@ -91,12 +91,8 @@ impl Lockstep {
         let sim = SimNode::new(v, &c.sim, c.stack.home, c.stack.home_yaw_deg, c.stack.seed)?;
         let estimator = EstimatorNode::new(&c.estimator, &c.sim)?;
         let mut planner = PlannerNode::new(v, &c.planner, c.stack.home, c.stack.home_yaw_deg)?;
-        let controller = ControllerNode::new(
-            v,
-            &c.controller,
-            c.planner.plan_delay_s,
-            stack.mission.is_some(),
-        )?;
+        let controller =
+            ControllerNode::new(v, &c.controller, c.planner.plan_delay_s, stack.mission.is_some())?;
         let bridge = BridgeNode::new(v, &c.bridge, c.controller.period_ms)?;
         let mut pending = None;
         if let Some(m) = &stack.mission {

@@ -79,8 +79,7 @@ use aerobat_messages::{
 use aerobat_model::{ActuatorKind, VehicleParams};
 use aerobat_planner::poly::{basis, eval_derivs, NCOEF};
 use aerobat_planner::{
-    minimum_time, thrust_extremes, Mission, PathSpec, PlanError, Segment,
-    Trajectory, Waypoint, YAW,
+    minimum_time, thrust_extremes, Mission, PathSpec, PlanError, Segment, Trajectory, Waypoint, YAW,
 };
 use serde::{Deserialize, Serialize};
 
@@ -574,10 +573,7 @@ impl PlannerNode {
     }
 
     #[allow(clippy::type_complexity)]
-    fn plan(
-        &self,
-        req: &MissionRequest,
-    ) -> Result<(Trajectory, Vec<PieceInfo>, u64, String), Refusal> {
+    fn plan(&self, req: &MissionRequest) -> Result<(Trajectory, Vec<PieceInfo>, u64, String), Refusal> {
         let mission = req
             .to_mission()
             .map_err(|e| refuse(PLAN_INVALID, e.to_string()))?;
@@ -679,7 +675,12 @@ impl PlannerNode {
                     return Ok(shift);
                 }
             }
-            let prev = &self.state.previous.as_ref().expect("flying means a previous flight").trajectory;
+            let prev = &self
+                .state
+                .previous
+                .as_ref()
+                .expect("flying means a previous flight")
+                .trajectory;
             if let Some((rest, rest_jet_, rest_sigma)) = continuation(prev, t) {
                 pieces.push(Piece {
                     kind: PieceKind::Continuation,
@@ -690,16 +691,19 @@ impl PlannerNode {
             }
         }
         if sigma < 0.0 && mission_sigma > 0.0 {
-            let roll = self.roll_upright(&cur).map_err(|why| {
-                refuse(PLAN_INFEASIBLE, format!("lead-in: hovering inverted and {why}"))
-            })?;
+            let roll = self
+                .roll_upright(&cur)
+                .map_err(|why| refuse(PLAN_INFEASIBLE, format!("lead-in: hovering inverted and {why}")))?;
             cur = end_jet(&roll);
             pieces.push(Piece {
                 kind: PieceKind::RollUpright,
                 trajectory: roll,
             });
         } else if sigma > 0.0 && mission_sigma < 0.0 {
-            return Err(refuse(PLAN_INFEASIBLE, "waypoint 0: the mission starts inverted (sigma -1) but the vehicle flies upright"));
+            return Err(refuse(
+                PLAN_INFEASIBLE,
+                "waypoint 0: the mission starts inverted (sigma -1) but the vehicle flies upright",
+            ));
         }
         let shift = turns(cur[YAW][0], m0[YAW][0]);
         let target = yaw_shifted(m0, shift);
@@ -708,7 +712,11 @@ impl PlannerNode {
             && at_rest(&cur)
             && at_rest(&target);
         if !same {
-            let veh = if at_rest(&cur) { &self.reserve } else { &self.vehicle };
+            let veh = if at_rest(&cur) {
+                &self.reserve
+            } else {
+                &self.vehicle
+            };
             pieces.push(self.generated(PieceKind::Transition, &cur, &target, mission_sigma, veh)?);
         }
         Ok(shift)
@@ -736,7 +744,10 @@ impl PlannerNode {
         let end = end_jet(tr);
         let last = tr.segments.last().expect("a stored flight has segments");
         if t >= tr.duration() && at_rest(&end) && end[2][0] <= LANDED_HEIGHT_M && last.sigma > 0.0 {
-            return Ok(Situation::Ground(rest_jet([end[0][0], end[1][0], 0.0], end[YAW][0])));
+            return Ok(Situation::Ground(rest_jet(
+                [end[0][0], end[1][0], 0.0],
+                end[YAW][0],
+            )));
         }
         let i = tr.segment_at(t);
         let s = &tr.segments[i];
@@ -847,22 +858,18 @@ impl PlannerNode {
                 why = "coefficients overflow".into();
                 continue;
             };
-            let tr = Trajectory {
-                segments: vec![seg],
-            };
+            let tr = Trajectory { segments: vec![seg] };
             match self.check(&tr, veh, floor) {
-                Ok(()) => {
-                    return Ok(Piece {
-                        kind,
-                        trajectory: tr,
-                    })
-                }
+                Ok(()) => return Ok(Piece { kind, trajectory: tr }),
                 Err(w) => why = w,
             }
         }
         Err(refuse(
             PLAN_INFEASIBLE,
-            format!("{}: {why} at every duration tried ({base:.2} s x 0.5..4)", kind.name()),
+            format!(
+                "{}: {why} at every duration tried ({base:.2} s x 0.5..4)",
+                kind.name()
+            ),
         ))
     }
 

@@ -27,9 +27,9 @@ use crate::controller::{ControllerNode, ControllerState};
 use crate::estimator::{EstimatorNode, EstimatorNodeState};
 use crate::planner::{PlannerNode, PlannerState};
 use crate::NodeError;
-use serde::{Deserialize, Serialize};
 use aerobat_messages::fields::Field;
 use aerobat_messages::*;
+use serde::{Deserialize, Serialize};
 
 /// A service whose node can be replayed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,7 +46,12 @@ pub enum Service {
 
 impl Service {
     /// Every replayable service.
-    pub const ALL: [Service; 4] = [Service::Estimator, Service::Controller, Service::Bridge, Service::Planner];
+    pub const ALL: [Service; 4] = [
+        Service::Estimator,
+        Service::Controller,
+        Service::Bridge,
+        Service::Planner,
+    ];
 
     /// By name (`estimator`, `controller`, `bridge`, `planner`).
     pub fn parse(s: &str) -> Option<Service> {
@@ -151,17 +156,22 @@ pub fn decode<T: BusMessage>(b: &[u8]) -> Option<T> {
 
 /// `header.stamp_ns` of a payload (every message starts with its header), ns.
 pub fn stamp_of(b: &[u8]) -> u64 {
-    b.get(..8).map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
+    b.get(..8)
+        .map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
 }
 
 /// `header.seq` of a payload.
 pub fn seq_of(b: &[u8]) -> u64 {
-    b.get(8..16).map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
+    b.get(8..16)
+        .map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
 }
 
 /// Feeding priority within one stamp (see the module docs): lower first.
 pub fn priority(topic: &str) -> u8 {
-    if topic == Trajectory::TOPIC.service || topic == PlanStatus::TOPIC.service || topic == MissionRequest::TOPIC.service {
+    if topic == Trajectory::TOPIC.service
+        || topic == PlanStatus::TOPIC.service
+        || topic == MissionRequest::TOPIC.service
+    {
         0
     } else if topic == MocapPose::TOPIC.service {
         1
@@ -176,10 +186,18 @@ pub fn priority(topic: &str) -> u8 {
 fn field_at(off: usize, a: &[u8], b: &[u8], fields: &[Field]) -> (String, String, String) {
     for f in fields {
         if off >= f.offset && off < f.offset + f.size {
-            let elem = if f.ros_type.starts_with("float64") || f.ros_type.starts_with("uint64") { 8 } else { 1 };
+            let elem = if f.ros_type.starts_with("float64") || f.ros_type.starts_with("uint64") {
+                8
+            } else {
+                1
+            };
             let i = (off - f.offset) / elem;
             let start = f.offset + i * elem;
-            let name = if f.size > elem { format!("{}[{i}]", f.name) } else { f.name.to_string() };
+            let name = if f.size > elem {
+                format!("{}[{i}]", f.name)
+            } else {
+                f.name.to_string()
+            };
             let show = |x: &[u8]| -> String {
                 let s = &x[start..start + elem];
                 if f.ros_type.starts_with("float64") {
@@ -191,7 +209,12 @@ fn field_at(off: usize, a: &[u8], b: &[u8], fields: &[Field]) -> (String, String
                 }
             };
             let name = if f.ros_type.starts_with("aerobat_msgs/") {
-                format!("{} (byte {} of the nested {})", f.name, off - f.offset, f.ros_type)
+                format!(
+                    "{} (byte {} of the nested {})",
+                    f.name,
+                    off - f.offset,
+                    f.ros_type
+                )
             } else {
                 name
             };
@@ -208,8 +231,21 @@ fn diff(topic: &'static str, index: usize, rec: Option<&[u8]>, mine: Option<&[u8
         (Some(a), Some(b)) if a == b => None,
         (Some(a), Some(b)) if a.len() == b.len() => {
             let off = a.iter().zip(b).position(|(x, y)| x != y).unwrap_or(0);
-            let (field, recorded, replayed) = field_at(off, a, b, &aerobat_messages::fields::of_topic(topic).unwrap_or_default());
-            Some(Divergence { topic, index, seq, stamp_ns, field, recorded, replayed })
+            let (field, recorded, replayed) = field_at(
+                off,
+                a,
+                b,
+                &aerobat_messages::fields::of_topic(topic).unwrap_or_default(),
+            );
+            Some(Divergence {
+                topic,
+                index,
+                seq,
+                stamp_ns,
+                field,
+                recorded,
+                replayed,
+            })
         }
         (a, b) => Some(Divergence {
             topic,
@@ -222,7 +258,6 @@ fn diff(topic: &'static str, index: usize, rec: Option<&[u8]>, mine: Option<&[u8
         }),
     }
 }
-
 
 /// The saved states of the replayed nodes at one stamp: where a replay can start
 /// mid-flight (JSON with serde; every float round-trips exactly).
@@ -313,7 +348,10 @@ impl Nodes {
 
     fn restore(&mut self, s: &Snapshot) -> Result<(), ReplayError> {
         if s.format != SNAPSHOT_FORMAT {
-            return Err(ReplayError::Snapshot(format!("format `{}`, expected `{SNAPSHOT_FORMAT}`", s.format)));
+            return Err(ReplayError::Snapshot(format!(
+                "format `{}`, expected `{SNAPSHOT_FORMAT}`",
+                s.format
+            )));
         }
         let missing = |name: &str| {
             ReplayError::Snapshot(format!(
@@ -322,16 +360,20 @@ impl Nodes {
         };
         let node = |service: &'static str| move |source| ReplayError::Node { service, source };
         if let Some(n) = self.est.as_mut() {
-            n.restore(s.estimator.as_ref().ok_or_else(|| missing("estimator"))?).map_err(node("estimator"))?;
+            n.restore(s.estimator.as_ref().ok_or_else(|| missing("estimator"))?)
+                .map_err(node("estimator"))?;
         }
         if let Some(n) = self.ctl.as_mut() {
-            n.restore(s.controller.as_ref().ok_or_else(|| missing("controller"))?).map_err(node("controller"))?;
+            n.restore(s.controller.as_ref().ok_or_else(|| missing("controller"))?)
+                .map_err(node("controller"))?;
         }
         if let Some(n) = self.br.as_mut() {
-            n.restore(s.bridge.as_ref().ok_or_else(|| missing("bridge"))?).map_err(node("bridge"))?;
+            n.restore(s.bridge.as_ref().ok_or_else(|| missing("bridge"))?)
+                .map_err(node("bridge"))?;
         }
         if let Some(n) = self.pl.as_mut() {
-            n.restore(s.planner.clone().ok_or_else(|| missing("planner"))?).map_err(node("planner"))?;
+            n.restore(s.planner.clone().ok_or_else(|| missing("planner"))?)
+                .map_err(node("planner"))?;
         }
         Ok(())
     }
@@ -339,14 +381,17 @@ impl Nodes {
     fn on_estimate(&mut self, e: &StateEstimate) {
         if let Some(n) = self.ctl.as_mut() {
             match n.on_estimate(e) {
-                Ok(Some(a)) => self.out.push((AttitudeCommand::TOPIC.service, as_bytes(&a).to_vec())),
+                Ok(Some(a)) => self
+                    .out
+                    .push((AttitudeCommand::TOPIC.service, as_bytes(&a).to_vec())),
                 Ok(None) => {}
                 Err(_) => self.refused[1] += 1,
             }
         }
         if let Some(n) = self.br.as_mut() {
             let m = n.on_estimate(e);
-            self.out.push((MotorCommand::TOPIC.service, as_bytes(&m).to_vec()));
+            self.out
+                .push((MotorCommand::TOPIC.service, as_bytes(&m).to_vec()));
         }
     }
 
@@ -354,9 +399,11 @@ impl Nodes {
         if let Some(n) = self.pl.as_mut() {
             let o = n.on_request(req);
             if let Some(t) = &o.trajectory {
-                self.out.push((Trajectory::TOPIC.service, as_bytes(&**t).to_vec()));
+                self.out
+                    .push((Trajectory::TOPIC.service, as_bytes(&**t).to_vec()));
             }
-            self.out.push((PlanStatus::TOPIC.service, as_bytes(&o.status).to_vec()));
+            self.out
+                .push((PlanStatus::TOPIC.service, as_bytes(&o.status).to_vec()));
         }
     }
 
@@ -375,7 +422,8 @@ impl Nodes {
             let Some(n) = self.est.as_mut() else { return };
             match decode::<Imu>(r.bytes).map(|m| n.on_imu(&m)) {
                 Some(Ok(e)) => {
-                    self.out.push((StateEstimate::TOPIC.service, as_bytes(&e).to_vec()));
+                    self.out
+                        .push((StateEstimate::TOPIC.service, as_bytes(&e).to_vec()));
                     if derived_estimates {
                         self.on_estimate(&e);
                     }
@@ -428,8 +476,17 @@ impl Nodes {
 /// The recorded inputs of `services` (without the topics in `skip`) stamped after
 /// `after_ns`, in feeding order (by stamp, then [`priority`], then recorded order):
 /// indices into `recorded`.
-pub fn feed_order(recorded: &[Recorded<'_>], services: &[Service], skip: &[&str], after_ns: Option<u64>) -> Vec<usize> {
-    let inputs: Vec<&str> = services.iter().flat_map(|s| s.inputs()).filter(|t| !skip.contains(t)).collect();
+pub fn feed_order(
+    recorded: &[Recorded<'_>],
+    services: &[Service],
+    skip: &[&str],
+    after_ns: Option<u64>,
+) -> Vec<usize> {
+    let inputs: Vec<&str> = services
+        .iter()
+        .flat_map(|s| s.inputs())
+        .filter(|t| !skip.contains(t))
+        .collect();
     let mut feed: Vec<(u64, u8, usize)> = recorded
         .iter()
         .enumerate()
@@ -446,7 +503,9 @@ pub fn feed_order(recorded: &[Recorded<'_>], services: &[Service], skip: &[&str]
 /// estimates are derived.
 pub fn replay_set(stack: &LoadedStack, asked: &[Service]) -> (Vec<Service>, Vec<(Service, String)>, bool) {
     let keep = stack.config.recorder.keep_every_of(StateEstimate::TOPIC.service);
-    let reads = asked.iter().any(|s| matches!(s, Service::Controller | Service::Bridge));
+    let reads = asked
+        .iter()
+        .any(|s| matches!(s, Service::Controller | Service::Bridge));
     let derived = keep > 1 && reads;
     let mut added = Vec::new();
     if derived && !asked.contains(&Service::Estimator) {
@@ -481,8 +540,11 @@ pub fn compare(
     let mut compared = 0;
     for topic in service.outputs() {
         let keep = stack.config.recorder.keep_every_of(topic).max(1);
-        let rec: Vec<&[u8]> =
-            recorded.iter().filter(|r| r.topic == topic && after(r.bytes)).map(|r| r.bytes).collect();
+        let rec: Vec<&[u8]> = recorded
+            .iter()
+            .filter(|r| r.topic == topic && after(r.bytes))
+            .map(|r| r.bytes)
+            .collect();
         let mine: Vec<&[u8]> = replayed
             .iter()
             .filter(|(t, b)| *t == topic && after(b) && seq_of(b) % keep == 0)
@@ -490,12 +552,22 @@ pub fn compare(
             .collect();
         for (k, r) in rec.iter().enumerate() {
             if let Some(d) = diff(topic, k, Some(r), mine.get(k).copied()) {
-                return Report { service, compared, divergence: Some(d), refused };
+                return Report {
+                    service,
+                    compared,
+                    divergence: Some(d),
+                    refused,
+                };
             }
             compared += 1;
         }
     }
-    Report { service, compared, divergence: None, refused }
+    Report {
+        service,
+        compared,
+        divergence: None,
+        refused,
+    }
 }
 
 /// Replays `services` on the recorded messages with the nodes built from `stack` (the
@@ -544,7 +616,11 @@ pub fn replay(
             }
         }
     }
-    let skip: &[&str] = if derived { &[StateEstimate::TOPIC.service] } else { &[] };
+    let skip: &[&str] = if derived {
+        &[StateEstimate::TOPIC.service]
+    } else {
+        &[]
+    };
     let order = feed_order(recorded, &set, skip, from);
     let mut snapshot = None;
     for i in order {
@@ -569,7 +645,11 @@ pub fn replay(
             compare(stack, s, recorded, &nodes.out, from, nodes.refused[k])
         })
         .collect();
-    Ok(Outcome { reports, added, snapshot })
+    Ok(Outcome {
+        reports,
+        added,
+        snapshot,
+    })
 }
 
 impl Snapshot {
@@ -624,13 +704,25 @@ pub fn complete_prefix<'a, 'b>(recorded: &'b [Recorded<'a>]) -> (&'b [Recorded<'
         _ => false,
     };
     let mut hole: Option<Hole> = None;
-    for topic in [Imu::TOPIC.service, MocapPose::TOPIC.service, MotorCommand::TOPIC.service] {
+    for topic in [
+        Imu::TOPIC.service,
+        MocapPose::TOPIC.service,
+        MotorCommand::TOPIC.service,
+    ] {
         let mut prev: Option<(u64, u64)> = None;
         for r in recorded.iter().filter(|r| r.topic == topic) {
             let (seq, stamp) = (seq_of(r.bytes), stamp_of(r.bytes));
             let found = match prev {
-                None if seq > 0 => Some(Hole { topic, last_ns: None, missing: seq }),
-                Some((p, last_ns)) if seq > p + 1 => Some(Hole { topic, last_ns: Some(last_ns), missing: seq - p - 1 }),
+                None if seq > 0 => Some(Hole {
+                    topic,
+                    last_ns: None,
+                    missing: seq,
+                }),
+                Some((p, last_ns)) if seq > p + 1 => Some(Hole {
+                    topic,
+                    last_ns: Some(last_ns),
+                    missing: seq - p - 1,
+                }),
                 _ => None,
             };
             if let Some(h) = found {
@@ -645,7 +737,9 @@ pub fn complete_prefix<'a, 'b>(recorded: &'b [Recorded<'a>]) -> (&'b [Recorded<'
     match &hole {
         None => (recorded, None),
         Some(Hole { last_ns: None, .. }) => (&recorded[..0], hole),
-        Some(Hole { last_ns: Some(last), .. }) => {
+        Some(Hole {
+            last_ns: Some(last), ..
+        }) => {
             // log-time order: the first message stamped after the hole's start (health is
             // logged at the stack time reached, whatever its own stamp)
             let end = recorded

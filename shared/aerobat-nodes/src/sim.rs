@@ -130,10 +130,7 @@ impl SimConfig {
         if !(self.crash_speed_mps.is_finite() && self.crash_speed_mps > 0.0) {
             return Err((
                 "sim.crash_speed_mps".into(),
-                format!(
-                    "must be a finite speed > 0 m/s, got {}",
-                    self.crash_speed_mps
-                ),
+                format!("must be a finite speed > 0 m/s, got {}", self.crash_speed_mps),
             ));
         }
         if !(self.crash_tilt_deg > 0.0 && self.crash_tilt_deg <= 180.0) {
@@ -500,20 +497,11 @@ impl SimNode {
         };
         let t = self.time_ns();
         SimOutputs {
-            truth: SimTruth::from_plant(
-                Header::new(t, d.seq_truth),
-                self.plant.state(),
-                self.landed,
-            ),
+            truth: SimTruth::from_plant(Header::new(t, d.seq_truth), self.plant.state(), self.landed),
             mocap: d.mocap.map(|m| {
                 // Frames are taken at step times: round to the step grid (exact ns).
                 let measured_ns = (m.t * 1e3).round().max(0.0) as u64 * STEP_NS;
-                MocapPose::new(
-                    Header::new(t, d.seq_mocap),
-                    measured_ns.min(t),
-                    &m.pos,
-                    &m.q,
-                )
+                MocapPose::new(Header::new(t, d.seq_mocap), measured_ns.min(t), &m.pos, &m.q)
             }),
             imu: ImuMsg::from_sample(Header::new(t, d.seq_imu), &d.imu),
         }

@@ -12,7 +12,11 @@ use proptest::prelude::*;
 const MS: u64 = 1_000_000;
 
 fn vehicle(fixed: bool) -> VehicleConfig {
-    let name = if fixed { "acl-fixed-pitch" } else { "acl-variable-pitch" };
+    let name = if fixed {
+        "acl-fixed-pitch"
+    } else {
+        "acl-variable-pitch"
+    };
     let path = format!("{}/../../config/vehicles/{name}.toml", env!("CARGO_MANIFEST_DIR"));
     VehicleConfig::load(path).expect("shipped vehicle loads")
 }
@@ -59,7 +63,8 @@ fn hover_command_on_its_own_attitude_gives_four_equal_thrusts() {
         let (mut b, v) = node(fixed, &BridgeConfig::default());
         let m_g = v.vehicle.mass * v.vehicle.gravity;
         let q = Quat::from_euler(0.0, 0.0, 0.7);
-        b.on_attitude_command(&command(0, q, m_g, ATTITUDE_MODE_FLY)).unwrap();
+        b.on_attitude_command(&command(0, q, m_g, ATTITUDE_MODE_FLY))
+            .unwrap();
         // WHEN the estimate arrives
         let out = b.on_estimate(&estimate(0, q, [0.0, 0.0, 1.0], [0.0; 3]));
         // THEN Eq. 4 inverted by hand with zero moments: f_i = m g / 4 each, armed, no
@@ -80,7 +85,8 @@ fn a_roll_rate_gives_the_damping_moment_of_eq22_through_motors_1_and_3() {
     let (mut b, v) = node(false, &BridgeConfig::default());
     let (m, g, d) = (v.vehicle.mass, v.vehicle.gravity, v.vehicle.arm);
     let kd = v.control.attitude.kd[0];
-    b.on_attitude_command(&command(0, Quat::IDENTITY, m * g, ATTITUDE_MODE_FLY)).unwrap();
+    b.on_attitude_command(&command(0, Quat::IDENTITY, m * g, ATTITUDE_MODE_FLY))
+        .unwrap();
     let mut e = estimate(0, Quat::IDENTITY, [0.0, 0.0, 1.0], [0.0; 3]);
     e.omega = [0.5, 0.0, 0.0];
     // WHEN the bridge steps
@@ -104,11 +110,19 @@ fn stale_command_levels_and_descends_then_lands_then_recovers() {
     // GIVEN a vehicle flying a command stamped 0, rolled by 0.1 rad at 1 m height
     let roll = 0.1;
     let q = Quat::from_euler(roll, 0.0, 0.3);
-    b.on_attitude_command(&command(0, q, m * g, ATTITUDE_MODE_FLY)).unwrap();
-    assert_eq!(b.on_estimate(&estimate(0, q, [0.0, 0.0, 1.0], [0.0; 3])).failsafe, 0);
+    b.on_attitude_command(&command(0, q, m * g, ATTITUDE_MODE_FLY))
+        .unwrap();
+    assert_eq!(
+        b.on_estimate(&estimate(0, q, [0.0, 0.0, 1.0], [0.0; 3])).failsafe,
+        0
+    );
     // a command exactly command_timeout_s old is still fresh
     let t_edge = s_to_ns(cfg.command_timeout_s);
-    assert_eq!(b.on_estimate(&estimate(t_edge, q, [0.0, 0.0, 1.0], [0.0; 3])).failsafe, 0);
+    assert_eq!(
+        b.on_estimate(&estimate(t_edge, q, [0.0, 0.0, 1.0], [0.0; 3]))
+            .failsafe,
+        0
+    );
 
     // WHEN the estimates go on past command_timeout_s without a new command
     for (k, vz) in [(0u64, 0.0), (1, -0.3), (2, -0.5)] {
@@ -144,7 +158,8 @@ fn stale_command_levels_and_descends_then_lands_then_recovers() {
 
     // WHEN a fresh fly command arrives again (the controller is back)
     let t = 300 * MS;
-    b.on_attitude_command(&command(t, q, m * g, ATTITUDE_MODE_FLY)).unwrap();
+    b.on_attitude_command(&command(t, q, m * g, ATTITUDE_MODE_FLY))
+        .unwrap();
     let out = b.on_estimate(&estimate(t, q, [0.0, 0.0, 0.5], [0.0; 3]));
     // THEN normal flight: armed, no failsafe, hover thrusts on its own attitude
     assert_eq!((out.failsafe, out.armed), (FAILSAFE_NONE, 1));
@@ -159,12 +174,14 @@ fn stale_command_in_the_air_recovers_without_landing() {
     // GIVEN a stale-command descent in progress
     let (mut b, v) = node(true, &BridgeConfig::default());
     let m_g = v.vehicle.mass * v.vehicle.gravity;
-    b.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY)).unwrap();
+    b.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY))
+        .unwrap();
     b.on_estimate(&estimate(0, Quat::IDENTITY, [0.0, 0.0, 2.0], [0.0; 3]));
     let out = b.on_estimate(&estimate(100 * MS, Quat::IDENTITY, [0.0, 0.0, 2.0], [0.0; 3]));
     assert_eq!(out.failsafe, FAILSAFE_STALE_COMMAND);
     // WHEN the controller publishes again
-    b.on_attitude_command(&command(110 * MS, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY)).unwrap();
+    b.on_attitude_command(&command(110 * MS, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY))
+        .unwrap();
     let out = b.on_estimate(&estimate(110 * MS, Quat::IDENTITY, [0.0, 0.0, 1.9], [0.0; 3]));
     // THEN back on track
     assert_eq!((out.failsafe, out.armed), (FAILSAFE_NONE, 1));
@@ -192,8 +209,13 @@ fn idle_mode_idles_the_motors_and_disarms() {
         let a = &v.vehicle.actuator;
         let idle = 0.0f64.clamp(a.f_min, a.f_max);
         let m_g = v.vehicle.mass * v.vehicle.gravity;
-        b.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY)).unwrap();
-        assert_eq!(b.on_estimate(&estimate(0, Quat::IDENTITY, [0.0; 3], [0.0; 3])).armed, 1);
+        b.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY))
+            .unwrap();
+        assert_eq!(
+            b.on_estimate(&estimate(0, Quat::IDENTITY, [0.0; 3], [0.0; 3]))
+                .armed,
+            1
+        );
         b.on_attitude_command(&command(10 * MS, Quat::IDENTITY, 0.0, ATTITUDE_MODE_IDLE))
             .unwrap();
         // WHEN the estimate arrives
@@ -216,7 +238,8 @@ fn nan_command_is_refused_and_the_previous_one_flown() {
     // GIVEN a bridge flying a hover command
     let (mut b, v) = node(false, &BridgeConfig::default());
     let m_g = v.vehicle.mass * v.vehicle.gravity;
-    b.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY)).unwrap();
+    b.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY))
+        .unwrap();
     // WHEN commands with NaN thrust, an infinite rate and a non-unit quaternion arrive
     let mut bad = vec![command(MS, Quat::IDENTITY, f64::NAN, ATTITUDE_MODE_FLY)];
     let mut c = command(MS, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY);
@@ -245,7 +268,8 @@ fn needs_command_only_on_outer_steps_until_it_arrives() {
     assert!(b.needs_command(10 * MS));
     assert!(!b.needs_command(11 * MS));
     // WHEN the command stamped 10 ms arrives THEN 10 ms no longer needs it, 20 ms does
-    b.on_attitude_command(&command(10 * MS, Quat::IDENTITY, 5.0, ATTITUDE_MODE_FLY)).unwrap();
+    b.on_attitude_command(&command(10 * MS, Quat::IDENTITY, 5.0, ATTITUDE_MODE_FLY))
+        .unwrap();
     assert!(!b.needs_command(10 * MS));
     assert!(b.needs_command(20 * MS));
 }
@@ -259,7 +283,8 @@ fn bad_estimate_while_flying_descends_open_loop_then_disarms() {
     };
     let (mut b, v) = node(false, &cfg);
     let (m, g) = (v.vehicle.mass, v.vehicle.gravity);
-    b.on_attitude_command(&command(0, Quat::IDENTITY, m * g, ATTITUDE_MODE_FLY)).unwrap();
+    b.on_attitude_command(&command(0, Quat::IDENTITY, m * g, ATTITUDE_MODE_FLY))
+        .unwrap();
     b.on_estimate(&estimate(0, Quat::IDENTITY, [0.0, 0.0, 1.0], [0.0; 3]));
     // WHEN the estimator reports a diverged filter from 1 ms on (the command is fresh)
     let t0 = MS;
@@ -279,7 +304,10 @@ fn bad_estimate_while_flying_descends_open_loop_then_disarms() {
     let mut e = estimate(t0 + s_to_ns(1.0), Quat::IDENTITY, [0.0, 0.0, 0.3], [0.0; 3]);
     e.status = ESTIMATE_UNINITIALISED;
     let out = b.on_estimate(&e);
-    assert_eq!((out.failsafe, out.armed, out.thrust), (FAILSAFE_BAD_ESTIMATE, 0, [0.0; 4]));
+    assert_eq!(
+        (out.failsafe, out.armed, out.thrust),
+        (FAILSAFE_BAD_ESTIMATE, 0, [0.0; 4])
+    );
     assert_eq!(b.failsafe_count(), 1);
 }
 
@@ -293,7 +321,8 @@ fn estimate_timeout_gives_open_loop_thrusts_then_disarms() {
         };
         let (mut b, v) = node(fixed, &cfg);
         let (m, g) = (v.vehicle.mass, v.vehicle.gravity);
-        b.on_attitude_command(&command(0, Quat::IDENTITY, m * g, ATTITUDE_MODE_FLY)).unwrap();
+        b.on_attitude_command(&command(0, Quat::IDENTITY, m * g, ATTITUDE_MODE_FLY))
+            .unwrap();
         b.on_estimate(&estimate(0, Quat::IDENTITY, [0.0, 0.0, 1.0], [0.0; 3]));
         // WHEN no estimate arrives and the deadline fires every 20 ms from 20 ms on
         let t0 = 20 * MS;
@@ -327,7 +356,10 @@ fn estimate_timeout_on_the_ground_stays_idle() {
     let (mut b, _) = node(false, &BridgeConfig::default());
     let out = b.on_estimate_timeout(123 * MS);
     // THEN idle, disarmed, no failsafe, stamped now
-    assert_eq!((out.armed, out.failsafe, out.thrust), (0, FAILSAFE_NONE, [0.0; 4]));
+    assert_eq!(
+        (out.armed, out.failsafe, out.thrust),
+        (0, FAILSAFE_NONE, [0.0; 4])
+    );
     assert_eq!(out.header.stamp_ns, 123 * MS);
 }
 
@@ -337,16 +369,27 @@ fn restored_state_continues_like_the_original() {
     // restored from its saved state
     let (mut a, v) = node(false, &BridgeConfig::default());
     let m_g = v.vehicle.mass * v.vehicle.gravity;
-    a.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY)).unwrap();
+    a.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY))
+        .unwrap();
     for k in 0..80 {
-        a.on_estimate(&estimate(k * MS, Quat::IDENTITY, [0.0, 0.0, 1.0], [0.0, 0.0, -0.2]));
+        a.on_estimate(&estimate(
+            k * MS,
+            Quat::IDENTITY,
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -0.2],
+        ));
     }
     let (mut b, _) = node(false, &BridgeConfig::default());
     b.restore(&a.state()).unwrap();
     // WHEN both get the same inputs THEN they give the same outputs (the original is the
     // oracle), including the sequence numbers
     for k in 80..90 {
-        let e = estimate(k * MS, Quat::from_euler(0.05, 0.0, 0.0), [0.0, 0.0, 0.8], [0.0; 3]);
+        let e = estimate(
+            k * MS,
+            Quat::from_euler(0.05, 0.0, 0.0),
+            [0.0, 0.0, 0.8],
+            [0.0; 3],
+        );
         assert_eq!(a.on_estimate(&e), b.on_estimate(&e));
     }
     assert_eq!(a.failsafe_count(), b.failsafe_count());
@@ -383,9 +426,25 @@ fn wild() -> impl Strategy<Value = f64> {
 
 #[derive(Clone, Debug)]
 enum Input {
-    Command { dt_ms: u64, q: [f64; 4], omega: [f64; 3], f: f64, sigma: f64, mode: u8 },
-    Estimate { dt_ms: u64, q: [f64; 4], pos: [f64; 3], vel: [f64; 3], omega: [f64; 3], status: u8 },
-    Timeout { dt_ms: u64 },
+    Command {
+        dt_ms: u64,
+        q: [f64; 4],
+        omega: [f64; 3],
+        f: f64,
+        sigma: f64,
+        mode: u8,
+    },
+    Estimate {
+        dt_ms: u64,
+        q: [f64; 4],
+        pos: [f64; 3],
+        vel: [f64; 3],
+        omega: [f64; 3],
+        status: u8,
+    },
+    Timeout {
+        dt_ms: u64,
+    },
 }
 
 fn quat_strategy() -> impl Strategy<Value = [f64; 4]> {

@@ -40,15 +40,27 @@ fn bad_stack_configs_name_the_file_and_the_field() {
         ("[bridge]\ncomand_timeout_s = 0.1\n", "comand_timeout_s"),
         ("[stack]\nclock = \"sometimes\"\n", "clock"),
         ("[stack]\nprefix = \"a b\"\n", "stack.prefix"),
-        ("[supervisor]\nservices = [\"sim\", \"autopilot\"]\n", "supervisor.services[1]"),
-        ("[recorder]\nflush_interval_s = 5.0\n", "recorder.flush_interval_s"),
+        (
+            "[supervisor]\nservices = [\"sim\", \"autopilot\"]\n",
+            "supervisor.services[1]",
+        ),
+        (
+            "[recorder]\nflush_interval_s = 5.0\n",
+            "recorder.flush_interval_s",
+        ),
         ("[planner]\nplan_delay_s = 0.0\n", "planner.plan_delay_s"),
         ("[controller]\nperiod_ms = 0\n", "controller.period_ms"),
         ("[sim]\nmocap_dropouts = [[1.0, -2.0]]\n", "sim.mocap_dropouts[0]"),
         ("[lockstep]\nstep_timeout_ms = 0\n", "lockstep.step_timeout_ms"),
         ("[stack]\nrealtime_priority = 120\n", "stack.realtime_priority"),
-        ("[recorder.keep_every]\n\"aerobat/imu\" = 10\n", "recorder.keep_every.\"aerobat/imu\""),
-        ("[recorder.keep_every]\n\"aerobat/estimate\" = 0\n", "recorder.keep_every.\"aerobat/estimate\""),
+        (
+            "[recorder.keep_every]\n\"aerobat/imu\" = 10\n",
+            "recorder.keep_every.\"aerobat/imu\"",
+        ),
+        (
+            "[recorder.keep_every]\n\"aerobat/estimate\" = 0\n",
+            "recorder.keep_every.\"aerobat/estimate\"",
+        ),
     ];
     for (text, field) in cases {
         let e = parse_err(text);
@@ -65,7 +77,13 @@ fn a_missing_vehicle_file_is_named_with_the_field_that_names_it() {
     std::fs::write(&p, "[stack]\nvehicle = \"nowhere.toml\"\n").unwrap();
     // WHEN loaded THEN the error names the stack file, the field and the missing file
     let e = StackConfig::load(&p).unwrap_err();
-    assert!(matches!(e, ConfigError::Referenced { field: "stack.vehicle", .. }));
+    assert!(matches!(
+        e,
+        ConfigError::Referenced {
+            field: "stack.vehicle",
+            ..
+        }
+    ));
     let m = e.to_string();
     assert!(m.contains("stack.toml") && m.contains("nowhere.toml"), "{m}");
 }
@@ -90,5 +108,9 @@ fn resolved_paths_read_as_the_layout() {
     assert!(rec.ends_with("recordings") && !rec.contains(".."), "{rec}");
     let parent = s.config.stack.recordings.parent().unwrap();
     assert!(parent.join("config/stack.toml").exists(), "{rec}");
-    assert!(!s.config.stack.vehicle.display().to_string().contains(".."), "{}", s.config.stack.vehicle.display());
+    assert!(
+        !s.config.stack.vehicle.display().to_string().contains(".."),
+        "{}",
+        s.config.stack.vehicle.display()
+    );
 }

@@ -6,9 +6,9 @@ use aerobat_control::OuterLoop;
 use aerobat_flight::VehicleConfig;
 use aerobat_math::{FlatOutput, Quat, Vec3};
 use aerobat_messages::{
-    AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory,
-    ATTITUDE_MODE_FLY, ATTITUDE_MODE_IDLE, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK,
-    ESTIMATE_UNINITIALISED, PLAN_INFEASIBLE, PLAN_OK, PLAN_PLANNING,
+    AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory, ATTITUDE_MODE_FLY,
+    ATTITUDE_MODE_IDLE, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK, ESTIMATE_UNINITIALISED,
+    PLAN_INFEASIBLE, PLAN_OK, PLAN_PLANNING,
 };
 use aerobat_model::flatness;
 use aerobat_nodes::controller::{ControllerConfig, ControllerNode, ControllerState, PlanWait};
@@ -341,11 +341,7 @@ fn an_unusable_estimate_repeats_the_last_command_in_flight_and_idles_on_the_grou
         }
         let dt = if k == 310 { 0.02 } else { 0.01 };
         let o = ol
-            .update(
-                &e.to_control_state(),
-                &flown(&climb, secs(stamp, 100 * MS)),
-                dt,
-            )
+            .update(&e.to_control_state(), &flown(&climb, secs(stamp, 100 * MS)), dt)
             .unwrap();
         assert_eq!(c.f_total, o.f_total, "k = {k}");
         assert_eq!(c.q_d, o.q_d.to_array());
@@ -394,9 +390,7 @@ fn must_wait_for_plan_names_the_request_until_its_answer_is_in() {
     // GIVEN a mission request 7 stamped 2 s THEN request 7 from 2.5 s on; an INFEASIBLE
     // answer clears it and the node keeps flying its trajectory.
     let hover = hover_mission();
-    let req = |id: u64, stamp: u64| {
-        MissionRequest::from_mission(Header::new(stamp, 0), id, &hover).unwrap()
-    };
+    let req = |id: u64, stamp: u64| MissionRequest::from_mission(Header::new(stamp, 0), id, &hover).unwrap();
     n.on_mission_request(&req(7, 2000 * MS)).unwrap();
     assert_eq!(n.must_wait_for_plan(2499 * MS), None);
     assert_eq!(n.must_wait_for_plan(2500 * MS), Some(7));
@@ -459,8 +453,7 @@ fn invalid_inputs_are_refused_and_the_state_is_kept() {
     let climb = vertical(0.0, 1.0, 2.0);
     n.on_trajectory(&message(&climb, 1, 0, 0)).unwrap();
     for k in (0..=500u64).step_by(10) {
-        n.on_estimate(&estimate_on(&v, &climb, 0, k * MS, 0.01))
-            .unwrap();
+        n.on_estimate(&estimate_on(&v, &climb, 0, k * MS, 0.01)).unwrap();
     }
     let before = n.state();
     let mut e = estimate_on(&v, &climb, 0, 510 * MS, 0.0);
@@ -468,11 +461,7 @@ fn invalid_inputs_are_refused_and_the_state_is_kept() {
     assert!(n.on_estimate(&e).unwrap_err().to_string().contains("vel"));
     let mut t = message(&climb, 2, 0, 600 * MS);
     t.segments[0].duration = 0.0;
-    assert!(n
-        .on_trajectory(&t)
-        .unwrap_err()
-        .to_string()
-        .contains("duration"));
+    assert!(n.on_trajectory(&t).unwrap_err().to_string().contains("duration"));
     assert_eq!(n.state(), before);
 }
 
@@ -493,10 +482,8 @@ fn state_and_restore_continue_bit_for_bit() {
     }
     a.on_trajectory(&message(&more, 2, 3, 2600 * MS)).unwrap();
     let hover = hover_mission();
-    a.on_mission_request(
-        &MissionRequest::from_mission(Header::new(1500 * MS, 0), 4, &hover).unwrap(),
-    )
-    .unwrap();
+    a.on_mission_request(&MissionRequest::from_mission(Header::new(1500 * MS, 0), 4, &hover).unwrap())
+        .unwrap();
     let text = toml::to_string(&a.state()).unwrap();
     let saved: ControllerState = toml::from_str(&text).unwrap();
     assert_eq!(saved, a.state());
@@ -514,11 +501,7 @@ fn state_and_restore_continue_bit_for_bit() {
             (&climb, 500 * MS)
         };
         let e = estimate_on(&v, t, s, stamp, -0.01);
-        assert_eq!(
-            a.on_estimate(&e).unwrap(),
-            b.on_estimate(&e).unwrap(),
-            "k = {k}"
-        );
+        assert_eq!(a.on_estimate(&e).unwrap(), b.on_estimate(&e).unwrap(), "k = {k}");
     }
     assert_eq!(b.active().unwrap().trajectory_id, 2);
 }

@@ -48,13 +48,7 @@ impl Motion {
 
 /// The step protocol for one ms: the frames delivered at `k` (taken `latency_ms` earlier,
 /// every 10 ms), then the IMU sample `k`.
-fn step(
-    n: &mut EstimatorNode,
-    m: &Motion,
-    k: u64,
-    latency_ms: u64,
-    seq: &mut u64,
-) -> StateEstimate {
+fn step(n: &mut EstimatorNode, m: &Motion, k: u64, latency_ms: u64, seq: &mut u64) -> StateEstimate {
     let now = k * STEP_NS;
     if k >= latency_ms && (k - latency_ms).is_multiple_of(10) {
         let taken = (k - latency_ms) * STEP_NS;
@@ -90,10 +84,7 @@ fn stationary_vehicle_is_estimated_exactly_and_uninitialised_until_the_first_fra
         e.validate().unwrap();
         if k < 10 {
             assert_eq!(e.status, ESTIMATE_UNINITIALISED, "k = {k}");
-            assert_eq!(
-                (e.pos, e.vel, e.q),
-                ([0.0; 3], [0.0; 3], [1.0, 0.0, 0.0, 0.0])
-            );
+            assert_eq!((e.pos, e.vel, e.q), ([0.0; 3], [0.0; 3], [1.0, 0.0, 0.0, 0.0]));
             assert!(!e.is_usable());
         } else {
             assert_eq!(e.status, ESTIMATE_OK, "k = {k}");
@@ -137,10 +128,7 @@ fn constant_acceleration_matches_half_a_t_squared_within_a_millimetre() {
         assert!(dv < 5e-3, "t = {t}: velocity error {dv} m/s");
         assert_eq!(e.status, ESTIMATE_OK);
     }
-    assert!(
-        (m.pos(3.0) - m.p0).norm() > 2.0,
-        "the test must move the vehicle"
-    );
+    assert!((m.pos(3.0) - m.p0).norm() > 2.0, "the test must move the vehicle");
     assert!(worst > 0.0);
     eprintln!("worst position error {worst:e} m");
 }
@@ -171,11 +159,7 @@ fn invalid_inputs_are_refused_and_leave_the_node_as_it_was() {
     let e = a.on_imu(&bad).unwrap_err().to_string();
     assert!(e.contains("gyro"), "{e}");
     let back = Imu::new(Header::new(now - STEP_NS, 0), &Vec3::zeros(), &m.accel(0.5));
-    assert!(a
-        .on_imu(&back)
-        .unwrap_err()
-        .to_string()
-        .contains("not after"));
+    assert!(a.on_imu(&back).unwrap_err().to_string().contains("not after"));
     let same = Imu::new(Header::new(now, 0), &Vec3::zeros(), &m.accel(0.5));
     assert!(a.on_imu(&same).is_err());
     let mut f = MocapPose::new(Header::new(now, 0), now - 10 * STEP_NS, &m.p0, &m.q());
@@ -185,11 +169,7 @@ fn invalid_inputs_are_refused_and_leave_the_node_as_it_was() {
     f.q = [0.5, 0.0, 0.0, 0.0];
     assert!(a.on_mocap(&f).unwrap_err().to_string().contains('q'));
     let f = MocapPose::new(Header::new(now, 0), now + STEP_NS, &m.p0, &m.q());
-    assert!(a
-        .on_mocap(&f)
-        .unwrap_err()
-        .to_string()
-        .contains("measured_ns"));
+    assert!(a.on_mocap(&f).unwrap_err().to_string().contains("measured_ns"));
     // (the refusals are counted; everything else is as on the twin)
     assert_eq!(a.stats().imu_refused, 3);
     assert_eq!(a.stats().mocap_refused, 3);
@@ -272,12 +252,7 @@ fn frames_before_the_first_imu_sample_wait_and_initialise_the_filter() {
         );
         n.on_mocap(&f).unwrap();
     }
-    let f = MocapPose::new(
-        Header::new(90 * STEP_NS, 0),
-        90 * STEP_NS,
-        &p,
-        &Quat::IDENTITY,
-    );
+    let f = MocapPose::new(Header::new(90 * STEP_NS, 0), 90 * STEP_NS, &p, &Quat::IDENTITY);
     assert!(n.on_mocap(&f).unwrap_err().to_string().contains("wait"));
     assert_eq!(n.queued(), 8);
 }
@@ -312,11 +287,7 @@ fn divergence_is_reported_then_the_filter_reinitialises_from_the_next_frame() {
             .unwrap();
         }
         let e = n
-            .on_imu(&Imu::new(
-                Header::new(now, k),
-                &Vec3::zeros(),
-                &m.accel(0.0),
-            ))
+            .on_imu(&Imu::new(Header::new(now, k), &Vec3::zeros(), &m.accel(0.0)))
             .unwrap();
         e.validate().unwrap();
         if statuses.last() != Some(&e.status) {
@@ -361,13 +332,8 @@ fn state_and_restore_continue_bit_for_bit() {
     }
     // a frame taken at 730 ms delivered now: queued until the IMU sample 730
     let now = 730 * STEP_NS;
-    a.on_mocap(&MocapPose::new(
-        Header::new(now, 0),
-        now,
-        &m.pos(0.73),
-        &m.q(),
-    ))
-    .unwrap();
+    a.on_mocap(&MocapPose::new(Header::new(now, 0), now, &m.pos(0.73), &m.q()))
+        .unwrap();
     assert_eq!(a.queued(), 1);
     let text = toml::to_string(&a.state()).unwrap();
     let saved: EstimatorNodeState = toml::from_str(&text).unwrap();

@@ -95,7 +95,11 @@ fn check(name: &str, o: &Outcome, bound: f64) {
         o.planned, o.track_rms, o.track_max, o.est_pos_rms * 1e3, o.landed_at_end, o.failsafes
     );
     assert!(o.flew, "{name}: never took off");
-    assert!(o.track_max <= bound, "{name}: tracking max {} > {bound}", o.track_max);
+    assert!(
+        o.track_max <= bound,
+        "{name}: tracking max {} > {bound}",
+        o.track_max
+    );
     assert!(o.landed_at_end, "{name}: not landed at the end");
     assert_eq!(o.failsafes, 0, "{name}");
     assert!(o.est_pos_rms < 5e-3, "{name}: estimate RMS {}", o.est_pos_rms);
@@ -117,7 +121,11 @@ fn climb_flights_of_both_vehicles_stay_on_track() {
     // its minimum-time plan is slower, its tracking looser)
     let o = fly("config/missions/climb-1m.toml", None, 1.0);
     check("climb VP", &o, 0.10);
-    let o = fly("config/missions/climb-1m.toml", Some("config/vehicles/acl-fixed-pitch.toml"), 1.0);
+    let o = fly(
+        "config/missions/climb-1m.toml",
+        Some("config/vehicles/acl-fixed-pitch.toml"),
+        1.0,
+    );
     check("climb FP", &o, 0.20);
 }
 

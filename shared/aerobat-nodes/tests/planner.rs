@@ -7,8 +7,8 @@
 
 use aerobat_flight::VehicleConfig;
 use aerobat_messages::{
-    Header, MissionRequest, Trajectory as TrajectoryMsg, TrajectorySegment, MAX_SEGMENTS,
-    PLAN_INFEASIBLE, PLAN_INVALID, PLAN_OK,
+    Header, MissionRequest, Trajectory as TrajectoryMsg, TrajectorySegment, MAX_SEGMENTS, PLAN_INFEASIBLE,
+    PLAN_INVALID, PLAN_OK,
 };
 use aerobat_nodes::planner::{
     join_pieces, Piece, PieceKind, PlanOutput, PlannerConfig, PlannerNode, SMOOTHSTEP_PEAK_SLOPE,
@@ -55,10 +55,7 @@ fn eval(s: &TrajectorySegment, ax: usize, k: usize, t: f64) -> f64 {
 /// Derivatives 0..=4 of x, y, z, yaw at flight time `t` (s), by hand.
 fn state(tr: &TrajectoryMsg, t: f64) -> [[f64; 5]; 4] {
     let segs = tr.used_segments();
-    let i = segs
-        .iter()
-        .rposition(|s| s.start <= t)
-        .unwrap_or(0);
+    let i = segs.iter().rposition(|s| s.start <= t).unwrap_or(0);
     let s = &segs[i];
     let mut out = [[0.0; 5]; 4];
     for (ax, o) in out.iter_mut().enumerate() {
@@ -96,7 +93,12 @@ fn assert_c4(tr: &TrajectoryMsg) {
 
 fn assert_rest(s: &[[f64; 5]; 4], pos: [f64; 3]) {
     for ax in 0..3 {
-        assert!((s[ax][0] - pos[ax]).abs() < 1e-9, "axis {ax}: {} vs {}", s[ax][0], pos[ax]);
+        assert!(
+            (s[ax][0] - pos[ax]).abs() < 1e-9,
+            "axis {ax}: {} vs {}",
+            s[ax][0],
+            pos[ax]
+        );
         // at rest: derivatives 1..4 zero up to the round-off of the polynomials (a
         // 0.25 s segment's snap carries about 1e-11 / T^4)
         for k in 1..5 {
@@ -110,9 +112,13 @@ fn mission_alone(m: &Mission, v: &VehicleConfig) -> Trajectory {
     match m.timing.fixed_times() {
         Some(t) => spec.solve(t).unwrap(),
         None => {
-            minimum_time(&spec, &m.timing.planning_vehicle(&v.vehicle), &MinTimeOptions::default())
-                .unwrap()
-                .trajectory
+            minimum_time(
+                &spec,
+                &m.timing.planning_vehicle(&v.vehicle),
+                &MinTimeOptions::default(),
+            )
+            .unwrap()
+            .trajectory
         }
     }
 }
@@ -143,7 +149,10 @@ fn climb_1m_from_home_takes_off_flies_the_waypoints_and_lands() {
     for (k, wp) in m.waypoints.iter().enumerate() {
         let s = state(tr, t);
         for ax in 0..3 {
-            assert!((s[ax][0] - wp.position[ax]).abs() < 1e-9, "waypoint {k} axis {ax}");
+            assert!(
+                (s[ax][0] - wp.position[ax]).abs() < 1e-9,
+                "waypoint {k} axis {ax}"
+            );
         }
         if k < alone.segments.len() {
             t += alone.segments[k].duration;
@@ -151,11 +160,17 @@ fn climb_1m_from_home_takes_off_flies_the_waypoints_and_lands() {
     }
     // AND it ends at (0, 0, touchdown_z) at rest, upright, C^4 at every junction
     let end = tr.duration();
-    assert_rest(&state(tr, end), [0.0, 0.0, PlannerConfig::default().touchdown_z_m]);
+    assert_rest(
+        &state(tr, end),
+        [0.0, 0.0, PlannerConfig::default().touchdown_z_m],
+    );
     assert_eq!(tr.used_segments().last().unwrap().sigma, 1.0);
     assert_c4(tr);
     let kinds: Vec<_> = out.pieces.iter().map(|p| p.kind).collect();
-    assert_eq!(kinds, [PieceKind::TakeOff, PieceKind::Mission, PieceKind::Landing]);
+    assert_eq!(
+        kinds,
+        [PieceKind::TakeOff, PieceKind::Mission, PieceKind::Landing]
+    );
     // AND the status says so
     assert_eq!(out.status.request_id, 0);
     assert_eq!(out.status.trajectory_id, 1);
@@ -216,7 +231,12 @@ fn fig2_ends_inverted_so_the_flight_rolls_back_upright_and_lands() {
     // THEN it takes off, flies the mission, rolls back upright and lands
     assert_eq!(
         kinds,
-        [PieceKind::TakeOff, PieceKind::Mission, PieceKind::RollUpright, PieceKind::Landing],
+        [
+            PieceKind::TakeOff,
+            PieceKind::Mission,
+            PieceKind::RollUpright,
+            PieceKind::Landing
+        ],
         "{}",
         out.reason
     );
@@ -283,14 +303,22 @@ fn a_request_with_nan_is_invalid_and_names_the_field() {
     let out = node("acl-variable-pitch").on_request(&req);
     assert_eq!(out.status.status, PLAN_INVALID);
     assert!(out.trajectory.is_none());
-    assert!(out.status.reason().contains("waypoints[1].position[2]"), "{}", out.reason);
+    assert!(
+        out.status.reason().contains("waypoints[1].position[2]"),
+        "{}",
+        out.reason
+    );
     assert_eq!(out.status.request_id, 9);
     // AND a waypoint the planner refuses (sigma switch without free fall) is named too
     let mut req = request(&mission("climb-1m"), 10, 0);
     req.waypoints[2].sigma = -1;
     let out = node("acl-variable-pitch").on_request(&req);
     assert_eq!(out.status.status, PLAN_INVALID);
-    assert!(out.status.reason().starts_with("waypoint 2: `sigma`"), "{}", out.reason);
+    assert!(
+        out.status.reason().starts_with("waypoint 2: `sigma`"),
+        "{}",
+        out.reason
+    );
 }
 
 #[test]
@@ -317,11 +345,17 @@ fn start_is_stamp_plus_delay_ids_increment_and_a_landed_vehicle_takes_off_again(
     assert_eq!((ta.request_id, tb.request_id), (1, 2));
     assert_eq!((ta.header.stamp_ns, ta.header.seq), (1_000_000_000, 0));
     assert_eq!((tb.header.stamp_ns, tb.header.seq), (100_000_000_000, 1));
-    assert_eq!((b.status.header.stamp_ns, b.status.header.seq), (100_000_000_000, 1));
+    assert_eq!(
+        (b.status.header.stamp_ns, b.status.header.seq),
+        (100_000_000_000, 1)
+    );
     // AND the first takes off from home (1, 2, 0), climbs, then traverses 2 m sideways
     assert_rest(&state(ta, 0.0), [1.0, 2.0, 0.0]);
     let kinds: Vec<_> = a.pieces.iter().map(|p| p.kind).collect();
-    assert_eq!(kinds[..3], [PieceKind::TakeOff, PieceKind::Traverse, PieceKind::Mission]);
+    assert_eq!(
+        kinds[..3],
+        [PieceKind::TakeOff, PieceKind::Traverse, PieceKind::Mission]
+    );
     let top = state(ta, a.pieces[0].duration_s);
     assert_rest(&top, [1.0, 2.0, 0.5]);
     // AND the second takes off from the ground below the first's end (3, 0, 0)
@@ -483,7 +517,12 @@ fn a_fixed_time_mission_beyond_the_bounds_is_flown_with_a_note() {
     // the bounds exactly when they are passed
     let out = node("acl-variable-pitch").on_request(&request(&m, 4, 0));
     let tr = ok(&out);
-    assert_eq!(out.status.reason().contains("passes the motor bounds"), beyond, "{}", out.reason);
+    assert_eq!(
+        out.status.reason().contains("passes the motor bounds"),
+        beyond,
+        "{}",
+        out.reason
+    );
     assert_eq!(tr.used_segments().last().unwrap().sigma, 1.0);
     assert_c4(tr);
 }

@@ -31,7 +31,12 @@ fn flight(stack: &LoadedStack) -> Vec<(&'static str, Vec<u8>)> {
 
 fn as_recorded(msgs: &[(&'static str, Vec<u8>)]) -> Vec<Recorded<'static>> {
     // leaked: the messages live as long as the test process
-    msgs.iter().map(|(t, b)| Recorded { topic: t, bytes: Box::leak(b.clone().into_boxed_slice()) }).collect()
+    msgs.iter()
+        .map(|(t, b)| Recorded {
+            topic: t,
+            bytes: Box::leak(b.clone().into_boxed_slice()),
+        })
+        .collect()
 }
 
 #[test]
@@ -39,12 +44,30 @@ fn a_replay_from_a_mid_flight_state_reproduces_everything_after_it() {
     // GIVEN a flight of the whole stack, and every service replayed up to 1.5 s (mid-climb)
     let stack = stack();
     let rec = as_recorded(&flight(&stack));
-    let full = replay(&stack, &rec, &Service::ALL, &Options { from: None, save_at_ns: Some(1_500_000_000) }).unwrap();
+    let full = replay(
+        &stack,
+        &rec,
+        &Service::ALL,
+        &Options {
+            from: None,
+            save_at_ns: Some(1_500_000_000),
+        },
+    )
+    .unwrap();
     assert!(full.divergence().is_none(), "{:?}", full.divergence());
     let snap = full.snapshot.clone().unwrap();
 
     // WHEN the replay starts from the states saved there
-    let mid = replay(&stack, &rec, &Service::ALL, &Options { from: Some(&snap), save_at_ns: None }).unwrap();
+    let mid = replay(
+        &stack,
+        &rec,
+        &Service::ALL,
+        &Options {
+            from: Some(&snap),
+            save_at_ns: None,
+        },
+    )
+    .unwrap();
 
     // THEN every output after 1.5 s matches the recording, and those are exactly the
     // recorded outputs stamped after it (an independent count)
@@ -54,13 +77,30 @@ fn a_replay_from_a_mid_flight_state_reproduces_everything_after_it() {
             .service
             .outputs()
             .iter()
-            .map(|t| rec.iter().filter(|m| m.topic == *t && stamp_of(m.bytes) > 1_500_000_000).count())
+            .map(|t| {
+                rec.iter()
+                    .filter(|m| m.topic == *t && stamp_of(m.bytes) > 1_500_000_000)
+                    .count()
+            })
             .sum();
         assert_eq!(r.compared, after, "{:?}", r.service);
     }
-    let est = mid.reports.iter().find(|r| r.service == Service::Estimator).unwrap();
-    let last_imu = rec.iter().filter(|m| m.topic == Imu::TOPIC.service).map(|m| stamp_of(m.bytes)).max().unwrap();
-    assert_eq!(est.compared as u64, (last_imu - 1_500_000_000) / 1_000_000, "one estimate per IMU sample after 1.5 s");
+    let est = mid
+        .reports
+        .iter()
+        .find(|r| r.service == Service::Estimator)
+        .unwrap();
+    let last_imu = rec
+        .iter()
+        .filter(|m| m.topic == Imu::TOPIC.service)
+        .map(|m| stamp_of(m.bytes))
+        .max()
+        .unwrap();
+    assert_eq!(
+        est.compared as u64,
+        (last_imu - 1_500_000_000) / 1_000_000,
+        "one estimate per IMU sample after 1.5 s"
+    );
 
     // WHEN the saved state survives JSON (what `aerobat replay --save-state` writes)
     let back = aerobat_nodes::replay::Snapshot::from_json(&snap.to_json()).unwrap();
@@ -74,14 +114,36 @@ fn a_tampered_state_diverges_at_the_first_step_after_it() {
     // moved on by one (one field a restore must carry)
     let stack = stack();
     let rec = as_recorded(&flight(&stack));
-    let full = replay(&stack, &rec, &[Service::Controller], &Options { from: None, save_at_ns: Some(1_500_000_000) }).unwrap();
+    let full = replay(
+        &stack,
+        &rec,
+        &[Service::Controller],
+        &Options {
+            from: None,
+            save_at_ns: Some(1_500_000_000),
+        },
+    )
+    .unwrap();
     let mut snap = full.snapshot.unwrap();
     snap.controller.as_mut().unwrap().seq += 1;
     // WHEN the controller is replayed from it
-    let mid = replay(&stack, &rec, &[Service::Controller], &Options { from: Some(&snap), save_at_ns: None }).unwrap();
+    let mid = replay(
+        &stack,
+        &rec,
+        &[Service::Controller],
+        &Options {
+            from: Some(&snap),
+            save_at_ns: None,
+        },
+    )
+    .unwrap();
     // THEN its first attitude command after 1.5 s differs in the header's seq
     let d = mid.reports[0].divergence.as_ref().expect("a divergence");
-    assert_eq!((d.topic, d.index, d.stamp_ns), (AttitudeCommand::TOPIC.service, 0, 1_510_000_000), "{d}");
+    assert_eq!(
+        (d.topic, d.index, d.stamp_ns),
+        (AttitudeCommand::TOPIC.service, 0, 1_510_000_000),
+        "{d}"
+    );
     assert!(d.field.starts_with("header"), "{d}");
 }
 
@@ -90,7 +152,10 @@ fn a_hole_in_the_recording_ends_what_is_replayed() {
     // GIVEN a flight with 30 IMU samples missing after 2 s (a damaged chunk)
     let stack = stack();
     let mut msgs = flight(&stack);
-    let first = msgs.iter().position(|(t, b)| *t == Imu::TOPIC.service && stamp_of(b) > 2_000_000_000).unwrap();
+    let first = msgs
+        .iter()
+        .position(|(t, b)| *t == Imu::TOPIC.service && stamp_of(b) > 2_000_000_000)
+        .unwrap();
     let mut dropped = 0;
     msgs.retain(|(t, b)| {
         let hole = *t == Imu::TOPIC.service && stamp_of(b) > 2_000_000_000 && dropped < 30;
@@ -104,8 +169,13 @@ fn a_hole_in_the_recording_ends_what_is_replayed() {
     // THEN it ends at the last IMU sample before the hole, says how much is missing, and
     // replays bit for bit
     let hole = hole.expect("a hole");
-    assert_eq!((hole.topic, hole.last_ns, hole.missing), (Imu::TOPIC.service, Some(2_000_000_000), 30));
-    assert!(part.iter().all(|m| m.topic == ServiceHealth::TOPIC.service || stamp_of(m.bytes) <= 2_000_000_000));
+    assert_eq!(
+        (hole.topic, hole.last_ns, hole.missing),
+        (Imu::TOPIC.service, Some(2_000_000_000), 30)
+    );
+    assert!(part
+        .iter()
+        .all(|m| m.topic == ServiceHealth::TOPIC.service || stamp_of(m.bytes) <= 2_000_000_000));
     let o = replay(&stack, part, &Service::ALL, &Options::default()).unwrap();
     assert!(o.divergence().is_none(), "{:?}", o.divergence());
     // AND the whole list, hole included, does not
@@ -114,7 +184,11 @@ fn a_hole_in_the_recording_ends_what_is_replayed() {
     // AND a recording without a hole is replayable whole, one without its start not at all
     let whole = as_recorded(&flight(&stack));
     assert_eq!(complete_prefix(&whole).0.len(), whole.len());
-    let late: Vec<Recorded<'_>> = whole.iter().copied().filter(|m| stamp_of(m.bytes) > 1_000_000_000).collect();
+    let late: Vec<Recorded<'_>> = whole
+        .iter()
+        .copied()
+        .filter(|m| stamp_of(m.bytes) > 1_000_000_000)
+        .collect();
     let (part, hole) = complete_prefix(&late);
     assert!(part.is_empty());
     assert_eq!(hole.map(|h| (h.last_ns, h.missing)), Some((None, 1001)));

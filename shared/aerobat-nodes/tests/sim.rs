@@ -10,8 +10,7 @@ use proptest::prelude::*;
 use std::path::Path;
 
 fn vehicle(name: &str) -> VehicleConfig {
-    let p =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../config/vehicles/{name}.toml"));
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../config/vehicles/{name}.toml"));
     VehicleConfig::load(p).expect("shipped vehicle file loads")
 }
 
@@ -100,10 +99,7 @@ fn resting_on_the_ground_with_zero_thrust_stays_put_and_the_accelerometer_feels_
             (m - expect).abs() < 0.03,
             "accel[{i}] mean {m}, expected {expect}"
         );
-        assert!(
-            (s / sigma - 1.0).abs() < 0.15,
-            "accel[{i}] std {s} vs {sigma}"
-        );
+        assert!((s / sigma - 1.0).abs() < 0.15, "accel[{i}] std {s} vs {sigma}");
     }
     // and the gyro mean is the turn-on bias (<= 1 deg/s) plus the mean of the 10 deg/s
     // RMS vibration (0.0055 rad/s for 1000 samples): below 0.0175 + 5 * 0.0055
@@ -132,11 +128,7 @@ fn a_fixed_pitch_vehicle_idles_at_f_min_and_stays_on_the_ground() {
     assert_eq!(sim.command(), [f_min; 4]);
     assert!(sim.landed());
     assert_eq!(sim.plant_state().pos.z, 0.0);
-    assert!(sim
-        .plant_state()
-        .thrust
-        .iter()
-        .all(|f| (f - f_min).abs() < 1e-12));
+    assert!(sim.plant_state().thrust.iter().all(|f| (f - f_min).abs() < 1e-12));
 }
 
 /// A sim whose motors already produce `per_motor` (N) each, landed at the origin.
@@ -282,10 +274,7 @@ fn dropped_from_half_a_metre_it_touches_down_at_the_ballistic_time_and_speed_the
     }
     // THEN the first landed step is the first at or after t_c = sqrt(2 h / g) (0.3193 s)
     let k = landed_step.expect("touched down") as f64 * 1e-3;
-    assert!(
-        k - 1e-3 < t_c && t_c <= k,
-        "landed at step time {k}, t_c {t_c}"
-    );
+    assert!(k - 1e-3 < t_c && t_c <= k, "landed at step time {k}, t_c {t_c}");
     // and the touchdown reports the time and speed sqrt(2 g h) (3.13 m/s): a crash
     let td = *sim.last_touchdown().unwrap();
     assert!((td.t_ns as f64 * 1e-9 - t_c).abs() < 1e-5, "{td:?}");
@@ -360,11 +349,7 @@ fn the_same_seed_gives_the_same_bits_and_another_seed_other_noise() {
     let mk = |seed| SimNode::new(&v, &cfg, [0.0, 0.0], 0.0, seed).unwrap();
     let (mut a, mut b, mut c) = (mk(11), mk(11), mk(12));
     // WHEN each flies the same 2000 commands
-    let (oa, ob, oc) = (
-        fly(&mut a, 0, 2000),
-        fly(&mut b, 0, 2000),
-        fly(&mut c, 0, 2000),
-    );
+    let (oa, ob, oc) = (fly(&mut a, 0, 2000), fly(&mut b, 0, 2000), fly(&mut c, 0, 2000));
     // THEN the same seed gives identical outputs, bit for bit (Debug prints every f64
     // exactly, sign of zero included)
     assert_eq!(oa, ob);
@@ -478,8 +463,7 @@ fn motion_capture_frames_come_at_100_hz_with_the_latency_and_not_in_a_dropout() 
             assert!(p.amax() < 5e-3, "{p}");
             let q = Quat::from_array(m.q);
             assert!(
-                q.angle_to(&Quat::from_yaw(45f64.to_radians()))
-                    < 5.0 * 0.5f64.to_radians() * 3f64.sqrt()
+                q.angle_to(&Quat::from_yaw(45f64.to_radians())) < 5.0 * 0.5f64.to_radians() * 3f64.sqrt()
             );
             frames.push(m);
         }

@@ -27,9 +27,7 @@ fn vehicle(variable_pitch: bool) -> VehicleParams {
         ActuatorParams {
             f_min: 0.15,
             f_max: 3.0,
-            kind: ActuatorKind::FixedPitch {
-                time_constant: 0.08,
-            },
+            kind: ActuatorKind::FixedPitch { time_constant: 0.08 },
         }
     };
     VehicleParams {

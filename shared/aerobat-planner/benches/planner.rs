@@ -8,7 +8,11 @@ fn problem(nseg: usize) -> (PathSpec, Vec<f64>) {
     let wps: Vec<Waypoint> = (0..=nseg)
         .map(|i| {
             let a = i as f64 * 0.7;
-            Waypoint { position: [a.cos() * 2.0, a.sin() * 2.0, 1.0 + 0.3 * (0.5 * a).sin()], yaw_deg: Some(10.0 * i as f64), ..Default::default() }
+            Waypoint {
+                position: [a.cos() * 2.0, a.sin() * 2.0, 1.0 + 0.3 * (0.5 * a).sin()],
+                yaw_deg: Some(10.0 * i as f64),
+                ..Default::default()
+            }
         })
         .collect();
     let spec = PathSpec::from_waypoints(&wps, 9.81).expect("valid waypoints");
@@ -21,7 +25,9 @@ fn closed_form(c: &mut Criterion) {
     for n in [1usize, 10, 100, 1000, 10_000] {
         let (spec, times) = problem(n);
         g.throughput(Throughput::Elements(n as u64));
-        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| b.iter(|| spec.solve(black_box(&times)).expect("solves")));
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| spec.solve(black_box(&times)).expect("solves"))
+        });
     }
     g.finish();
 }

@@ -20,7 +20,13 @@ impl BandMatrix {
     /// Zero `n x n` matrix with bandwidths `kl`, `ku`.
     pub fn zeros(n: usize, kl: usize, ku: usize) -> Self {
         let width = 2 * kl + ku + 1;
-        Self { n, kl, ku, width, data: vec![0.0; n * width] }
+        Self {
+            n,
+            kl,
+            ku,
+            width,
+            data: vec![0.0; n * width],
+        }
     }
 
     /// Size `n`.
@@ -30,14 +36,22 @@ impl BandMatrix {
 
     #[inline]
     fn idx(&self, i: usize, j: usize) -> usize {
-        debug_assert!(j + self.kl >= i && j <= i + self.kl + self.ku, "({i},{j}) outside the band");
+        debug_assert!(
+            j + self.kl >= i && j <= i + self.kl + self.ku,
+            "({i},{j}) outside the band"
+        );
         i * self.width + (j + self.kl - i)
     }
 
     /// Adds `v` to element `(i, j)`, which must lie within the declared band.
     #[inline]
     pub fn add(&mut self, i: usize, j: usize, v: f64) {
-        assert!(j + self.kl >= i && j <= i + self.ku, "({i},{j}) outside kl={} ku={}", self.kl, self.ku);
+        assert!(
+            j + self.kl >= i && j <= i + self.ku,
+            "({i},{j}) outside kl={} ku={}",
+            self.kl,
+            self.ku
+        );
         let k = self.idx(i, j);
         self.data[k] += v;
     }

@@ -26,8 +26,11 @@ pub mod solve;
 mod spec;
 mod trajectory;
 
+pub use mintime::{
+    minimum_time, predicted_motor_thrusts, thrust_extremes, MinTimeOptions, MinTimeSolution, MotorExtreme,
+    ThrustExtremes,
+};
 pub use mission::{Mission, MissionError, Timing, TimingMode};
-pub use mintime::{minimum_time, predicted_motor_thrusts, thrust_extremes, MinTimeOptions, MinTimeSolution, MotorExtreme, ThrustExtremes};
 pub use spec::{AttitudeConstraint, Node, PathSpec, Waypoint};
 pub use trajectory::{Segment, Trajectory, YAW};
 

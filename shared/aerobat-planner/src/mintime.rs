@@ -342,10 +342,7 @@ fn check_options(spec: &PathSpec, o: &MinTimeOptions) -> Result<(), PlanError> {
         return bad("max_iterations must be >= 1".into());
     }
     if !(o.tolerance.is_finite() && o.tolerance > 0.0) {
-        return bad(format!(
-            "tolerance must be finite and > 0, got {}",
-            o.tolerance
-        ));
+        return bad(format!("tolerance must be finite and > 0, got {}", o.tolerance));
     }
     if !(o.min_segment_time.is_finite() && o.min_segment_time > 0.0) {
         return bad(format!(
@@ -368,11 +365,7 @@ fn check_options(spec: &PathSpec, o: &MinTimeOptions) -> Result<(), PlanError> {
                 n
             )));
         }
-        if let Some((i, v)) = t
-            .iter()
-            .enumerate()
-            .find(|(_, v)| !(v.is_finite() && **v > 0.0))
-        {
+        if let Some((i, v)) = t.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v > 0.0)) {
             return Err(PlanError::BadTimes(format!(
                 "initial time of segment {i} is {v} s; it must be finite and > 0"
             )));
@@ -633,9 +626,6 @@ mod tests {
             initial_times: Some(vec![1.0, 2.0]),
             ..Default::default()
         };
-        assert!(matches!(
-            check_options(&spec, &o),
-            Err(PlanError::BadTimes(_))
-        ));
+        assert!(matches!(check_options(&spec, &o), Err(PlanError::BadTimes(_))));
     }
 }

@@ -79,11 +79,7 @@ pub struct Timing {
 
 /// `Err(reason)` unless every entry is finite and > 0.
 fn positive(v: &[f64]) -> Result<(), String> {
-    match v
-        .iter()
-        .enumerate()
-        .find(|(_, d)| !(d.is_finite() && **d > 0.0))
-    {
+    match v.iter().enumerate().find(|(_, d)| !(d.is_finite() && **d > 0.0)) {
         Some((i, d)) => Err(format!("entry {i} is {d}; it must be finite and > 0")),
         None => Ok(()),
     }
@@ -128,7 +124,13 @@ impl Timing {
     pub fn check(&self, nseg: usize) -> Result<(), (&'static str, String)> {
         let count = |key: &'static str, v: &[f64]| -> Result<(), (&'static str, String)> {
             if v.len() != nseg {
-                return Err((key, format!("has {} entries but the mission has {nseg} segments (one fewer than its waypoints)", v.len())));
+                return Err((
+                    key,
+                    format!(
+                        "has {} entries but the mission has {nseg} segments (one fewer than its waypoints)",
+                        v.len()
+                    ),
+                ));
             }
             positive(v).map_err(|r| (key, r))
         };
@@ -154,8 +156,7 @@ impl Timing {
             ),
             (
                 "min_segment_time",
-                self.min_segment_time
-                    .is_some_and(|v| positive(&[v]).is_err()),
+                self.min_segment_time.is_some_and(|v| positive(&[v]).is_err()),
                 self.min_segment_time.is_some(),
                 "must be finite and > 0 s",
             ),
@@ -189,8 +190,7 @@ impl Timing {
                     if set {
                         return Err((
                             key,
-                            "is a minimum-time setting; it has no effect with mode = \"fixed\""
-                                .into(),
+                            "is a minimum-time setting; it has no effect with mode = \"fixed\"".into(),
                         ));
                     }
                 }
@@ -294,8 +294,8 @@ fn waypoint_header_lines(text: &str) -> Vec<usize> {
 impl Mission {
     /// Parses and checks a mission file's text.
     pub fn from_toml_str(text: &str) -> Result<Mission, MissionError> {
-        let mut m: Mission = toml::from_str(text)
-            .map_err(|e| MissionError::Toml(e.to_string().trim_end().to_string()))?;
+        let mut m: Mission =
+            toml::from_str(text).map_err(|e| MissionError::Toml(e.to_string().trim_end().to_string()))?;
         let lines = waypoint_header_lines(text);
         if lines.len() == m.waypoints.len() {
             m.waypoint_lines = lines;
@@ -314,8 +314,7 @@ impl Mission {
             .check(m.waypoints.len() - 1)
             .map_err(|(key, reason)| MissionError::Invalid {
                 field: format!("timing.{key}"),
-                line: find_line(text, Some("[timing]"), key)
-                    .or_else(|| find_line(text, None, "[timing]")),
+                line: find_line(text, Some("[timing]"), key).or_else(|| find_line(text, None, "[timing]")),
                 reason,
             })?;
         Ok(m)
@@ -383,10 +382,7 @@ position = [3.0, 0.0, 1.0]
         // GIVEN a mission with every key WHEN parsed THEN every value lands in its field.
         let m = Mission::from_toml_str(FULL).unwrap();
         assert_eq!(m.name.as_deref(), Some("everything"));
-        assert_eq!(
-            m.vehicle.as_deref(),
-            Some("../vehicles/acl-variable-pitch.toml")
-        );
+        assert_eq!(m.vehicle.as_deref(), Some("../vehicles/acl-variable-pitch.toml"));
         assert_eq!(m.timing.mode, TimingMode::Fixed);
         assert_eq!(m.timing.fixed_times(), Some(&[0.6, 0.5, 0.7][..]));
         assert_eq!(m.waypoints.len(), 4);
@@ -448,10 +444,7 @@ position = [3.0, 0.0, 1.0]
             "{e}"
         );
         let e = err(&FULL.replace("sigma = -1", "sigma = \"inverted\""));
-        assert!(
-            e.contains("line 25") && e.contains("sigma = \"inverted\""),
-            "{e}"
-        );
+        assert!(e.contains("line 25") && e.contains("sigma = \"inverted\""), "{e}");
         let e = err(&FULL.replace("mode = \"fixed\"", "mode = \"fast\""));
         assert!(e.contains("fast") && e.contains("line 7"), "{e}");
         let e = err(&FULL.replace("position = [0, 0, 1]", "position = [0, 0]"));
@@ -469,10 +462,7 @@ position = [3.0, 0.0, 1.0]
 
     #[test]
     fn timing_is_checked_against_the_waypoints() {
-        let e = err(&FULL.replace(
-            "segment_times = [0.6, 0.5, 0.7]",
-            "segment_times = [0.6, 0.5]",
-        ));
+        let e = err(&FULL.replace("segment_times = [0.6, 0.5, 0.7]", "segment_times = [0.6, 0.5]"));
         assert!(
             e.contains("timing.segment_times") && e.contains("line 8") && e.contains("3 segments"),
             "{e}"
@@ -493,21 +483,12 @@ position = [3.0, 0.0, 1.0]
             "{e}"
         );
         let e = err(&FULL
-            .replace(
-                "mode = \"fixed\"",
-                "tolerance = 2.0\nmode = \"minimum-time\"",
-            )
+            .replace("mode = \"fixed\"", "tolerance = 2.0\nmode = \"minimum-time\"")
             .replace("segment_times = [0.6, 0.5, 0.7]\n", ""));
-        assert!(
-            e.contains("timing.tolerance") && e.contains("line 7"),
-            "{e}"
-        );
+        assert!(e.contains("timing.tolerance") && e.contains("line 7"), "{e}");
         let min_time = |extra: &str| {
-            FULL.replace(
-                "mode = \"fixed\"",
-                &format!("mode = \"minimum-time\"\n{extra}"),
-            )
-            .replace("segment_times = [0.6, 0.5, 0.7]\n", "")
+            FULL.replace("mode = \"fixed\"", &format!("mode = \"minimum-time\"\n{extra}"))
+                .replace("segment_times = [0.6, 0.5, 0.7]\n", "")
         };
         let m = Mission::from_toml_str(&min_time("samples_per_segment = 16\nmin_segment_time = 0.01\nmax_total_time = 60.0\ninitial_times = [1, 1, 2]")).unwrap();
         assert_eq!(m.timing.samples_per_segment, Some(16));

@@ -49,7 +49,9 @@ pub fn basis() -> &'static Basis {
                 a[(5 + k, i)] = falling(i, k);
             }
         }
-        let hm = a.try_inverse().expect("the Hermite matrix of a 9th-order segment is invertible");
+        let hm = a
+            .try_inverse()
+            .expect("the Hermite matrix of a 9th-order segment is invertible");
         let mut h = [[0.0; NCOEF]; NCOEF];
         for r in 0..NCOEF {
             for c in 0..NCOEF {

@@ -87,7 +87,12 @@ pub fn kept_orders(mask: FixedMask) -> ([usize; 4], usize) {
 ///
 /// Returns per segment, per axis, the 10 monomial coefficients in normalised time:
 /// `out[(seg * nrhs + axis)]`.
-pub fn solve_axes(times: &[f64], mask: &[FixedMask], known: &[f64], nrhs: usize) -> Result<Vec<[f64; NCOEF]>, SolveFailure> {
+pub fn solve_axes(
+    times: &[f64],
+    mask: &[FixedMask],
+    known: &[f64],
+    nrhs: usize,
+) -> Result<Vec<[f64; NCOEF]>, SolveFailure> {
     let nseg = times.len();
     let nnode = nseg + 1;
     debug_assert_eq!(mask.len(), nnode);
@@ -98,7 +103,11 @@ pub fn solve_axes(times: &[f64], mask: &[FixedMask], known: &[f64], nrhs: usize)
     let mut col_start = vec![0usize; nnode + 1];
     let mut scale = vec![1.0f64; nnode];
     for j in 0..nnode {
-        let free = if j == 0 || j == nnode - 1 { 0 } else { 4 - (mask[j] & ALL_FIXED).count_ones() as usize };
+        let free = if j == 0 || j == nnode - 1 {
+            0
+        } else {
+            4 - (mask[j] & ALL_FIXED).count_ones() as usize
+        };
         col_start[j + 1] = col_start[j] + free;
         if j > 0 && j < nnode - 1 {
             scale[j] = 0.5 * (times[j - 1] + times[j]);

@@ -93,12 +93,21 @@ impl PathSpec {
         let mut sigma = Vec::with_capacity(n - 1);
         let mut yaw = 0.0;
         let mut cur_sigma = 1.0;
-        let bad = |i: usize, field: &str, why: &str| PlanError::BadWaypoint { index: i, field: field.to_string(), reason: why.to_string() };
+        let bad = |i: usize, field: &str, why: &str| PlanError::BadWaypoint {
+            index: i,
+            field: field.to_string(),
+            reason: why.to_string(),
+        };
         for (i, w) in wps.iter().enumerate() {
             if !finite3(&w.position) {
                 return Err(bad(i, "position", "must be three finite numbers"));
             }
-            for (name, v) in [("velocity", &w.velocity), ("acceleration", &w.acceleration), ("jerk", &w.jerk), ("snap", &w.snap)] {
+            for (name, v) in [
+                ("velocity", &w.velocity),
+                ("acceleration", &w.acceleration),
+                ("jerk", &w.jerk),
+                ("snap", &w.snap),
+            ] {
                 if let Some(v) = v {
                     if !finite3(v) {
                         return Err(bad(i, name, "must be three finite numbers"));
@@ -129,20 +138,39 @@ impl PathSpec {
                     return Err(bad(i, "attitude", "conflicts with `acceleration`: an attitude constraint fixes the acceleration (Eq. 28)"));
                 }
                 if w.free_fall {
-                    return Err(bad(i, "attitude", "conflicts with `free_fall`: the attitude is undefined in free fall"));
+                    return Err(bad(
+                        i,
+                        "attitude",
+                        "conflicts with `free_fall`: the attitude is undefined in free fall",
+                    ));
                 }
-                if !(att.roll_deg.is_finite() && att.pitch_deg.is_finite() && att.specific_thrust.is_finite()) {
-                    return Err(bad(i, "attitude", "roll_deg, pitch_deg and specific_thrust must be finite"));
+                if !(att.roll_deg.is_finite() && att.pitch_deg.is_finite() && att.specific_thrust.is_finite())
+                {
+                    return Err(bad(
+                        i,
+                        "attitude",
+                        "roll_deg, pitch_deg and specific_thrust must be finite",
+                    ));
                 }
                 if att.specific_thrust == 0.0 {
-                    return Err(bad(i, "attitude.specific_thrust", "is zero: that is free fall (use `free_fall = true`)"));
+                    return Err(bad(
+                        i,
+                        "attitude.specific_thrust",
+                        "is zero: that is free fall (use `free_fall = true`)",
+                    ));
                 }
                 let sides = [(i > 0).then_some(before), (i < n - 1).then_some(cur_sigma)];
                 for s in sides.into_iter().flatten() {
                     if att.specific_thrust.signum() != s {
-                        return Err(bad(i, "attitude.specific_thrust", &format!(
-                            "has sign {} but sigma is {} here: thrust is sigma * ||F||", att.specific_thrust.signum(), s
-                        )));
+                        return Err(bad(
+                            i,
+                            "attitude.specific_thrust",
+                            &format!(
+                                "has sign {} but sigma is {} here: thrust is sigma * ||F||",
+                                att.specific_thrust.signum(),
+                                s
+                            ),
+                        ));
                     }
                 }
                 // Eq. 28: r_ddot = (f_total / m) q* e_z q - g^i
@@ -155,21 +183,41 @@ impl PathSpec {
                 }
                 acc = Some(Vec3::new(0.0, 0.0, -gravity));
             }
-            let mut fixed = [w.velocity.map(Vec3::from), acc, w.jerk.map(Vec3::from), w.snap.map(Vec3::from)];
+            let mut fixed = [
+                w.velocity.map(Vec3::from),
+                acc,
+                w.jerk.map(Vec3::from),
+                w.snap.map(Vec3::from),
+            ];
             if end {
                 for f in fixed.iter_mut() {
                     f.get_or_insert_with(Vec3::zeros);
                 }
             }
-            nodes.push(Node { pos: Vec3::from(w.position), yaw, fixed });
+            nodes.push(Node {
+                pos: Vec3::from(w.position),
+                yaw,
+                fixed,
+            });
             if i < n - 1 {
                 // segment i starts here and flies with the sigma now in effect
                 sigma.push(cur_sigma);
             }
         }
         for i in 1..n {
-            let user_fixed = |w: &Waypoint| w.velocity.is_some() || w.acceleration.is_some() || w.jerk.is_some() || w.snap.is_some() || w.attitude.is_some() || w.free_fall;
-            if (nodes[i].pos - nodes[i - 1].pos).norm() < 1e-9 && nodes[i].yaw == nodes[i - 1].yaw && !user_fixed(&wps[i]) && !user_fixed(&wps[i - 1]) {
+            let user_fixed = |w: &Waypoint| {
+                w.velocity.is_some()
+                    || w.acceleration.is_some()
+                    || w.jerk.is_some()
+                    || w.snap.is_some()
+                    || w.attitude.is_some()
+                    || w.free_fall
+            };
+            if (nodes[i].pos - nodes[i - 1].pos).norm() < 1e-9
+                && nodes[i].yaw == nodes[i - 1].yaw
+                && !user_fixed(&wps[i])
+                && !user_fixed(&wps[i - 1])
+            {
                 return Err(PlanError::BadWaypoint {
                     index: i,
                     field: "position".into(),
@@ -189,11 +237,17 @@ impl PathSpec {
     pub fn solve(&self, times: &[f64]) -> Result<Trajectory, PlanError> {
         let nseg = self.segments();
         if times.len() != nseg {
-            return Err(PlanError::BadTimes(format!("{} segment times for {} segments", times.len(), nseg)));
+            return Err(PlanError::BadTimes(format!(
+                "{} segment times for {} segments",
+                times.len(),
+                nseg
+            )));
         }
         for (i, t) in times.iter().enumerate() {
             if !(t.is_finite() && *t > 0.0) {
-                return Err(PlanError::BadTimes(format!("segment {i} has duration {t} s; durations must be finite and > 0")));
+                return Err(PlanError::BadTimes(format!(
+                    "segment {i} has duration {t} s; durations must be finite and > 0"
+                )));
             }
         }
         let nnode = nseg + 1;
@@ -252,7 +306,12 @@ impl PathSpec {
             segments.push(Segment {
                 start,
                 duration: times[s],
-                coeffs: [coeffs[s * 4], coeffs[s * 4 + 1], coeffs[s * 4 + 2], coeffs[s * 4 + 3]],
+                coeffs: [
+                    coeffs[s * 4],
+                    coeffs[s * 4 + 1],
+                    coeffs[s * 4 + 2],
+                    coeffs[s * 4 + 3],
+                ],
                 sigma: self.sigma[s],
             });
             start += times[s];
@@ -275,7 +334,11 @@ impl PathSpec {
             let jerk = s.jerk;
             let heading = Vec3::new(s.yaw.cos(), s.yaw.sin(), 0.0);
             let jn = jerk.norm();
-            let bad = |reason: String| PlanError::BadWaypoint { index: j, field: "sigma".into(), reason };
+            let bad = |reason: String| PlanError::BadWaypoint {
+                index: j,
+                field: "sigma".into(),
+                reason,
+            };
             if !(jn > 1e-6) {
                 return Err(bad("switches where the jerk is zero: the thrust must pass through zero linearly, or the body axis flips by 180 deg".into()));
             }

@@ -6,7 +6,10 @@ use aerobat_math::Vec3;
 use nalgebra::{DMatrix, DVector};
 
 fn wp(p: [f64; 3]) -> Waypoint {
-    Waypoint { position: p, ..Default::default() }
+    Waypoint {
+        position: p,
+        ..Default::default()
+    }
 }
 
 /// k-th physical derivative of segment `s`, axis `ax`, at normalised `tau`.
@@ -33,7 +36,11 @@ fn dense_oracle(spec: &PathSpec, times: &[f64], ax: usize) -> Vec<[f64; NCOEF]> 
     let mut row = 0;
     let val = |node: usize, m: usize| -> f64 {
         if m == 0 {
-            if ax == 3 { spec.nodes[node].yaw } else { spec.nodes[node].pos[ax] }
+            if ax == 3 {
+                spec.nodes[node].yaw
+            } else {
+                spec.nodes[node].pos[ax]
+            }
         } else if ax == 3 {
             0.0
         } else {
@@ -61,12 +68,22 @@ fn dense_oracle(spec: &PathSpec, times: &[f64], ax: usize) -> Vec<[f64; NCOEF]> 
         put(&mut a, row, j, 0, 0.0, 1.0);
         b[row] = val(j, 0);
         row += 1;
-        let fixed: Vec<usize> = if ax == 3 { vec![] } else { (1..=4).filter(|&m| spec.nodes[j].fixed[m - 1].is_some()).collect() };
+        let fixed: Vec<usize> = if ax == 3 {
+            vec![]
+        } else {
+            (1..=4)
+                .filter(|&m| spec.nodes[j].fixed[m - 1].is_some())
+                .collect()
+        };
         // continuity orders 5..=8 dropped by the parity rule, written out independently
         let mut dropped: Vec<usize> = vec![];
         for &m in &fixed {
             let cands: Vec<usize> = (5..=8).rev().filter(|p| !dropped.contains(p)).collect();
-            let p = cands.iter().copied().find(|p| (p + m) % 2 == 1).unwrap_or(cands[0]);
+            let p = cands
+                .iter()
+                .copied()
+                .find(|p| (p + m) % 2 == 1)
+                .unwrap_or(cands[0]);
             dropped.push(p);
         }
         for m in 1..=8 {
@@ -86,7 +103,9 @@ fn dense_oracle(spec: &PathSpec, times: &[f64], ax: usize) -> Vec<[f64; NCOEF]> 
     }
     assert_eq!(row, nu);
     let x = a.lu().solve(&b).expect("oracle system solvable");
-    (0..nseg).map(|s| std::array::from_fn(|i| x[s * NCOEF + i])).collect()
+    (0..nseg)
+        .map(|s| std::array::from_fn(|i| x[s * NCOEF + i]))
+        .collect()
 }
 
 #[test]
@@ -98,7 +117,8 @@ fn single_segment_is_the_scaled_smoothstep() {
     for k in 0..=20 {
         let t = 0.04 * k as f64;
         let s = t / 0.8;
-        let z = 0.5 + 126.0 * s.powi(5) - 420.0 * s.powi(6) + 540.0 * s.powi(7) - 315.0 * s.powi(8) + 70.0 * s.powi(9);
+        let z = 0.5 + 126.0 * s.powi(5) - 420.0 * s.powi(6) + 540.0 * s.powi(7) - 315.0 * s.powi(8)
+            + 70.0 * s.powi(9);
         assert!((tr.sample(t).pos.z - z).abs() < 1e-12, "t={t}");
     }
     let e = tr.sample(0.8);
@@ -110,7 +130,14 @@ fn interior_waypoints_are_c8_and_match_the_dense_formulation() {
     // GIVEN 6 waypoints in 3-D with yaw and uneven segment times WHEN solved THEN every
     // waypoint is hit, derivatives 1-8 are continuous at interior nodes, the ends are at
     // rest, and the coefficients equal those of the dense system (second method).
-    let pts = [[0.0, 0.0, 1.0], [1.0, 0.5, 1.5], [2.0, -0.5, 1.2], [2.5, 1.0, 2.0], [1.0, 2.0, 1.0], [0.0, 0.0, 1.0]];
+    let pts = [
+        [0.0, 0.0, 1.0],
+        [1.0, 0.5, 1.5],
+        [2.0, -0.5, 1.2],
+        [2.5, 1.0, 2.0],
+        [1.0, 2.0, 1.0],
+        [0.0, 0.0, 1.0],
+    ];
     let mut wps: Vec<Waypoint> = pts.iter().map(|p| wp(*p)).collect();
     wps[2].yaw_deg = Some(45.0);
     wps[4].yaw_deg = Some(-30.0);
@@ -124,7 +151,10 @@ fn interior_waypoints_are_c8_and_match_the_dense_formulation() {
                 let r = deriv(&tr, j, ax, k, 0.0);
                 // the 8th derivative carries T^-8 scaling: looser relative bound
                 let tol = if k == 8 { 1e-5 } else { 1e-7 };
-                assert!((l - r).abs() < tol * (1.0 + l.abs()), "node {j} axis {ax} deriv {k}: {l} vs {r}");
+                assert!(
+                    (l - r).abs() < tol * (1.0 + l.abs()),
+                    "node {j} axis {ax} deriv {k}: {l} vs {r}"
+                );
             }
         }
         assert!((tr.sample(tr.segments[j].start).pos - Vec3::from(pts[j])).norm() < 1e-10);
@@ -134,7 +164,10 @@ fn interior_waypoints_are_c8_and_match_the_dense_formulation() {
         for s in 0..5 {
             for i in 0..NCOEF {
                 let (a, b) = (tr.segments[s].coeffs[ax][i], oracle[s][i]);
-                assert!((a - b).abs() < 1e-7 * (1.0 + b.abs()), "seg {s} axis {ax} c{i}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() < 1e-7 * (1.0 + b.abs()),
+                    "seg {s} axis {ax} c{i}: {a} vs {b}"
+                );
             }
         }
     }
@@ -145,7 +178,12 @@ fn fixed_interior_derivatives_hold_and_drop_the_highest_continuity() {
     // GIVEN a velocity and an acceleration fixed at interior waypoints WHEN solved THEN
     // the values hold, derivatives up to 8 - (number fixed) stay continuous, and the
     // result equals the dense formulation with the same dropped conditions.
-    let mut wps = vec![wp([0.0, 0.0, 1.0]), wp([1.0, 0.0, 1.5]), wp([2.0, 1.0, 1.5]), wp([3.0, 1.0, 1.0])];
+    let mut wps = vec![
+        wp([0.0, 0.0, 1.0]),
+        wp([1.0, 0.0, 1.5]),
+        wp([2.0, 1.0, 1.5]),
+        wp([3.0, 1.0, 1.0]),
+    ];
     wps[1].velocity = Some([1.5, 0.2, 0.0]);
     wps[2].acceleration = Some([0.0, -2.0, 1.0]);
     wps[2].jerk = Some([0.5, 0.0, 0.0]);
@@ -155,14 +193,20 @@ fn fixed_interior_derivatives_hold_and_drop_the_highest_continuity() {
     let v = tr.sample(1.0).vel;
     assert!((v - Vec3::new(1.5, 0.2, 0.0)).norm() < 1e-9);
     let a = tr.sample(2.3);
-    assert!((a.acc - Vec3::new(0.0, -2.0, 1.0)).norm() < 1e-8 && (a.jerk - Vec3::new(0.5, 0.0, 0.0)).norm() < 1e-8);
+    assert!(
+        (a.acc - Vec3::new(0.0, -2.0, 1.0)).norm() < 1e-8
+            && (a.jerk - Vec3::new(0.5, 0.0, 0.0)).norm() < 1e-8
+    );
     // node 1 (velocity fixed) drops order 8; node 2 (acceleration, jerk) drops 7 and 8
     for (j, top) in [(1usize, 7usize), (2, 6)] {
         for ax in 0..3 {
             for k in 0..=top {
                 let l = deriv(&tr, j - 1, ax, k, 1.0);
                 let r = deriv(&tr, j, ax, k, 0.0);
-                assert!((l - r).abs() < 1e-7 * (1.0 + l.abs()), "node {j} axis {ax} deriv {k}");
+                assert!(
+                    (l - r).abs() < 1e-7 * (1.0 + l.abs()),
+                    "node {j} axis {ax} deriv {k}"
+                );
             }
         }
     }
@@ -171,7 +215,10 @@ fn fixed_interior_derivatives_hold_and_drop_the_highest_continuity() {
         for s in 0..3 {
             for i in 0..NCOEF {
                 let (a, b) = (tr.segments[s].coeffs[ax][i], oracle[s][i]);
-                assert!((a - b).abs() < 1e-7 * (1.0 + b.abs()), "seg {s} axis {ax} c{i}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() < 1e-7 * (1.0 + b.abs()),
+                    "seg {s} axis {ax} c{i}: {a} vs {b}"
+                );
             }
         }
     }
@@ -191,7 +238,9 @@ fn fixed_acceleration_with_equal_times_is_not_singular() {
         let oracle = dense_oracle(&spec, &[0.5, 0.5], ax);
         for s in 0..2 {
             for i in 0..NCOEF {
-                assert!((tr.segments[s].coeffs[ax][i] - oracle[s][i]).abs() < 1e-7 * (1.0 + oracle[s][i].abs()));
+                assert!(
+                    (tr.segments[s].coeffs[ax][i] - oracle[s][i]).abs() < 1e-7 * (1.0 + oracle[s][i].abs())
+                );
             }
         }
     }
@@ -205,7 +254,11 @@ fn attitude_constraint_gives_that_attitude() {
     for w in wps.iter_mut() {
         w.yaw_deg = Some(90.0);
     }
-    wps[1].attitude = Some(AttitudeConstraint { roll_deg: -90.0, pitch_deg: 0.0, specific_thrust: 12.0 });
+    wps[1].attitude = Some(AttitudeConstraint {
+        roll_deg: -90.0,
+        pitch_deg: 0.0,
+        specific_thrust: 12.0,
+    });
     let spec = PathSpec::from_waypoints(&wps, 9.81).unwrap();
     let tr = spec.solve(&[1.0, 1.0]).unwrap();
     let s = tr.sample(1.0);
@@ -225,7 +278,10 @@ fn free_fall_and_sigma_switch() {
     wps[1].free_fall = true;
     wps[1].sigma = Some(-1);
     // heading 0: the thrust passes zero along the body x axis, a pitch flip -> refused
-    let e = PathSpec::from_waypoints(&wps, 9.81).unwrap().solve(&[0.53, 0.53]).unwrap_err();
+    let e = PathSpec::from_waypoints(&wps, 9.81)
+        .unwrap()
+        .solve(&[0.53, 0.53])
+        .unwrap_err();
     assert!(e.to_string().contains("yaw_deg"), "{e}");
     for w in wps.iter_mut() {
         w.yaw_deg = Some(90.0);
@@ -238,7 +294,10 @@ fn free_fall_and_sigma_switch() {
     assert_eq!(tr.sample(5.0).sigma, -1.0);
     // and the commanded attitude is continuous through the switch (Eqs. 9-13 with sigma)
     let v = aerobat_model::flatness::attitude_from_force;
-    let att = |t: f64| { let s = tr.sample(t); v(&(s.acc + Vec3::new(0.0, 0.0, 9.81)), s.sigma, s.yaw).unwrap() };
+    let att = |t: f64| {
+        let s = tr.sample(t);
+        v(&(s.acc + Vec3::new(0.0, 0.0, 9.81)), s.sigma, s.yaw).unwrap()
+    };
     let (a, b) = (att(0.53 - 1e-4), att(0.53 + 1e-4));
     assert!(a.angle_to(&b) < 0.05, "attitude jumps by {} rad", a.angle_to(&b));
 }
@@ -247,12 +306,19 @@ fn free_fall_and_sigma_switch() {
 fn ill_posed_problems_are_reported() {
     let g = 9.81;
     // too few
-    assert_eq!(PathSpec::from_waypoints(&[wp([0.0; 3])], g), Err(PlanError::TooFewWaypoints(1)));
+    assert_eq!(
+        PathSpec::from_waypoints(&[wp([0.0; 3])], g),
+        Err(PlanError::TooFewWaypoints(1))
+    );
     // non-finite
     let e = PathSpec::from_waypoints(&[wp([0.0; 3]), wp([f64::NAN, 0.0, 0.0])], g).unwrap_err();
-    assert!(matches!(e, PlanError::BadWaypoint { index: 1, ref field, .. } if field == "position"), "{e}");
+    assert!(
+        matches!(e, PlanError::BadWaypoint { index: 1, ref field, .. } if field == "position"),
+        "{e}"
+    );
     // repeated
-    let e = PathSpec::from_waypoints(&[wp([0.0; 3]), wp([1.0, 0.0, 0.0]), wp([1.0, 0.0, 0.0])], g).unwrap_err();
+    let e =
+        PathSpec::from_waypoints(&[wp([0.0; 3]), wp([1.0, 0.0, 0.0]), wp([1.0, 0.0, 0.0])], g).unwrap_err();
     assert!(matches!(e, PlanError::BadWaypoint { index: 2, .. }), "{e}");
     // sigma switch without free fall
     let mut w = vec![wp([0.0; 3]), wp([1.0, 0.0, 0.0]), wp([2.0, 0.0, 0.0])];
@@ -265,18 +331,35 @@ fn ill_posed_problems_are_reported() {
     w[1].acceleration = Some([0.0; 3]);
     assert!(PathSpec::from_waypoints(&w, g).is_err());
     let mut w = vec![wp([0.0; 3]), wp([1.0, 0.0, 0.0]), wp([2.0, 0.0, 0.0])];
-    w[1].attitude = Some(AttitudeConstraint { roll_deg: 0.0, pitch_deg: 0.0, specific_thrust: -5.0 });
-    assert!(PathSpec::from_waypoints(&w, g).unwrap_err().to_string().contains("sign"));
+    w[1].attitude = Some(AttitudeConstraint {
+        roll_deg: 0.0,
+        pitch_deg: 0.0,
+        specific_thrust: -5.0,
+    });
+    assert!(PathSpec::from_waypoints(&w, g)
+        .unwrap_err()
+        .to_string()
+        .contains("sign"));
     // bad times
     let spec = PathSpec::from_waypoints(&[wp([0.0; 3]), wp([1.0, 0.0, 0.0])], g).unwrap();
     assert!(matches!(spec.solve(&[0.0]), Err(PlanError::BadTimes(_))));
-    assert!(matches!(spec.solve(&[f64::INFINITY]), Err(PlanError::BadTimes(_))));
+    assert!(matches!(
+        spec.solve(&[f64::INFINITY]),
+        Err(PlanError::BadTimes(_))
+    ));
     assert!(matches!(spec.solve(&[1.0, 1.0]), Err(PlanError::BadTimes(_))));
     // overflow: absurd times give an error, not NaN
-    let spec = PathSpec::from_waypoints(&[wp([0.0; 3]), wp([1.0, 0.0, 0.0]), wp([2.0, 0.0, 0.0])], g).unwrap();
+    let spec =
+        PathSpec::from_waypoints(&[wp([0.0; 3]), wp([1.0, 0.0, 0.0]), wp([2.0, 0.0, 0.0])], g).unwrap();
     match spec.solve(&[1e-200, 1e200]) {
-        Ok(tr) => assert!(tr.segments.iter().all(|s| s.coeffs.iter().flatten().all(|c| c.is_finite()))),
-        Err(e) => assert!(matches!(e, PlanError::Singular { .. } | PlanError::NotFinite), "{e}"),
+        Ok(tr) => assert!(tr
+            .segments
+            .iter()
+            .all(|s| s.coeffs.iter().flatten().all(|c| c.is_finite()))),
+        Err(e) => assert!(
+            matches!(e, PlanError::Singular { .. } | PlanError::NotFinite),
+            "{e}"
+        ),
     }
 }
 
@@ -285,7 +368,12 @@ fn ten_thousand_segments_solve_and_stay_smooth() {
     // GIVEN 10001 waypoints on a helix WHEN solved THEN every node is hit and the
     // derivatives are continuous (the banded elimination is stable at scale).
     let n = 10_001;
-    let wps: Vec<Waypoint> = (0..n).map(|i| { let a = i as f64 * 0.3; wp([a.cos(), a.sin(), 1.0 + 0.01 * i as f64]) }).collect();
+    let wps: Vec<Waypoint> = (0..n)
+        .map(|i| {
+            let a = i as f64 * 0.3;
+            wp([a.cos(), a.sin(), 1.0 + 0.01 * i as f64])
+        })
+        .collect();
     let spec = PathSpec::from_waypoints(&wps, 9.81).unwrap();
     let times: Vec<f64> = (0..n - 1).map(|i| 0.3 + 0.1 * ((i % 7) as f64)).collect();
     let tr = spec.solve(&times).unwrap();
@@ -293,7 +381,10 @@ fn ten_thousand_segments_solve_and_stay_smooth() {
         for k in 0..=8 {
             let l = deriv(&tr, j - 1, 0, k, 1.0);
             let r = deriv(&tr, j, 0, k, 0.0);
-            assert!((l - r).abs() < 1e-6 * (1.0 + l.abs()), "node {j} deriv {k}: {l} vs {r}");
+            assert!(
+                (l - r).abs() < 1e-6 * (1.0 + l.abs()),
+                "node {j} deriv {k}: {l} vs {r}"
+            );
         }
         let p = tr.sample(tr.segments[j].start).pos;
         assert!((p - spec.nodes[j].pos).norm() < 1e-9);
@@ -305,7 +396,12 @@ fn very_uneven_segment_times_solve() {
     // GIVEN a climb through 1/3 and 2/3 m with durations 1 : 1 : 18 (and 1 : 1 : 100)
     // WHEN solved THEN it solves (no false "singular"), hits every waypoint and matches the
     // dense formulation.
-    let wps = vec![wp([0.0; 3]), wp([0.0, 0.0, 1.0 / 3.0]), wp([0.0, 0.0, 2.0 / 3.0]), wp([0.0, 0.0, 1.0])];
+    let wps = vec![
+        wp([0.0; 3]),
+        wp([0.0, 0.0, 1.0 / 3.0]),
+        wp([0.0, 0.0, 2.0 / 3.0]),
+        wp([0.0, 0.0, 1.0]),
+    ];
     let spec = PathSpec::from_waypoints(&wps, 9.81).unwrap();
     for times in [[0.08, 0.08, 1.44], [0.02, 0.02, 2.0]] {
         let tr = spec.solve(&times).unwrap_or_else(|e| panic!("{times:?}: {e}"));
@@ -316,7 +412,10 @@ fn very_uneven_segment_times_solve() {
         for s in 0..3 {
             for i in 0..NCOEF {
                 let (a, b) = (tr.segments[s].coeffs[2][i], oracle[s][i]);
-                assert!((a - b).abs() < 1e-6 * (1.0 + b.abs()), "{times:?} seg {s} c{i}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() < 1e-6 * (1.0 + b.abs()),
+                    "{times:?} seg {s} c{i}: {a} vs {b}"
+                );
             }
         }
     }

@@ -4,16 +4,13 @@
 use aerobat_model::flatness::{invert, FlatnessError};
 use aerobat_model::VehicleParams;
 use aerobat_planner::{
-    minimum_time, predicted_motor_thrusts, thrust_extremes, AttitudeConstraint, MinTimeOptions,
-    PathSpec, PlanError, Trajectory, Waypoint,
+    minimum_time, predicted_motor_thrusts, thrust_extremes, AttitudeConstraint, MinTimeOptions, PathSpec,
+    PlanError, Trajectory, Waypoint,
 };
 
 /// The shipped vehicle files' `[vehicle]` tables.
 fn vehicle(file: &str) -> VehicleParams {
-    let path = format!(
-        "{}/../../config/vehicles/{file}",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let path = format!("{}/../../config/vehicles/{file}", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let v: toml::Value = toml::from_str(&text).unwrap();
     let p: VehicleParams = v["vehicle"].clone().try_into().unwrap();
@@ -46,11 +43,7 @@ fn climb(height: f64, interior: usize) -> PathSpec {
 /// A planar 3-waypoint path at constant height (two segments, a turn in the middle).
 fn planar() -> PathSpec {
     PathSpec::from_waypoints(
-        &[
-            wp([0.0, 0.0, 1.0]),
-            wp([1.0, 0.6, 1.0]),
-            wp([2.0, 0.0, 1.0]),
-        ],
+        &[wp([0.0, 0.0, 1.0]), wp([1.0, 0.6, 1.0]), wp([2.0, 0.0, 1.0])],
         9.81,
     )
     .unwrap()
@@ -68,9 +61,7 @@ fn dense_range(tr: &Trajectory, v: &VehicleParams, per_segment: usize) -> (f64, 
     for s in &tr.segments {
         for i in 0..=per_segment {
             let t = s.start + s.duration * i as f64 / per_segment as f64;
-            let m = invert(&tr.sample(t), v, 1e-9)
-                .expect("regular sample")
-                .motors;
+            let m = invert(&tr.sample(t), v, 1e-9).expect("regular sample").motors;
             for f in m {
                 lo = lo.min(f);
                 hi = hi.max(f);
@@ -82,11 +73,7 @@ fn dense_range(tr: &Trajectory, v: &VehicleParams, per_segment: usize) -> (f64, 
 
 /// As [`dense_range`], skipping samples in free fall (`||F|| < 1e-6 N`, where the
 /// attitude is undefined; the neighbouring samples carry the thrust's finite limit).
-fn dense_range_skipping_free_fall(
-    tr: &Trajectory,
-    v: &VehicleParams,
-    per_segment: usize,
-) -> (f64, f64) {
+fn dense_range_skipping_free_fall(tr: &Trajectory, v: &VehicleParams, per_segment: usize) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for s in &tr.segments {
         for i in 0..=per_segment {
@@ -126,8 +113,7 @@ fn dense_vertical(tr: &Trajectory, v: &VehicleParams, per_segment: usize) -> (f6
 /// `s''(u)` of the 9th-order smoothstep `s = 126u^5 - 420u^6 + 540u^7 - 315u^8 + 70u^9`,
 /// differentiated here term by term, and `s'''`.
 fn s2(u: f64) -> f64 {
-    126.0 * 20.0 * u.powi(3) - 420.0 * 30.0 * u.powi(4) + 540.0 * 42.0 * u.powi(5)
-        - 315.0 * 56.0 * u.powi(6)
+    126.0 * 20.0 * u.powi(3) - 420.0 * 30.0 * u.powi(4) + 540.0 * 42.0 * u.powi(5) - 315.0 * 56.0 * u.powi(6)
         + 70.0 * 72.0 * u.powi(7)
 }
 fn s3(u: f64) -> f64 {
@@ -136,8 +122,7 @@ fn s3(u: f64) -> f64 {
         + 70.0 * 504.0 * u.powi(6)
 }
 fn s4(u: f64) -> f64 {
-    126.0 * 120.0 * u - 420.0 * 360.0 * u.powi(2) + 540.0 * 840.0 * u.powi(3)
-        - 315.0 * 1680.0 * u.powi(4)
+    126.0 * 120.0 * u - 420.0 * 360.0 * u.powi(2) + 540.0 * 840.0 * u.powi(3) - 315.0 * 1680.0 * u.powi(4)
         + 70.0 * 3024.0 * u.powi(5)
 }
 
@@ -160,14 +145,8 @@ fn single_vertical_segment_matches_the_closed_form_optimum() {
     // with s''_max / s''_min from dense sampling refined by Newton on s''' = 0 (both terms
     // exist whenever the vehicle can hover: 4 f_min / m < g < 4 f_max / m).
     let grid: Vec<f64> = (0..=10_000).map(|i| i as f64 / 10_000.0).collect();
-    let umax = *grid
-        .iter()
-        .max_by(|a, b| s2(**a).total_cmp(&s2(**b)))
-        .unwrap();
-    let umin = *grid
-        .iter()
-        .min_by(|a, b| s2(**a).total_cmp(&s2(**b)))
-        .unwrap();
+    let umax = *grid.iter().max_by(|a, b| s2(**a).total_cmp(&s2(**b))).unwrap();
+    let umin = *grid.iter().min_by(|a, b| s2(**a).total_cmp(&s2(**b))).unwrap();
     let (s2max, s2min) = (s2_extreme(umax), s2_extreme(umin));
     assert!(s2max > 9.0 && s2min < -9.0, "{s2max} {s2min}");
     let l = 1.0;
@@ -179,7 +158,10 @@ fn single_vertical_segment_matches_the_closed_form_optimum() {
         let expect = up.max(down);
         let sol = minimum_time(&climb(l, 0), &v, &MinTimeOptions::default()).unwrap();
         let err = (sol.total_time - expect).abs() / expect;
-        println!("{name}: T = {:.6} s, closed form {expect:.6} s (accel bound {up:.4} s, decel bound {down:.4} s)", sol.total_time);
+        println!(
+            "{name}: T = {:.6} s, closed form {expect:.6} s (accel bound {up:.4} s, decel bound {down:.4} s)",
+            sol.total_time
+        );
         assert!(err < 1e-5, "{name}: {} vs {expect}", sol.total_time);
     }
 }
@@ -291,11 +273,7 @@ fn small_problems_match_brute_force() {
             let sol = minimum_time(spec, &v, &MinTimeOptions::default()).unwrap();
             let gap = (sol.total_time - bf) / bf;
             println!("{vname} {name}: optimiser {:.6} s {:?}, brute force {bf:.6} s (ratios {ratios:.4?}), gap {:+.3e}", sol.total_time, sol.segment_times, gap);
-            assert!(
-                gap.abs() < 0.01,
-                "{vname} {name}: {} vs {bf}",
-                sol.total_time
-            );
+            assert!(gap.abs() < 0.01, "{vname} {name}: {} vs {bf}", sol.total_time);
             assert!(
                 gap < 2e-4,
                 "{vname} {name}: optimiser {} worse than brute force {bf}",
@@ -364,10 +342,7 @@ fn returned_paths_stay_feasible_under_a_hundred_times_denser_check() {
             lo >= v.actuator.f_min - tol && hi <= v.actuator.f_max + tol,
             "{lo} {hi}"
         );
-        assert!(
-            (sol.extremes.max.thrust - hi).abs() < tol
-                && (sol.extremes.min.thrust - lo).abs() < tol
-        );
+        assert!((sol.extremes.max.thrust - hi).abs() < tol && (sol.extremes.min.thrust - lo).abs() < tol);
     }
     let mut w: Vec<Waypoint> = [
         [0.0, 0.0, 1.0],
@@ -423,10 +398,7 @@ fn thrust_reports_for_fixed_time_paths_match_dense_sampling() {
     let planar = planar();
     let tr = planar.solve(&[1.1, 0.9]).unwrap();
     let ext = thrust_extremes(&tr, &v, 32).unwrap();
-    let (mut best_hi, mut best_lo) = (
-        (f64::NEG_INFINITY, 0.0, 0usize),
-        (f64::INFINITY, 0.0, 0usize),
-    );
+    let (mut best_hi, mut best_lo) = ((f64::NEG_INFINITY, 0.0, 0usize), (f64::INFINITY, 0.0, 0usize));
     for k in 0..=20_000 {
         let ts = tr.duration() * k as f64 / 20_000.0;
         let m = invert(&tr.sample(ts), &v, 1e-9).unwrap().motors;
@@ -477,11 +449,7 @@ fn impossible_problems_are_reported_with_where_and_why() {
 
     // GIVEN an attitude constraint whose specific thrust exceeds 4 f_max / m (20.7 m/s^2)
     // THEN Infeasible names the waypoint and f_max.
-    let mut w = vec![
-        wp([0.0, 0.0, 1.0]),
-        wp([1.0, 0.0, 1.5]),
-        wp([2.0, 0.0, 1.0]),
-    ];
+    let mut w = vec![wp([0.0, 0.0, 1.0]), wp([1.0, 0.0, 1.5]), wp([2.0, 0.0, 1.0])];
     w[1].attitude = Some(AttitudeConstraint {
         roll_deg: 0.0,
         pitch_deg: 20.0,
@@ -497,11 +465,7 @@ fn impossible_problems_are_reported_with_where_and_why() {
     // GIVEN the Fig. 2 free-fall inversion (free fall at the middle node, sigma -1 after it)
     // THEN the variable-pitch vehicle flies it, the fixed-pitch one is refused naming
     // f_min (it can neither reach zero thrust nor fly inverted).
-    let mut w = vec![
-        wp([0.0, 0.0, 1.0]),
-        wp([0.2, 0.0, 1.27]),
-        wp([0.4, 0.0, 1.0]),
-    ];
+    let mut w = vec![wp([0.0, 0.0, 1.0]), wp([0.2, 0.0, 1.27]), wp([0.4, 0.0, 1.0])];
     w[0].yaw_deg = Some(90.0); // the flip is a roll about the body x axis, across the motion
     w[1].free_fall = true;
     w[1].sigma = Some(-1);
@@ -526,11 +490,7 @@ fn impossible_problems_are_reported_with_where_and_why() {
 
     // GIVEN an interior jerk so large that no scale works (it grows with the scale and the
     // short scales are infeasible anyway) THEN Infeasible with the least violation found.
-    let mut w3 = vec![
-        wp([0.0, 0.0, 1.0]),
-        wp([0.0, 0.0, 1.5]),
-        wp([0.0, 0.0, 2.0]),
-    ];
+    let mut w3 = vec![wp([0.0, 0.0, 1.0]), wp([0.0, 0.0, 1.5]), wp([0.0, 0.0, 2.0])];
     w3[1].jerk = Some([0.0, 0.0, 5000.0]);
     let spec3 = PathSpec::from_waypoints(&w3, 9.81).unwrap();
     let e = minimum_time(&spec3, &vp(), &MinTimeOptions::default()).unwrap_err();
@@ -589,11 +549,7 @@ fn fig2_flip_finds_its_narrow_window_of_feasible_times() {
     // THEN the result is in that window, faster than the paper's 1.06 s, feasible under a
     // dense check written here (20 000 samples per segment), and 1 % faster at the same
     // ratios is not.
-    let mut w = vec![
-        wp([0.0, 0.0, 1.0]),
-        wp([0.2, 0.0, 1.27]),
-        wp([0.4, 0.0, 1.0]),
-    ];
+    let mut w = vec![wp([0.0, 0.0, 1.0]), wp([0.2, 0.0, 1.27]), wp([0.4, 0.0, 1.0])];
     w[0].yaw_deg = Some(90.0);
     w[1].free_fall = true;
     w[1].sigma = Some(-1);

@@ -7,8 +7,7 @@ use crate::flight::{state_at, Flight, State};
 use crate::series::{central_difference, median_spacing, unwrap_deg, LineKind, Series};
 use aerobat_math::{finite3, FlatOutput, Quat, Vec3};
 use aerobat_messages::{
-    AttitudeCommand, BusMessage, MotorCommand, SimTruth, StateEstimate, Trajectory,
-    ATTITUDE_MODE_FLY,
+    AttitudeCommand, BusMessage, MotorCommand, SimTruth, StateEstimate, Trajectory, ATTITUDE_MODE_FLY,
 };
 use aerobat_model::VehicleParams;
 
@@ -134,10 +133,7 @@ impl Figure {
 }
 
 fn missing(figure: &'static str, what: String) -> Skip {
-    Skip {
-        figure,
-        reason: what,
-    }
+    Skip { figure, reason: what }
 }
 
 fn no_topic(topic: &str) -> String {
@@ -378,9 +374,7 @@ pub fn motors(f: &Flight, vehicle: Option<&VehicleParams>) -> Result<TimeFigure,
     // nominal (drawn last, on top)
     let mut nominal_lines: Option<Vec<Series>> = None;
     match (vehicle, f.trajectories.is_empty()) {
-        (None, _) => {
-            notes.push("vehicle unknown: nominal thrusts and thrust limits not drawn".into())
-        }
+        (None, _) => notes.push("vehicle unknown: nominal thrusts and thrust limits not drawn".into()),
         (Some(_), true) => notes.push(format!(
             "{}: nominal thrusts not drawn",
             no_topic(Trajectory::TOPIC.service)
@@ -432,11 +426,7 @@ pub fn motors(f: &Flight, vehicle: Option<&VehicleParams>) -> Result<TimeFigure,
             no_topic(SimTruth::TOPIC.service)
         ));
     } else {
-        let tt: Vec<f64> = f
-            .truth
-            .iter()
-            .map(|m| f.time_s(m.header.stamp_ns))
-            .collect();
+        let tt: Vec<f64> = f.truth.iter().map(|m| f.time_s(m.header.stamp_ns)).collect();
         let gap = gap_for(&tt);
         for (m, p) in panels.iter_mut().enumerate() {
             let mut s = Series::new("produced (sim truth)", LineKind::Truth, gap);
@@ -621,7 +611,9 @@ fn align_turns(series: &mut [Series]) {
         return;
     }
     for (i, s) in series.iter_mut().enumerate() {
-        let Some((t0, y0)) = s.points().next() else { continue };
+        let Some((t0, y0)) = s.points().next() else {
+            continue;
+        };
         if i == r {
             continue;
         }
@@ -674,10 +666,7 @@ pub fn roll(f: &Flight) -> Result<TimeFigure, Skip> {
     ] {
         if states.is_empty() {
             if kind == LineKind::Truth {
-                notes.push(format!(
-                    "{}: truth not drawn",
-                    no_topic(SimTruth::TOPIC.service)
-                ));
+                notes.push(format!("{}: truth not drawn", no_topic(SimTruth::TOPIC.service)));
             }
             continue;
         }
@@ -713,9 +702,7 @@ pub fn roll(f: &Flight) -> Result<TimeFigure, Skip> {
         }
     }
     if sa.is_empty() {
-        notes.push(
-            "the controller never flew (every attitude command idle): no command drawn".into(),
-        );
+        notes.push("the controller never flew (every attitude command idle): no command drawn".into());
     }
     angle.series.push(sa);
     rate.series.push(sr);
@@ -734,10 +721,7 @@ pub fn roll(f: &Flight) -> Result<TimeFigure, Skip> {
 /// estimated attitude in body axes. Only with truth recorded.
 pub fn estimator_error(f: &Flight) -> Result<TimeFigure, Skip> {
     if f.truth.is_empty() {
-        return Err(missing(
-            "estimator-error",
-            no_topic(SimTruth::TOPIC.service),
-        ));
+        return Err(missing("estimator-error", no_topic(SimTruth::TOPIC.service)));
     }
     let est = f.estimate_states();
     if est.is_empty() {

@@ -8,9 +8,7 @@
 //! recovered, truncated file) plots at the right times.
 
 use aerobat_math::{FlatOutput, Quat, Vec3};
-use aerobat_messages::{
-    AttitudeCommand, BusMessage, MotorCommand, SimTruth, StateEstimate, Trajectory,
-};
+use aerobat_messages::{AttitudeCommand, BusMessage, MotorCommand, SimTruth, StateEstimate, Trajectory};
 use std::collections::BTreeMap;
 
 /// Most reference samples per flown span ([`Flight::reference_samples`]).
@@ -52,10 +50,7 @@ impl PlannedTrajectory {
         if stamp_ns < self.start_ns || stamp_ns > self.end_ns() {
             return None;
         }
-        Some(
-            self.trajectory
-                .sample((stamp_ns - self.start_ns) as f64 * 1e-9),
-        )
+        Some(self.trajectory.sample((stamp_ns - self.start_ns) as f64 * 1e-9))
     }
 }
 
@@ -78,7 +73,13 @@ impl State {
     /// From a message's stamp (ns), position (m), velocity (m/s), attitude (normalised
     /// here) and body rates (rad/s).
     fn new(stamp_ns: u64, pos: [f64; 3], vel: [f64; 3], q: [f64; 4], omega: [f64; 3]) -> Self {
-        Self { stamp_ns, pos: Vec3::from(pos), vel: Vec3::from(vel), q: norm_q(q), omega: Vec3::from(omega) }
+        Self {
+            stamp_ns,
+            pos: Vec3::from(pos),
+            vel: Vec3::from(vel),
+            q: norm_q(q),
+            omega: Vec3::from(omega),
+        }
     }
 }
 
@@ -147,12 +148,8 @@ impl Flight {
             match topic {
                 t if t == SimTruth::TOPIC.service => take(bytes, &mut f.truth, &mut bad),
                 t if t == StateEstimate::TOPIC.service => take(bytes, &mut f.estimates, &mut bad),
-                t if t == AttitudeCommand::TOPIC.service => {
-                    take(bytes, &mut f.attitude_commands, &mut bad)
-                }
-                t if t == MotorCommand::TOPIC.service => {
-                    take(bytes, &mut f.motor_commands, &mut bad)
-                }
+                t if t == AttitudeCommand::TOPIC.service => take(bytes, &mut f.attitude_commands, &mut bad),
+                t if t == MotorCommand::TOPIC.service => take(bytes, &mut f.motor_commands, &mut bad),
                 t if t == Trajectory::TOPIC.service => take(bytes, &mut trajectories, &mut bad),
                 _ => {}
             }
@@ -187,10 +184,7 @@ impl Flight {
             f.estimates.first().map(|m| m.header.stamp_ns),
             f.attitude_commands.first().map(|m| m.header.stamp_ns),
             f.motor_commands.first().map(|m| m.header.stamp_ns),
-            f.trajectories
-                .iter()
-                .map(|p| p.stamp_ns.min(p.start_ns))
-                .min(),
+            f.trajectories.iter().map(|p| p.stamp_ns.min(p.start_ns)).min(),
         ]
         .into_iter()
         .flatten()
@@ -201,11 +195,7 @@ impl Flight {
 
     /// Decodes every message of a recording (see [`Flight::from_messages`]).
     pub fn from_recording(rec: &aerobat_recording::Recording) -> Flight {
-        Flight::from_messages(
-            rec.messages()
-                .iter()
-                .map(|m| (&*m.topic, m.payload.as_slice())),
-        )
+        Flight::from_messages(rec.messages().iter().map(|m| (&*m.topic, m.payload.as_slice())))
     }
 
     /// Keeps only the messages stamped within figure times `[from_s, to_s]` (s since
@@ -435,11 +425,7 @@ mod tests {
         // WHEN clipped to 0.9 .. 2 s
         f.clip(Some(0.9), Some(2.0));
         // THEN the truth at 1 and 2 s stays, and the reference spans 0.9 .. 2 s
-        let t: Vec<f64> = f
-            .truth
-            .iter()
-            .map(|m| f.time_s(m.header.stamp_ns))
-            .collect();
+        let t: Vec<f64> = f.truth.iter().map(|m| f.time_s(m.header.stamp_ns)).collect();
         assert_eq!(t, [1.0, 2.0]);
         assert_eq!(f.flown_spans(), vec![(0, 900_000_000, 2_000_000_000)]);
     }

@@ -114,9 +114,7 @@ pub fn png(fig: &Figure) -> Result<Vec<u8>, PlotError> {
         let mut enc = ::png::Encoder::new(&mut bytes, w, h);
         enc.set_color(::png::ColorType::Rgb);
         enc.set_depth(::png::BitDepth::Eight);
-        let mut wr = enc
-            .write_header()
-            .map_err(|e| PlotError::Encode(e.to_string()))?;
+        let mut wr = enc.write_header().map_err(|e| PlotError::Encode(e.to_string()))?;
         wr.write_image_data(&small)
             .map_err(|e| PlotError::Encode(e.to_string()))?;
         wr.finish().map_err(|e| PlotError::Encode(e.to_string()))?;
@@ -215,11 +213,7 @@ fn titled<DB: DrawingBackend>(
     Ok(body)
 }
 
-fn draw<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    fig: &Figure,
-    st: &Sty,
-) -> Result<(), PlotError> {
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure, st: &Sty) -> Result<(), PlotError> {
     root.fill(&WHITE)?;
     match fig {
         Figure::Time(t) => draw_time(root, t, st),
@@ -259,21 +253,13 @@ fn thin(points: &[(f64, f64)], col: impl Fn(f64) -> i64) -> Vec<(f64, f64)> {
     out
 }
 
-fn draw_line<DB: DrawingBackend>(
-    chart: &mut Chart<'_, DB>,
-    s: &Series,
-    st: &Sty,
-) -> Result<(), PlotError> {
+fn draw_line<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, s: &Series, st: &Sty) -> Result<(), PlotError> {
     let (color, width, dash) = look(s.kind);
     let style = color.stroke_width(st.w(width));
     for seg in &s.segments {
         let pts = thin(seg, |x| chart.backend_coord(&(x, 0.0)).0 as i64);
         if pts.len() == 1 {
-            chart.draw_series(std::iter::once(Circle::new(
-                pts[0],
-                st.w(width),
-                style.filled(),
-            )))?;
+            chart.draw_series(std::iter::once(Circle::new(pts[0], st.w(width), style.filled())))?;
             continue;
         }
         match dash {
@@ -281,10 +267,7 @@ fn draw_line<DB: DrawingBackend>(
                 chart.draw_series(DashedLineSeries::new(pts, st.px(on), st.px(off), style))?;
             }
             None if st.segmented && style.stroke_width > 1 => {
-                chart.draw_series(
-                    pts.windows(2)
-                        .map(|w| PathElement::new(vec![w[0], w[1]], style)),
-                )?;
+                chart.draw_series(pts.windows(2).map(|w| PathElement::new(vec![w[0], w[1]], style)))?;
             }
             None => {
                 chart.draw_series(LineSeries::new(pts, style))?;
@@ -362,12 +345,7 @@ fn draw_legend<DB: DrawingBackend>(
     let bw = pad * 3 + sample + text_w;
     let bh = pad * 2 + row_h * rows.len() as i32 - st.px(4.0);
     let m = st.px(8.0);
-    let corners = [
-        (w - bw - m, m),
-        (m, m),
-        (w - bw - m, h - bh - m),
-        (m, h - bh - m),
-    ];
+    let corners = [(w - bw - m, m), (m, m), (w - bw - m, h - bh - m), (m, h - bh - m)];
     let count = |(x0, y0): (i32, i32)| {
         occupied
             .iter()
@@ -419,10 +397,7 @@ fn union(a: Option<(f64, f64)>, b: Option<(f64, f64)>) -> Option<(f64, f64)> {
     }
 }
 
-fn occupied_pixels<DB: DrawingBackend>(
-    chart: &Chart<'_, DB>,
-    series: &[&Series],
-) -> Vec<(i32, i32)> {
+fn occupied_pixels<DB: DrawingBackend>(chart: &Chart<'_, DB>, series: &[&Series]) -> Vec<(i32, i32)> {
     let (xr, yr) = chart.plotting_area().get_pixel_range();
     let mut out = Vec::new();
     for s in series {
@@ -499,11 +474,7 @@ fn draw_time<DB: DrawingBackend>(
         .flat_map(|p| p.series.iter())
         .fold(None, |acc, s| union(acc, s.x_range()))
         .unwrap_or((0.0, 1.0));
-    let (x0, x1) = if xr.1 - xr.0 > 1e-9 {
-        xr
-    } else {
-        padded(xr, 0.0)
-    };
+    let (x0, x1) = if xr.1 - xr.0 > 1e-9 { xr } else { padded(xr, 0.0) };
     let n = fig.panels.len().max(1);
     let all_rows: Vec<Vec<(String, Sample)>> = fig.panels.iter().map(legend_rows).collect();
     let shared = all_rows.len() > 1 && all_rows.windows(2).all(|w| w[0] == w[1]);
@@ -515,11 +486,7 @@ fn draw_time<DB: DrawingBackend>(
         body
     };
     let areas = body.split_evenly((n, 1));
-    let mut prev_rows: Option<Vec<(String, Sample)>> = if shared {
-        all_rows.first().cloned()
-    } else {
-        None
-    };
+    let mut prev_rows: Option<Vec<(String, Sample)>> = if shared { all_rows.first().cloned() } else { None };
     for (i, (area, p)) in areas.iter().zip(&fig.panels).enumerate() {
         let last = i + 1 == n;
         let yr = p
@@ -687,21 +654,14 @@ fn draw_path<DB: DrawingBackend>(
     let tick_style = RED_.mix(0.9).stroke_width(st.w(2.0));
     for q in &p.poses {
         chart.draw_series(std::iter::once(PathElement::new(
-            vec![
-                (q.x - q.arm.0, q.z - q.arm.1),
-                (q.x + q.arm.0, q.z + q.arm.1),
-            ],
+            vec![(q.x - q.arm.0, q.z - q.arm.1), (q.x + q.arm.0, q.z + q.arm.1)],
             arm_style,
         )))?;
         chart.draw_series(std::iter::once(PathElement::new(
             vec![(q.x, q.z), (q.x + q.thrust.0, q.z + q.thrust.1)],
             tick_style,
         )))?;
-        chart.draw_series(std::iter::once(Circle::new(
-            (q.x, q.z),
-            st.w(2.6),
-            ARM_.filled(),
-        )))?;
+        chart.draw_series(std::iter::once(Circle::new((q.x, q.z), st.w(2.6), ARM_.filled())))?;
     }
     let mut rows = Vec::new();
     if let Some(r) = &p.reference {
@@ -715,10 +675,7 @@ fn draw_path<DB: DrawingBackend>(
             format!("{:.2}x scale", p.glyph_scale)
         };
         rows.push((
-            format!(
-                "rotor arm ({scale}), every {} s while moving",
-                p.pose_interval_s
-            ),
+            format!("rotor arm ({scale}), every {} s while moving", p.pose_interval_s),
             Sample::Pose(ARM_, 2.2),
         ));
         rows.push(("body z (thrust) axis".into(), Sample::Pose(RED_, 2.0)));
@@ -748,12 +705,7 @@ mod tests {
     fn thinning_keeps_the_extremes_of_each_column() {
         // GIVEN 10 points per column over 3 columns, a spike in the middle one
         let pts: Vec<(f64, f64)> = (0..30)
-            .map(|i| {
-                (
-                    i as f64 * 0.1,
-                    if i == 15 { 9.0 } else { (i % 10) as f64 * 0.1 },
-                )
-            })
+            .map(|i| (i as f64 * 0.1, if i == 15 { 9.0 } else { (i % 10) as f64 * 0.1 }))
             .collect();
         // WHEN thinned by columns of width 1
         let t = thin(&pts, |x| (x + 1e-9).floor() as i64);

@@ -175,13 +175,7 @@ pub fn median_spacing(t: &[f64]) -> Option<f64> {
 /// between samples. A grid point is left out where either end is outside the data or
 /// falls between two samples more than `max_gap` (s) apart. Exact for a `v` linear in
 /// `t` (the derivative of a quadratic position is its constant acceleration).
-pub fn central_difference(
-    t: &[f64],
-    v: &[f64],
-    h: f64,
-    step: f64,
-    max_gap: f64,
-) -> Vec<(f64, f64)> {
+pub fn central_difference(t: &[f64], v: &[f64], h: f64, step: f64, max_gap: f64) -> Vec<(f64, f64)> {
     let n = t.len().min(v.len());
     if n < 2 || !(h > 0.0 && step > 0.0) {
         return Vec::new();
@@ -288,11 +282,7 @@ mod tests {
         assert_eq!(s.non_finite, 1);
         assert_eq!(
             s.segments,
-            vec![
-                vec![(0.0, 1.0), (0.05, 2.0)],
-                vec![(0.15, 3.0)],
-                vec![(0.5, 4.0)]
-            ]
+            vec![vec![(0.0, 1.0), (0.05, 2.0)], vec![(0.15, 3.0)], vec![(0.5, 4.0)]]
         );
         assert_eq!(s.y_range(), Some((1.0, 4.0)));
     }

@@ -4,8 +4,8 @@
 
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{
-    as_bytes, AttitudeCommand, Header, MotorCommand, SimTruth, StateEstimate, Trajectory,
-    ATTITUDE_MODE_FLY, ESTIMATE_OK,
+    as_bytes, AttitudeCommand, Header, MotorCommand, SimTruth, StateEstimate, Trajectory, ATTITUDE_MODE_FLY,
+    ESTIMATE_OK,
 };
 use aerobat_model::{ActuatorKind, ActuatorParams, VehicleParams};
 use aerobat_plot::figures::{self, Figure, TimeFigure};
@@ -90,11 +90,7 @@ fn rolling(rate_dps: f64, secs: f64) -> Msgs {
     for k in 0..=n {
         let t = k as f64 * 1e-3;
         let q = Quat::from_euler(w * t, 0.0, 0.0);
-        let (p, v, om) = (
-            Vec3::new(0.0, 0.0, 1.0),
-            Vec3::zeros(),
-            Vec3::new(w, 0.0, 0.0),
-        );
+        let (p, v, om) = (Vec3::new(0.0, 0.0, 1.0), Vec3::zeros(), Vec3::new(w, 0.0, 0.0));
         m.add(&truth(k * MS, p, v, q, om));
         if k % 10 == 0 {
             m.add(&estimate(k * MS, p, v, q, om));
@@ -210,15 +206,12 @@ fn missing_topics_skip_their_figures_by_name() {
         skips[1]
     );
     assert!(
-        skips[2].starts_with("estimator-error: skipped")
-            && skips[2].contains("`aerobat/sim/truth`"),
+        skips[2].starts_with("estimator-error: skipped") && skips[2].contains("`aerobat/sim/truth`"),
         "{}",
         skips[2]
     );
     // and an empty recording makes nothing, without panicking
-    assert!(figures::all(&Flight::default(), None)
-        .iter()
-        .all(Result::is_err));
+    assert!(figures::all(&Flight::default(), None).iter().all(Result::is_err));
 }
 
 #[test]
@@ -255,15 +248,10 @@ fn nominal_thrusts_of_a_hover_plan_are_the_hover_thrust_between_the_limits() {
     for (i, p) in fig.panels.iter().enumerate() {
         let n = series(&fig, i, LineKind::Nominal);
         let (t0, t1) = n.x_range().unwrap();
-        assert!(
-            (t0 - 0.5).abs() < 1e-9 && (t1 - 2.5).abs() < 1e-9,
-            "{t0} {t1}"
-        );
+        assert!((t0 - 0.5).abs() < 1e-9 && (t1 - 2.5).abs() < 1e-9, "{t0} {t1}");
         assert!(n.points().all(|(_, f)| (f - hover).abs() < 1e-9));
         let c = series(&fig, i, LineKind::RawCommand);
-        assert!(c
-            .points()
-            .all(|(t, f)| t >= 0.5 && f == [1.5, 1.4, 1.3, 1.2][i]));
+        assert!(c.points().all(|(t, f)| t >= 0.5 && f == [1.5, 1.4, 1.3, 1.2][i]));
         let limits: Vec<f64> = p.limits.iter().map(|l| l.value).collect();
         assert_eq!(limits, [3.0, -3.0]);
     }
@@ -369,10 +357,7 @@ fn estimator_error_is_estimate_minus_interpolated_truth() {
         let s = series(&fig, panel, LineKind::Axis(axis));
         assert_eq!(s.len(), 400);
         for (t, y) in s.points() {
-            assert!(
-                (y - want).abs() < 1e-6,
-                "panel {panel} axis {axis} at {t}: {y}"
-            );
+            assert!((y - want).abs() < 1e-6, "panel {panel} axis {axis} at {t}: {y}");
         }
     };
     check(0, 0, 3.0);
@@ -438,17 +423,9 @@ fn svg_is_well_formed_with_title_axes_and_legend() {
         "estimate",
         "commanded (aerobat/attitude_command)",
     ] {
-        assert!(
-            text.iter().any(|t| t == want),
-            "no text `{want}` in {text:?}"
-        );
+        assert!(text.iter().any(|t| t == want), "no text `{want}` in {text:?}");
     }
-    assert!(
-        doc.descendants()
-            .filter(|n| n.has_tag_name("polyline"))
-            .count()
-            > 3
-    );
+    assert!(doc.descendants().filter(|n| n.has_tag_name("polyline")).count() > 3);
 }
 
 fn decode_png(bytes: &[u8]) -> (u32, u32, Vec<u8>) {
@@ -487,11 +464,7 @@ fn png_has_the_figure_size_and_is_drawn_on() {
             px.len()
         );
         assert!(dark > 500, "{}: {dark} dark pixels (text)", fig.name());
-        assert!(
-            colour > 1000,
-            "{}: {colour} coloured pixels (data)",
-            fig.name()
-        );
+        assert!(colour > 1000, "{}: {colour} coloured pixels (data)", fig.name());
     }
 }
 
@@ -523,11 +496,7 @@ fn plot_flight_writes_each_figure_twice_and_reports_skips() {
         ]
     );
     for p in &r.written {
-        assert!(
-            std::fs::metadata(p).unwrap().len() > 1000,
-            "{}",
-            p.display()
-        );
+        assert!(std::fs::metadata(p).unwrap().len() > 1000, "{}", p.display());
     }
     assert_eq!(r.skipped.len(), 1);
     assert_eq!(r.skipped[0].figure, "motors");
@@ -545,7 +514,10 @@ fn nominal_thrusts_are_not_made_up_in_free_fall() {
     // GIVEN the vehicle and two samples: free fall (acceleration -g) and hover
     let v = vehicle();
     let hover = aerobat_math::FlatOutput::hover(Vec3::new(0.0, 0.0, 1.0), 0.3);
-    let falling = aerobat_math::FlatOutput { acc: Vec3::new(0.0, 0.0, -9.81), ..hover };
+    let falling = aerobat_math::FlatOutput {
+        acc: Vec3::new(0.0, 0.0, -9.81),
+        ..hover
+    };
     // WHEN their nominal thrusts are computed
     // THEN free fall has none (the line is bridged there), hover has m g / 4 per motor
     assert_eq!(figures::nominal_thrusts(&falling, &v), None);
@@ -573,7 +545,10 @@ fn separately_unwrapped_rolls_agree_on_the_turn() {
     // THEN the command reads 220 .. 270 deg on the truth's turn, not 360 deg below it
     for kind in [LineKind::Truth, LineKind::Command] {
         for (t, r) in series(&fig, 0, kind).points() {
-            assert!((r - (170.0 + 100.0 * t)).abs() < 1e-6, "{kind:?} at {t} s: {r} deg");
+            assert!(
+                (r - (170.0 + 100.0 * t)).abs() < 1e-6,
+                "{kind:?} at {t} s: {r} deg"
+            );
         }
     }
 }
@@ -587,12 +562,18 @@ fn plot_flight_writes_only_the_figures_asked_for() {
     let only = ["roll".to_string(), "motors".to_string()];
     let r = plot_flight(&f, Some(&vehicle()), dir.path(), &only).unwrap();
     // THEN roll is written in both formats, motors is reported skipped, nothing else
-    let names: Vec<String> =
-        r.written.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    let names: Vec<String> = r
+        .written
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
     assert_eq!(names, ["roll.svg", "roll.png"]);
     assert_eq!(r.skipped.iter().map(|s| s.figure).collect::<Vec<_>>(), ["motors"]);
     // AND every name of FIGURES is a figure the flight module draws
-    for (fig, name) in aerobat_plot::figures::all(&f, Some(&vehicle())).iter().zip(aerobat_plot::FIGURES) {
+    for (fig, name) in aerobat_plot::figures::all(&f, Some(&vehicle()))
+        .iter()
+        .zip(aerobat_plot::FIGURES)
+    {
         let drawn = match fig {
             Ok(fig) => fig.name(),
             Err(skip) => skip.figure,

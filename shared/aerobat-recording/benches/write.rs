@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 use aerobat_recording::{Compression, Recorder, RecorderOptions};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 
-const SCHEMA: &str = "uint64 stamp_ns\nuint64 seq\nfloat64[3] gyro\nfloat64[3] accel\nfloat32 temperature\nuint32 status\n";
+const SCHEMA: &str =
+    "uint64 stamp_ns\nuint64 seq\nfloat64[3] gyro\nfloat64[3] accel\nfloat32 temperature\nuint32 status\n";
 
 fn payload(i: u64) -> [u8; 72] {
     let mut p = [0u8; 72];
@@ -44,9 +45,7 @@ fn write(c: &mut Criterion) {
                 };
                 let start = Instant::now();
                 let mut recorder = Recorder::create(&path, options).unwrap();
-                let imu = recorder
-                    .add_topic("/imu", "b/msg/Imu", SCHEMA, "cdr")
-                    .unwrap();
+                let imu = recorder.add_topic("/imu", "b/msg/Imu", SCHEMA, "cdr").unwrap();
                 for i in 0..iters {
                     let t = i * 1_000_000;
                     let p = &payloads[(i % 4096) as usize];

@@ -157,8 +157,7 @@ impl Recording {
         let path = path.as_ref().to_path_buf();
         if bytes.len() < mcap::MAGIC.len() || !bytes.starts_with(mcap::MAGIC) {
             let reason = if bytes.is_empty() {
-                "the file is empty (a recorder killed before its first flush leaves nothing)"
-                    .to_owned()
+                "the file is empty (a recorder killed before its first flush leaves nothing)".to_owned()
             } else {
                 format!(
                     "the file ({} bytes) does not start with the MCAP magic",
@@ -210,10 +209,7 @@ impl Recording {
     }
 
     /// The recovered messages of topic `name`, in log-time order.
-    pub fn topic_messages<'a>(
-        &'a self,
-        name: &'a str,
-    ) -> impl Iterator<Item = &'a RecordedMessage> + 'a {
+    pub fn topic_messages<'a>(&'a self, name: &'a str) -> impl Iterator<Item = &'a RecordedMessage> + 'a {
         self.messages.iter().filter(move |m| &*m.topic == name)
     }
 
@@ -289,13 +285,11 @@ impl Scan {
                     match record {
                         Record::Schema { header, data } => self.add_schema(header, &data),
                         Record::Channel(channel) => self.add_channel(channel),
-                        Record::Message { header, data } => {
-                            match self.message(RawMessage { header, data }) {
-                                Ok(()) => {}
-                                Err(MessageProblem::UnknownChannel) => unknown += 1,
-                                Err(MessageProblem::NotCdr) => malformed += 1,
-                            }
-                        }
+                        Record::Message { header, data } => match self.message(RawMessage { header, data }) {
+                            Ok(()) => {}
+                            Err(MessageProblem::UnknownChannel) => unknown += 1,
+                            Err(MessageProblem::NotCdr) => malformed += 1,
+                        },
                         _ => {}
                     }
                 }
@@ -412,7 +406,8 @@ const MAX_CHUNK_BYTES: u64 = 1 << 30;
 /// damaged chunk (a flipped bit in its header or its compressed bytes) is refused with
 /// the reason, never trusted for an allocation size.
 fn chunk_records(body: &[u8]) -> Result<Vec<Record<'static>>, String> {
-    let Record::Chunk { header, data } = mcap::parse_record(op::CHUNK, body).map_err(|e| e.to_string())? else {
+    let Record::Chunk { header, data } = mcap::parse_record(op::CHUNK, body).map_err(|e| e.to_string())?
+    else {
         return Err("not a chunk record".into());
     };
     if header.uncompressed_size > MAX_CHUNK_BYTES || header.compressed_size > body.len() as u64 {
@@ -441,20 +436,33 @@ fn chunk_records(body: &[u8]) -> Result<Vec<Record<'static>>, String> {
     if header.uncompressed_crc != 0 {
         let got = crc32(&raw);
         if got != header.uncompressed_crc {
-            return Err(format!("Chunk CRC failed (expected {:08X}, got {got:08X})", header.uncompressed_crc));
+            return Err(format!(
+                "Chunk CRC failed (expected {:08X}, got {got:08X})",
+                header.uncompressed_crc
+            ));
         }
     }
     let mut records = Vec::new();
     let mut rest = &raw[..];
     while !rest.is_empty() {
         let (Some(&opcode), Some(len)) = (rest.first(), rest.get(1..9)) else {
-            return Err(format!("a record header cut short ({} bytes left in the chunk)", rest.len()));
+            return Err(format!(
+                "a record header cut short ({} bytes left in the chunk)",
+                rest.len()
+            ));
         };
         let len = u64::from_le_bytes(len.try_into().unwrap_or([0xFF; 8]));
         let Some(body) = usize::try_from(len).ok().and_then(|n| rest.get(9..9 + n)) else {
-            return Err(format!("a record of {len} bytes with {} left in the chunk", rest.len() - 9));
+            return Err(format!(
+                "a record of {len} bytes with {} left in the chunk",
+                rest.len() - 9
+            ));
         };
-        records.push(mcap::parse_record(opcode, body).map_err(|e| e.to_string())?.into_owned());
+        records.push(
+            mcap::parse_record(opcode, body)
+                .map_err(|e| e.to_string())?
+                .into_owned(),
+        );
         rest = &rest[9 + body.len()..];
     }
     Ok(records)
@@ -488,11 +496,7 @@ fn indexed(bytes: &[u8]) -> Result<Scan, String> {
     let summary = match Summary::read(bytes) {
         Ok(Some(summary)) => summary,
         Ok(None) => return Err("the file has no summary; read by scanning".to_owned()),
-        Err(err) => {
-            return Err(format!(
-                "the summary cannot be read ({err}); read by scanning"
-            ))
-        }
+        Err(err) => return Err(format!("the summary cannot be read ({err}); read by scanning")),
     };
     let expected = summary.stats.as_ref().map(|s| s.message_count);
     if summary.chunk_indexes.is_empty() && expected.unwrap_or(0) > 0 {

@@ -271,9 +271,7 @@ impl Recorder {
         };
         // The header only goes into the sink's buffer here, so this fails only on a
         // misconfiguration; an unwritable file shows at the first flush.
-        let writer = write_options
-            .create(sink)
-            .map_err(|err| recorder.classify(err))?;
+        let writer = write_options.create(sink).map_err(|err| recorder.classify(err))?;
         recorder.state = State::Open(Box::new(writer));
         Ok(recorder)
     }
@@ -388,9 +386,7 @@ impl Recorder {
                 log_seq_issue(
                     &self.path,
                     entry,
-                    format_args!(
-                        "log time {log_time_ns} ns is older than {last} ns: written as {last} ns"
-                    ),
+                    format_args!("log time {log_time_ns} ns is older than {last} ns: written as {last} ns"),
                 );
                 last
             }
@@ -581,9 +577,7 @@ impl Recorder {
     fn classify(&self, err: McapError) -> RecorderError {
         let path = self.path.clone();
         match err {
-            McapError::Io(source) if is_disk_full(&source) => {
-                RecorderError::DiskFull { path, source }
-            }
+            McapError::Io(source) if is_disk_full(&source) => RecorderError::DiskFull { path, source },
             McapError::Io(source) => RecorderError::Write { path, source },
             McapError::AttemptedWriteAfterFailure => RecorderError::Write {
                 path,
@@ -692,8 +686,7 @@ mod tests {
             limit: 20_000,
         };
         let path = PathBuf::from("/flight/small-disk.mcap");
-        let mut recorder =
-            Recorder::with_output(path, Box::new(disk), RecorderOptions::default()).unwrap();
+        let mut recorder = Recorder::with_output(path, Box::new(disk), RecorderOptions::default()).unwrap();
         let imu = recorder
             .add_topic("/imu", "t/msg/Imu", "uint64 t\nfloat64[3] w\n", "cdr")
             .unwrap();

@@ -187,11 +187,23 @@ mod tests {
     #[test]
     fn a_thinned_stream_counts_gaps_in_its_own_steps() {
         // GIVEN a topic thinned to every 10th sequence number
-        let mut stats = TopicStats { stride: 10, ..TopicStats::new("/t") };
+        let mut stats = TopicStats {
+            stride: 10,
+            ..TopicStats::new("/t")
+        };
         // WHEN the kept numbers come, one of them lost, then a restart
-        let events: Vec<SeqEvent> = [0, 10, 20, 40, 50, 0].iter().map(|&s| stats.observe_seq(s)).collect();
+        let events: Vec<SeqEvent> = [0, 10, 20, 40, 50, 0]
+            .iter()
+            .map(|&s| stats.observe_seq(s))
+            .collect();
         // THEN only the lost one is a gap (of 10 numbers) and the return to 0 a restart
-        assert_eq!(events[3], SeqEvent::Gap { expected: 30, missing: 10 });
+        assert_eq!(
+            events[3],
+            SeqEvent::Gap {
+                expected: 30,
+                missing: 10
+            }
+        );
         assert_eq!(events[5], SeqEvent::Restart { previous: 50 });
         assert_eq!((stats.gaps, stats.missing, stats.restarts), (1, 10, 1));
     }

@@ -59,10 +59,7 @@ fn a_read_only_directory_is_an_error_naming_the_path() {
     let err = create_error(&path);
     // THEN the error names the path
     assert!(matches!(err, RecorderError::Create { .. }), "{err:?}");
-    assert!(
-        err.to_string().contains(&path.display().to_string()),
-        "{err}"
-    );
+    assert!(err.to_string().contains(&path.display().to_string()), "{err}");
     std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o755)).unwrap();
 }
 
@@ -87,17 +84,12 @@ fn a_full_disk_fails_the_recorder_cleanly_and_for_good() {
     assert!(matches!(err, RecorderError::DiskFull { .. }), "{err:?}");
     assert!(err.is_fatal());
     let text = err.to_string();
-    assert!(
-        text.contains("/dev/full") && text.contains("disk full"),
-        "{text}"
-    );
+    assert!(text.contains("/dev/full") && text.contains("disk full"), "{text}");
     assert!(recorder.is_failed());
     assert!(recorder.failure().unwrap().contains("disk full"));
 
     // AND every later call reports that first cause instead of writing (or panicking)
-    let again = recorder
-        .record(topics.imu, 99, 99, 99, &[0; 72])
-        .unwrap_err();
+    let again = recorder.record(topics.imu, 99, 99, 99, &[0; 72]).unwrap_err();
     assert!(matches!(again, RecorderError::Failed { .. }), "{again:?}");
     assert!(again.to_string().contains("disk full"), "{again}");
     assert!(matches!(

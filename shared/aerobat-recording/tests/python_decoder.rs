@@ -68,15 +68,8 @@ fn assert_decoded(decoded: &[Value], written: &[Written]) {
         assert_eq!(got["message_encoding"], "cdr", "{ctx}: encoding");
         assert_eq!(got["sequence"], want.seq, "{ctx}: sequence");
         assert_eq!(got["log_time"], want.log_time, "{ctx}: log time");
-        assert_eq!(
-            got["publish_time"], want.publish_time,
-            "{ctx}: publish time"
-        );
-        assert_eq!(
-            got["fields"],
-            expected_fields(&want.sample),
-            "{ctx}: fields"
-        );
+        assert_eq!(got["publish_time"], want.publish_time, "{ctx}: publish time");
+        assert_eq!(got["fields"], expected_fields(&want.sample), "{ctx}: fields");
     }
 }
 
@@ -195,12 +188,19 @@ fn python_decodes_a_repacked_file_without_message_indexes() {
 
     // WHEN it is repacked at zstd level 19 without message indexes
     let packed = dir.path().join("packed.mcap");
-    let options = RecorderOptions { compression_level: 19, message_indexes: false, ..RecorderOptions::default() };
+    let options = RecorderOptions {
+        compression_level: 19,
+        message_indexes: false,
+        ..RecorderOptions::default()
+    };
     let stats = aerobat_recording::repack(&src, &packed, options, |_| true).unwrap();
 
     // THEN the file is smaller, holds every message, and Python's indexed and streaming
     // readers decode every field of every message
-    let (before, after) = (std::fs::metadata(&path).unwrap().len(), std::fs::metadata(&packed).unwrap().len());
+    let (before, after) = (
+        std::fs::metadata(&path).unwrap().len(),
+        std::fs::metadata(&packed).unwrap().len(),
+    );
     assert!(after < before, "repacked {after} bytes, recorded {before}");
     assert_eq!(stats.messages, written.len() as u64);
     for streaming in [false, true] {

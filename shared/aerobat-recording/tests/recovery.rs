@@ -26,12 +26,7 @@ fn assert_prefix(recording: &Recording, written: &[Written], n: usize) {
 /// messages `lo..hi`, in order and bit for bit.
 fn assert_all_but_chunk(recording: &Recording, written: &[Written], lo: usize, hi: usize) {
     let kept: Vec<&Written> = written[..lo].iter().chain(&written[hi..]).collect();
-    assert_eq!(
-        recording.messages().len(),
-        kept.len(),
-        "{}",
-        recording.recovery()
-    );
+    assert_eq!(recording.messages().len(), kept.len(), "{}", recording.recovery());
     for (got, want) in recording.messages().iter().zip(kept) {
         assert_eq!((&*got.topic, got.seq), (want.topic, want.seq));
         assert_eq!(got.log_time_ns, want.log_time);
@@ -76,10 +71,7 @@ fn a_file_cut_anywhere_gives_back_every_chunk_before_the_cut() {
     let bytes = std::fs::read(&path).unwrap();
 
     // WHEN the file is cut at hundreds of places, from just after the magic to one byte short
-    let cuts: Vec<usize> = (8..bytes.len())
-        .step_by(37)
-        .chain([bytes.len() - 1])
-        .collect();
+    let cuts: Vec<usize> = (8..bytes.len()).step_by(37).chain([bytes.len() - 1]).collect();
     for cut in cuts {
         let recording = Recording::from_bytes(&path, &bytes[..cut]).unwrap();
         let recovery = recording.recovery();
@@ -133,11 +125,7 @@ fn a_recorder_dropped_without_finish_keeps_every_flushed_chunk() {
     assert_prefix(&recording, &written, flushed);
     assert!(!recovery.complete);
     assert!(
-        recovery
-            .error
-            .as_deref()
-            .unwrap()
-            .contains("did not finish"),
+        recovery.error.as_deref().unwrap().contains("did not finish"),
         "{recovery}"
     );
     let last_log = written[flushed - 1].log_time;
@@ -291,8 +279,7 @@ fn a_corrupted_zstd_chunk_is_rejected_and_the_other_chunks_kept() {
         let mut damaged = bytes.clone();
         damaged[flip] ^= 0xFF;
         if !summary_kept {
-            damaged
-                .truncate(chunks[3].chunk_start_offset as usize + chunks[3].chunk_length as usize);
+            damaged.truncate(chunks[3].chunk_start_offset as usize + chunks[3].chunk_length as usize);
         }
 
         // WHEN it is opened
@@ -306,10 +293,7 @@ fn a_corrupted_zstd_chunk_is_rejected_and_the_other_chunks_kept() {
         assert_eq!(recovery.chunks_recovered, 3, "{recovery}");
         let error = recovery.error.as_deref().unwrap();
         assert!(
-            error.contains(&format!(
-                "chunk at byte {} rejected",
-                second.chunk_start_offset
-            )),
+            error.contains(&format!("chunk at byte {} rejected", second.chunk_start_offset)),
             "{error}"
         );
         let (lo, hi) = (flushes[0].1, flushes[1].1);

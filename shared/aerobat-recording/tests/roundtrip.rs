@@ -92,10 +92,7 @@ fn small_chunks_and_uncompressed_chunks_read_back_bit_exact() {
         // THEN many chunks were written and every message is back unchanged
         let recovery = recording.recovery();
         assert!(recovery.complete, "{compression:?}: {recovery}");
-        assert!(
-            recovery.chunks_recovered > 20,
-            "{compression:?}: {recovery}"
-        );
+        assert!(recovery.chunks_recovered > 20, "{compression:?}: {recovery}");
         assert_bit_exact(&recording, &written);
     }
 }
@@ -161,11 +158,7 @@ fn an_older_log_time_is_written_with_the_latest_and_counted() {
     assert_eq!(log_times, [100, 200, 200, 300, 300, 400]);
     let seqs: Vec<_> = recording.messages().iter().map(|m| m.seq).collect();
     assert_eq!(seqs, [0, 1, 2, 0, 3, 4]);
-    let publish: Vec<_> = recording
-        .messages()
-        .iter()
-        .map(|m| m.publish_time_ns)
-        .collect();
+    let publish: Vec<_> = recording.messages().iter().map(|m| m.publish_time_ns).collect();
     assert_eq!(publish, [100, 200, 150, 300, 250, 400]);
     assert_eq!(stats.log_time_clamped, 2);
     assert_eq!(stats.topic("/imu").unwrap().log_time_clamped, 2);
@@ -191,9 +184,7 @@ fn gaps_and_restarts_are_counted_per_topic() {
     }
     for &seq in &motor_seqs {
         t += 1000;
-        recorder
-            .record(topics.motor, seq, t, t, &payload[..32])
-            .unwrap();
+        recorder.record(topics.motor, seq, t, t, &payload[..32]).unwrap();
     }
     // THEN the counters say so while recording ...
     let imu = recorder.topic_stats(topics.imu).unwrap();
@@ -244,8 +235,7 @@ fn flushes_follow_the_interval_on_the_callers_clock() {
 fn topics_are_checked_when_added() {
     // GIVEN a recorder with one topic
     let dir = tempfile::tempdir().unwrap();
-    let mut recorder =
-        Recorder::create(dir.path().join("t.mcap"), RecorderOptions::default()).unwrap();
+    let mut recorder = Recorder::create(dir.path().join("t.mcap"), RecorderOptions::default()).unwrap();
     let imu = recorder
         .add_topic("/imu", IMU_SCHEMA_NAME, IMU_SCHEMA, "cdr")
         .unwrap();

@@ -129,13 +129,15 @@ impl HotPath {
         let (service, what) = (self.service, self.what);
         let (steps, warmup, allocs) = (self.counted_steps(), self.warmup, self.allocations());
         if !counting_installed() {
-            tracing::info!("{service} {what}: {steps} steps; heap allocations not counted (no counting allocator)");
-        } else if allocs == 0 {
             tracing::info!(
-                "{service} {what}: {steps} steps after a warm-up of {warmup}, 0 heap allocations"
+                "{service} {what}: {steps} steps; heap allocations not counted (no counting allocator)"
             );
+        } else if allocs == 0 {
+            tracing::info!("{service} {what}: {steps} steps after a warm-up of {warmup}, 0 heap allocations");
         } else {
-            tracing::warn!("{service} {what}: {steps} steps after a warm-up of {warmup}, {allocs} heap allocations");
+            tracing::warn!(
+                "{service} {what}: {steps} steps after a warm-up of {warmup}, {allocs} heap allocations"
+            );
         }
     }
 }

@@ -122,14 +122,20 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
             ),
         }
     }
-    let wakeup_latency = stack.config.stack.cpu_wakeup_latency_us.and_then(|us| match aerobat_bus::hold_cpu_wakeup_latency(us) {
-        Ok(f) => {
-            tracing::info!(us, "CPU wake-up latency held (PM QoS)");
-            Some(f)
-        }
-        Err(e) => {
-            tracing::warn!(us, "CPU wake-up latency not set ({e}: needs write access to {}): the system's setting", aerobat_bus::CPU_DMA_LATENCY);
-            None
+    let wakeup_latency = stack.config.stack.cpu_wakeup_latency_us.and_then(|us| {
+        match aerobat_bus::hold_cpu_wakeup_latency(us) {
+            Ok(f) => {
+                tracing::info!(us, "CPU wake-up latency held (PM QoS)");
+                Some(f)
+            }
+            Err(e) => {
+                tracing::warn!(
+                    us,
+                    "CPU wake-up latency not set ({e}: needs write access to {}): the system's setting",
+                    aerobat_bus::CPU_DMA_LATENCY
+                );
+                None
+            }
         }
     });
     tracing::info!(
@@ -148,7 +154,6 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
     })
 }
 
-
 /// The services that take `stack.realtime_priority` (their loops run at 1 kHz or on its
 /// messages; the planner's optimisations and the recorder's compression must not).
 pub const REALTIME_SERVICES: [&str; 4] = ["sim", "estimator", "controller", "bridge"];
@@ -156,7 +161,9 @@ pub const REALTIME_SERVICES: [&str; 4] = ["sim", "estimator", "controller", "bri
 /// Puts this process under `SCHED_FIFO` at `priority` (1..=99); the error is the
 /// operating system's.
 pub fn set_fifo_priority(priority: u8) -> Result<(), std::io::Error> {
-    let param = libc::sched_param { sched_priority: i32::from(priority) };
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
     // SAFETY: sched_setscheduler reads the valid sched_param; pid 0 is this process.
     if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
         Ok(())
@@ -236,7 +243,12 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     // SAFETY: clock_nanosleep reads the valid timespec; the remainder pointer may be null
     // with TIMER_ABSTIME.
     unsafe {
-        libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut());
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
     }
 }
 
@@ -395,9 +407,7 @@ impl Health {
 
     /// Publishes when [`HEALTH_PERIOD`] has passed since the last one (call it often).
     pub fn maybe_publish(&mut self) {
-        let due = self
-            .last_publish
-            .map_or(true, |t| t.elapsed() >= HEALTH_PERIOD);
+        let due = self.last_publish.map_or(true, |t| t.elapsed() >= HEALTH_PERIOD);
         if due {
             self.publish_now();
         }
@@ -505,7 +515,8 @@ pub const RESTORE_ENV: &str = "AEROBAT_RESTORE";
 pub fn read_saved_state(path: &std::path::Path) -> Result<aerobat_nodes::replay::Snapshot, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("saved state `{}`: cannot read it: {e}", path.display()))?;
-    aerobat_nodes::replay::Snapshot::from_json(&text).map_err(|e| format!("saved state `{}`: {e}", path.display()))
+    aerobat_nodes::replay::Snapshot::from_json(&text)
+        .map_err(|e| format!("saved state `{}`: {e}", path.display()))
 }
 
 /// Mid-flight start of `service`: when [`RESTORE_ENV`] names a saved state, `restore`

@@ -192,10 +192,7 @@ impl Imu {
         let w_g = normal3(r);
         let n_a = normal3(r);
         let w_a = normal3(r);
-        let gyro = omega_b
-            + self.gyro_bias
-            + n_g * self.gyro_sigma
-            + n_vib * self.params.gyro_vibration_rms;
+        let gyro = omega_b + self.gyro_bias + n_g * self.gyro_sigma + n_vib * self.params.gyro_vibration_rms;
         let accel = specific_force_b + self.accel_bias + n_a * self.accel_sigma;
         self.gyro_bias += w_g * self.gyro_rw_step;
         self.accel_bias += w_a * self.accel_rw_step;
@@ -272,10 +269,7 @@ mod tests {
             let b = Imu::new(p.clone(), seed).unwrap().gyro_bias();
             assert!(b.amax() <= max, "seed {seed}: {b}");
             assert_eq!(b, Imu::new(p.clone(), seed).unwrap().gyro_bias());
-            assert_eq!(
-                Imu::new(p.clone(), seed).unwrap().accel_bias(),
-                Vec3::zeros()
-            );
+            assert_eq!(Imu::new(p.clone(), seed).unwrap().accel_bias(), Vec3::zeros());
         }
         assert_ne!(
             Imu::new(p.clone(), 1).unwrap().gyro_bias(),

@@ -98,10 +98,7 @@ fn bias_random_walk_variance_grows_linearly_in_time() {
             ..ImuParams::default()
         };
         let checkpoints = [0.5, 1.0, 2.0];
-        let steps: Vec<usize> = checkpoints
-            .iter()
-            .map(|t| (t * rate).round() as usize)
-            .collect();
+        let steps: Vec<usize> = checkpoints.iter().map(|t| (t * rate).round() as usize).collect();
         let mut gyro = vec![Vec::new(); 3];
         let mut accel = vec![Vec::new(); 3];
         for seed in 0..400 {
@@ -143,17 +140,10 @@ fn same_seed_same_bits_other_seed_other_bits() {
         for k in 0..500 {
             let t = k as f64 * 1e-3;
             let s = imu.measure(t, &Vec3::new(0.1, 0.2, t), &Vec3::new(0.0, 0.0, 9.8));
-            out.extend(
-                [
-                    s.gyro.x, s.gyro.y, s.gyro.z, s.accel.x, s.accel.y, s.accel.z,
-                ]
-                .map(f64::to_bits),
-            );
+            out.extend([s.gyro.x, s.gyro.y, s.gyro.z, s.accel.x, s.accel.y, s.accel.z].map(f64::to_bits));
             mc.observe(t, &Vec3::new(t, 0.0, 1.0), &Quat::from_yaw(t));
             while let Some(m) = mc.poll(t) {
-                out.extend(
-                    [m.t, m.pos.x, m.pos.y, m.pos.z, m.q.w, m.q.x, m.q.y, m.q.z].map(f64::to_bits),
-                );
+                out.extend([m.t, m.pos.x, m.pos.y, m.pos.z, m.q.w, m.q.x, m.q.y, m.q.z].map(f64::to_bits));
             }
         }
         out
@@ -221,10 +211,7 @@ fn mocap_noise_has_the_configured_sigmas() {
     }
     let (_, sp) = mean_std(&ep);
     let (_, sq) = mean_std(&eq);
-    assert!(
-        (sp / p.position_sigma - 1.0).abs() < 0.03,
-        "position std {sp}"
-    );
+    assert!((sp / p.position_sigma - 1.0).abs() < 0.03, "position std {sp}");
     assert!(
         (sq / p.attitude_sigma - 1.0).abs() < 0.03,
         "attitude std {} deg",
@@ -258,9 +245,7 @@ fn dropouts_lose_frames_and_leave_later_noise_unchanged() {
     assert_eq!(lost0, 0);
     assert_eq!(lost, 50);
     assert_eq!(all.len() - some.len(), 50);
-    assert!(some
-        .iter()
-        .all(|m| !(m.t >= 1.0 - 1e-12 && m.t < 1.5 - 1e-12)));
+    assert!(some.iter().all(|m| !(m.t >= 1.0 - 1e-12 && m.t < 1.5 - 1e-12)));
     let kept: Vec<_> = all
         .iter()
         .filter(|m| !(m.t >= 1.0 - 1e-12 && m.t < 1.5 - 1e-12))

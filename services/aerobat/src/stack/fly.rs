@@ -164,11 +164,18 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     if let Some(s) = args.seed {
         cfg.stack.seed = s;
     }
-    cfg.stack.clock = if args.realtime { ClockMode::Realtime } else { ClockMode::Lockstep };
+    cfg.stack.clock = if args.realtime {
+        ClockMode::Realtime
+    } else {
+        ClockMode::Lockstep
+    };
     let name = mission.name.clone().unwrap_or_else(|| "mission".into());
     let out = match &args.out {
         Some(o) => std::path::absolute(o).map_err(|e| CliError::input(e.to_string()))?,
-        None => cfg.stack.recordings.join(format!("{name}-{}.mcap", super::utc_stamp())),
+        None => cfg
+            .stack
+            .recordings
+            .join(format!("{name}-{}.mcap", super::utc_stamp())),
     };
     let file_name = out
         .file_name()
@@ -178,7 +185,10 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     cfg.stack.recordings = out.parent().unwrap_or(Path::new(".")).to_path_buf();
     cfg.recorder.file = file_name;
     cfg.recorder.enabled = true;
-    let prefix = args.prefix.clone().unwrap_or_else(|| aerobat_bus::unique_prefix("fly"));
+    let prefix = args
+        .prefix
+        .clone()
+        .unwrap_or_else(|| aerobat_bus::unique_prefix("fly"));
     cfg.stack.prefix = prefix.clone();
     let resolved = with_suffix(&out, ".stack.toml");
     let loaded = super::check(cfg, &resolved)?;
@@ -264,7 +274,10 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             ("sim", Some(t)) => match std::fs::write(&resume, truth_json(t)) {
                 Ok(()) => vec![(SIM_RESUME_ENV.to_string(), resume.display().to_string())],
                 Err(e) => {
-                    tracing::warn!("cannot write `{}`: {e}: the sim restarts from home", resume.display());
+                    tracing::warn!(
+                        "cannot write `{}`: {e}: the sim restarts from home",
+                        resume.display()
+                    );
                     Vec::new()
                 }
             },
@@ -272,7 +285,10 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         });
         if let Some(p) = &f.plan {
             if p.status != PLAN_OK && p.status != PLAN_PLANNING && f.traj.is_none() {
-                outcome = Err(CliError::failure(format!("the planner refused the mission: {}", p.reason())));
+                outcome = Err(CliError::failure(format!(
+                    "the planner refused the mission: {}",
+                    p.reason()
+                )));
                 break;
             }
         }
@@ -300,7 +316,10 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             break;
         }
         if wall0.elapsed().as_secs_f64() > args.max_wall_s {
-            outcome = Err(CliError::failure(format!("gave up after {} s of wall time", args.max_wall_s)));
+            outcome = Err(CliError::failure(format!(
+                "gave up after {} s of wall time",
+                args.max_wall_s
+            )));
             break;
         }
     }
@@ -323,7 +342,10 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         failsafe_commands: f.fs_cmds,
         failsafe_episodes: f.fs_episodes,
         landed: f.landed,
-        plan_error: f.plan.filter(|p| p.status != PLAN_OK).map(|p| p.reason().to_string()),
+        plan_error: f
+            .plan
+            .filter(|p| p.status != PLAN_OK)
+            .map(|p| p.reason().to_string()),
         messages_recorded,
         gaps,
         restarts,
@@ -385,7 +407,11 @@ pub fn report(s: &FlightSummary) -> String {
         s.planned_s,
         s.failsafe_episodes,
         s.failsafe_commands,
-        if s.landed { "landed" } else { "NOT landed at the end" },
+        if s.landed {
+            "landed"
+        } else {
+            "NOT landed at the end"
+        },
         s.messages_recorded,
         s.gaps,
         s.restarts,

@@ -60,7 +60,11 @@ pub fn run(path: &Path, prefix: &str) -> Result<String, CliError> {
                     s.total_time,
                     s.segment_count,
                     ns_to_s(s.header.stamp_ns),
-                    if s.reason().is_empty() { String::new() } else { format!(" ({})", s.reason()) }
+                    if s.reason().is_empty() {
+                        String::new()
+                    } else {
+                        format!(" ({})", s.reason())
+                    }
                 ))
             } else {
                 Err(CliError::failure(format!(

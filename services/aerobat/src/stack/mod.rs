@@ -20,7 +20,13 @@ pub fn read_config(path: &Path) -> Result<StackConfig, CliError> {
     let mut cfg = StackConfig::parse(&text, path).map_err(|e| CliError::input(e.to_string()))?;
     let base = path
         .parent()
-        .map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p })
+        .map(|p| {
+            if p.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                p
+            }
+        })
         .unwrap_or(Path::new("."));
     let base = std::fs::canonicalize(base)
         .map_err(|e| CliError::input(format!("stack config `{}`: {e}", path.display())))?;
@@ -141,7 +147,12 @@ pub fn service(name: &str, args: &aerobat_runtime::ServiceArgs) -> Result<(), Cl
         "controller" => aerobat_service_controller::run(args),
         "bridge" => aerobat_service_bridge::run(args),
         "recorder" => aerobat_service_recorder::run(args),
-        _ => return Err(CliError::input(format!("`{name}` is not a service: {:?}", aerobat_nodes::SERVICES))),
+        _ => {
+            return Err(CliError::input(format!(
+                "`{name}` is not a service: {:?}",
+                aerobat_nodes::SERVICES
+            )))
+        }
     };
     r.map_err(|e| CliError::failure(format!("{name}: {e}")))
 }

@@ -51,7 +51,9 @@ pub fn services(names: &[String]) -> Result<Vec<Service>, CliError> {
         .iter()
         .map(|s| {
             Service::parse(s).ok_or_else(|| {
-                CliError::input(format!("`{s}` cannot be replayed: one of estimator, controller, bridge, planner"))
+                CliError::input(format!(
+                    "`{s}` cannot be replayed: one of estimator, controller, bridge, planner"
+                ))
             })
         })
         .collect()
@@ -59,7 +61,10 @@ pub fn services(names: &[String]) -> Result<Vec<Service>, CliError> {
 
 /// The recording's stack config: `--config`, else the one `fly` wrote next to it.
 pub fn stack_of(args: &ReplayArgs) -> Result<LoadedStack, CliError> {
-    let cfg_path = args.config.clone().unwrap_or_else(|| default_config(&args.recording));
+    let cfg_path = args
+        .config
+        .clone()
+        .unwrap_or_else(|| default_config(&args.recording));
     if args.config.is_none() && !cfg_path.exists() {
         return Err(CliError::input(format!(
             "recording `{}`: its stack config `{}` (written next to it by `aerobat fly`) is missing: \
@@ -89,14 +94,24 @@ pub fn open(path: &Path) -> Result<aerobat_recording::Recording, CliError> {
 
 /// The messages of a recording, for the replay.
 pub fn recorded(rec: &aerobat_recording::Recording) -> Vec<Recorded<'_>> {
-    rec.messages().iter().map(|m| Recorded { topic: &m.topic, bytes: &m.payload }).collect()
+    rec.messages()
+        .iter()
+        .map(|m| Recorded {
+            topic: &m.topic,
+            bytes: &m.payload,
+        })
+        .collect()
 }
 
 /// The part of a recording's messages that can be replayed: up to the first hole (a
 /// damaged chunk the reader skipped), with a warning saying where it is; all of them
 /// when the replay starts mid-flight (`mid_flight`: from a saved state, the inputs after
 /// it are what counts). An error when the flight's start is missing.
-pub fn complete<'a, 'b>(path: &Path, all: &'b [Recorded<'a>], mid_flight: bool) -> Result<&'b [Recorded<'a>], CliError> {
+pub fn complete<'a, 'b>(
+    path: &Path,
+    all: &'b [Recorded<'a>],
+    mid_flight: bool,
+) -> Result<&'b [Recorded<'a>], CliError> {
     let (part, hole) = aerobat_nodes::replay::complete_prefix(all);
     match hole {
         None => Ok(part),
@@ -146,7 +161,10 @@ pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
         t => t.map(aerobat_messages::s_to_ns),
     };
     let outcome = if args.in_process || args.save_state.is_some() {
-        let options = Options { from: from.as_ref(), save_at_ns };
+        let options = Options {
+            from: from.as_ref(),
+            save_at_ns,
+        };
         replay(&stack, &msgs, &asked, &options).map_err(|e| CliError::input(e.to_string()))?
     } else {
         let from = args
@@ -157,12 +175,17 @@ pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
         super::replay_ipc::replay(&stack, &msgs, &asked, from)?
     };
     if let (Some(path), Some(s)) = (&args.save_state, &outcome.snapshot) {
-        std::fs::write(path, s.to_json() + "\n")
-            .map_err(|e| CliError::input(format!("saved state `{}`: cannot write it: {e}", path.display())))?;
+        std::fs::write(path, s.to_json() + "\n").map_err(|e| {
+            CliError::input(format!("saved state `{}`: cannot write it: {e}", path.display()))
+        })?;
     }
     let mut text = report(&outcome, from.as_ref().map(|s| s.stamp_ns));
     if let Some(path) = &args.save_state {
-        text.push_str(&format!("saved the states at {} s to {}\n", args.at.unwrap_or(0.0), path.display()));
+        text.push_str(&format!(
+            "saved the states at {} s to {}\n",
+            args.at.unwrap_or(0.0),
+            path.display()
+        ));
     }
     match outcome.divergence() {
         None => Ok(text),
@@ -183,7 +206,10 @@ pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
 pub fn report(o: &Outcome, from_ns: Option<u64>) -> String {
     let mut text = String::new();
     if let Some(t) = from_ns {
-        text.push_str(&format!("starting mid-flight from the states saved at {} s\n", t as f64 * 1e-9));
+        text.push_str(&format!(
+            "starting mid-flight from the states saved at {} s\n",
+            t as f64 * 1e-9
+        ));
     }
     for (s, why) in &o.added {
         text.push_str(&format!("note: {} replayed too: {why}\n", s.name()));
@@ -196,7 +222,11 @@ pub fn report(o: &Outcome, from_ns: Option<u64>) -> String {
             "{}: all {} outputs matched bit for bit{}\n",
             r.service.name(),
             r.compared,
-            if r.refused > 0 { format!(" ({} inputs refused, as recorded)", r.refused) } else { String::new() }
+            if r.refused > 0 {
+                format!(" ({} inputs refused, as recorded)", r.refused)
+            } else {
+                String::new()
+            }
         ));
     }
     text

@@ -57,16 +57,15 @@ use super::supervisor::Supervisor;
 use crate::error::CliError;
 use aerobat_bus::{Bus, BusConfig, BusError, Control, EventLoop, Exit, Publisher, Subscriber};
 use aerobat_messages::{
-    as_bytes, AttitudeCommand, BusMessage, Imu, MissionRequest, MocapPose, MotorCommand,
-    PlanStatus, ServiceHealth, StateEstimate, Trajectory,
+    as_bytes, AttitudeCommand, BusMessage, Imu, MissionRequest, MocapPose, MotorCommand, PlanStatus,
+    ServiceHealth, StateEstimate, Trajectory,
 };
 use aerobat_nodes::config::SupervisorConfig;
-use aerobat_runtime::RESTORE_ENV;
 use aerobat_nodes::replay::{
-    compare, decode, feed_order, replay_set, seq_of, stamp_of, Outcome, Recorded, Service,
-    Snapshot,
+    compare, decode, feed_order, replay_set, seq_of, stamp_of, Outcome, Recorded, Service, Snapshot,
 };
 use aerobat_nodes::{ClockMode, LoadedStack};
+use aerobat_runtime::RESTORE_ENV;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -260,11 +259,9 @@ fn feed(
 ) -> Result<(), CliError> {
     let bar = indicatif::ProgressBar::new(order.len() as u64);
     bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} replay [{bar:40}] {pos}/{len} inputs, {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template("{spinner} replay [{bar:40}] {pos}/{len} inputs, {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
     );
     let (mut i, mut steps) = (0, 0u64);
     while i < order.len() {
@@ -272,10 +269,7 @@ fn feed(
             return Err(CliError::failure("replay interrupted"));
         }
         let stamp = stamp_of(recorded[order[i]].bytes);
-        while let Some(&k) = order
-            .get(i)
-            .filter(|&&k| stamp_of(recorded[k].bytes) == stamp)
-        {
+        while let Some(&k) = order.get(i).filter(|&&k| stamp_of(recorded[k].bytes) == stamp) {
             let r = &recorded[k];
             if !inputs.publish(r).map_err(bus_err)? {
                 for s in set.iter().filter(|s| s.inputs().contains(&r.topic)) {
@@ -321,12 +315,7 @@ struct Pacer {
 }
 
 impl Pacer {
-    fn new(
-        stack: &LoadedStack,
-        recorded: &[Recorded<'_>],
-        produced: &[&str],
-        from_ns: Option<u64>,
-    ) -> Self {
+    fn new(stack: &LoadedStack, recorded: &[Recorded<'_>], produced: &[&str], from_ns: Option<u64>) -> Self {
         let c = &stack.config;
         let watches = OUTPUT_TOPICS
             .iter()
@@ -601,8 +590,7 @@ impl Processes {
                 services: vec![name.to_string()],
                 ..sv.clone()
             };
-            let sup =
-                Supervisor::new(config, prefix, &one, Some(log.clone()))?.with_env(env.to_vec());
+            let sup = Supervisor::new(config, prefix, &one, Some(log.clone()))?.with_env(env.to_vec());
             self.list.push((name.to_string(), sup, log));
             let (_, sup, log) = self.list.last_mut().expect("just pushed");
             if let Err(e) = sup.start_all(bus, health) {
@@ -676,10 +664,7 @@ fn tail(log: &Path) -> String {
         return "; it wrote nothing to stderr".into();
     }
     let start = lines.len().saturating_sub(LOG_TAIL_LINES);
-    format!(
-        "; the last lines of its stderr:\n{}",
-        lines[start..].join("\n")
-    )
+    format!("; the last lines of its stderr:\n{}", lines[start..].join("\n"))
 }
 
 /// A temporary folder for the replay's config copy and the services' logs, removed on

@@ -178,11 +178,7 @@ impl Supervisor {
     /// Reaps services that exited and restarts those whose backoff has passed; call it
     /// often. `env_for` gives extra environment variables for a restart (the sim's
     /// resume file). Returns the names restarted now.
-    pub fn poll(
-        &mut self,
-        bus: &Bus,
-        env_for: &mut dyn FnMut(&str) -> Vec<(String, String)>,
-    ) -> Vec<String> {
+    pub fn poll(&mut self, bus: &Bus, env_for: &mut dyn FnMut(&str) -> Vec<(String, String)>) -> Vec<String> {
         let mut restarted = Vec::new();
         let now = Instant::now();
         for i in 0..self.slots.len() {
@@ -250,7 +246,10 @@ impl Supervisor {
 
     /// The process ids of the services running now, by name.
     pub fn pids(&self) -> Vec<(String, u32)> {
-        self.slots.iter().filter_map(|s| s.child.as_ref().map(|c| (s.name.clone(), c.id()))).collect()
+        self.slots
+            .iter()
+            .filter_map(|s| s.child.as_ref().map(|c| (s.name.clone(), c.id())))
+            .collect()
     }
 
     /// Restarts so far per service.
@@ -274,9 +273,7 @@ impl Supervisor {
             loop {
                 match c.try_wait() {
                     Ok(Some(_)) => break,
-                    Ok(None) if Instant::now() < deadline => {
-                        std::thread::sleep(Duration::from_millis(5))
-                    }
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
                     _ => {
                         tracing::warn!(service = %s.name, "did not stop within {timeout:?}: killed");
                         let _ = c.kill();

@@ -24,9 +24,7 @@ fn parse(text: &str) -> (VehicleParams, ControlGains) {
 /// its gains, as shipped.
 pub fn shipped(fixed: bool) -> (VehicleParams, ControlGains) {
     if fixed {
-        parse(include_str!(
-            "../../../../config/vehicles/acl-fixed-pitch.toml"
-        ))
+        parse(include_str!("../../../../config/vehicles/acl-fixed-pitch.toml"))
     } else {
         parse(include_str!(
             "../../../../config/vehicles/acl-variable-pitch.toml"

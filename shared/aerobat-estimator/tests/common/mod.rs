@@ -80,10 +80,7 @@ pub fn backflip() -> Trajectory {
         },
         wp(4.2, 1.0),
     ];
-    let times: Vec<f64> = [0.75, 0.15, 0.3, 0.15, 0.75]
-        .iter()
-        .map(|t| t * 1.6)
-        .collect();
+    let times: Vec<f64> = [0.75, 0.15, 0.3, 0.15, 0.75].iter().map(|t| t * 1.6).collect();
     PathSpec::from_waypoints(&wps, 9.81)
         .unwrap()
         .solve(&times)
@@ -235,8 +232,7 @@ impl Sim {
         let imu = Imu::new(setup.imu.clone(), setup.seed).unwrap();
         let gb = imu.gyro_bias();
         let imu = imu.with_biases(gb, setup.accel_bias);
-        let mut mocap =
-            MotionCapture::new(setup.mocap.clone(), setup.seed.wrapping_add(1_000_003)).unwrap();
+        let mut mocap = MotionCapture::new(setup.mocap.clone(), setup.seed.wrapping_add(1_000_003)).unwrap();
         for &(a, d) in &setup.dropouts {
             mocap.schedule_dropout(a, d).unwrap();
         }
@@ -296,11 +292,7 @@ pub fn row(est: &Estimator, s: &Truth) -> Row {
         }
         let p = est.covariance().fixed_view::<9, 9>(0, 0).into_owned();
         let x = nalgebra::SVector::<f64, 9>::from_column_slice(&err);
-        nees = x.dot(
-            &p.cholesky()
-                .expect("covariance positive definite")
-                .solve(&x),
-        );
+        nees = x.dot(&p.cholesky().expect("covariance positive definite").solve(&x));
     }
     Row {
         truth: *s,

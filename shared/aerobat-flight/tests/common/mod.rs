@@ -7,10 +7,7 @@ use aerobat_math::{FlatOutput, Vec3};
 
 /// A shipped vehicle file, `config/vehicles/<name>.toml`.
 pub fn shipped(name: &str) -> VehicleConfig {
-    let path = format!(
-        "{}/../../config/vehicles/{name}.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let path = format!("{}/../../config/vehicles/{name}.toml", env!("CARGO_MANIFEST_DIR"));
     VehicleConfig::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 

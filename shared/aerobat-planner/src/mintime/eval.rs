@@ -126,13 +126,8 @@ impl Tables {
         for i in 1..NCOEF {
             p[i] = p[i - 1] * tau;
         }
-        let ev = |ax: usize, k: usize| -> f64 {
-            s.d[ax][k][..NCOEF - k]
-                .iter()
-                .zip(&p)
-                .map(|(c, t)| c * t)
-                .sum()
-        };
+        let ev =
+            |ax: usize, k: usize| -> f64 { s.d[ax][k][..NCOEF - k].iter().zip(&p).map(|(c, t)| c * t).sum() };
         let v3 = |k: usize| Vec3::new(ev(0, k), ev(1, k), ev(2, k));
         FlatOutput {
             t: s.start + tau * s.duration,

@@ -9,9 +9,7 @@
 //! `H` must be symmetric positive definite (the damped BFGS matrix is).
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
-};
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
 /// Solution of the subproblem.
 pub struct QpStep {

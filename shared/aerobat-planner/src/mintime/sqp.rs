@@ -129,10 +129,8 @@ fn model(prob: &mut Problem, p: &Point) -> Result<Model, PlanError> {
         let centre = sites.len() - 1;
         let mut pm = None;
         if e.interior && e.tau - TAU_STEP >= 0.0 && e.tau + TAU_STEP <= 1.0 {
-            if let (Some(lo), Some(hi)) = (
-                site_at(e.seg, e.tau - TAU_STEP),
-                site_at(e.seg, e.tau + TAU_STEP),
-            ) {
+            if let (Some(lo), Some(hi)) = (site_at(e.seg, e.tau - TAU_STEP), site_at(e.seg, e.tau + TAU_STEP))
+            {
                 sites.push(lo);
                 sites.push(hi);
                 pm = Some((centre + 1, centre + 2));
@@ -150,9 +148,10 @@ fn model(prob: &mut Problem, p: &Point) -> Result<Model, PlanError> {
         let slack = b.slack(sites[c].thrust[motor], upper).max(0.0);
         // equal motors of a symmetric manoeuvre give the same row twice
         let tol = 1e-12 * (1.0 + a.iter().map(|v| v.abs()).fold(0.0, f64::max));
-        if rows.iter().any(|r| {
-            (r.b - slack).abs() <= 1e-12 && r.a.iter().zip(&a).all(|(u, v)| (u - v).abs() <= tol)
-        }) {
+        if rows
+            .iter()
+            .any(|r| (r.b - slack).abs() <= 1e-12 && r.a.iter().zip(&a).all(|(u, v)| (u - v).abs() <= tol))
+        {
             continue;
         }
         let env = pm.and_then(|(lo, hi)| {
@@ -184,13 +183,7 @@ fn model(prob: &mut Problem, p: &Point) -> Result<Model, PlanError> {
 }
 
 /// Multiplier of the previous QP for a row at the same extreme, if any.
-fn lagged(
-    prev: &[(Site, usize, bool, f64)],
-    site: &Site,
-    motor: usize,
-    upper: bool,
-    tol: f64,
-) -> f64 {
+fn lagged(prev: &[(Site, usize, bool, f64)], site: &Site, motor: usize, upper: bool, tol: f64) -> f64 {
     prev.iter()
         .filter(|(s, m, u, _)| {
             s.seg == site.seg && *m == motor && *u == upper && (s.tau - site.tau).abs() <= tol
@@ -327,10 +320,7 @@ pub(super) fn optimise(
         let x: Vec<f64> = p.times.iter().map(|t| t.ln()).collect();
         let g: Vec<f64> = p.times.iter().map(|t| t / t_ref).collect();
         let qrows: Vec<(Vec<f64>, f64)> = md.rows.iter().map(|r| (r.a.clone(), r.b)).collect();
-        let lo: Vec<f64> = x
-            .iter()
-            .map(|xj| (ln_min - xj).min(0.0).max(-delta))
-            .collect();
+        let lo: Vec<f64> = x.iter().map(|xj| (ln_min - xj).min(0.0).max(-delta)).collect();
         let hi = vec![delta; n];
         let solve = |h: &[f64]| qp::solve(h, &g, &qrows, &lo, &hi);
         if h_at_p.is_none() {

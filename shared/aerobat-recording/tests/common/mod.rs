@@ -270,9 +270,9 @@ pub fn python_decode(path: &Path, stream: bool) -> serde_json::Value {
     let stderr = String::from_utf8_lossy(&output.stderr);
     match output.status.code() {
         Some(0) => {}
-        Some(3) => panic!(
-            "python3 lacks the decoder's packages: {stderr}\nrun `{PIP_LINE}` (the line in .ci/run)"
-        ),
+        Some(3) => {
+            panic!("python3 lacks the decoder's packages: {stderr}\nrun `{PIP_LINE}` (the line in .ci/run)")
+        }
         _ => panic!(
             "decode_mcap.py failed ({}) on {}: {stderr}",
             output.status,
