@@ -5,12 +5,17 @@
 //! `lockstep.step_timeout_ms`, for the command stamped like the estimate; on timeout the
 //! node's stale-command logic decides), steps the node and sends the motor command.
 //!
-//! Without estimates for `bridge.estimate_timeout_s`: in real time, the node's open-loop
-//! failsafe on each deadline, stamped on the stack's clock (the newest estimate's stamp
-//! plus the wall time since; before the first estimate nothing is sent: the motors were
-//! never commanded and stay idle); in lock-step nothing (no estimate means
-//! the sim holds too: simulated time does not pass, and the sim keeps the last motor
-//! command). Health status FAILSAFE while a failsafe is active.
+//! Without estimates for `bridge.estimate_timeout_s`: in real time, the node's
+//! no-estimate failsafe on the IMU (`BridgeNode::on_imu`: the attitude loop on the
+//! attitude reckoned from the newest estimate, rolling an inverted vehicle upright, then
+//! descending), one motor command per millisecond stamped like the newest IMU sample (on
+//! the sim's step grid, so the sim applies it); without IMU samples either, the
+//! open-loop failsafe on each deadline, stamped on the stack's clock rounded down to the
+//! 1 ms step grid (the newest estimate's stamp plus the wall time since; before the first
+//! estimate nothing is sent: the motors were never commanded and stay idle). In
+//! lock-step nothing (no estimate means the sim holds too: simulated time does not pass,
+//! and the sim keeps the last motor command until its motor-link timeout). Health status
+//! FAILSAFE while a failsafe is active.
 
 #![warn(missing_docs)]
 
@@ -18,7 +23,7 @@ pub mod backend;
 
 use aerobat_bus::{BusError, Control, EventLoop, Exit, Subscriber, Wake};
 use aerobat_messages::{
-    AttitudeCommand, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK, HEALTH_STOPPING,
+    AttitudeCommand, Imu, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK, HEALTH_STOPPING,
 };
 use aerobat_nodes::bridge::BridgeNode;
 use aerobat_runtime::{wait_for, Health, HotPath, RuntimeError, ServiceArgs, HEALTH_PERIOD};
@@ -36,6 +41,10 @@ struct Shell<'a> {
     /// Stamp of the newest estimate and when it came (wall clock): the stack's clock for
     /// the estimate-timeout failsafe.
     last_estimate: Option<(u64, std::time::Instant)>,
+    /// The IMU (real time): the no-estimate failsafe's attitude source.
+    imu: Option<&'a Subscriber<Imu>>,
+    /// Real time, estimates overdue: the loop runs every millisecond on the IMU.
+    on_imu: bool,
 }
 
 impl Shell<'_> {
@@ -61,8 +70,29 @@ impl Shell<'_> {
         }
     }
 
+    /// Feeds the IMU samples received to the node; sends the newest failsafe command it
+    /// made (`true` when it made one).
+    fn drain_imu(&mut self) -> bool {
+        let Some(imu) = self.imu else { return false };
+        let mut out = None;
+        let node = &mut self.node;
+        if let Err(e) = imu.drain(|s| {
+            if let Some(m) = node.on_imu(s) {
+                out = Some(m);
+            }
+        }) {
+            self.health.error();
+            self.warn(format_args!("imu: {e}"));
+        }
+        if let Some(m) = &out {
+            self.send(m);
+        }
+        out.is_some()
+    }
+
     fn on_estimate(&mut self, e: &StateEstimate, lockstep: bool, step_timeout: Duration) {
         let stamp = e.header.stamp_ns;
+        self.on_imu = false;
         self.last_estimate = Some((stamp, std::time::Instant::now()));
         self.health.received(stamp);
         self.drain_commands();
@@ -90,6 +120,7 @@ impl Shell<'_> {
         }
         let rejected = self.node.rejected_count();
         let out = self.node.on_estimate(e);
+        self.drain_imu();
         if self.node.rejected_count() > rejected {
             self.health.rejected();
         }
@@ -143,6 +174,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let estimates = service.bus.subscriber::<StateEstimate>()?;
     let commands = service.bus.subscriber::<AttitudeCommand>()?;
     let (lockstep, step_timeout) = (service.lockstep(), service.step_timeout());
+    let imu = if lockstep {
+        None
+    } else {
+        Some(service.bus.polled_subscriber::<Imu>()?)
+    };
     let waitset = service.bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
     let on_estimate =
@@ -159,10 +195,13 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         waiting_failed: false,
         last_code: FAILSAFE_NONE,
         last_estimate: None,
+        imu: imu.as_ref(),
+        on_imu: false,
     };
     let mut hot = HotPath::one_khz("bridge");
     loop {
-        let exit = lp.run(|wake| {
+        let on_imu = shell.on_imu;
+        let callback = |wake| {
             match wake {
                 Wake::Message(t) if t == on_estimate => {
                     let r = hot.step(|| estimates.drain(|e| shell.on_estimate(e, lockstep, step_timeout)));
@@ -178,14 +217,22 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     match r {
                         Ok(0) if !lockstep => {
                             shell.drain_commands();
-                            // On the stack's clock (the sim's, with the sim backend): the
-                            // newest estimate's stamp plus the wall time since it. Before
-                            // the first estimate there is no stack clock to stamp with and
-                            // nothing was ever commanded: the motors stay idle (disarmed),
-                            // and nothing is sent (a wall-clock stamp would not be the
-                            // stack's time).
+                            if shell.drain_imu() {
+                                // on the IMU every millisecond until the estimates are back
+                                shell.on_imu = true;
+                                shell.health.maybe_publish();
+                                return Control::Stop;
+                            }
+                            // No IMU either: open loop on the stack's clock (the sim's, with
+                            // the sim backend): the newest estimate's stamp plus the wall time
+                            // since, rounded down to the sim's 1 ms step grid (the sim applies
+                            // a command at the first step at or after its stamp). Before the
+                            // first estimate there is no stack clock to stamp with and nothing
+                            // was ever commanded: the motors stay idle (disarmed), and nothing
+                            // is sent (a wall-clock stamp would not be the stack's time).
                             if let Some((t, at)) = shell.last_estimate {
-                                let out = shell.node.on_estimate_timeout(t + at.elapsed().as_nanos() as u64);
+                                let now = t + at.elapsed().as_nanos() as u64;
+                                let out = shell.node.on_estimate_timeout(now - now % aerobat_nodes::STEP_NS);
                                 shell.send(&out);
                             }
                         }
@@ -201,9 +248,20 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
             }
             shell.health.maybe_publish();
             Control::Continue
-        })?;
+        };
+        let exit = if on_imu {
+            let exit = lp.run_once(Duration::from_millis(1), callback)?;
+            if shell.on_imu {
+                shell.drain_commands();
+                shell.drain_imu();
+            }
+            exit
+        } else {
+            lp.run(callback)?
+        };
         match exit {
             Exit::Interrupted | Exit::Handled => continue,
+            Exit::Stopped if shell.on_imu => continue,
             Exit::Terminated | Exit::Stopped => break,
         }
     }

@@ -8,9 +8,13 @@
 //!   timeout it warns once per outage and steps holding the last command. No sleeping:
 //!   it runs as fast as the chain answers.
 //! * **Real time**: a 1 ms timer paces the steps; each tick takes the newest motor
-//!   command received, steps and publishes. The stamps are still the sim's simulated time
+//!   command received stamped at or before the step (a newer one waits for its step:
+//!   a bridge's clock may run a little ahead of the sim's), steps and publishes. The stamps are still the sim's simulated time
 //!   `t_k`: the sim is the time source of a simulated real-time flight too, the timer
 //!   only paces it (a late tick delays simulated time, it never skips a step).
+//!
+//! Motor link: with no motor command accepted for `sim.motor_link_timeout_s` of simulated
+//! time the node idles the motors (see `SimConfig`); the shell says so once per outage.
 //!
 //! Health: received = motor commands, published = messages; OK, DEGRADED while motor
 //! commands are missing. Runs until SIGINT/SIGTERM (the supervisor stops the stack).
@@ -83,7 +87,20 @@ impl Shell<'_> {
     }
 
     fn step(&mut self, cmd: Option<&MotorCommand>) {
-        match self.node.step(cmd) {
+        let lost = self.node.link_lost();
+        let r = self.node.step(cmd);
+        if self.node.link_lost() != lost {
+            if lost {
+                tracing::info!(step = self.node.step_index(), "motor link back");
+            } else {
+                tracing::warn!(
+                    step = self.node.step_index(),
+                    timeout_s = self.node.config().motor_link_timeout_s,
+                    "motor link timed out: motors idle (safe state) until the next command"
+                );
+            }
+        }
+        match r {
             Err(e) => {
                 self.health.rejected();
                 if !self.refusing {
@@ -173,6 +190,8 @@ impl Shell<'_> {
         let t0 = aerobat_runtime::monotonic_ns();
         let mut done = 1u64; // steps published (the first one below)
         let mut hot = HotPath::one_khz("sim");
+        // the newest command received, applied at the first step at or after its stamp
+        let mut pending: Option<MotorCommand> = None;
         self.publish();
         while !bus.termination_requested() {
             aerobat_runtime::sleep_until_ns(t0 + done * STEP_NS);
@@ -191,6 +210,7 @@ impl Shell<'_> {
                 if newest.is_some() {
                     last_command_step = k;
                     self.commands_missing(false);
+                    pending = newest;
                 } else if k.saturating_sub(last_command_step) >= stale_steps {
                     self.commands_missing(true);
                 }
@@ -198,7 +218,9 @@ impl Shell<'_> {
                 let behind = due.saturating_sub(done);
                 let n = behind.min(5);
                 for _ in 0..n {
-                    self.step(newest.as_ref());
+                    let now = self.node.time_ns();
+                    let cmd = pending.take_if(|c| c.header.stamp_ns <= now);
+                    self.step(cmd.as_ref());
                     self.publish();
                 }
                 done = if behind > 5 { due } else { done + n };

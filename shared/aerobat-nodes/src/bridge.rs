@@ -6,7 +6,7 @@ use aerobat_control::InnerLoop;
 use aerobat_flight::VehicleConfig;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{
-    quat, vec3, AttitudeCommand, Header, MotorCommand, StateEstimate, ATTITUDE_MODE_FLY,
+    quat, vec3, AttitudeCommand, Header, Imu, MotorCommand, StateEstimate, ATTITUDE_MODE_FLY,
     FAILSAFE_BAD_ESTIMATE, FAILSAFE_LANDED, FAILSAFE_NONE, FAILSAFE_STALE_COMMAND,
 };
 use aerobat_model::VehicleParams;
@@ -98,8 +98,15 @@ pub const OPEN_LOOP_DESCENT_ACCEL_MPS2: f64 = 0.5;
 
 /// Tilt compensation of a failsafe descent: the collective thrust is divided by
 /// `cos(tilt)` down to this cosine (60 deg); more tilted, it fades linearly to zero at
-/// 90 deg (and stays zero when inverted) while the inner loop levels the vehicle.
+/// 90 deg while the failsafe attitude law ([`BridgeNode::upright_moment`]) rolls the
+/// vehicle upright. Past 90 deg a variable-pitch vehicle (`f_min < 0`) is held up by
+/// reversed thrust, the mirror image (`1 / cos(tilt)`, negative, up to 120 deg, fading to
+/// zero at 90 deg); a fixed-pitch one gets zero (its `f_min`).
 pub const MIN_TILT_COS: f64 = 0.5;
+
+/// Longest IMU interval integrated in one piece by the no-estimate failsafe, s: a longer
+/// gap in the samples (a stalled simulator) is not extrapolated over.
+pub const MAX_RECKON_DT_S: f64 = 0.005;
 
 /// What the bridge is doing (see [`BridgeNode`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -215,6 +222,57 @@ pub struct BridgeState {
     /// Stamp of the newest estimate handled, ns.
     #[serde(default)]
     pub last_estimate_ns: Option<u64>,
+    /// The attitude and vertical velocity of the newest usable estimate, carried on with
+    /// the IMU samples since (the no-estimate failsafe's own attitude loop).
+    #[serde(default)]
+    pub reckoning: Option<Reckoning>,
+}
+
+/// Dead reckoning from the newest usable estimate on the IMU alone ([`BridgeNode::on_imu`]):
+/// what an autopilot's attitude loop keeps on its own IMU when the position estimate is
+/// gone. The gyro (bias-corrected with the estimate's bias) propagates the attitude; the
+/// accelerometer (bias-corrected, rotated to the inertial frame, minus gravity) the
+/// vertical velocity. Both drift (no correction), which is why the failsafe disarms after
+/// `bridge.disarm_after_s`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Reckoning {
+    /// Stamp of the newest sample (or estimate) folded in, ns.
+    pub stamp_ns: u64,
+    /// Attitude `[q0, q1, q2, q3]` (Eq. 1 convention).
+    pub q: [f64; 4],
+    /// Body rates of the newest sample, bias-corrected, rad/s.
+    pub omega: [f64; 3],
+    /// Vertical velocity (inertial z, up), m/s.
+    pub v_z: f64,
+    /// Gyro bias of the estimate, rad/s (body).
+    pub gyro_bias: [f64; 3],
+    /// Accelerometer bias of the estimate, m/s^2 (body).
+    pub accel_bias: [f64; 3],
+}
+
+impl Reckoning {
+    fn from_estimate(e: &StateEstimate) -> Self {
+        Self {
+            stamp_ns: e.header.stamp_ns,
+            q: e.q,
+            omega: e.omega,
+            v_z: e.vel[2],
+            gyro_bias: e.gyro_bias,
+            accel_bias: e.accel_bias,
+        }
+    }
+
+    /// Folds in one IMU sample at `stamp` (after `self.stamp_ns`); `g` in m/s^2.
+    fn propagate(&mut self, imu: &Imu, g: f64) {
+        let dt = aerobat_messages::ns_to_s(imu.header.stamp_ns - self.stamp_ns).min(MAX_RECKON_DT_S);
+        let omega = vec3(&imu.gyro) - vec3(&self.gyro_bias);
+        let q = quat(&self.q).integrate(&omega, dt);
+        let f_i = q.body_to_inertial(&(vec3(&imu.accel) - vec3(&self.accel_bias)));
+        self.v_z += (f_i.z - g) * dt;
+        self.q = q.to_array();
+        self.omega = [omega.x, omega.y, omega.z];
+        self.stamp_ns = imu.header.stamp_ns;
+    }
 }
 
 /// Commands kept for estimates not handled yet (the pipeline in lock-step is at most a
@@ -291,6 +349,7 @@ impl BridgeNode {
                 rejected: 0,
                 ahead: [None; AHEAD_LEN],
                 last_estimate_ns: None,
+                reckoning: None,
             },
         })
     }
@@ -378,6 +437,7 @@ impl BridgeNode {
                 self.idle(stamp)
             };
         }
+        self.st.reckoning = Some(Reckoning::from_estimate(e));
         if let Some(c) = self.fresh_command(stamp) {
             if c.mode == ATTITUDE_MODE_FLY {
                 self.set_phase(Phase::Flying);
@@ -420,6 +480,62 @@ impl BridgeNode {
         }
     }
 
+    /// One IMU sample for the no-estimate failsafe (real time; the shell feeds every sample
+    /// it receives). It is folded into the [`Reckoning`] from the newest usable estimate
+    /// (ignored when not newer than it). Once the sample is `bridge.estimate_timeout_s`
+    /// past the newest estimate while flying, the answer is `FAILSAFE_BAD_ESTIMATE` with
+    /// the failsafe attitude law on the reckoned attitude (the estimate's heading, roll and
+    /// pitch 0, [`BridgeNode::upright_moment`]: an inverted vehicle is rolled upright
+    /// first, within the bounds, roll/pitch before collective) and the descent law of
+    /// [`BridgeNode::descent_thrust`] on the reckoned vertical velocity; disarmed after
+    /// `bridge.disarm_after_s`. Stamped like the sample (the simulator's step grid).
+    /// `None`: nothing to send (estimates not overdue, not flying, nothing to reckon from,
+    /// a sample that fails `validate()`, counted as refused).
+    pub fn on_imu(&mut self, imu: &Imu) -> Option<MotorCommand> {
+        let stamp = imu.header.stamp_ns;
+        let g = self.vehicle.gravity;
+        let r = self.st.reckoning.as_mut()?;
+        if stamp <= r.stamp_ns {
+            return None;
+        }
+        if imu.validate().is_err() {
+            self.st.rejected += 1;
+            return None;
+        }
+        r.propagate(imu, g);
+        let r = *r;
+        let last = self.st.last_estimate_ns?;
+        let overdue = stamp.saturating_sub(last) >= aerobat_messages::s_to_ns(self.cfg.estimate_timeout_s);
+        if !(overdue && self.st.phase.airborne()) {
+            return None;
+        }
+        let since = match self.st.phase {
+            Phase::BadEstimate { since_ns } => since_ns,
+            _ => stamp,
+        };
+        if aerobat_messages::ns_to_s(stamp.saturating_sub(since)) >= self.cfg.disarm_after_s {
+            self.set_phase(Phase::Disarmed);
+            return Some(self.idle(stamp));
+        }
+        self.set_phase(Phase::BadEstimate { since_ns: since });
+        Some(self.level_descent(stamp, &quat(&r.q).normalized(), &vec3(&r.omega), r.v_z))
+    }
+
+    /// The moment of the failsafe attitude law (N m) towards `q_d` from `q` at body rates
+    /// `omega` (rad/s): Eq. 22, `M = -K_p s q_e,vec - K_d Omega` with `s = q_e0` within
+    /// 90 deg of the target (`|q_e0| >= 1/sqrt(2)`) and `s = sgn(q_e0) / sqrt(2)` beyond
+    /// (continuous at 90 deg). Eq. 22's `q_e0 q_e,vec` is `sin(angle) / 2` along the axis
+    /// and vanishes at 180 deg, so an inverted vehicle would hardly start to roll; this
+    /// one keeps growing to `K_p / sqrt(2)` there.
+    pub fn upright_moment(&self, q_d: &Quat, q: &Quat, omega: &Vec3) -> Vec3 {
+        let q_e = *q_d * q.conj();
+        let s = q_e.w.abs().max(std::f64::consts::FRAC_1_SQRT_2) * q_e.w.signum();
+        let g = self.inner.gains();
+        let v = q_e.vec() * s;
+        -Vec3::new(g.kp[0] * v.x, g.kp[1] * v.y, g.kp[2] * v.z)
+            - Vec3::new(g.kd[0] * omega.x, g.kd[1] * omega.y, g.kd[2] * omega.z)
+    }
+
     /// The current `MotorCommand::failsafe` code (`FAILSAFE_*`).
     pub fn failsafe(&self) -> u8 {
         self.st.phase.failsafe_code()
@@ -456,18 +572,26 @@ impl BridgeNode {
     /// up positive) and `cos(tilt)` (the inertial z component of the body z axis):
     /// `m (g + k (-v_d - v_z))` with the acceleration within
     /// `g (1 +- DESCENT_ACCEL_LIMIT)`, times the tilt compensation (`1 / cos` down to
-    /// [`MIN_TILT_COS`], then linear to 0 at 90 deg), N (before the allocation's bounds).
+    /// [`MIN_TILT_COS`], then linear to 0 at 90 deg; past 90 deg its mirror image, negative,
+    /// for a vehicle that can reverse its thrust, else 0), N (before the allocation's
+    /// bounds).
     pub fn descent_thrust(&self, v_z: f64, cos_tilt: f64) -> f64 {
         let v = &self.vehicle;
         let g = v.gravity;
         let a = (g + DESCENT_GAIN_PER_S * (-self.cfg.descent_speed_mps - v_z))
             .clamp(g * (1.0 - DESCENT_ACCEL_LIMIT), g * (1.0 + DESCENT_ACCEL_LIMIT));
-        let c = if cos_tilt.is_nan() { 1.0 } else { cos_tilt };
-        let tilt = if c >= MIN_TILT_COS {
-            1.0 / c.min(1.0)
+        let c = if cos_tilt.is_nan() {
+            1.0
         } else {
-            c.max(0.0) / (MIN_TILT_COS * MIN_TILT_COS)
+            cos_tilt.clamp(-1.0, 1.0)
         };
+        let reversible = v.actuator.f_min < 0.0;
+        let tilt = if c.abs() >= MIN_TILT_COS {
+            1.0 / c
+        } else {
+            c / (MIN_TILT_COS * MIN_TILT_COS)
+        };
+        let tilt = if reversible { tilt } else { tilt.max(0.0) };
         v.mass * a * tilt
     }
 
@@ -522,23 +646,18 @@ impl BridgeNode {
 
     /// Level attitude with the estimate's yaw, collective thrust of the descent law.
     fn descent(&mut self, e: &StateEstimate) -> MotorCommand {
-        let stamp = e.header.stamp_ns;
         let q = quat(&e.q).normalized();
-        let omega = vec3(&e.omega);
+        self.level_descent(e.header.stamp_ns, &q, &vec3(&e.omega), e.vel[2])
+    }
+
+    /// The failsafe attitude law towards level at the heading of `q` (roll and pitch 0,
+    /// [`BridgeNode::upright_moment`]) with the descent law's collective thrust for `v_z`
+    /// (m/s), allocated within the bounds (roll/pitch first).
+    fn level_descent(&mut self, stamp: u64, q: &Quat, omega: &Vec3, v_z: f64) -> MotorCommand {
         let (_, _, yaw) = q.to_euler();
-        let f = self.descent_thrust(e.vel[2], q.body_z().z);
-        let level = aerobat_control::AttitudeCommand {
-            q_d: Quat::from_yaw(yaw),
-            omega_d: Vec3::zeros(),
-            f_total: f,
-            sigma: 1.0,
-            held: false,
-        };
-        let m = self
-            .inner
-            .demand(&level, &q, &omega)
-            .and_then(|(_, moment)| self.inner.allocate(f, &moment));
-        match m {
+        let f = self.descent_thrust(v_z, q.body_z().z);
+        let moment = self.upright_moment(&Quat::from_yaw(yaw), q, omega);
+        match self.inner.allocate(f, &moment) {
             Ok(m) => self.output(stamp, m.thrust, true, m.saturated),
             Err(_) => {
                 let f = self.open_loop_thrust();

@@ -70,6 +70,14 @@ pub struct SimConfig {
     /// sim -> estimator -> bridge -> sim work on `motor_delay_steps + 1` steps at once.
     /// In real time the sim applies the newest command at each tick. At most 5.
     pub motor_delay_steps: u64,
+    /// The motor link's timeout, s of simulated time (default 0.3): when no motor command
+    /// was accepted for longer than this, the motors go to the safe state, idle thrust
+    /// (0 N for variable pitch, `f_min` for fixed pitch: the motors' own stop), until the
+    /// next accepted command. Until then the last command is held. Modelled on the link
+    /// loss of an ESC or autopilot, which holds its last input for a configured time and
+    /// then stops (PX4 `COM_OF_LOSS_T`, ArduPilot `GUID_TIMEOUT`, 0.3 s as the bridge's
+    /// autopilot backends configure them: `shared/reference/autopilot-protocols.md` 7.6).
+    pub motor_link_timeout_s: f64,
 }
 
 impl Default for SimConfig {
@@ -81,6 +89,7 @@ impl Default for SimConfig {
             crash_speed_mps: 1.0,
             crash_tilt_deg: 45.0,
             motor_delay_steps: 2,
+            motor_link_timeout_s: 0.3,
         }
     }
 }
@@ -131,6 +140,12 @@ impl SimConfig {
             return Err((
                 "sim.crash_speed_mps".into(),
                 format!("must be a finite speed > 0 m/s, got {}", self.crash_speed_mps),
+            ));
+        }
+        if !(self.motor_link_timeout_s.is_finite() && self.motor_link_timeout_s > 0.0) {
+            return Err((
+                "sim.motor_link_timeout_s".into(),
+                format!("must be a finite time > 0 s, got {}", self.motor_link_timeout_s),
             ));
         }
         if !(self.crash_tilt_deg > 0.0 && self.crash_tilt_deg <= 180.0) {
@@ -221,6 +236,13 @@ pub struct SimState {
     /// The contact's effect on the next IMU sample (a touchdown in the last step).
     #[serde(default)]
     pub kick: Option<Kick>,
+    /// Step time at which the last motor command was accepted (or the world resumed),
+    /// ns: the motor link's timeout counts from it.
+    #[serde(default)]
+    pub link_since_ns: Option<u64>,
+    /// The motor link timed out: the motors are at idle until the next accepted command.
+    #[serde(default)]
+    pub link_lost: bool,
 }
 
 /// The simulator: plant, ground contact, IMU and motion capture (see the module docs).
@@ -247,6 +269,9 @@ pub struct SimNode {
     refused: u64,
     /// What the contact did in the last step, as the IMU of the next sample sees it.
     kick: Option<Kick>,
+    link_since_ns: Option<u64>,
+    link_lost: bool,
+    link_losses: u64,
 }
 
 /// The ground contact stops the vehicle within one step: the IMU sample after a
@@ -359,6 +384,9 @@ impl SimNode {
             last_touchdown: None,
             refused: 0,
             kick: None,
+            link_since_ns: None,
+            link_lost: false,
+            link_losses: 0,
         })
     }
 
@@ -426,6 +454,16 @@ impl SimNode {
     /// Motor commands refused so far.
     pub fn refused(&self) -> u64 {
         self.refused
+    }
+
+    /// True while the motor link is timed out (motors at idle, `sim.motor_link_timeout_s`).
+    pub fn link_lost(&self) -> bool {
+        self.link_lost
+    }
+
+    /// Motor-link timeouts so far, count.
+    pub fn link_losses(&self) -> u64 {
+        self.link_losses
     }
 
     /// The true specific force at `t_k`, body frame, m/s^2: thrust / m along body z in
@@ -537,7 +575,9 @@ impl SimNode {
     }
 
     /// Applies `cmd` for `[t_k, t_k + 1 ms]` (zero-order hold; `None`: no command arrived,
-    /// the last accepted one is held) and goes to step `k + 1`. A command that fails
+    /// the last accepted one is held, for at most `sim.motor_link_timeout_s` since it was
+    /// accepted: then the motors idle until the next accepted one) and goes to step
+    /// `k + 1`. A command that fails
     /// `validate()` (non-finite thrust, bad flags), is stamped after `t_k` or older than
     /// the last accepted one is refused with an error naming it and the last accepted one
     /// is held; the step happens all the same (time always advances). `armed == 0`
@@ -554,6 +594,8 @@ impl SimNode {
                 Ok(thrust) => {
                     self.command = thrust;
                     self.command_stamp_ns = Some(c.header.stamp_ns);
+                    self.link_since_ns = Some(self.time_ns());
+                    self.link_lost = false;
                     Ok(())
                 }
                 Err(e) => {
@@ -562,10 +604,23 @@ impl SimNode {
                 }
             },
         };
+        self.check_link();
         self.advance();
         self.current = None;
         self.step += 1;
         verdict
+    }
+
+    /// The motor link's timeout: idle once the last accepted command is older than
+    /// `sim.motor_link_timeout_s` (in steps of simulated time).
+    fn check_link(&mut self) {
+        let Some(since) = self.link_since_ns else { return };
+        let timeout = aerobat_messages::s_to_ns(self.cfg.motor_link_timeout_s);
+        if !self.link_lost && self.time_ns().saturating_sub(since) > timeout {
+            self.link_lost = true;
+            self.link_losses += 1;
+            self.command = [self.params.clamp_thrust(0.0); 4];
+        }
     }
 
     /// Integrates the plant over one step and applies the ground contact.
@@ -656,6 +711,8 @@ impl SimNode {
             last_touchdown: self.last_touchdown,
             mocap_in_flight: in_flight,
             kick: self.kick,
+            link_since_ns: self.link_since_ns,
+            link_lost: self.link_lost,
         }
     }
 
@@ -689,6 +746,9 @@ impl SimNode {
         self.current = None;
         self.kick = None;
         self.step = step;
+        // the truth's thrusts are held like a command accepted now
+        self.link_since_ns = Some(step * STEP_NS);
+        self.link_lost = false;
         Ok(())
     }
 
@@ -750,6 +810,8 @@ impl SimNode {
         self.crashes = s.crashes;
         self.last_touchdown = s.last_touchdown;
         self.kick = s.kick;
+        self.link_since_ns = s.link_since_ns;
+        self.link_lost = s.link_lost;
         Ok(())
     }
 }
