@@ -61,7 +61,7 @@ pub enum Exit {
     /// SIGINT or SIGTERM (iceoryx2's signal handling on). Latched: every later `run` /
     /// `run_once` of this loop returns it at once.
     Terminated,
-    /// Another signal interrupted the wait (call `run` again).
+    /// Another signal interrupted the wait (`run_once` only: `run` waits again).
     Interrupted,
     /// `run_once`: the events of one wake-up were handled (or the timeout passed).
     Handled,
@@ -230,8 +230,10 @@ enum Waited {
 ///
 /// iceoryx2 keeps only the last signal it caught, and reading it clears it: a SIGCONT
 /// that arrives after the SIGTERM but before the loop looks (GNU `timeout` and systemd
-/// send one right after) replaces it, and the loop (either path, as before) returns
-/// [`Exit::Interrupted`], not [`Exit::Terminated`]. For the same reason, whoever checks
+/// send one right after) replaces it, and `run_once` (either path, as before) returns
+/// [`Exit::Interrupted`], not [`Exit::Terminated`], and `run` waits again (the stop then
+/// comes from the supervisor's SIGKILL after `supervisor.stop_timeout_s`, as for every
+/// service loop that goes on after an interruption). For the same reason, whoever checks
 /// first (this loop, a `WaitSet`, [`crate::Bus::termination_requested`]) is the only
 /// one to see a request.
 ///
@@ -449,11 +451,18 @@ impl<'w, 'a> EventLoop<'w, 'a> {
     }
 
     /// Block and call `f` for every wake-up until it returns [`Control::Stop`] or a
-    /// termination signal arrives.
+    /// termination signal arrives. Another signal that interrupts a wait (SIGCONT after
+    /// a SIGSTOP, SIGCHLD, SIGWINCH...) is not an exit: it waits again (a service that
+    /// ran the loop once used to exit on SIGCONT).
     pub fn run(&self, mut f: impl FnMut(Wake) -> Control) -> Result<Exit, BusError> {
-        match self.single_listener() {
-            Some(i) => self.run_direct(i, None, &mut f),
-            None => self.run_waitset(None, &mut f),
+        loop {
+            let exit = match self.single_listener() {
+                Some(i) => self.run_direct(i, None, &mut f),
+                None => self.run_waitset(None, &mut f),
+            }?;
+            if exit != Exit::Interrupted {
+                return Ok(exit);
+            }
         }
     }
 

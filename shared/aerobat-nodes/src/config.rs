@@ -166,6 +166,15 @@ pub struct SupervisorConfig {
     pub restart_backoff_s: Vec<f64>,
     /// Wall-clock time a service gets to exit after SIGTERM before SIGKILL, s.
     pub stop_timeout_s: f64,
+    /// Watchdog: a sim, estimator, controller or bridge whose newest heartbeat (its health
+    /// message, published every `aerobat_runtime::HEALTH_PERIOD`, 10 ms, from its loop) is
+    /// older than this is killed (SIGKILL) and restarted, ms of wall time (default 50). In
+    /// lock-step `lockstep.step_timeout_ms` is added (and for the controller
+    /// `lockstep.plan_timeout_ms`): the waits a lock-step loop may block in. 0: off.
+    pub heartbeat_deadline_ms: u64,
+    /// The same for the planner and the recorder (which may be busy planning or writing a
+    /// chunk for longer), ms (default 5000). 0: off.
+    pub heartbeat_deadline_slow_ms: u64,
 }
 
 impl Default for SupervisorConfig {
@@ -177,6 +186,8 @@ impl Default for SupervisorConfig {
                 .collect(),
             restart_backoff_s: vec![0.05, 0.2, 0.5, 1.0, 2.0],
             stop_timeout_s: 3.0,
+            heartbeat_deadline_ms: 50,
+            heartbeat_deadline_slow_ms: 5000,
         }
     }
 }

@@ -331,20 +331,26 @@ impl<T: BusMessage> Stamped<T> {
 }
 
 /// Health of one service on `aerobat/health`: counters, the newest input stamp and a
-/// status, published at most twice a second of wall time (it is about the process, not
-/// the flight: `aerobat status` reads it).
+/// status, published every [`HEALTH_PERIOD`] of wall time from the service's loop (it is
+/// about the process, not the flight: `aerobat status` reads it, and it is the heartbeat
+/// of the supervisor's watchdog).
 pub struct Health {
     publisher: Publisher<ServiceHealth>,
     msg: ServiceHealth,
     seq: u64,
     last_publish: Option<Instant>,
+    last_rate: Option<Instant>,
     received_at_last: u64,
     newest_input_ns: u64,
     newest_input_wall: Option<Instant>,
 }
 
-/// Health publish period (wall clock).
-pub const HEALTH_PERIOD: Duration = Duration::from_millis(500);
+/// Health publish period (wall clock): the heartbeat the supervisor's watchdog watches
+/// (`supervisor.heartbeat_deadline_ms`).
+pub const HEALTH_PERIOD: Duration = Duration::from_millis(10);
+
+/// The window over which [`Health`] measures the input rate (wall clock).
+pub const RATE_WINDOW: Duration = Duration::from_millis(500);
 
 impl Health {
     /// Opens the health topic for service `name`.
@@ -364,6 +370,7 @@ impl Health {
             msg,
             seq: 0,
             last_publish: None,
+            last_rate: None,
             received_at_last: 0,
             newest_input_ns: 0,
             newest_input_wall: None,
@@ -414,19 +421,25 @@ impl Health {
     }
 
     /// Publishes now: the stamp is the newest input stamp, the rate is inputs per second
-    /// of wall time since the last publish.
+    /// of wall time over the last [`RATE_WINDOW`].
     pub fn publish_now(&mut self) {
         let now = Instant::now();
-        if let Some(t) = self.last_publish {
-            let dt = now.duration_since(t).as_secs_f64();
-            if dt > 0.0 {
+        match self.last_rate {
+            Some(t) if now.duration_since(t) >= RATE_WINDOW => {
+                let dt = now.duration_since(t).as_secs_f64();
                 self.msg.rate_hz = (self.msg.received - self.received_at_last) as f64 / dt;
+                self.received_at_last = self.msg.received;
+                self.last_rate = Some(now);
+            }
+            Some(_) => {}
+            None => {
+                self.received_at_last = self.msg.received;
+                self.last_rate = Some(now);
             }
         }
         self.msg.last_input_age = self
             .newest_input_wall
             .map_or(-1.0, |t| now.duration_since(t).as_secs_f64());
-        self.received_at_last = self.msg.received;
         self.msg.header = Header::new(self.newest_input_ns, self.seq);
         self.seq += 1;
         self.last_publish = Some(now);

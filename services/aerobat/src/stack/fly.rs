@@ -86,6 +86,26 @@ pub struct FlightSummary {
     pub gaps: u64,
     /// Service restarts.
     pub restarts: u64,
+    /// Services killed by the supervisor's watchdog (no heartbeat within the deadline).
+    pub watchdog_kills: u64,
+    /// Every touchdown of an airborne vehicle (sim truth).
+    pub touchdowns: Vec<TouchdownSummary>,
+    /// Touchdowns faster than `sim.crash_speed_mps` or tilted more than
+    /// `sim.crash_tilt_deg`: `fly` exits 1.
+    pub crashes: u64,
+}
+
+/// One touchdown, from the sim's truth (the last airborne truth before `landed`).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TouchdownSummary {
+    /// Simulated time of the first landed truth, s.
+    pub t_s: f64,
+    /// Speed `|r_dot|` of the last airborne truth, m/s.
+    pub speed_mps: f64,
+    /// Tilt of the last airborne truth (body z to inertial z), deg.
+    pub tilt_deg: f64,
+    /// Faster or more tilted than the sim's crash thresholds.
+    pub crash: bool,
 }
 
 struct Follow {
@@ -102,10 +122,25 @@ struct Follow {
     fs_cmds: u64,
     fs_episodes: u64,
     plan: Option<PlanStatus>,
+    /// `sim.crash_speed_mps`, `sim.crash_tilt_deg`.
+    crash_limits: (f64, f64),
+    touchdowns: Vec<TouchdownSummary>,
 }
 
 impl Follow {
     fn truth(&mut self, t: &SimTruth) {
+        if let Some(prev) = self.last_truth.filter(|p| p.landed == 0 && t.landed == 1) {
+            let speed = prev.vel.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let q = aerobat_math::Quat::from_array(prev.q).normalized();
+            let tilt = q.body_z().z.clamp(-1.0, 1.0).acos().to_degrees();
+            let (max_speed, max_tilt) = self.crash_limits;
+            self.touchdowns.push(TouchdownSummary {
+                t_s: ns_to_s(t.header.stamp_ns),
+                speed_mps: speed,
+                tilt_deg: tilt,
+                crash: speed > max_speed || tilt > max_tilt,
+            });
+        }
         self.last_truth = Some(*t);
         self.sim_ns = t.header.stamp_ns;
         self.landed = t.landed == 1;
@@ -214,7 +249,9 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     let att = bus.polled_subscriber::<AttitudeCommand>().map_err(sub)?;
     let trajs = bus.polled_subscriber::<Trajectory>().map_err(sub)?;
     let status = bus.polled_subscriber::<PlanStatus>().map_err(sub)?;
-    let mut sup = Supervisor::new(&resolved, &prefix, &loaded.config.supervisor, Some(log.clone()))?;
+    let lockstep = (loaded.config.stack.clock == ClockMode::Lockstep).then_some(&loaded.config.lockstep);
+    let mut sup = Supervisor::new(&resolved, &prefix, &loaded.config.supervisor, Some(log.clone()))?
+        .with_watchdog(lockstep);
     eprintln!(
         "flying `{name}` ({}) on {}, recording to {}",
         mission_path.display(),
@@ -237,6 +274,11 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         fs_cmds: 0,
         fs_episodes: 0,
         plan: None,
+        crash_limits: (
+            loaded.config.sim.crash_speed_mps,
+            loaded.config.sim.crash_tilt_deg,
+        ),
+        touchdowns: Vec::new(),
     };
     let bar = indicatif::ProgressBar::new(1000);
     bar.set_style(
@@ -252,7 +294,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             outcome = Err(CliError::failure("interrupted"));
             break;
         }
-        let _ = health.drain(|_| {});
+        let _ = health.drain(|h| sup.heard(h));
         let _ = trajs.drain(|t| {
             if let Ok(tr) = t.to_planner() {
                 f.traj = Some(tr);
@@ -326,6 +368,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     let wall = wall0.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let restarts = sup.restarts().iter().map(|(_, n)| n).sum();
+    let watchdog_kills = sup.watchdog_kills().iter().map(|(_, n)| n).sum();
     sup.stop_all();
     let _ = bus.cleanup_dead_nodes();
     let (messages_recorded, gaps) = read_sidecar(&with_suffix(&out, ".json"));
@@ -349,11 +392,26 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         messages_recorded,
         gaps,
         restarts,
+        watchdog_kills,
+        crashes: f.touchdowns.iter().filter(|t| t.crash).count() as u64,
+        touchdowns: f.touchdowns,
     };
     if let Some(p) = &args.summary {
         let text = serde_json::to_string_pretty(&s).unwrap_or_default();
         std::fs::write(p, text)
             .map_err(|e| CliError::failure(format!("cannot write `{}`: {e}", p.display())))?;
+    }
+    if outcome.is_ok() && s.crashes > 0 {
+        eprint!("{}", report(&s));
+        let t = s.touchdowns.iter().find(|t| t.crash).copied();
+        return Err(CliError::failure(format!(
+            "the vehicle crashed: {} touchdown(s) beyond sim.crash_speed_mps / sim.crash_tilt_deg{}",
+            s.crashes,
+            t.map_or(String::new(), |t| format!(
+                ", the first at {:.3} s: {:.2} m/s, tilted {:.1} deg",
+                t.t_s, t.speed_mps, t.tilt_deg
+            ))
+        )));
     }
     outcome.map(|()| s)
 }
@@ -396,7 +454,8 @@ pub fn report(s: &FlightSummary) -> String {
         "flight `{}` ({}): {:.2} s simulated in {:.2} s of wall time ({:.1}x real time)\n\
          tracking: RMS {:.3} m, max {:.3} m over the {:.2} s trajectory\n\
          failsafes: {} episode(s), {} motor command(s); {}\n\
-         recorded {} messages, {} gap(s), {} restart(s): {}\n",
+         recorded {} messages, {} gap(s), {} restart(s) ({} by the watchdog): {}\n\
+         touchdowns: {}, crashes: {}\n",
         s.mission,
         s.clock,
         s.duration_s,
@@ -415,6 +474,9 @@ pub fn report(s: &FlightSummary) -> String {
         s.messages_recorded,
         s.gaps,
         s.restarts,
-        s.recording
+        s.watchdog_kills,
+        s.recording,
+        s.touchdowns.len(),
+        s.crashes
     )
 }

@@ -99,12 +99,15 @@ pub fn launch(config: &Path, prefix: Option<&str>) -> Result<(), CliError> {
     let health = bus
         .subscriber::<aerobat_messages::ServiceHealth>()
         .map_err(|e| CliError::failure(e.to_string()))?;
-    let mut sup = supervisor::Supervisor::new(config, &prefix, &loaded.config.supervisor, None)?;
+    let lockstep =
+        (loaded.config.stack.clock == aerobat_nodes::ClockMode::Lockstep).then_some(&loaded.config.lockstep);
+    let mut sup = supervisor::Supervisor::new(config, &prefix, &loaded.config.supervisor, None)?
+        .with_watchdog(lockstep);
     tracing::info!(prefix = %prefix, config = %config.display(), "launching the stack");
     sup.start_all(&bus, &health)?;
     tracing::info!("all services running; Ctrl-C stops the stack");
     while bus.wait(std::time::Duration::from_millis(20)) {
-        let _ = health.drain(|_| {});
+        let _ = health.drain(|h| sup.heard(h));
         sup.poll(&bus, &mut |_| Vec::new());
     }
     tracing::info!("stopping the stack");

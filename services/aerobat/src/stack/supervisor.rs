@@ -11,11 +11,22 @@
 //! resources are cleaned first. Shutdown runs in reverse start order (the sim first, the
 //! recorder last so that it records everything and finishes its file): SIGTERM, then
 //! SIGKILL after `supervisor.stop_timeout_s`.
+//!
+//! **Watchdog.** Every service publishes its health every 10 ms from its loop (the
+//! heartbeat, `aerobat_runtime::HEALTH_PERIOD`); whoever runs the supervisor hands each
+//! health message it receives to [`Supervisor::heard`]. A running service whose newest
+//! heartbeat (of its current process) is older than its deadline is killed with SIGKILL
+//! and then restarted like any service that died (a stopped or hung process is alive:
+//! only the heartbeat shows it). The deadline is `supervisor.heartbeat_deadline_ms` for
+//! the sim, estimator, controller and bridge and `supervisor.heartbeat_deadline_slow_ms`
+//! for the planner and recorder, plus in lock-step the longest wait the service's loop
+//! may block in (`lockstep.step_timeout_ms`, the controller's `lockstep.plan_timeout_ms`).
+//! A service is watched from its first heartbeat on (start-up is the ready timeout's).
 
 use crate::error::CliError;
 use aerobat_bus::{Bus, Subscriber};
 use aerobat_messages::ServiceHealth;
-use aerobat_nodes::config::SupervisorConfig;
+use aerobat_nodes::config::{LockstepConfig, SupervisorConfig};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -33,6 +44,12 @@ struct Slot {
     consecutive_restarts: usize,
     restart_at: Option<Instant>,
     restarts: u64,
+    /// Wall time of the newest heartbeat of the current process.
+    heard: Option<Instant>,
+    /// Watchdog deadline (None: not watched).
+    deadline: Option<Duration>,
+    /// Kills by the watchdog so far.
+    watchdog_kills: u64,
 }
 
 /// The services of one stack instance.
@@ -73,11 +90,75 @@ impl Supervisor {
                     consecutive_restarts: 0,
                     restart_at: None,
                     restarts: 0,
+                    heard: None,
+                    deadline: None,
+                    watchdog_kills: 0,
                 })
                 .collect(),
             log,
             env: Vec::new(),
         })
+    }
+
+    /// Arms the watchdog (see the module docs) with the deadlines of `cfg` for the clock
+    /// (`lockstep`: the waits of `lock` are added). A deadline of 0 leaves it off.
+    pub fn with_watchdog(mut self, lockstep: Option<&LockstepConfig>) -> Self {
+        for s in &mut self.slots {
+            let slow = matches!(s.name.as_str(), "planner" | "recorder");
+            let base = if slow {
+                self.cfg.heartbeat_deadline_slow_ms
+            } else {
+                self.cfg.heartbeat_deadline_ms
+            };
+            let wait = match (lockstep, s.name.as_str()) {
+                (None, _) => 0,
+                (Some(l), "controller") => l.step_timeout_ms.max(l.plan_timeout_ms),
+                (Some(l), _) => l.step_timeout_ms,
+            };
+            s.deadline = (base > 0).then(|| Duration::from_millis(base + wait));
+        }
+        self
+    }
+
+    /// A health message (the heartbeat) received from one of the services.
+    pub fn heard(&mut self, h: &ServiceHealth) {
+        let now = Instant::now();
+        for s in &mut self.slots {
+            if s.child.as_ref().is_some_and(|c| c.id() == h.pid) {
+                s.heard = Some(now);
+            }
+        }
+    }
+
+    /// Kills (SIGKILL) every watched service whose heartbeat is older than its deadline,
+    /// saying so; [`Supervisor::poll`] then restarts it.
+    fn watchdog(&mut self) {
+        let now = Instant::now();
+        for s in &mut self.slots {
+            let (Some(deadline), Some(heard), Some(c)) = (s.deadline, s.heard, s.child.as_ref()) else {
+                continue;
+            };
+            let age = now.duration_since(heard);
+            if age > deadline {
+                tracing::warn!(service = %s.name, pid = c.id(),
+                    "watchdog: no heartbeat for {} ms (deadline {} ms): killing it to restart it",
+                    age.as_millis(), deadline.as_millis());
+                // SAFETY: kill(2) on our own child's pid (not reaped yet: still ours).
+                unsafe {
+                    libc::kill(c.id() as libc::pid_t, libc::SIGKILL);
+                }
+                s.heard = None;
+                s.watchdog_kills += 1;
+            }
+        }
+    }
+
+    /// Kills by the watchdog so far per service.
+    pub fn watchdog_kills(&self) -> Vec<(String, u64)> {
+        self.slots
+            .iter()
+            .map(|s| (s.name.clone(), s.watchdog_kills))
+            .collect()
     }
 
     /// The same, with extra environment variables for every service it starts (a replay
@@ -179,6 +260,7 @@ impl Supervisor {
     /// often. `env_for` gives extra environment variables for a restart (the sim's
     /// resume file). Returns the names restarted now.
     pub fn poll(&mut self, bus: &Bus, env_for: &mut dyn FnMut(&str) -> Vec<(String, String)>) -> Vec<String> {
+        self.watchdog();
         let mut restarted = Vec::new();
         let now = Instant::now();
         for i in 0..self.slots.len() {
@@ -215,6 +297,7 @@ impl Supervisor {
                         s.started = now;
                         s.restart_at = None;
                         s.restarts += 1;
+                        s.heard = None;
                         restarted.push(name);
                     }
                     Err(e) => {
