@@ -47,3 +47,31 @@ impl iceoryx2::service::Service for Service {
 }
 
 impl ServiceInternal<Service> for Service {}
+
+/// Compile-time proof that [`Service`] still has `ipc::Service`'s building blocks: if an
+/// iceoryx2 upgrade changes any of them, this stops compiling (iceoryx2 is pinned exactly
+/// in the workspace's `Cargo.toml`, so an upgrade is always a deliberate edit). Only
+/// `ArcThreadSafetyPolicy` is ours ([`Pooled`]). Generic members are compared at `u64`.
+#[allow(dead_code)]
+fn same_building_blocks_as_ipc_service() {
+    use iceoryx2::service::{ipc, Service as S};
+    trait Same<T> {}
+    impl<T> Same<T> for T {}
+    fn same<A: Same<B>, B>() {}
+    type Ipc = ipc::Service;
+    same::<<Service as S>::StaticStorage, <Ipc as S>::StaticStorage>();
+    same::<<Service as S>::ConfigSerializer, <Ipc as S>::ConfigSerializer>();
+    same::<<Service as S>::PersistentDynamicStorage<u64>, <Ipc as S>::PersistentDynamicStorage<u64>>();
+    same::<<Service as S>::Bag, <Ipc as S>::Bag>();
+    same::<<Service as S>::DynamicStorage<u64>, <Ipc as S>::DynamicStorage<u64>>();
+    same::<<Service as S>::ServiceNameHasher, <Ipc as S>::ServiceNameHasher>();
+    same::<<Service as S>::SharedMemory, <Ipc as S>::SharedMemory>();
+    same::<<Service as S>::ResizableSharedMemory, <Ipc as S>::ResizableSharedMemory>();
+    same::<<Service as S>::Connection, <Ipc as S>::Connection>();
+    same::<<Service as S>::Event, <Ipc as S>::Event>();
+    same::<<Service as S>::Monitoring, <Ipc as S>::Monitoring>();
+    same::<<Service as S>::Reactor, <Ipc as S>::Reactor>();
+    same::<<Service as S>::BlackboardMgmt<u64>, <Ipc as S>::BlackboardMgmt<u64>>();
+    same::<<Service as S>::BlackboardPayload, <Ipc as S>::BlackboardPayload>();
+    same::<<Service as S>::UniqueId, <Ipc as S>::UniqueId>();
+}

@@ -142,8 +142,10 @@ fn fly(n: usize, force_waitset: bool) -> Outcome {
                             stopped = true;
                         } else {
                             seqs.push(m.header.seq);
-                            let mut e = StateEstimate::default();
-                            e.header = Header::new(m.header.stamp_ns, m.header.seq);
+                            let e = StateEstimate {
+                                header: Header::new(m.header.stamp_ns, m.header.seq),
+                                ..Default::default()
+                            };
                             echo.publish(&e).unwrap();
                             published += u64::from(counting);
                         }

@@ -636,9 +636,11 @@ fn a_period_event_wakes_its_subscriber_once_per_period_and_the_topic_event_every
     let mut woken_at = Vec::new();
     for k in 0..100u64 {
         let stamp = k * 1_000_000 + 300_000;
-        let mut e = StateEstimate::default();
-        e.header = Header::new(stamp, k);
-        e.q = [1.0, 0.0, 0.0, 0.0];
+        let e = StateEstimate {
+            header: Header::new(stamp, k),
+            q: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
         p.publish(&e).unwrap();
         if every.clear_events().unwrap() > 0 {
             every_wakes += 1;

@@ -72,6 +72,7 @@ pub struct OuterState {
 ///   while the vehicle stays upright), a vehicle that can reverse its thrust (variable
 ///   pitch) flies with the opposite sign, negative thrust, instead of turning over; a
 ///   fixed-pitch vehicle holds its attitude.
+///
 /// While the command is held near free fall the attitude follows the reference's own
 /// force with the sign that keeps the axis. This gives the paper's "small corner" in the
 /// commanded attitude (Fig. 2).

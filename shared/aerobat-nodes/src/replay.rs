@@ -547,7 +547,7 @@ pub fn compare(
             .collect();
         let mine: Vec<&[u8]> = replayed
             .iter()
-            .filter(|(t, b)| *t == topic && after(b) && seq_of(b) % keep == 0)
+            .filter(|(t, b)| *t == topic && after(b) && seq_of(b).is_multiple_of(keep))
             .map(|(_, b)| b.as_slice())
             .collect();
         for (k, r) in rec.iter().enumerate() {

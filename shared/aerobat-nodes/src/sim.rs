@@ -667,7 +667,7 @@ impl SimNode {
     /// lost). Refuses a truth that does not validate or is not on the 1 ms grid.
     pub fn resume_from(&mut self, truth: &SimTruth) -> Result<(), NodeError> {
         truth.validate()?;
-        if truth.header.stamp_ns % STEP_NS != 0 {
+        if !truth.header.stamp_ns.is_multiple_of(STEP_NS) {
             return Err(NodeError::Input(format!(
                 "SimTruth: stamp {} ns is not on the 1 ms step grid",
                 truth.header.stamp_ns

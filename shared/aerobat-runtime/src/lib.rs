@@ -407,7 +407,7 @@ impl Health {
 
     /// Publishes when [`HEALTH_PERIOD`] has passed since the last one (call it often).
     pub fn maybe_publish(&mut self) {
-        let due = self.last_publish.map_or(true, |t| t.elapsed() >= HEALTH_PERIOD);
+        let due = self.last_publish.is_none_or(|t| t.elapsed() >= HEALTH_PERIOD);
         if due {
             self.publish_now();
         }

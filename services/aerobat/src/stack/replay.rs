@@ -165,14 +165,14 @@ pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
             from: from.as_ref(),
             save_at_ns,
         };
-        replay(&stack, &msgs, &asked, &options).map_err(|e| CliError::input(e.to_string()))?
+        replay(&stack, msgs, &asked, &options).map_err(|e| CliError::input(e.to_string()))?
     } else {
         let from = args
             .from_state
             .as_deref()
             .zip(from.as_ref())
             .map(|(path, snapshot)| super::replay_ipc::FromState { path, snapshot });
-        super::replay_ipc::replay(&stack, &msgs, &asked, from)?
+        super::replay_ipc::replay(&stack, msgs, &asked, from)?
     };
     if let (Some(path), Some(s)) = (&args.save_state, &outcome.snapshot) {
         std::fs::write(path, s.to_json() + "\n").map_err(|e| {
