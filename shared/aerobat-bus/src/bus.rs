@@ -304,19 +304,18 @@ impl Bus {
 
     /// Create a port, retrying while `transient` says the slots may be held by a dead
     /// process (see [`Bus::cleanup_dead_nodes`]).
-    fn create_port<R, E: std::fmt::Display>(
+    fn create_port<R, E: std::fmt::Display + std::fmt::Debug>(
         &self,
         topic: &Topic,
         port: &'static str,
         transient: impl Fn(&E) -> bool,
         mut create: impl FnMut() -> Result<R, E>,
     ) -> Result<R, BusError> {
-        self.retry(|| create().map_err(|e| (transient(&e), e.to_string())))
-            .map_err(|why| BusError::Port {
-                port,
-                service: topic.service.to_string(),
-                why,
-            })
+        self.retry(transient, &mut create).map_err(|why| BusError::Port {
+            port,
+            service: topic.service.to_string(),
+            why: why.to_string(),
+        })
     }
 
     /// A `WaitSet` with this bus's signal handling, for an [`crate::EventLoop`].
@@ -386,26 +385,30 @@ impl Bus {
         Ok(n)
     }
 
-    /// Call `f` until it succeeds, fails for good, or `open_timeout` passes. `f` returns
-    /// `(transient, text)` on failure.
-    fn retry<R>(&self, mut f: impl FnMut() -> Result<R, (bool, String)>) -> Result<R, String> {
+    /// Call `f` until it succeeds, fails for good, or `open_timeout` passes; `transient`
+    /// tells the failures that clear by themselves.
+    fn retry<R, E: std::fmt::Debug>(
+        &self,
+        transient: impl Fn(&E) -> bool,
+        mut f: impl FnMut() -> Result<R, E>,
+    ) -> Result<R, E> {
         let start = Instant::now();
         let mut pause = Duration::from_micros(200);
         let mut cleaned = false;
         loop {
             match f() {
                 Ok(r) => return Ok(r),
-                Err((true, why)) if start.elapsed() < self.open_timeout => {
+                Err(why) if transient(&why) && start.elapsed() < self.open_timeout => {
                     if !cleaned {
                         // Ports or nodes of a killed process may hold the slots.
                         let _ = self.cleanup_dead_nodes();
                         cleaned = true;
                     }
-                    tracing::debug!(%why, "retrying");
+                    tracing::debug!(?why, "retrying");
                     std::thread::sleep(pause);
                     pause = (pause * 2).min(Duration::from_millis(50));
                 }
-                Err((_, why)) => return Err(why),
+                Err(why) => return Err(why),
             }
         }
     }
@@ -447,7 +450,7 @@ impl Bus {
         let topic = T::TOPIC;
         let name = Self::service_name(topic)?;
         let q = &topic.qos;
-        let r = self.retry(|| {
+        let r = self.retry(pubsub_transient, || {
             self.node
                 .service_builder(&name)
                 .publish_subscribe::<T>()
@@ -459,10 +462,11 @@ impl Bus {
                 .subscriber_max_borrowed_samples(q.max_borrowed)
                 .enable_safe_overflow(true)
                 .open_or_create()
-                .map_err(|e| (pubsub_transient(&e), format!("{e:?}")))
         });
         r.map_err(|why| {
-            if why.contains("IncompatibleTypes") {
+            use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as O;
+            use PublishSubscribeOpenOrCreateError as E;
+            if matches!(why, E::PublishSubscribeOpenError(O::IncompatibleTypes)) {
                 // SAFETY: type_name only returns a static string.
                 let ours = unsafe { <T as ZeroCopySend>::type_name() };
                 BusError::IncompatibleType {
@@ -480,7 +484,7 @@ impl Bus {
                 BusError::Open {
                     service: topic.service.into(),
                     type_name: topic.type_name.into(),
-                    why: format!("{why}{}", hint(&why)),
+                    why: format!("{why:?}{}", pubsub_hint(&why)),
                 }
             }
         })
@@ -501,7 +505,7 @@ impl Bus {
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, BusError> {
         let name = Self::service_name_of(event, topic)?;
         let q = &topic.qos;
-        self.retry(|| {
+        self.retry(event_transient, || {
             self.node
                 .service_builder(&name)
                 .event()
@@ -509,25 +513,75 @@ impl Bus {
                 .max_listeners(q.max_subscribers)
                 .max_nodes(q.max_nodes)
                 .open_or_create()
-                .map_err(|e| (event_transient(&e), format!("{e:?}")))
         })
         .map_err(|why| BusError::Open {
             service: format!("{event} (event)"),
             type_name: topic.type_name.into(),
-            why: format!("{why}{}", hint(&why)),
+            why: format!("{why:?}{}", event_hint(&why)),
         })
     }
 }
 
-fn hint(why: &str) -> &'static str {
-    if why.contains("DoesNotSupportRequested") || why.contains("IncompatibleOverflow") {
-        " (the service was created with other QoS: a process built from another \
-         aerobat-messages is running on this prefix)"
-    } else if why.contains("InsufficientPermissions") {
-        " (another user owns this prefix's files: choose another AEROBAT_PREFIX)"
-    } else {
-        ""
+/// Why an open failed, in the stack's words (the variant itself is printed too).
+enum Hint {
+    /// The service exists with other QoS limits.
+    OtherQos,
+    /// The prefix's files belong to another user.
+    Permissions,
+    None,
+}
+
+impl Hint {
+    fn text(self) -> &'static str {
+        match self {
+            Hint::OtherQos => {
+                " (the service was created with other QoS: a process built from another \
+                 aerobat-messages is running on this prefix)"
+            }
+            Hint::Permissions => " (another user owns this prefix's files: choose another AEROBAT_PREFIX)",
+            Hint::None => "",
+        }
     }
+}
+
+fn pubsub_hint(e: &PublishSubscribeOpenOrCreateError) -> &'static str {
+    use iceoryx2::service::builder::publish_subscribe::{
+        PublishSubscribeCreateError as C, PublishSubscribeOpenError as O,
+    };
+    use PublishSubscribeOpenOrCreateError as E;
+    match e {
+        E::PublishSubscribeOpenError(
+            O::DoesNotSupportRequestedMinBufferSize
+            | O::DoesNotSupportRequestedMinHistorySize
+            | O::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+            | O::DoesNotSupportRequestedAmountOfPublishers
+            | O::DoesNotSupportRequestedAmountOfSubscribers
+            | O::DoesNotSupportRequestedAmountOfNodes
+            | O::IncompatibleOverflowBehavior,
+        ) => Hint::OtherQos,
+        E::PublishSubscribeOpenError(O::InsufficientPermissions)
+        | E::PublishSubscribeCreateError(C::InsufficientPermissions) => Hint::Permissions,
+        _ => Hint::None,
+    }
+    .text()
+}
+
+fn event_hint(e: &EventOpenOrCreateError) -> &'static str {
+    use iceoryx2::service::builder::event::{EventCreateError as C, EventOpenError as O};
+    use EventOpenOrCreateError as E;
+    match e {
+        E::EventOpenError(
+            O::DoesNotSupportRequestedAmountOfNotifiers
+            | O::DoesNotSupportRequestedAmountOfListeners
+            | O::DoesNotSupportRequestedMaxEventId
+            | O::DoesNotSupportRequestedAmountOfNodes,
+        ) => Hint::OtherQos,
+        E::EventOpenError(O::InsufficientPermissions) | E::EventCreateError(C::InsufficientPermissions) => {
+            Hint::Permissions
+        }
+        _ => Hint::None,
+    }
+    .text()
 }
 
 /// Failures that clear by themselves when another process finishes creating, removing or
