@@ -14,6 +14,7 @@
 
 #![warn(missing_docs)]
 
+pub mod attitude;
 pub mod backend;
 
 use aerobat_bus::{BusError, Control, EventLoop, Exit, Subscriber, Wake};
@@ -119,6 +120,35 @@ impl Shell<'_> {
     }
 }
 
+/// The loop of an attitude-level backend ([`attitude`]): the inner loop of
+/// [`BridgeNode`] is not run (the autopilot runs its own).
+fn run_attitude_level(
+    service: &mut aerobat_runtime::Service,
+    backend: Box<dyn AutopilotBackend>,
+) -> Result<(), RuntimeError> {
+    let cfg = &service.config().bridge;
+    let params = aerobat_nodes::autopilot::StreamParams::new(&service.stack.vehicle.vehicle, cfg);
+    let stream =
+        aerobat_nodes::autopilot::AttitudeStream::new(params).map_err(|source| RuntimeError::Node {
+            service: "bridge",
+            source,
+        })?;
+    let ports = attitude::Ports::open(&service.bus)?;
+    let lockstep = service.lockstep();
+    service.ready();
+    attitude::run(
+        stream,
+        backend,
+        &ports,
+        &mut service.health,
+        &service.bus,
+        lockstep,
+    )?;
+    service.health.set_status(HEALTH_STOPPING);
+    service.health.publish_now();
+    Ok(())
+}
+
 /// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("bridge", args)?;
@@ -138,8 +168,14 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         source,
     })?;
     aerobat_runtime::restore_saved_state("bridge", |snap| snap.bridge.as_ref().map(|st| node.restore(st)))?;
-    let backend = backend::open(cfg.backend, &service.bus)?;
-    tracing::info!(backend = backend.name(), "autopilot backend open");
+    let negative = service.stack.vehicle.vehicle.actuator.f_min < 0.0;
+    let backend =
+        backend::open(&cfg, &service.bus, negative).map_err(|e| RuntimeError::Other(e.to_string()))?;
+    let caps = backend.capabilities();
+    tracing::info!(backend = backend.name(), ?caps, "autopilot backend open");
+    if caps.attitude_level {
+        return run_attitude_level(&mut service, backend);
+    }
     let estimates = service.bus.subscriber::<StateEstimate>()?;
     let commands = service.bus.subscriber::<AttitudeCommand>()?;
     let (lockstep, step_timeout) = (service.lockstep(), service.step_timeout());

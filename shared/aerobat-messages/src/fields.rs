@@ -104,6 +104,8 @@ pub fn of_topic(topic: &str) -> Option<Vec<Field>> {
         t if t == AttitudeCommand::TOPIC.service => AttitudeCommand::fields(),
         t if t == MotorCommand::TOPIC.service => MotorCommand::fields(),
         t if t == ServiceHealth::TOPIC.service => ServiceHealth::fields(),
+        t if t == AutopilotStatus::TOPIC.service => AutopilotStatus::fields(),
+        t if t == AutopilotState::TOPIC.service => AutopilotState::fields(),
         _ => return None,
     };
     Some(f)

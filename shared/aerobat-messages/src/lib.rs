@@ -58,6 +58,7 @@
 
 #![warn(missing_docs)]
 
+pub mod autopilot;
 mod convert;
 mod error;
 pub mod fields;
@@ -65,6 +66,7 @@ mod msgs;
 pub mod schema;
 mod topics;
 
+pub use autopilot::*;
 pub use convert::{arr3, quat, read_text, vec3, write_text};
 pub use error::{MessageError, Problem};
 pub use fields::{Field, Fields, RosType};

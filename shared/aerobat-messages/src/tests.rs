@@ -108,6 +108,8 @@ macro_rules! all_types {
         $m::<AttitudeCommand>();
         $m::<MotorCommand>();
         $m::<ServiceHealth>();
+        $m::<AutopilotStatus>();
+        $m::<AutopilotState>();
     };
 }
 
@@ -132,6 +134,8 @@ fn every_topic_has_a_type() {
     note::<AttitudeCommand>(&mut seen);
     note::<MotorCommand>(&mut seen);
     note::<ServiceHealth>(&mut seen);
+    note::<AutopilotStatus>(&mut seen);
+    note::<AutopilotState>(&mut seen);
     let all: HashSet<_> = TOPICS.iter().map(|t| t.service).collect();
     assert_eq!(seen, all);
 }

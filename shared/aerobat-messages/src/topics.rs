@@ -1,5 +1,6 @@
 //! The topic table: service names, type names, QoS and ROS 2 schemas.
 
+use crate::autopilot::{AutopilotState, AutopilotStatus};
 use crate::msgs::*;
 use crate::BusMessage;
 
@@ -343,6 +344,63 @@ const HEALTH_SCHEMA: &str = concat!(
     header_msg!(),
 );
 
+/// ROS 2 schema of [`AutopilotStatus`].
+const AUTOPILOT_STATUS_SCHEMA: &str = concat!(
+    "# aerobat::AutopilotStatusV1: link and state machine of an attitude-level autopilot.\n",
+    "aerobat_msgs/Header header\n",
+    "# Time since the newest packet from the autopilot, s (-1: none).\n",
+    "float64 link_age_s\n",
+    "uint64 setpoints_sent\n",
+    "uint64 packets_received\n",
+    "# Garbage or truncated packets, counted and ignored.\n",
+    "uint64 packets_bad\n",
+    "uint32 custom_mode\n",
+    "# PX4 main mode or ArduCopter mode number.\n",
+    "uint32 mode\n",
+    "uint32 last_ack_command\n",
+    "uint32 last_ack_result\n",
+    "# 0 disconnected, 1 connected, 2 audit, 3 streaming, 4 mode, 5 arming, 6 flying,\n",
+    "# 7 released, 8 refused, 9 landing.\n",
+    "uint8 step\n",
+    "uint8 armed\n",
+    "uint8 in_control_mode\n",
+    "# 0 pending, 1 ok, 2 failed.\n",
+    "uint8 audit\n",
+    "uint8 failsafe\n",
+    "uint8 link_alarm\n",
+    "uint8 autopilot_failsafe\n",
+    "# 1 PX4, 2 ArduPilot, 3 Betaflight.\n",
+    "uint8 autopilot\n",
+    "# UTF-8, NUL-padded.\n",
+    "uint8[128] reason\n",
+    header_msg!(),
+);
+
+/// ROS 2 schema of [`AutopilotState`].
+const AUTOPILOT_STATE_SCHEMA: &str = concat!(
+    "# aerobat::AutopilotStateV1: the autopilot's estimate and IMU in Aerobat's frames.\n",
+    "aerobat_msgs/Header header\n",
+    "# Autopilot's stamp, us (its boot clock).\n",
+    "uint64 autopilot_time_us\n",
+    "# Receive stamp, ns (bridge monotonic clock).\n",
+    "uint64 receive_ns\n",
+    "# Attitude [q0 q1 q2 q3], inertial to body (Eq. 1).\n",
+    "float64[4] q\n",
+    "# Body rates, rad/s.\n",
+    "float64[3] omega\n",
+    "# Position, m (inertial, z up).\n",
+    "float64[3] pos\n",
+    "# Velocity, m/s (inertial).\n",
+    "float64[3] vel\n",
+    "# IMU rate, rad/s, and specific force, m/s^2 (body).\n",
+    "float64[3] gyro\n",
+    "float64[3] accel\n",
+    "# 1 attitude, 2 rates, 4 position, 8 velocity, 16 IMU.\n",
+    "uint8 valid\n",
+    "uint8[7] pad\n",
+    header_msg!(),
+);
+
 /// Index of each topic in [`TOPICS`].
 mod idx {
     pub const IMU: usize = 0;
@@ -355,6 +413,8 @@ mod idx {
     pub const ATTITUDE_COMMAND: usize = 7;
     pub const MOTOR_COMMAND: usize = 8;
     pub const HEALTH: usize = 9;
+    pub const AUTOPILOT_STATUS: usize = 10;
+    pub const AUTOPILOT_STATE: usize = 11;
 }
 
 /// The outer loop's own wake-up: an event service without payload that a publisher of
@@ -458,6 +518,24 @@ pub const TOPICS: &[Topic] = &[
         rate_hz: 0.0,
         qos: Qos::HEALTH,
     },
+    Topic {
+        service: "aerobat/autopilot/status",
+        type_name: "aerobat::AutopilotStatusV1",
+        schema_name: "aerobat_msgs/msg/AutopilotStatus",
+        schema: AUTOPILOT_STATUS_SCHEMA,
+        size: core::mem::size_of::<AutopilotStatus>(),
+        rate_hz: 10.0,
+        qos: Qos::MEDIUM,
+    },
+    Topic {
+        service: "aerobat/autopilot/state",
+        type_name: "aerobat::AutopilotStateV1",
+        schema_name: "aerobat_msgs/msg/AutopilotState",
+        schema: AUTOPILOT_STATE_SCHEMA,
+        size: core::mem::size_of::<AutopilotState>(),
+        rate_hz: 100.0,
+        qos: Qos::MEDIUM,
+    },
 ];
 
 /// The topic with this iceoryx2 service name.
@@ -505,4 +583,6 @@ topic_of!(
     AttitudeCommand => idx::ATTITUDE_COMMAND,
     MotorCommand => idx::MOTOR_COMMAND,
     ServiceHealth => idx::HEALTH,
+    AutopilotStatus => idx::AUTOPILOT_STATUS,
+    AutopilotState => idx::AUTOPILOT_STATE,
 );

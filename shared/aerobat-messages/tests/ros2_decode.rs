@@ -191,6 +191,8 @@ fn mcap_ros2_support_decodes_every_field_of_every_topic() {
     sample::<AttitudeCommand>(&mut text);
     sample::<MotorCommand>(&mut text);
     sample::<ServiceHealth>(&mut text);
+    sample::<AutopilotStatus>(&mut text);
+    sample::<AutopilotState>(&mut text);
     let path = std::env::temp_dir().join(format!("aerobat-msgs-decode-{}.txt", std::process::id()));
     std::fs::write(&path, text).unwrap();
     let out = Command::new("python3")

@@ -21,11 +21,19 @@ pub enum BackendKind {
     Sim,
 }
 
+impl BackendKind {
+    /// True for a backend that takes attitude commands (the autopilot runs its own
+    /// attitude loop; [`crate::autopilot::AttitudeStream`]), false for motor commands.
+    pub fn attitude_level(&self) -> bool {
+        !matches!(self, BackendKind::Sim)
+    }
+}
+
 /// `[bridge]` of `config/stack.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BridgeConfig {
-    /// Autopilot backend (`"sim"`).
+    /// Autopilot backend (`"sim"`, `"mavlink"`).
     pub backend: BackendKind,
     /// An attitude command older than this (estimate stamp minus command stamp) is stale:
     /// failsafe descent, s.
@@ -41,6 +49,11 @@ pub struct BridgeConfig {
     /// Without a usable estimate the motors are disarmed after this long, s (enough to
     /// come down from the flight's height at `descent_speed_mps`).
     pub disarm_after_s: f64,
+    /// Attitude-level backends: after this long of level descent on a stale command the
+    /// bridge asks the autopilot to land, s.
+    pub land_after_s: f64,
+    /// `[bridge.mavlink]`, used when `backend = "mavlink"`.
+    pub mavlink: crate::mavlink::MavlinkConfig,
 }
 
 impl Default for BridgeConfig {
@@ -53,6 +66,8 @@ impl Default for BridgeConfig {
             landed_height_m: 0.05,
             landed_speed_mps: 0.15,
             disarm_after_s: 10.0,
+            land_after_s: 2.0,
+            mavlink: crate::mavlink::MavlinkConfig::default(),
         }
     }
 }
@@ -75,7 +90,9 @@ impl BridgeConfig {
         pos("descent_speed_mps", self.descent_speed_mps)?;
         pos("landed_height_m", self.landed_height_m)?;
         pos("landed_speed_mps", self.landed_speed_mps)?;
-        pos("disarm_after_s", self.disarm_after_s)
+        pos("disarm_after_s", self.disarm_after_s)?;
+        pos("land_after_s", self.land_after_s)?;
+        Ok(())
     }
 }
 

@@ -47,12 +47,14 @@
 
 #![warn(missing_docs)]
 
+pub mod autopilot;
 pub mod bridge;
 pub mod config;
 pub mod controller;
 pub mod error;
 pub mod estimator;
 pub mod lockstep;
+pub mod mavlink;
 pub mod planner;
 pub mod replay;
 pub mod sim;
