@@ -174,5 +174,6 @@ pub fn open(
 ) -> Result<Box<dyn AutopilotBackend>, BackendError> {
     Ok(match cfg.backend {
         BackendKind::Sim => Box::new(SimBackend::new(bus, negative_collective)?),
+        BackendKind::Mavlink => Box::new(crate::mavlink::MavlinkBackend::open(&cfg.mavlink)?),
     })
 }

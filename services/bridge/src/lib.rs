@@ -16,6 +16,8 @@
 
 pub mod attitude;
 pub mod backend;
+pub mod frames;
+pub mod mavlink;
 
 use aerobat_bus::{BusError, Control, EventLoop, Exit, Subscriber, Wake};
 use aerobat_messages::{

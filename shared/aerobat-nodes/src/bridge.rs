@@ -19,6 +19,9 @@ pub enum BackendKind {
     /// Motor commands to the simulator over the bus (`aerobat/motor_command`).
     #[default]
     Sim,
+    /// Attitude setpoints to PX4 or ArduPilot over MAVLink (`[bridge.mavlink]`): the
+    /// autopilot runs the attitude loop and mixer.
+    Mavlink,
 }
 
 impl BackendKind {
@@ -92,6 +95,9 @@ impl BridgeConfig {
         pos("landed_speed_mps", self.landed_speed_mps)?;
         pos("disarm_after_s", self.disarm_after_s)?;
         pos("land_after_s", self.land_after_s)?;
+        if self.backend == BackendKind::Mavlink {
+            self.mavlink.validate()?;
+        }
         Ok(())
     }
 }

@@ -39,8 +39,9 @@ pub struct MavlinkConfig {
     pub stream_rate_hz: f64,
     /// No packet from the autopilot for this long: link alarm, s.
     pub link_timeout_s: f64,
-    /// Setpoints streamed at least this long before the mode switch, s (PX4 needs a
-    /// proof of life before OFFBOARD; 1 s is PX4's documented minimum margin).
+    /// Setpoints streamed at least this long before the mode switch, s (the setpoints
+    /// must be streaming before OFFBOARD / GUIDED is asked; the default 1.2 s keeps the
+    /// wanted 1 s as the autopilot counts it, with 0.2 s for the link's jitter).
     pub stream_before_mode_s: f64,
     /// A command without COMMAND_ACK after this long is sent again, s.
     pub ack_timeout_s: f64,
@@ -70,7 +71,7 @@ impl Default for MavlinkConfig {
             target_component: 1,
             stream_rate_hz: 100.0,
             link_timeout_s: 0.1,
-            stream_before_mode_s: 1.0,
+            stream_before_mode_s: 1.2,
             ack_timeout_s: 0.3,
             command_tries: 3,
             telemetry_rate_hz: 100.0,
