@@ -14,18 +14,22 @@
 //! * `aerobat replay FILE.mcap` replays a recording through the services (processes or
 //!   in-process) and compares every output; `aerobat references` does it for the
 //!   reference flights of `recordings/` (`--remake`: fly them again).
+//! * `aerobat info FILE.mcap` says what a recording holds and what a replay of it needs.
 //! * `aerobat plot FILE.mcap --out DIR` draws the paper's figures from a recording (SVG, PNG).
 //!
 //! Results go to stdout, logs and progress to stderr (`RUST_LOG` filters them). Exit codes:
 //! 0 success, 2 bad usage or input (a file that is missing or invalid), 1 the planner or
 //! the simulation failed on valid input.
 
+mod embedded;
 mod error;
+mod info;
 mod load;
 mod output;
 mod plan;
 mod plot;
 mod references;
+mod references_embed;
 mod sim;
 mod stack;
 
@@ -71,6 +75,9 @@ enum Command {
     /// Draw figures like the paper's from a recording (x-z path, motors, z, roll,
     /// estimator error) as SVG and PNG files in `--out`.
     Plot(plot::PlotArgs),
+    /// What a recording holds: duration, topics with counts, rates and gaps, the
+    /// embedded stack config, vehicle, mission and version, and what a replay needs.
+    Info(info::InfoArgs),
     /// Replay the reference flights of `recordings/` (`--remake`: fly them again, print
     /// what changed, replace the files).
     References(references::ReferencesArgs),
@@ -129,6 +136,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         }
         Command::Replay(a) => return stack::replay::run(&a).map(|t| print!("{t}")),
         Command::Plot(a) => return plot::run(&a).map(|t| print!("{t}")),
+        Command::Info(a) => return info::run(&a).map(|t| print!("{t}")),
         Command::References(a) => return references::run(&a).map(|_| ()),
         Command::Status(a) => return stack::status::run(&a.prefix()).map(|t| print!("{t}")),
         Command::Mission { file, stack: a } => {

@@ -17,8 +17,9 @@ pub struct PlotArgs {
     /// Folder for the figures (created if needed): `<figure>.svg` and `<figure>.png`.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Stack config of the flight, for the vehicle (default: `FILE.mcap.stack.toml` next
-    /// to the recording; without one the nominal thrusts and limits are not drawn).
+    /// Stack config of the flight, for the vehicle (default: the vehicle the recording
+    /// embeds, else `FILE.mcap.stack.toml` next to the recording; without either the
+    /// nominal thrusts and limits are not drawn).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Start of the time window to plot, s since the recording's first stamp (default:
@@ -33,7 +34,12 @@ pub struct PlotArgs {
     pub figures: Vec<String>,
 }
 
-fn vehicle(args: &PlotArgs) -> Result<Option<VehicleParams>, CliError> {
+fn vehicle(args: &PlotArgs, rec: &aerobat_recording::Recording) -> Result<Option<VehicleParams>, CliError> {
+    if args.config.is_none() {
+        if let Some(e) = crate::embedded::stack_of(&args.recording, rec)? {
+            return Ok(Some(e.stack.vehicle.vehicle));
+        }
+    }
     let (path, explicit) = match &args.config {
         Some(p) => (p.clone(), true),
         None => (
@@ -92,7 +98,7 @@ pub fn run(args: &PlotArgs) -> Result<String, CliError> {
             recovery.messages_recovered
         );
     }
-    let vehicle = vehicle(args)?;
+    let vehicle = vehicle(args, &rec)?;
     let mut flight = Flight::from_recording(&rec);
     drop(rec);
     if args.from.is_some() || args.to.is_some() {

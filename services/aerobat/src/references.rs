@@ -30,6 +30,11 @@ pub struct ReferencesArgs {
     /// Fly them again, print what changed and replace the files that changed.
     #[arg(long)]
     pub remake: bool,
+    /// Make the existing recordings self-contained without flying them: embed the stack
+    /// config of each side-car and the vehicle and mission it names (every message kept
+    /// as it is, checked), replay from the embedded copies, replace the file.
+    #[arg(long, conflicts_with = "remake")]
+    pub embed: bool,
     /// Only these flights (by name).
     #[arg(long = "only", value_name = "NAME")]
     pub only: Vec<String>,
@@ -107,6 +112,8 @@ pub fn run(args: &ReferencesArgs) -> Result<String, CliError> {
     {
         let line = if args.remake {
             remake(&dir, &list, f)?
+        } else if args.embed {
+            crate::references_embed::embed(&dir, &f.name)?
         } else {
             check(&dir, &f.name)?
         };
@@ -125,9 +132,20 @@ fn check(dir: &Path, name: &str) -> Result<String, CliError> {
             rec_path.display()
         )));
     }
-    let stack = StackConfig::load(fly::with_suffix(&rec_path, ".stack.toml"))
-        .map_err(|e| CliError::input(e.to_string()))?;
+    check_file(&rec_path, name)
+}
+
+/// Replays every service of the recording at `rec_path` (reference `name`) with the
+/// stack it embeds, else its side-car `.stack.toml`; one line, or an error at a divergence.
+pub fn check_file(rec_path: &Path, name: &str) -> Result<String, CliError> {
+    let rec_path = rec_path.to_path_buf();
     let rec = crate::stack::replay::open(&rec_path)?;
+    let embedded = crate::embedded::stack_of(&rec_path, &rec)?;
+    let stack = match &embedded {
+        Some(e) => e.stack.clone(),
+        None => StackConfig::load(fly::with_suffix(&rec_path, ".stack.toml"))
+            .map_err(|e| CliError::input(e.to_string()))?,
+    };
     let all = crate::stack::replay::recorded(&rec);
     let msgs = crate::stack::replay::complete(&rec_path, &all, false)?;
     let o = replay(&stack, msgs, &Service::ALL, &Options::default())

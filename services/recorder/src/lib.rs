@@ -23,6 +23,7 @@
 
 #![warn(missing_docs)]
 
+pub mod embed;
 pub mod summary;
 pub mod taps;
 
@@ -69,7 +70,8 @@ struct Sink {
 }
 
 impl Sink {
-    fn create(path: &Path, cfg: &aerobat_nodes::config::RecorderConfig) -> Sink {
+    fn create(path: &Path, stack: &aerobat_nodes::LoadedStack) -> Sink {
+        let cfg = &stack.config.recorder;
         let opened = path
             .parent()
             .map_or(Ok(()), std::fs::create_dir_all)
@@ -80,6 +82,12 @@ impl Sink {
                     ..RecorderOptions::default()
                 };
                 let mut r = Recorder::create(path, options).map_err(|e| e.to_string())?;
+                // what a replay needs, first: a file cut short still carries it
+                let (meta, files) = embed::of_stack(stack).records(aerobat_runtime::version::unix_time_ns());
+                r.add_metadata(&meta).map_err(|e| e.to_string())?;
+                for f in &files {
+                    r.add_attachment(f).map_err(|e| e.to_string())?;
+                }
                 let ids = TOPICS
                     .iter()
                     .map(|t| {
@@ -241,7 +249,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         let now = std::time::SystemTime::now();
         let path = summary::recording_path(&service.config().stack.recordings, &cfg.file, now);
         tracing::info!(path = %path.display(), "recording to");
-        Some(Sink::create(&path, &cfg))
+        Some(Sink::create(&path, &service.stack))
     } else {
         tracing::info!("recording disabled (recorder.enabled = false)");
         None

@@ -51,6 +51,13 @@
 //! it keeps the flight going. The messages of the chunk that was open when it failed are lost
 //! ([`Recorder::unflushed_messages`] says how many).
 //!
+//! **Metadata and attachments.** [`Recorder::add_metadata`] and [`Recorder::add_attachment`]
+//! write MCAP metadata records and attachments (outside the chunks, CRC-checked); the
+//! stack writes its resolved config, vehicle and mission files and its version before the
+//! first message ([`Embedded`]), so a recording replays without any file beside it.
+//! Topics in other encodings than `cdr` (the Foxglove schemas, protobuf) are added with
+//! [`Recorder::add_topic_encoded`] and their messages written as given.
+//!
 //! # Reading
 //!
 //! [`open`] reads a whole file into memory (the reference flights are about 1 MB, a long
@@ -101,15 +108,17 @@
 
 #![warn(missing_docs)]
 
+mod embed;
 mod reader;
 mod recorder;
 mod repack;
 mod sink;
 mod stats;
 
+pub use embed::{AttachmentRecord, Embedded, MetadataRecord};
 pub use reader::{open, ReadError, RecordedMessage, Recording, Recovery, SchemaInfo, TopicInfo};
-pub use recorder::{Compression, Recorder, RecorderError, RecorderOptions, TopicId};
-pub use repack::repack;
+pub use recorder::{Compression, Recorder, RecorderError, RecorderOptions, TopicId, TopicSchema};
+pub use repack::{embed, repack};
 pub use stats::{RecorderStats, SeqEvent, TopicStats};
 
 /// The CDR encapsulation header written before every payload: representation `CDR_LE`

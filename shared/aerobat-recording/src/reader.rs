@@ -9,7 +9,7 @@ use std::sync::Arc;
 use mcap::records::{self, op, Record};
 use mcap::Summary;
 
-use crate::{CDR_LE_HEADER, MESSAGE_ENCODING_CDR};
+use crate::{AttachmentRecord, Embedded, MetadataRecord, CDR_LE_HEADER, MESSAGE_ENCODING_CDR};
 
 /// Why a file could not be read at all.
 #[derive(Debug, thiserror::Error)]
@@ -93,6 +93,8 @@ pub struct SchemaInfo {
     pub encoding: String,
     /// The schema text (`.msg` definition), decoded as UTF-8 (lossily, should it not be).
     pub text: String,
+    /// The schema bytes as stored (a binary `FileDescriptorSet` for protobuf schemas).
+    pub data: Vec<u8>,
 }
 
 /// One topic of a recording.
@@ -129,6 +131,8 @@ pub struct RecordedMessage {
 pub struct Recording {
     path: PathBuf,
     topics: Vec<TopicInfo>,
+    metadata: Vec<MetadataRecord>,
+    attachments: Vec<AttachmentRecord>,
     messages: Vec<RecordedMessage>,
     recovery: Recovery,
 }
@@ -213,6 +217,21 @@ impl Recording {
         self.messages.iter().filter(move |m| &*m.topic == name)
     }
 
+    /// The metadata records, in file order.
+    pub fn metadata(&self) -> &[MetadataRecord] {
+        &self.metadata
+    }
+
+    /// The attachments whose CRC matched, in file order.
+    pub fn attachments(&self) -> &[AttachmentRecord] {
+        &self.attachments
+    }
+
+    /// The stack's embedded copies (config, vehicle, mission, version), as far as present.
+    pub fn embedded(&self) -> Embedded {
+        Embedded::find(&self.metadata, &self.attachments)
+    }
+
     /// Takes the messages out.
     pub fn into_messages(self) -> Vec<RecordedMessage> {
         self.messages
@@ -235,6 +254,8 @@ struct Scan {
     /// Channel ids in order of definition.
     channel_order: Vec<u16>,
     messages: Vec<RecordedMessage>,
+    metadata: Vec<MetadataRecord>,
+    attachments: Vec<AttachmentRecord>,
     problems: Vec<String>,
     via_summary: bool,
     chunks_recovered: u64,
@@ -256,7 +277,31 @@ impl Scan {
             name: header.name,
             encoding: header.encoding,
             text: String::from_utf8_lossy(data).into_owned(),
+            data: data.to_vec(),
         });
+    }
+
+    /// Keeps a metadata or attachment record (the parser checked an attachment's CRC);
+    /// any other record is ignored, an unparsable one is a problem named by its offset.
+    fn side_record(&mut self, opcode: u8, body: &[u8], offset: usize) {
+        match mcap::parse_record(opcode, body) {
+            Ok(Record::Metadata(m)) => self.metadata.push(MetadataRecord {
+                name: m.name,
+                entries: m.metadata,
+            }),
+            Ok(Record::Attachment { header, data, .. }) => self.attachments.push(AttachmentRecord {
+                name: header.name,
+                media_type: header.media_type,
+                log_time_ns: header.log_time,
+                create_time_ns: header.create_time,
+                data: data.into_owned(),
+            }),
+            Ok(_) => {}
+            Err(err) => self.problems.push(format!(
+                "the {} record at byte {offset} was skipped: {err}",
+                opcode_name(opcode)
+            )),
+        }
     }
 
     fn add_channel(&mut self, channel: records::Channel) {
@@ -384,6 +429,8 @@ impl Scan {
         Recording {
             path,
             topics,
+            metadata: self.metadata,
+            attachments: self.attachments,
             messages: self.messages,
             recovery,
         }
@@ -518,6 +565,7 @@ fn indexed(bytes: &[u8]) -> Result<Scan, String> {
                 name: schema.name.clone(),
                 encoding: schema.encoding.clone(),
                 text: String::from_utf8_lossy(&schema.data).into_owned(),
+                data: schema.data.to_vec(),
             },
         );
     }
@@ -546,6 +594,23 @@ fn indexed(bytes: &[u8]) -> Result<Scan, String> {
                 ));
             }
         }
+    }
+
+    // Metadata and attachments sit between the chunks, found through their indexes.
+    let side = summary.metadata_indexes.iter().map(|m| (m.offset, m.length));
+    let side = side.chain(summary.attachment_indexes.iter().map(|a| (a.offset, a.length)));
+    let mut side: Vec<_> = side.collect();
+    side.sort_unstable();
+    for (offset, length) in side {
+        let start = usize::try_from(offset).unwrap_or(usize::MAX);
+        let end = start.saturating_add(usize::try_from(length).unwrap_or(usize::MAX));
+        if end > summary_start || end < start.saturating_add(9) {
+            scan.problems.push(format!(
+                "a metadata or attachment index points at byte {start}, past the data"
+            ));
+            continue;
+        }
+        scan.side_record(bytes[start], &bytes[start + 9..end], start);
     }
 
     let mut chunks = summary.chunk_indexes.clone();
@@ -622,6 +687,7 @@ fn streamed(bytes: &[u8]) -> Scan {
                     opcode_name(opcode)
                 )),
             },
+            op::METADATA | op::ATTACHMENT => scan.side_record(opcode, body, pos),
             op::DATA_END => {
                 if let Ok(Record::DataEnd(data_end)) = mcap::parse_record(opcode, body) {
                     let calculated = crc32(&bytes[..pos]);
@@ -666,6 +732,8 @@ fn opcode_name(opcode: u8) -> &'static str {
         op::STATISTICS => "statistics",
         op::SUMMARY_OFFSET => "summary offset",
         op::DATA_END => "data end",
+        op::METADATA => "metadata",
+        op::ATTACHMENT => "attachment",
         _ => "unknown",
     }
 }

@@ -70,6 +70,17 @@ impl Default for RecorderOptions {
     }
 }
 
+/// The schema of a topic added with [`Recorder::add_topic_encoded`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TopicSchema<'a> {
+    /// Schema name, like `foxglove.FrameTransforms`.
+    pub name: &'a str,
+    /// Schema encoding: `ros2msg`, `protobuf`, `jsonschema`...
+    pub encoding: &'a str,
+    /// The schema itself (text, or a serialized `FileDescriptorSet` for protobuf).
+    pub data: &'a [u8],
+}
+
 /// Handle of a topic added with [`Recorder::add_topic`], valid for that recorder only.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct TopicId(usize);
@@ -182,8 +193,10 @@ impl RecorderError {
 
 struct Topic {
     channel_id: u16,
+    /// Messages get the CDR encapsulation header (a `cdr` topic).
+    cdr: bool,
     schema_name: String,
-    schema_text: String,
+    schema_data: Vec<u8>,
     stats: TopicStats,
     /// Sequence events logged at warn level so far (later ones go to debug).
     warnings: u32,
@@ -298,26 +311,56 @@ impl Recorder {
         schema_text: &str,
         message_encoding: &str,
     ) -> Result<TopicId, RecorderError> {
+        if message_encoding != MESSAGE_ENCODING_CDR {
+            return Err(RecorderError::InvalidTopic {
+                path: self.path.clone(),
+                topic: topic.to_owned(),
+                reason: format!(
+                    "message encoding {message_encoding:?} is not supported here: add_topic writes \
+                     {MESSAGE_ENCODING_CDR:?} (ROS 2 CDR); other encodings go through add_topic_encoded"
+                ),
+            });
+        }
+        self.add_topic_encoded(
+            topic,
+            &TopicSchema {
+                name: schema_name,
+                encoding: SCHEMA_ENCODING_ROS2MSG,
+                data: schema_text.as_bytes(),
+            },
+            message_encoding,
+        )
+    }
+
+    /// Adds a topic with any schema and message encoding, for example a Foxglove schema
+    /// (`protobuf` schema encoding, a serialized `FileDescriptorSet`, `protobuf` messages).
+    /// Messages of a topic whose encoding is not `cdr` are written by [`Recorder::record`]
+    /// as given, without the CDR header. The same rules as [`Recorder::add_topic`] apply to
+    /// adding a topic twice.
+    pub fn add_topic_encoded(
+        &mut self,
+        topic: &str,
+        schema: &TopicSchema<'_>,
+        message_encoding: &str,
+    ) -> Result<TopicId, RecorderError> {
         let invalid = |reason: String| RecorderError::InvalidTopic {
             path: self.path.clone(),
             topic: topic.to_owned(),
             reason,
         };
+        let (schema_name, schema_text) = (schema.name, schema.data);
         if topic.is_empty() {
             return Err(invalid("the topic name is empty".into()));
         }
-        if message_encoding != MESSAGE_ENCODING_CDR {
-            return Err(invalid(format!(
-                "message encoding {message_encoding:?} is not supported: the recorder writes \
-                 {MESSAGE_ENCODING_CDR:?} (ROS 2 CDR) only"
-            )));
+        if message_encoding.is_empty() {
+            return Err(invalid("the message encoding is empty".into()));
         }
         if schema_name.is_empty() {
             return Err(invalid("the schema name is empty".into()));
         }
         if let Some(index) = self.topics.iter().position(|t| t.stats.topic == topic) {
             let known = &self.topics[index];
-            if known.schema_name == schema_name && known.schema_text == schema_text {
+            if known.schema_name == schema_name && known.schema_data == schema_text {
                 return Ok(TopicId(index));
             }
             return Err(invalid(format!(
@@ -327,20 +370,47 @@ impl Recorder {
         }
         let writer = self.writer()?;
         let added = writer
-            .add_schema(schema_name, SCHEMA_ENCODING_ROS2MSG, schema_text.as_bytes())
-            .and_then(|schema_id| {
-                writer.add_channel(schema_id, topic, MESSAGE_ENCODING_CDR, &BTreeMap::new())
-            });
+            .add_schema(schema_name, schema.encoding, schema_text)
+            .and_then(|schema_id| writer.add_channel(schema_id, topic, message_encoding, &BTreeMap::new()));
         let channel_id = added.map_err(|err| self.fail_on(err))?;
         self.topics.push(Topic {
             channel_id,
+            cdr: message_encoding == MESSAGE_ENCODING_CDR,
             schema_name: schema_name.to_owned(),
-            schema_text: schema_text.to_owned(),
+            schema_data: schema_text.to_owned(),
             stats: TopicStats::new(topic),
             warnings: 0,
         });
         tracing::debug!(path = %self.path.display(), topic, schema_name, "topic added");
         Ok(TopicId(self.topics.len() - 1))
+    }
+
+    /// Writes a metadata record (a named string map: what `mcap info` and Foxglove show as
+    /// the file's metadata). Ends the open chunk first; write metadata before the messages
+    /// so that a file cut short still holds it.
+    pub fn add_metadata(&mut self, metadata: &crate::MetadataRecord) -> Result<(), RecorderError> {
+        let record = mcap::records::Metadata {
+            name: metadata.name.clone(),
+            metadata: metadata.entries.clone(),
+        };
+        let writer = self.writer()?;
+        let written = writer.write_metadata(&record);
+        written.map_err(|err| self.fail_on(err))
+    }
+
+    /// Writes an attachment (a named file with its media type, CRC-checked by readers).
+    /// Ends the open chunk first.
+    pub fn add_attachment(&mut self, attachment: &crate::AttachmentRecord) -> Result<(), RecorderError> {
+        let record = mcap::Attachment {
+            log_time: attachment.log_time_ns,
+            create_time: attachment.create_time_ns,
+            name: attachment.name.clone(),
+            media_type: attachment.media_type.clone(),
+            data: std::borrow::Cow::Borrowed(&attachment.data),
+        };
+        let writer = self.writer()?;
+        let written = writer.attach(&record);
+        written.map_err(|err| self.fail_on(err))
     }
 
     /// Declares `topic` thinned to every `stride`-th sequence number: its gaps are counted
@@ -372,7 +442,7 @@ impl Recorder {
                 id: topic.0,
             });
         };
-        let channel_id = entry.channel_id;
+        let (channel_id, cdr) = (entry.channel_id, entry.cdr);
         if !matches!(self.state, State::Open(_)) {
             self.dropped += 1;
             self.topics[topic.0].stats.dropped += 1;
@@ -393,7 +463,9 @@ impl Recorder {
             _ => log_time_ns,
         };
         self.scratch.clear();
-        self.scratch.extend_from_slice(&CDR_LE_HEADER);
+        if cdr {
+            self.scratch.extend_from_slice(&CDR_LE_HEADER);
+        }
         self.scratch.extend_from_slice(payload);
         let header = mcap::records::MessageHeader {
             channel_id,

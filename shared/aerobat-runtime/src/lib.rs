@@ -23,6 +23,7 @@ pub use aerobat_nodes;
 
 pub mod hot;
 pub use hot::{CountingAllocator, HotPath};
+pub mod version;
 
 /// The arguments every service takes (flatten into the service's own clap parser).
 #[derive(Clone, Debug, clap::Args)]

@@ -21,8 +21,9 @@ pub struct ReplayArgs {
     /// Services to replay: estimator, controller, bridge, planner (default: all four).
     #[arg(long = "service", value_name = "NAME")]
     pub services: Vec<String>,
-    /// Stack config the services ran with (default: `FILE.mcap.stack.toml`, which
-    /// `aerobat fly` writes next to the recording).
+    /// Stack config the services ran with (default: the config, vehicle and mission the
+    /// recording embeds; for an older recording without them, `FILE.mcap.stack.toml`,
+    /// which `aerobat fly` writes next to the recording).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Replay in this process (the services' nodes, no IPC) instead of through the
@@ -59,21 +60,35 @@ pub fn services(names: &[String]) -> Result<Vec<Service>, CliError> {
         .collect()
 }
 
-/// The recording's stack config: `--config`, else the one `fly` wrote next to it.
-pub fn stack_of(args: &ReplayArgs) -> Result<LoadedStack, CliError> {
-    let cfg_path = args
-        .config
-        .clone()
-        .unwrap_or_else(|| default_config(&args.recording));
-    if args.config.is_none() && !cfg_path.exists() {
+/// The recording's stack config: `--config`, else the copies the recording embeds, else
+/// the side-car `FILE.mcap.stack.toml` that `aerobat fly` writes next to it. The folder
+/// of embedded copies (if used) must live as long as the replay.
+pub fn stack_of(
+    args: &ReplayArgs,
+    rec: &aerobat_recording::Recording,
+) -> Result<(LoadedStack, Option<tempfile::TempDir>), CliError> {
+    if let Some(path) = &args.config {
+        return Ok((
+            StackConfig::load(path).map_err(|e| CliError::input(e.to_string()))?,
+            None,
+        ));
+    }
+    if let Some(e) = crate::embedded::stack_of(&args.recording, rec)? {
+        return Ok((e.stack, Some(e.dir)));
+    }
+    let cfg_path = default_config(&args.recording);
+    if !cfg_path.exists() {
         return Err(CliError::input(format!(
-            "recording `{}`: its stack config `{}` (written next to it by `aerobat fly`) is missing: \
-             give the config the services ran with as --config FILE",
+            "recording `{}` embeds no stack config and vehicle (recorded before they were embedded) and its \
+             side-car `{}` is missing: give the config the services ran with as --config FILE",
             args.recording.display(),
             cfg_path.display()
         )));
     }
-    StackConfig::load(&cfg_path).map_err(|e| CliError::input(e.to_string()))
+    Ok((
+        StackConfig::load(&cfg_path).map_err(|e| CliError::input(e.to_string()))?,
+        None,
+    ))
 }
 
 /// Opens a recording; a cut or damaged one with a warning saying what was recovered.
@@ -149,8 +164,8 @@ fn read_snapshot(path: &Path) -> Result<Snapshot, CliError> {
 /// `--save-state`); the text to print, or an error (exit 1) at the first divergence.
 pub fn run(args: &ReplayArgs) -> Result<String, CliError> {
     let asked = services(&args.services)?;
-    let stack = stack_of(args)?;
     let rec = open(&args.recording)?;
+    let (stack, _embedded_dir) = stack_of(args, &rec)?;
     let all = recorded(&rec);
     let msgs = complete(&args.recording, &all, args.from_state.is_some())?;
     let from = args.from_state.as_deref().map(read_snapshot).transpose()?;
