@@ -132,19 +132,25 @@ fn check(dir: &Path, name: &str) -> Result<String, CliError> {
             rec_path.display()
         )));
     }
-    check_file(&rec_path, name)
+    check_file(&rec_path, name, false)
 }
 
-/// Replays every service of the recording at `rec_path` (reference `name`) with the
-/// stack it embeds, else its side-car `.stack.toml`; one line, or an error at a divergence.
-pub fn check_file(rec_path: &Path, name: &str) -> Result<String, CliError> {
+/// Replays every service of the recording at `rec_path` (reference `name`); one line, or
+/// an error at a divergence. With `embedded` the stack is the one the recording embeds
+/// (`--embed` checks its copies so); otherwise its side-car `.stack.toml` (the config the
+/// list's flights are made and edited with), else the embedded one.
+pub fn check_file(rec_path: &Path, name: &str, embedded: bool) -> Result<String, CliError> {
     let rec_path = rec_path.to_path_buf();
     let rec = crate::stack::replay::open(&rec_path)?;
-    let embedded = crate::embedded::stack_of(&rec_path, &rec)?;
-    let stack = match &embedded {
+    let side = fly::with_suffix(&rec_path, ".stack.toml");
+    let copies = if embedded || !side.exists() {
+        crate::embedded::stack_of(&rec_path, &rec)?
+    } else {
+        None
+    };
+    let stack = match &copies {
         Some(e) => e.stack.clone(),
-        None => StackConfig::load(fly::with_suffix(&rec_path, ".stack.toml"))
-            .map_err(|e| CliError::input(e.to_string()))?,
+        None => StackConfig::load(&side).map_err(|e| CliError::input(e.to_string()))?,
     };
     let all = crate::stack::replay::recorded(&rec);
     let msgs = crate::stack::replay::complete(&rec_path, &all, false)?;

@@ -79,7 +79,7 @@ pub fn embed(dir: &Path, name: &str) -> Result<String, CliError> {
         .map_err(|e| CliError::failure(e.to_string()))?;
     let before = std::fs::metadata(&rec_path).map(|m| m.len()).unwrap_or(0);
     let after = std::fs::metadata(&part).map(|m| m.len()).unwrap_or(0);
-    let checked = super::references::check_file(&part, name);
+    let checked = super::references::check_file(&part, name, true);
     if let Err(e) = checked {
         let _ = std::fs::remove_file(&part);
         return Err(e);
