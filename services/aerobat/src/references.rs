@@ -30,6 +30,11 @@ pub struct ReferencesArgs {
     /// Fly them again, print what changed and replace the files that changed.
     #[arg(long)]
     pub remake: bool,
+    /// Make the existing recordings self-contained without flying them: embed the stack
+    /// config of each side-car and the vehicle and mission it names (every message kept
+    /// as it is, checked), replay from the embedded copies, replace the file.
+    #[arg(long, conflicts_with = "remake")]
+    pub embed: bool,
     /// Only these flights (by name).
     #[arg(long = "only", value_name = "NAME")]
     pub only: Vec<String>,
@@ -107,6 +112,8 @@ pub fn run(args: &ReferencesArgs) -> Result<String, CliError> {
     {
         let line = if args.remake {
             remake(&dir, &list, f)?
+        } else if args.embed {
+            crate::references_embed::embed(&dir, &f.name)?
         } else {
             check(&dir, &f.name)?
         };
@@ -125,9 +132,26 @@ fn check(dir: &Path, name: &str) -> Result<String, CliError> {
             rec_path.display()
         )));
     }
-    let stack = StackConfig::load(fly::with_suffix(&rec_path, ".stack.toml"))
-        .map_err(|e| CliError::input(e.to_string()))?;
+    check_file(&rec_path, name, false)
+}
+
+/// Replays every service of the recording at `rec_path` (reference `name`); one line, or
+/// an error at a divergence. With `embedded` the stack is the one the recording embeds
+/// (`--embed` checks its copies so); otherwise its side-car `.stack.toml` (the config the
+/// list's flights are made and edited with), else the embedded one.
+pub fn check_file(rec_path: &Path, name: &str, embedded: bool) -> Result<String, CliError> {
+    let rec_path = rec_path.to_path_buf();
     let rec = crate::stack::replay::open(&rec_path)?;
+    let side = fly::with_suffix(&rec_path, ".stack.toml");
+    let copies = if embedded || !side.exists() {
+        crate::embedded::stack_of(&rec_path, &rec)?
+    } else {
+        None
+    };
+    let stack = match &copies {
+        Some(e) => e.stack.clone(),
+        None => StackConfig::load(&side).map_err(|e| CliError::input(e.to_string()))?,
+    };
     let all = crate::stack::replay::recorded(&rec);
     let msgs = crate::stack::replay::complete(&rec_path, &all, false)?;
     let o = replay(&stack, msgs, &Service::ALL, &Options::default())
