@@ -649,6 +649,8 @@ impl MissionRequest {
             max_total_time: f(self.has_max_total_time, self.max_total_time),
             initial_times: list(self.initial_times_count, &self.initial_times),
             thrust_margin: f(self.has_thrust_margin, self.thrust_margin),
+            // not carried by the fixed-size message: the planner's `thrust_check` decides
+            thrust_check: None,
         };
         let name = self.name();
         Ok(aerobat_planner::Mission {

@@ -113,6 +113,20 @@ pub enum FlatnessError {
     InvalidSample,
 }
 
+/// A vector along the inertial force `F^i = m (a + g^i)` and its first two time
+/// derivatives: any positive multiple `D = F / h` with `h > 0` smooth. The attitude and its
+/// rates depend only on the direction `F / ||F||`, which `D` gives without the cancellation
+/// of `F` near zero thrust (see [`invert_along`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ForceDirection {
+    /// `D`, any unit (N, m/s^2).
+    pub d: Vec3,
+    /// `dD/dt`, same unit per s.
+    pub d_dot: Vec3,
+    /// `d^2D/dt^2`, same unit per s^2.
+    pub d_ddot: Vec3,
+}
+
 /// Inverts Eqs. 2-4 along one reference sample. `min_force` (N) is the free-fall
 /// threshold below which the attitude is undefined.
 pub fn invert(s: &FlatOutput, p: &VehicleParams, min_force: f64) -> Result<FlatState, FlatnessError> {
@@ -121,19 +135,49 @@ pub fn invert(s: &FlatOutput, p: &VehicleParams, min_force: f64) -> Result<FlatS
     }
     let m = p.mass;
     let f = m * (s.acc + p.gravity_vector());
-    let fd = m * s.jerk;
-    let fdd = m * s.snap;
     let norm = f.norm();
     if norm < min_force {
         return Err(FlatnessError::FreeFall(norm));
     }
-    let n = f / norm;
+    let dir = ForceDirection {
+        d: f,
+        d_dot: m * s.jerk,
+        d_ddot: m * s.snap,
+    };
+    invert_along(s, &dir, p)
+}
+
+/// Eqs. 2-4 with the force direction taken from `dir` instead of `m (a + g)`; the total
+/// thrust is still `sigma m ||a + g||`.
+///
+/// Near a zero of the thrust the direction `F / ||F||` is a removable singularity: where
+/// `F(t0) = 0` with first non-vanishing derivative `F^(k)(t0)`, `F(t) = (t - t0)^k G(t)` with
+/// `G(t0) = F^(k)(t0) / k!` and `G` smooth, so `n = sign((t - t0)^k) G / ||G||` and its
+/// derivatives (hence body rates and angular accelerations) have finite limits, which
+/// this function returns when given `D = +-G` and its derivatives (the planner builds `G`
+/// by dividing the polynomial `a + g` by its root factors). At `t0` itself the thrust is
+/// zero and the moments come from those limits. [`FlatnessError::FreeFall`] only when
+/// `D` itself is zero; [`FlatnessError::Singular`] when it points straight down.
+pub fn invert_along(
+    s: &FlatOutput,
+    dir: &ForceDirection,
+    p: &VehicleParams,
+) -> Result<FlatState, FlatnessError> {
+    if !s.is_valid() || !(finite(&dir.d) && finite(&dir.d_dot) && finite(&dir.d_ddot)) {
+        return Err(FlatnessError::InvalidSample);
+    }
+    let (fd, fdd) = (dir.d_dot, dir.d_ddot);
+    let norm = dir.d.norm();
+    if !(norm > 0.0) {
+        return Err(FlatnessError::FreeFall(0.0));
+    }
+    let n = dir.d / norm;
     // Eq. 19 and its derivative.
     let sd = n.dot(&fd);
     let nd = (fd - n * sd) / norm;
     let sdd = nd.dot(&fd) + n.dot(&fdd);
     let ndd = (fdd - n * sdd - 2.0 * sd * nd) / norm;
-    let q = attitude_from_force(&f, s.sigma, s.yaw).ok_or(FlatnessError::Singular)?;
+    let q = attitude_from_force(&dir.d, s.sigma, s.yaw).ok_or(FlatnessError::Singular)?;
     let rt = q.rotation_matrix().transpose();
     // Twist of the minimum-angle rotation about n, and its rate.
     let ez_x_n = Vec3::z().cross(&n);
@@ -149,7 +193,8 @@ pub fn invert(s: &FlatOutput, p: &VehicleParams, min_force: f64) -> Result<FlatS
     let omega_dot = rt * wd_i;
     let j = p.inertia_matrix();
     let moments = j * omega_dot + omega.cross(&(j * omega));
-    let f_total = s.sigma * norm;
+    // the same expression as in `invert` (bit for bit: the controller flies it)
+    let f_total = s.sigma * (p.mass * (s.acc + p.gravity_vector())).norm();
     let motors = p.mixer().inverse(f_total, &moments);
     Ok(FlatState {
         q,
@@ -159,6 +204,10 @@ pub fn invert(s: &FlatOutput, p: &VehicleParams, min_force: f64) -> Result<FlatS
         moments,
         motors,
     })
+}
+
+fn finite(v: &Vec3) -> bool {
+    v.iter().all(|x| x.is_finite())
 }
 
 #[cfg(test)]

@@ -79,7 +79,8 @@ use aerobat_messages::{
 use aerobat_model::{ActuatorKind, VehicleParams};
 use aerobat_planner::poly::{basis, eval_derivs, NCOEF};
 use aerobat_planner::{
-    minimum_time, thrust_extremes, Mission, PathSpec, PlanError, Segment, Trajectory, Waypoint, YAW,
+    minimum_time, thrust_extremes_with, Mission, PathSpec, PlanError, Segment, ThrustCheck, Trajectory,
+    Waypoint, YAW,
 };
 use serde::{Deserialize, Serialize};
 
@@ -100,6 +101,12 @@ pub struct PlannerConfig {
     pub touchdown_z_m: f64,
     /// Land after the mission (default true).
     pub land: bool,
+    /// How the motor bounds of planned paths are checked (minimum time, the bounds
+    /// note, the generated pieces) when the mission does not say: `"sampled"` (default,
+    /// the former check, which the reference flights in `recordings/` were planned
+    /// with) or `"continuous"` (the true extremes between samples and the analytic limits
+    /// at free-fall nodes, `aerobat_planner::ThrustCheck`; what `aerobat plan` uses).
+    pub thrust_check: ThrustCheck,
 }
 
 impl Default for PlannerConfig {
@@ -110,6 +117,7 @@ impl Default for PlannerConfig {
             yaw_rate_dps: 90.0,
             touchdown_z_m: -0.02,
             land: true,
+            thrust_check: ThrustCheck::Sampled,
         }
     }
 }
@@ -774,7 +782,9 @@ impl PlannerNode {
             Some(times) => spec.solve(times).map_err(|e| plan_error(&e, margin))?,
             None => {
                 let planning = m.timing.planning_vehicle(&self.vehicle);
-                minimum_time(&spec, &planning, &m.timing.min_time_options())
+                let mut opts = m.timing.min_time_options();
+                opts.thrust_check = m.timing.thrust_check.unwrap_or(self.cfg.thrust_check);
+                minimum_time(&spec, &planning, &opts)
                     .map_err(|e| plan_error(&e, margin))?
                     .trajectory
             }
@@ -820,7 +830,7 @@ impl PlannerNode {
 
     /// A note when the predicted motor thrusts of the mission pass the vehicle's bounds.
     fn bounds_note(&self, tr: &Trajectory) -> Option<String> {
-        let ex = thrust_extremes(tr, &self.vehicle, 32).ok()?;
+        let ex = thrust_extremes_with(tr, &self.vehicle, 32, self.cfg.thrust_check).ok()?;
         if ex.violation(&self.vehicle) <= 1e-6 {
             return None;
         }
@@ -875,7 +885,7 @@ impl PlannerNode {
 
     /// Motor bounds of `veh` and lowest height `floor` (m) along `tr`.
     fn check(&self, tr: &Trajectory, veh: &VehicleParams, floor: f64) -> Result<(), String> {
-        let ex = thrust_extremes(tr, veh, 32).map_err(|e| e.to_string())?;
+        let ex = thrust_extremes_with(tr, veh, 32, self.cfg.thrust_check).map_err(|e| e.to_string())?;
         if ex.violation(veh) > 1e-9 {
             let e = if ex.max.thrust > veh.actuator.f_max {
                 ex.max

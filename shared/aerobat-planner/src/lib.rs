@@ -27,8 +27,8 @@ mod spec;
 mod trajectory;
 
 pub use mintime::{
-    minimum_time, predicted_motor_thrusts, thrust_extremes, MinTimeOptions, MinTimeSolution, MotorExtreme,
-    ThrustExtremes,
+    minimum_time, predicted_flat_state, predicted_motor_thrusts, thrust_extremes, thrust_extremes_with,
+    MinTimeOptions, MinTimeSolution, MotorExtreme, ThrustCheck, ThrustExtremes,
 };
 pub use mission::{Mission, MissionError, Timing, TimingMode};
 pub use spec::{AttitudeConstraint, Node, PathSpec, Waypoint};

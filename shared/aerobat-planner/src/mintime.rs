@@ -11,16 +11,17 @@
 //! ## Constraint evaluation
 //! Each segment is sampled at [`MinTimeOptions::samples_per_segment`] equally spaced
 //! normalised times, both ends included (default 32, so a 0.3 s segment is checked every
-//! 10 ms before refinement). Every discrete local maximum / minimum of every motor that is
-//! within 20 % of the thrust window of a bound (and the global ones) is refined by
-//! bracketed parabolic interpolation to about 1e-9 in normalised time, so the checked
-//! value is the continuous extreme, not a sample: a check of the returned path at 100
-//! times the density stays within 1e-6 N of the bounds (`tests/mintime.rs`). Free-fall
-//! instants (zero thrust, where the attitude is undefined) are evaluated 1e-4 of the
-//! segment away from the exact point, where the thrusts are within about 1e-4 of
-//! their finite limit; a vertical force pointing down, where the attitude map of
-//! Eqs. 9-13 is singular, is evaluated on the held (non-flipping) attitude the controller
-//! flies there (details in `eval`).
+//! 10 ms before refinement). With the default [`ThrustCheck::Continuous`], every discrete
+//! local maximum / minimum of every motor within 20 % of the thrust window of a bound
+//! (and the global ones) is refined by Brent's method over its sampling bracket, and the
+//! intervals next to the bound are searched for peaks between samples, so the checked
+//! value is the continuous extreme, not a sample: the returned path re-checked 1000 times
+//! more densely stays within 1e-6 N of the bounds (`tests/continuous.rs`). Free-fall
+//! nodes (zero thrust, where `F / ||F||` is a removable singularity) are evaluated at
+//! their analytic limit, from the force polynomial with its root divided out; a vertical
+//! force pointing down, where the attitude map of Eqs. 9-13 is singular, is evaluated on
+//! the held (non-flipping) attitude the controller flies there (details in `eval`).
+//! [`ThrustCheck::Sampled`] is the former check, kept for the reference flights.
 //!
 //! ## Algorithm
 //! 1. **Feasible start.** Two start profiles (only their ratios matter): every segment
@@ -97,6 +98,7 @@ mod qp;
 
 use crate::{PathSpec, PlanError, Trajectory};
 use aerobat_model::VehicleParams;
+pub use eval::ThrustCheck;
 use eval::{analyse, check_trajectory, Analysis, Bounds, Extreme, Motors, Tables};
 
 /// Options of [`minimum_time`].
@@ -119,6 +121,8 @@ pub struct MinTimeOptions {
     /// Start ratios: segment durations, s (any positive scale, only the ratios are used).
     /// Default: from the segment lengths.
     pub initial_times: Option<Vec<f64>>,
+    /// How the motor bounds are checked. Default [`ThrustCheck::Continuous`].
+    pub thrust_check: ThrustCheck,
 }
 
 impl Default for MinTimeOptions {
@@ -130,6 +134,7 @@ impl Default for MinTimeOptions {
             min_segment_time: 1e-3,
             max_total_time: 1000.0,
             initial_times: None,
+            thrust_check: ThrustCheck::Continuous,
         }
     }
 }
@@ -189,11 +194,21 @@ pub struct MinTimeSolution {
 
 /// The extreme predicted motor thrusts of any trajectory (fixed-time or optimised), with
 /// `samples_per_segment >= 2` samples per segment, both ends included, and refinement of
-/// the local extremes (module docs).
+/// the local extremes to the true (continuous-time) extremes (module docs).
 pub fn thrust_extremes(
     traj: &Trajectory,
     vehicle: &VehicleParams,
     samples_per_segment: usize,
+) -> Result<ThrustExtremes, PlanError> {
+    thrust_extremes_with(traj, vehicle, samples_per_segment, ThrustCheck::Continuous)
+}
+
+/// [`thrust_extremes`] with the bound check `check`.
+pub fn thrust_extremes_with(
+    traj: &Trajectory,
+    vehicle: &VehicleParams,
+    samples_per_segment: usize,
+    check: ThrustCheck,
 ) -> Result<ThrustExtremes, PlanError> {
     vehicle
         .validate()
@@ -204,15 +219,19 @@ pub fn thrust_extremes(
             "samples_per_segment must be >= 2, got {samples_per_segment}"
         )));
     }
-    let an = analyse(&Tables::new(traj), vehicle, samples_per_segment);
+    let an = analyse(
+        &Tables::new(traj, check, vehicle.gravity),
+        vehicle,
+        samples_per_segment,
+    );
     extremes_of(traj, &an)
 }
 
 /// The predicted motor thrusts `(t, [f_1, f_2, f_3, f_4])` (s, N) of any trajectory at
 /// `samples_per_segment >= 2` equally spaced normalised times per segment, both ends
-/// included (each interior node once), for plotting and logging. A sample on a free-fall
-/// instant is moved `1e-4` of the segment inside it (the returned time says where); one
-/// that is still in free fall there is left out.
+/// included (each interior node once), for plotting and logging. At a zero-thrust node
+/// the thrusts are the analytic limits (continuous check, module docs); a sample where
+/// the thrust passes through zero inside a segment is left out.
 pub fn predicted_motor_thrusts(
     traj: &Trajectory,
     vehicle: &VehicleParams,
@@ -228,7 +247,7 @@ pub fn predicted_motor_thrusts(
             "samples_per_segment must be >= 2, got {n}"
         )));
     }
-    let tab = Tables::new(traj);
+    let tab = Tables::new(traj, ThrustCheck::Continuous, vehicle.gravity);
     let mut out = Vec::with_capacity(tab.len() * (n - 1) + 1);
     for s in 0..tab.len() {
         for i in usize::from(s > 0)..n {
@@ -245,6 +264,29 @@ pub fn predicted_motor_thrusts(
         }
     }
     Ok(out)
+}
+
+/// The inversion of Eqs. 2-4 that the continuous check uses, at normalised time `tau` in
+/// `[0, 1]` of segment `segment`: at a zero-thrust node (free fall) the attitude, body
+/// rates and angular acceleration are their analytic limits from inside the segment
+/// (`eval` module docs). An error for a zero of the thrust inside a segment (no
+/// direction) or a non-finite sample.
+pub fn predicted_flat_state(
+    traj: &Trajectory,
+    vehicle: &VehicleParams,
+    segment: usize,
+    tau: f64,
+) -> Result<aerobat_model::flatness::FlatState, PlanError> {
+    check_trajectory(traj)?;
+    if segment >= traj.segments.len() || !(0.0..=1.0).contains(&tau) {
+        return Err(PlanError::InvalidOption(format!(
+            "segment {segment} at tau = {tau}: the trajectory has {} segments, tau must be in [0, 1]",
+            traj.segments.len()
+        )));
+    }
+    let tab = Tables::new(traj, ThrustCheck::Continuous, vehicle.gravity);
+    tab.state(segment, tau, vehicle)
+        .map_err(|e| PlanError::Infeasible(format!("segment {segment} at tau = {tau}: {e}")))
 }
 
 fn extremes_of(traj: &Trajectory, an: &Analysis) -> Result<ThrustExtremes, PlanError> {
@@ -289,6 +331,7 @@ pub fn minimum_time(
         veh: vehicle,
         n: opts.samples_per_segment,
         bounds: Bounds::of(vehicle),
+        check: opts.thrust_check,
         solves: 0,
     };
     let (a, b) = initial_ratios(spec, vehicle);
@@ -479,6 +522,7 @@ struct Problem<'a> {
     veh: &'a VehicleParams,
     n: usize,
     bounds: Bounds,
+    check: ThrustCheck,
     solves: usize,
 }
 
@@ -514,9 +558,14 @@ impl Problem<'_> {
         }
     }
 
+    /// Evaluation tables of `traj` for this problem's bound check.
+    fn tables(&self, traj: &Trajectory) -> Tables {
+        Tables::new(traj, self.check, self.veh.gravity)
+    }
+
     fn eval(&mut self, times: Vec<f64>) -> Result<Point, PlanError> {
         let traj = self.solve(&times)?;
-        let tab = traj.as_ref().map(Tables::new);
+        let tab = traj.as_ref().map(|t| self.tables(t));
         let an = match &tab {
             Some(t) => analyse(t, self.veh, self.n),
             None => Analysis::invalid(),

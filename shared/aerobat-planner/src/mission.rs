@@ -75,6 +75,11 @@ pub struct Timing {
     /// room to act. Sec. IV.A: "f_max and f_min can be treated as tuning gains".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub thrust_margin: Option<f64>,
+    /// Minimum time only: `"continuous"` (default: the true extremes between samples) or
+    /// `"sampled"` (the former check, kept for the reference flights), see
+    /// `mintime::ThrustCheck`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thrust_check: Option<crate::ThrustCheck>,
 }
 
 /// `Err(reason)` unless every entry is finite and > 0.
@@ -97,6 +102,7 @@ impl Timing {
             min_segment_time: self.min_segment_time.unwrap_or(d.min_segment_time),
             max_total_time: self.max_total_time.unwrap_or(d.max_total_time),
             initial_times: self.initial_times.clone(),
+            thrust_check: self.thrust_check.unwrap_or(d.thrust_check),
         }
     }
 
@@ -182,10 +188,10 @@ impl Timing {
                     ));
                 };
                 count("segment_times", times)?;
-                let set = min_time_settings
-                    .iter()
-                    .map(|(k, _, set, _)| (*k, *set))
-                    .chain([("initial_times", self.initial_times.is_some())]);
+                let set = min_time_settings.iter().map(|(k, _, set, _)| (*k, *set)).chain([
+                    ("initial_times", self.initial_times.is_some()),
+                    ("thrust_check", self.thrust_check.is_some()),
+                ]);
                 for (key, set) in set {
                     if set {
                         return Err((

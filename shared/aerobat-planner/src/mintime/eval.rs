@@ -3,22 +3,31 @@
 //! local extremes.
 //!
 //! ## One sample
-//! [`Tables::motors`] evaluates segment `seg` at normalised time `tau` in `[0, 1]`:
-//! * `invert` succeeds: its motor thrusts;
-//! * `invert` reports `Singular` (the force points straight down within the cone of
-//!   `flatness::SINGULAR_EPS`, e.g. a vertical path decelerating faster than `g`, as in
-//!   Fig. 5 of the paper): the attitude map of Eqs. 9-13 has its coordinate singularity
-//!   exactly there for both signs of sigma, but the physics is regular. The sample is
-//!   evaluated with the mirrored force `-F` (acceleration `-a - 2 g`, jerk and snap
-//!   negated), whose attitude has the same body z axis, and the collective is flipped back:
-//!   `f_i = f_i' - f_total' / 2` (the mixer is linear and spreads `f_total` as `f_total / 4`
-//!   per motor). This is the attitude the controller holds through that region (it keeps
-//!   `q_d` when the map is singular and flies `f_total = F . b3(q_d)`), i.e. upright with
-//!   negative thrust for `sigma = +1`;
-//! * `invert` reports `FreeFall` (`||F|| < FREE_FALL_FRACTION m g`, in practice only at a
-//!   free-fall node, where the thrust passes through zero): the motor thrusts have a finite
-//!   limit there, and the sample is moved by [`FREE_FALL_SHIFT`] (normalised time) into the
-//!   segment. If it is still in free fall it is skipped and counted;
+//! [`Tables::motors`] evaluates segment `seg` at normalised time `tau` in `[0, 1]`. Two
+//! checks exist ([`ThrustCheck`]); the continuous one is the default:
+//! * **Continuous**: the force direction comes from `D = (a + g) / (tau^k0 (1 - tau)^k1)`,
+//!   the polynomial `a + g` with its zero-thrust roots at the segment ends divided out
+//!   (`k0`, `k1` up to 2: a free-fall node, where the acceleration is fixed to `-g`, is a
+//!   root of `a + g`; [`ZERO_THRUST_REL`] tells one from rounding). `D` is a positive
+//!   multiple of `F = m (a + g)` inside the segment and tends to the first non-vanishing
+//!   derivative of `F` at the node, so `flatness::invert_along` gives the attitude, body
+//!   rates and angular acceleration with their finite limits there (a removable
+//!   singularity of `F / ||F||`), with no cancellation near it, and zero thrust at the
+//!   node itself. A zero of the thrust inside a segment (no node) has no direction and
+//!   the sample is skipped and counted;
+//! * **Sampled** (the former check): `flatness::invert` on `F` itself; a sample with
+//!   `||F|| < FREE_FALL_FRACTION m g` is moved by [`FREE_FALL_SHIFT`] into the segment,
+//!   where `F` has lost most of its digits (the spurious +5.93 N of the backflip at 20 us
+//!   from its free-fall node);
+//! * in both, where `invert` reports `Singular` (the force points straight down within
+//!   the cone of `flatness::SINGULAR_EPS`, e.g. a vertical path decelerating faster than
+//!   `g`, as in Fig. 5 of the paper): the attitude map of Eqs. 9-13 has its coordinate
+//!   singularity exactly there for both signs of sigma, but the physics is regular. The
+//!   sample is evaluated with the mirrored force `-F`, whose attitude has the same body z
+//!   axis, and the collective is flipped back: `f_i = f_i' - f_total' / 2` (the mixer is
+//!   linear and spreads `f_total` as `f_total / 4` per motor). This is the attitude the
+//!   controller holds through that region (it keeps `q_d` when the map is singular and
+//!   flies `f_total = F . b3(q_d)`), i.e. upright with negative thrust for `sigma = +1`;
 //! * a non-finite sample (overflow at absurd segment times) makes the whole evaluation
 //!   infeasible rather than a NaN.
 //!
@@ -31,15 +40,26 @@
 //! Every segment is sampled at `n` equally spaced normalised times, both ends included. For
 //! every motor, each discrete local maximum (checked against `f_max`) and minimum (`f_min`)
 //! whose slack is below [`ACTIVE_MARGIN`] of the thrust window, and the global ones, are
-//! refined by bracketed successive parabolic interpolation (an extreme at a segment end is
-//! refined inside the first sampling interval when the function still rises there). The
-//! refined extremes near a bound are the constraints the optimiser linearises (`sqp`); the
-//! largest violation over all of them is the feasibility measure `phi`.
+//! refined:
+//! * continuous check: Brent's maximiser over the whole bracket of the sample
+//!   (`[tau_i-1, tau_i+1]`, the first / last interval for an end sample), which holds a
+//!   local maximum at least as high as the sample; and every sampling interval with an
+//!   end within [`RIPPLE_MARGIN`] of the bound or of the segment's top sample is searched
+//!   too, for a second peak that no sample shows (on a time-optimal path the thrust rides
+//!   the bound over flat humps with ripples finer than the sampling). The refined values
+//!   are the continuous extremes to about 1e-9 N (checked against a 1000 times denser
+//!   evaluation in `tests/continuous.rs`);
+//! * sampled check: five steps of bracketed successive parabolic interpolation (an
+//!   extreme at a segment end refined inside the first sampling interval only when its
+//!   midpoint still rises), which can miss a peak next to a node.
+//!
+//! The refined extremes near a bound are the constraints the optimiser linearises (`sqp`);
+//! the largest violation over all of them is the feasibility measure `phi`.
 
 use crate::poly::{falling, NCOEF};
 use crate::{PlanError, Trajectory};
 use aerobat_math::{FlatOutput, Vec3};
-use aerobat_model::flatness::{invert, FlatnessError};
+use aerobat_model::flatness::{invert, invert_along, FlatState, FlatnessError, ForceDirection};
 use aerobat_model::VehicleParams;
 
 /// `||F||` below this fraction of `m g` counts as free fall at a sample (N per N).
@@ -49,8 +69,35 @@ pub const FREE_FALL_SHIFT: f64 = 1e-4;
 /// Slack (fraction of the thrust window `f_max - f_min`) below which extremes are refined
 /// and linearised.
 pub const ACTIVE_MARGIN: f64 = 0.2;
-/// Parabolic refinement steps per extreme.
+/// Parabolic refinement steps per extreme ([`ThrustCheck::Sampled`]).
 const REFINE_STEPS: usize = 5;
+/// Bracket width (normalised time) at which Brent's maximiser stops
+/// ([`ThrustCheck::Continuous`]): the thrust error of a smooth maximum is then about
+/// `|f''| 1e-20`, far below 1e-6 N.
+const BRENT_XTOL: f64 = 1e-10;
+/// Most Brent iterations per extreme.
+const BRENT_MAX_ITER: usize = 100;
+/// A segment end where `||a + g||` is below this fraction of the scale of the `a + g`
+/// polynomial is a zero-thrust node (free fall: the acceleration was fixed to `-g` there,
+/// the residual is rounding).
+pub const ZERO_THRUST_REL: f64 = 1e-9;
+
+/// How the motor bounds are checked along a trajectory.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ThrustCheck {
+    /// The true extremes between samples: every discrete local extreme refined by Brent's
+    /// maximiser over its whole sampling bracket (end samples over the first interval),
+    /// and zero-thrust nodes evaluated at their analytic limit (module docs).
+    #[default]
+    Continuous,
+    /// The former check, kept bit for bit for the reference flights until they are
+    /// re-made: five parabolic steps per extreme, an extreme at a segment end refined
+    /// only when the midpoint of the first interval rises, and free-fall instants
+    /// evaluated `FREE_FALL_SHIFT` inside the segment. It can miss a peak next to a node
+    /// and report a spurious spike at a free-fall node.
+    Sampled,
+}
 
 /// One predicted sample of the four motors.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -71,17 +118,66 @@ struct SegTable {
     duration: f64,
     sigma: f64,
     d: [[[f64; NCOEF]; 5]; 4],
+    /// Continuous check only: the force direction `D = (a + g) / (tau^k0 (1 - tau)^k1)`
+    /// (zero-thrust nodes of multiplicities `k0`, `k1` divided out), `dir[k][axis][i]`:
+    /// k-th physical time derivative, coefficient of `tau^i`.
+    dir: [[[f64; NCOEF]; 3]; 3],
 }
 
 /// Fast evaluation of the flat outputs of a trajectory (module docs).
 #[derive(Clone, Debug)]
 pub struct Tables {
     segs: Vec<SegTable>,
+    check: ThrustCheck,
+}
+
+/// The polynomials `D_axis(tau)` of [`SegTable::dir`] (value only, coefficients in `tau`)
+/// and the root multiplicities: `a + g` divided by `tau` while it vanishes at 0 and by
+/// `1 - tau` while it vanishes at 1 (at most twice each; the remainders are rounding).
+fn direction_polys(d: &[[[f64; NCOEF]; 5]; 4], gravity: f64) -> ([[f64; NCOEF]; 3], (u8, u8)) {
+    let mut p = [[0.0; NCOEF]; 3];
+    for ax in 0..3 {
+        p[ax][..NCOEF - 2].copy_from_slice(&d[ax][2][..NCOEF - 2]);
+    }
+    p[2][0] += gravity;
+    let scale = gravity + p.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    let tol = ZERO_THRUST_REL * scale;
+    let mut len = NCOEF - 2; // coefficients in use
+    let (mut k0, mut k1) = (0u8, 0u8);
+    let norm3 = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    while k0 < 2 && len > 1 && norm3([p[0][0], p[1][0], p[2][0]]) <= tol {
+        for q in p.iter_mut() {
+            q.copy_within(1..len, 0);
+            q[len - 1] = 0.0;
+        }
+        len -= 1;
+        k0 += 1;
+    }
+    let at_one =
+        |p: &[[f64; NCOEF]; 3], len: usize| norm3(std::array::from_fn(|ax| p[ax][..len].iter().sum::<f64>()));
+    while k1 < 2 && len > 1 && at_one(&p, len) <= tol {
+        // P(tau) = (tau - 1) R(tau) + P(1); D = P / (1 - tau) = -R
+        for q in p.iter_mut() {
+            let mut r = [0.0; NCOEF];
+            r[len - 2] = q[len - 1];
+            for i in (1..len - 1).rev() {
+                r[i - 1] = q[i] + r[i];
+            }
+            for i in 0..len - 1 {
+                q[i] = -r[i];
+            }
+            q[len - 1] = 0.0;
+        }
+        len -= 1;
+        k1 += 1;
+    }
+    (p, (k0, k1))
 }
 
 impl Tables {
-    /// Tables of `traj`.
-    pub fn new(traj: &Trajectory) -> Self {
+    /// Tables of `traj` for the bound check `check`; `gravity` (m/s^2) locates the
+    /// zero-thrust nodes.
+    pub fn new(traj: &Trajectory, check: ThrustCheck, gravity: f64) -> Self {
         let segs = traj
             .segments
             .iter()
@@ -97,15 +193,47 @@ impl Tables {
                         scale *= inv;
                     }
                 }
+                let p = match check {
+                    ThrustCheck::Continuous => direction_polys(&d, gravity).0,
+                    ThrustCheck::Sampled => [[0.0; NCOEF]; 3],
+                };
+                let mut dir = [[[0.0; NCOEF]; 3]; 3];
+                for ax in 0..3 {
+                    let mut scale = 1.0;
+                    for k in 0..3 {
+                        for i in 0..NCOEF - k {
+                            dir[k][ax][i] = falling(i + k, k) * p[ax][i + k] * scale;
+                        }
+                        scale *= inv;
+                    }
+                }
                 SegTable {
                     start: s.start,
                     duration: s.duration,
                     sigma: s.sigma,
                     d,
+                    dir,
                 }
             })
             .collect();
-        Self { segs }
+        Self { segs, check }
+    }
+
+    /// The force direction `D` (m/s^2) and its derivatives at `tau` on segment `seg`.
+    fn direction(&self, seg: usize, tau: f64) -> ForceDirection {
+        let s = &self.segs[seg];
+        let mut p = [1.0; NCOEF];
+        for i in 1..NCOEF {
+            p[i] = p[i - 1] * tau;
+        }
+        let ev = |k: usize| {
+            Vec3::from_fn(|ax, _| s.dir[k][ax][..NCOEF - k].iter().zip(&p).map(|(c, t)| c * t).sum())
+        };
+        ForceDirection {
+            d: ev(0),
+            d_dot: ev(1),
+            d_ddot: ev(2),
+        }
     }
 
     /// Number of segments.
@@ -145,6 +273,13 @@ impl Tables {
 
     /// Predicted motor thrusts of segment `seg` at normalised time `tau` (module docs).
     pub fn motors(&self, seg: usize, tau: f64, veh: &VehicleParams) -> Motors {
+        if self.check == ThrustCheck::Continuous {
+            return match self.along(seg, tau, veh) {
+                Ok(m) => Motors::Ok(m, tau),
+                Err(FlatnessError::FreeFall(_)) => Motors::Skipped,
+                Err(_) => Motors::Invalid,
+            };
+        }
         let min_force = FREE_FALL_FRACTION * veh.mass * veh.gravity;
         match self.exact(seg, tau, veh, min_force) {
             Ok(m) => Motors::Ok(m, tau),
@@ -184,6 +319,37 @@ impl Tables {
                 finite4(st.motors.map(|f| f - half))
             }
             Err(e) => Err(e),
+        }
+    }
+
+    /// The continuous check's inversion: the direction from [`Tables::direction`]; where
+    /// the force points straight down, the mirrored direction and the collective flipped
+    /// back (as in `exact`).
+    fn along(&self, seg: usize, tau: f64, veh: &VehicleParams) -> Result<[f64; 4], FlatnessError> {
+        self.state(seg, tau, veh).and_then(|st| finite4(st.motors))
+    }
+
+    /// The full inverted state of [`Tables::along`] (the motor thrusts of a mirrored
+    /// sample already flipped back).
+    pub fn state(&self, seg: usize, tau: f64, veh: &VehicleParams) -> Result<FlatState, FlatnessError> {
+        let fo = self.flat(seg, tau);
+        let mut dir = self.direction(seg, tau);
+        if dir.d.norm() < FREE_FALL_FRACTION * veh.gravity {
+            // a zero of the thrust inside a segment, not at a node: no direction there
+            return Err(FlatnessError::FreeFall(dir.d.norm() * veh.mass));
+        }
+        match invert_along(&fo, &dir, veh) {
+            Err(FlatnessError::Singular) => {
+                dir.d = -dir.d;
+                dir.d_dot = -dir.d_dot;
+                dir.d_ddot = -dir.d_ddot;
+                let mut st = invert_along(&fo, &dir, veh)?;
+                let half = 0.5 * st.f_total;
+                st.motors = st.motors.map(|f| f - half);
+                st.f_total = -st.f_total;
+                Ok(st)
+            }
+            r => r,
         }
     }
 
@@ -354,11 +520,17 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
                     if !(near || best) {
                         continue;
                     }
-                    let e = refine(tab, veh, raw, &taus, &vals, i, step);
+                    let e = match tab.check {
+                        ThrustCheck::Continuous => refine_brent(tab, veh, raw, &taus, &vals, i, step),
+                        ThrustCheck::Sampled => refine(tab, veh, raw, &taus, &vals, i, step),
+                    };
                     consider(&mut out, &b, e);
                     if b.slack(e.thrust, upper) < ACTIVE_MARGIN {
                         out.extremes.push(e);
                     }
+                }
+                if tab.check == ThrustCheck::Continuous {
+                    hidden_peaks(tab, veh, &mut out, (seg, m, upper), &taus, &vals);
                 }
             }
         }
@@ -367,6 +539,72 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
         out.phi = f64::INFINITY; // nothing could be checked
     }
     out
+}
+
+/// Fraction of the thrust window within which a sampling interval next to the bound or to
+/// the segment's top sample is searched for a peak that no sample shows (continuous
+/// check).
+pub const RIPPLE_MARGIN: f64 = 0.02;
+
+/// Continuous check: on a time-optimal path the thrust rides the bound over wide, nearly
+/// flat humps with ripples smaller than the sampling can resolve, and a second peak can
+/// sit between two samples that both fall (neither is a discrete local maximum). Every
+/// interval `[tau_i, tau_i+1]` with an end within [`RIPPLE_MARGIN`] of the bound or of the
+/// segment's top sample is searched by Brent's method; a peak found strictly inside that
+/// is not already known is added like a discrete one.
+fn hidden_peaks(
+    tab: &Tables,
+    veh: &VehicleParams,
+    out: &mut Analysis,
+    (seg, motor, upper): (usize, usize, bool),
+    taus: &[f64],
+    vals: &[Option<[f64; 4]>],
+) {
+    let b = Bounds::of(veh);
+    let sg = if upper { 1.0 } else { -1.0 };
+    let g = |i: usize| vals[i].map(|v| sg * v[motor]);
+    let top = (0..taus.len()).filter_map(g).fold(f64::NEG_INFINITY, f64::max);
+    let bound = if upper { b.hi } else { -b.lo };
+    let level = (bound.min(top)) - RIPPLE_MARGIN * b.range();
+    let neg = |tau: f64| tab.motor(seg, motor, tau, veh).map(|f| -sg * f);
+    for i in 0..taus.len() - 1 {
+        let (Some(ga), Some(gc)) = (g(i), g(i + 1)) else {
+            continue;
+        };
+        if ga.max(gc) < level {
+            continue;
+        }
+        let (a, c) = (taus[i], taus[i + 1]);
+        let x = a + 0.381_966_011_250_105 * (c - a);
+        let Some(fx) = neg(x) else { continue };
+        let (tau, fb) = brent_min(&neg, a, c, (x, fx));
+        let val = -fb;
+        let inside = tau > a + 1e3 * BRENT_XTOL && tau < c - 1e3 * BRENT_XTOL;
+        if !(inside && val > ga.max(gc)) {
+            continue;
+        }
+        let known = out
+            .extremes
+            .iter()
+            .chain(out.max.iter())
+            .chain(out.min.iter())
+            .any(|e| e.seg == seg && e.motor == motor && e.upper == upper && (e.tau - tau).abs() < 1e-6);
+        if known {
+            continue;
+        }
+        let e = Extreme {
+            seg,
+            motor,
+            upper,
+            tau,
+            thrust: sg * val,
+            interior: true,
+        };
+        consider(out, &b, e);
+        if b.slack(e.thrust, upper) < ACTIVE_MARGIN {
+            out.extremes.push(e);
+        }
+    }
 }
 
 /// Records `e` as a candidate for the global extremes and the worst violation.
@@ -468,6 +706,126 @@ fn refine(
         interior,
         ..raw
     }
+}
+
+/// [`ThrustCheck::Continuous`]: the maximum of `sign * f_motor` over the sampling bracket
+/// of the discrete local maximum at sample `i` (`[tau_{i-1}, tau_{i+1}]`, or the first /
+/// last interval for an end sample) by Brent's method (golden section with parabolic
+/// steps), started at the sample; the best point evaluated is returned, so the result is
+/// never below the sample. A smooth function that is largest at sample `i` among its
+/// neighbours has a local maximum in that bracket, so no peak between samples is lost.
+fn refine_brent(
+    tab: &Tables,
+    veh: &VehicleParams,
+    raw: Extreme,
+    taus: &[f64],
+    vals: &[Option<[f64; 4]>],
+    i: usize,
+    step: f64,
+) -> Extreme {
+    let n = taus.len();
+    let sg = if raw.upper { 1.0 } else { -1.0 };
+    let neg = |tau: f64| tab.motor(raw.seg, raw.motor, tau, veh).map(|f| -sg * f);
+    let gi = sg * raw.thrust;
+    let (a, c) = if i == 0 {
+        (taus[0], (taus[0] + step).min(1.0))
+    } else if i + 1 == n {
+        ((taus[n - 1] - step).max(0.0), taus[n - 1])
+    } else {
+        if vals[i - 1].is_none() || vals[i + 1].is_none() {
+            return raw;
+        }
+        (taus[i - 1], taus[i + 1])
+    };
+    let x0 = if i == 0 || i + 1 == n {
+        // start inside, the end value is kept as the best so far
+        let x = a + 0.381_966_011_250_105 * (c - a);
+        match neg(x) {
+            Some(v) => (x, v),
+            None => return raw,
+        }
+    } else {
+        (taus[i], -gi)
+    };
+    let (bt, fb) = brent_min(&neg, a, c, x0);
+    let (tau, val) = if -fb > gi { (bt, -fb) } else { (taus[i], gi) };
+    Extreme {
+        tau,
+        thrust: sg * val,
+        interior: tau > a + 1e3 * BRENT_XTOL && tau < c - 1e3 * BRENT_XTOL,
+        ..raw
+    }
+}
+
+/// Brent's `localmin` on `[a, b]` from the evaluated start `(x, f(x))`; returns the best
+/// point evaluated (a `None` value ends the search).
+fn brent_min(f: &dyn Fn(f64) -> Option<f64>, mut a: f64, mut b: f64, (x0, f0): (f64, f64)) -> (f64, f64) {
+    const CGOLD: f64 = 0.381_966_011_250_105;
+    let (mut x, mut w, mut v) = (x0, x0, x0);
+    let (mut fx, mut fw, mut fv) = (f0, f0, f0);
+    let (mut d, mut e) = (0.0f64, 0.0f64);
+    for _ in 0..BRENT_MAX_ITER {
+        let m = 0.5 * (a + b);
+        let tol = 1e-12 * x.abs() + 0.25 * BRENT_XTOL;
+        let t2 = 2.0 * tol;
+        if (x - m).abs() <= t2 - 0.5 * (b - a) {
+            break;
+        }
+        let mut golden = true;
+        if e.abs() > tol {
+            // parabola through x, w, v
+            let r = (x - w) * (fx - fv);
+            let mut q = (x - v) * (fx - fw);
+            let mut p = (x - v) * q - (x - w) * r;
+            q = 2.0 * (q - r);
+            if q > 0.0 {
+                p = -p;
+            } else {
+                q = -q;
+            }
+            if p.abs() < (0.5 * q * e).abs() && p > q * (a - x) && p < q * (b - x) {
+                e = d;
+                d = p / q;
+                let u = x + d;
+                if u - a < t2 || b - u < t2 {
+                    d = if x < m { tol } else { -tol };
+                }
+                golden = false;
+            }
+        }
+        if golden {
+            e = if x < m { b - x } else { a - x };
+            d = CGOLD * e;
+        }
+        let u = if d.abs() >= tol {
+            x + d
+        } else if d > 0.0 {
+            x + tol
+        } else {
+            x - tol
+        };
+        let Some(fu) = f(u) else { break };
+        if fu <= fx {
+            if u < x {
+                b = x;
+            } else {
+                a = x;
+            }
+            (v, fv, w, fw, x, fx) = (w, fw, x, fx, u, fu);
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || w == x {
+                (v, fv, w, fw) = (w, fw, u, fu);
+            } else if fu <= fv || v == x || v == w {
+                (v, fv) = (u, fu);
+            }
+        }
+    }
+    (x, fx)
 }
 
 /// Checks a trajectory's shape and returns an error for an empty one.

@@ -62,7 +62,7 @@ fn gradients(
             let mut t = p.times.clone();
             t[j] *= h.exp();
             if let Some(tr) = prob.solve(&t)? {
-                found = Some((h, Tables::new(&tr)));
+                found = Some((h, prob.tables(&tr)));
                 break;
             }
         }
@@ -251,7 +251,7 @@ fn hessian(
             v
         };
         let psi_at = |prob: &mut Problem, t: &[f64]| -> Result<Option<f64>, PlanError> {
-            Ok(prob.solve(t)?.map(|tr| psi_tab(prob, &Tables::new(&tr))))
+            Ok(prob.solve(t)?.map(|tr| psi_tab(prob, &prob.tables(&tr))))
         };
         let shifted = |d: &[(usize, f64)]| {
             let mut t = p.times.clone();
