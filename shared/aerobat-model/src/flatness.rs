@@ -163,7 +163,7 @@ pub fn invert_along(
     dir: &ForceDirection,
     p: &VehicleParams,
 ) -> Result<FlatState, FlatnessError> {
-    if !s.is_valid() || !(finite(&dir.d) && finite(&dir.d_dot) && finite(&dir.d_ddot)) {
+    if !(s.is_valid() && finite(&dir.d) && finite(&dir.d_dot) && finite(&dir.d_ddot)) {
         return Err(FlatnessError::InvalidSample);
     }
     let (fd, fdd) = (dir.d_dot, dir.d_ddot);
