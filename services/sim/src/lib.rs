@@ -15,6 +15,8 @@
 //! Health: received = motor commands, published = messages; OK, DEGRADED while motor
 //! commands are missing. Runs until SIGINT/SIGTERM (the supervisor stops the stack).
 
+mod betaflight;
+
 use aerobat_bus::{Bus, BusError, Publisher, Subscriber};
 use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth};
 use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK, HEALTH_STOPPING};
@@ -274,7 +276,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
             "resuming the world from the newest truth"
         );
     }
-    let commands = bus.subscriber::<MotorCommand>()?;
+    let hil = node.config().hil;
+    let commands = match hil {
+        aerobat_nodes::sim::HilMode::Off => Some(bus.subscriber::<MotorCommand>()?),
+        aerobat_nodes::sim::HilMode::Betaflight => None,
+    };
     health.set_status(HEALTH_OK);
     let mut shell = Shell {
         node,
@@ -287,10 +293,17 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         refusing: false,
         warnings: aerobat_runtime::Warnings::default(),
     };
-    if lockstep {
-        shell.lockstep(&bus, &commands);
-    } else {
-        shell.realtime(&bus, &commands)?;
+    match &commands {
+        None => {
+            let mut link = betaflight::Link::open()?;
+            let motors = bus.publisher::<MotorCommand>()?;
+            tracing::info!(
+                "hardware in the loop: serving Betaflight SITL on UDP 9003 (state) / 9002 (motors)"
+            );
+            shell.betaflight(&bus, &mut link, &motors)?;
+        }
+        Some(commands) if lockstep => shell.lockstep(&bus, commands),
+        Some(commands) => shell.realtime(&bus, commands)?,
     }
     let (k, crashes) = (shell.node.step_index(), shell.node.crashes());
     tracing::info!(step = k, crashes, "stopping");

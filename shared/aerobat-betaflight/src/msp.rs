@@ -262,7 +262,10 @@ impl StatusEx {
 /// `MSP_ATTITUDE`: roll and pitch in deg, heading in deg.
 pub fn parse_attitude(p: &[u8]) -> Result<(f64, f64, f64), WireError> {
     if p.len() < 6 {
-        return Err(WireError::Msp(format!("MSP_ATTITUDE: {} bytes is too short", p.len())));
+        return Err(WireError::Msp(format!(
+            "MSP_ATTITUDE: {} bytes is too short",
+            p.len()
+        )));
     }
     let i = |k: usize| i16::from_le_bytes([p[k], p[k + 1]]);
     Ok((f64::from(i(0)) / 10.0, f64::from(i(2)) / 10.0, f64::from(i(4))))
@@ -277,10 +280,27 @@ mod tests {
     fn request_frame_is_the_documented_bytes() {
         // GIVEN MSP_API_VERSION without payload (a well-known frame: 24 4d 3c 00 01 01)
         // WHEN framed; THEN header, size, command and the XOR checksum
-        assert_eq!(request(MSP_API_VERSION, &[]).unwrap(), vec![0x24, 0x4d, 0x3c, 0x00, 0x01, 0x01]);
+        assert_eq!(
+            request(MSP_API_VERSION, &[]).unwrap(),
+            vec![0x24, 0x4d, 0x3c, 0x00, 0x01, 0x01]
+        );
         // AND MSP_SET_RAW_RC of two channels: 1500 = 0x05dc little-endian
         let f = set_raw_rc(&[1500, 1000]).unwrap();
-        assert_eq!(f, vec![0x24, 0x4d, 0x3c, 4, 200, 0xdc, 0x05, 0xe8, 0x03, 4 ^ 200 ^ 0xdc ^ 0x05 ^ 0xe8 ^ 0x03]);
+        assert_eq!(
+            f,
+            vec![
+                0x24,
+                0x4d,
+                0x3c,
+                4,
+                200,
+                0xdc,
+                0x05,
+                0xe8,
+                0x03,
+                4 ^ 200 ^ 0xdc ^ 0x05 ^ 0xe8 ^ 0x03
+            ]
+        );
         assert!(request(1, &[0u8; 256]).is_err());
     }
 

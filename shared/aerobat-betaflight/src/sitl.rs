@@ -299,7 +299,11 @@ mod tests {
     /// `imu.c` (`imuComputeRotationMatrix`, simulator build; `imuUpdateEulerAngles`):
     /// (accel FLU in g, gyro deg/s, roll deg, pitch deg, heading deg).
     fn firmware_reading(p: &FdmPacket) -> ([f64; 3], [f64; 3], f64, f64, f64) {
-        let acc = [-p.accel[0] / 9.80665, -p.accel[1] / 9.80665, -p.accel[2] / 9.80665];
+        let acc = [
+            -p.accel[0] / 9.80665,
+            -p.accel[1] / 9.80665,
+            -p.accel[2] / 9.80665,
+        ];
         let r2d = 180.0 / std::f64::consts::PI;
         let gyro = [p.gyro[0] * r2d, -p.gyro[1] * r2d, -p.gyro[2] * r2d];
         let [w, x, y, z] = p.quat;
@@ -393,7 +397,14 @@ mod tests {
             ((0.0, 0.4, 0.0), (0.0, 0.4f64.to_degrees(), 0.0)),
             ((0.0, 0.0, 0.5), (0.0, 0.0, 360.0 - 0.5f64.to_degrees())),
             ((0.0, 0.0, -0.5), (0.0, 0.0, 0.5f64.to_degrees())),
-            ((-0.2, 0.25, 1.0), (-0.2f64.to_degrees(), 0.25f64.to_degrees(), 360.0 - 1.0f64.to_degrees())),
+            (
+                (-0.2, 0.25, 1.0),
+                (
+                    -0.2f64.to_degrees(),
+                    0.25f64.to_degrees(),
+                    360.0 - 1.0f64.to_degrees(),
+                ),
+            ),
         ];
         for ((r, p, y), (er, ep, eh)) in cases {
             let q = Quat::from_euler(r, p, y);
@@ -444,7 +455,12 @@ mod tests {
         // GIVEN Betaflight's QUADP table (mixer_init.c: roll, pitch, yaw per motor
         // rear/right/left/front) and its yaw sign (mixer.c: the yaw PID is negated unless
         // yaw_motors_reversed)
-        let quadp = [[0.0, 1.0, -1.0], [-1.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, -1.0, -1.0]];
+        let quadp = [
+            [0.0, 1.0, -1.0],
+            [-1.0, 0.0, 1.0],
+            [1.0, 0.0, 1.0],
+            [0.0, -1.0, -1.0],
+        ];
         let mixer = aerobat_math::Vec3::new(0.175, 0.175, 0.01);
         for axis in 0..3 {
             // WHEN the firmware asks for a positive correction on one axis (motor k + 1

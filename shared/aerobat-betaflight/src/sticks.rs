@@ -57,6 +57,12 @@ pub struct FirmwareProfile {
     pub max_throttle: u16,
     /// `motor_idle`: the armed idle output above `min_command`, 0.01 %.
     pub motor_idle: u16,
+    /// `gyro_calib_noise_limit`: the gyro calibration at boot restarts while the gyro's
+    /// standard deviation exceeds this (raw units, 16.4 per deg/s; 0: no check). The
+    /// firmware default 48 (about 3 deg/s) suits a vehicle at rest with motors off; a
+    /// simulated IMU with in-flight vibration at rest needs 0 or the calibration never
+    /// settles.
+    pub gyro_calib_noise_limit: u8,
 }
 
 impl Default for FirmwareProfile {
@@ -69,6 +75,7 @@ impl Default for FirmwareProfile {
             min_command: 1000,
             max_throttle: 2000,
             motor_idle: 550,
+            gyro_calib_noise_limit: 48,
         }
     }
 }
@@ -77,9 +84,12 @@ impl FirmwareProfile {
     /// Checks the ranges the firmware accepts and the maps need; the error is
     /// `(field, reason)`.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        let bad = |f: &str, r: String| Err((format!("bridge.betaflight.{f}"), r));
+        let bad = |f: &str, r: String| Err((format!("bridge.betaflight.profile.{f}"), r));
         if !(10..=80).contains(&self.angle_limit_deg) {
-            return bad("angle_limit_deg", format!("{}: 10..=80 deg", self.angle_limit_deg));
+            return bad(
+                "angle_limit_deg",
+                format!("{}: 10..=80 deg", self.angle_limit_deg),
+            );
         }
         if self.roll_pitch_rate == 0 || self.yaw_rate == 0 {
             return bad("roll_pitch_rate", "rates must be > 0".into());
@@ -87,14 +97,20 @@ impl FirmwareProfile {
         if !(self.min_command < self.max_throttle && self.max_throttle <= 2000) {
             return bad(
                 "max_throttle",
-                format!("min_command {} < max_throttle {} <= 2000", self.min_command, self.max_throttle),
+                format!(
+                    "min_command {} < max_throttle {} <= 2000",
+                    self.min_command, self.max_throttle
+                ),
             );
         }
         if !(1000..2000).contains(&self.min_check) {
             return bad("min_check", format!("{}: 1000..2000 us", self.min_check));
         }
         if self.out_low() >= f64::from(self.max_throttle) {
-            return bad("motor_idle", format!("{}: idle above full throttle", self.motor_idle));
+            return bad(
+                "motor_idle",
+                format!("{}: idle above full throttle", self.motor_idle),
+            );
         }
         Ok(())
     }
@@ -128,6 +144,10 @@ impl FirmwareProfile {
         v.push(format!("set min_command = {}", self.min_command));
         v.push(format!("set max_throttle = {}", self.max_throttle));
         v.push(format!("set motor_idle = {}", self.motor_idle));
+        v.push(format!(
+            "set gyro_calib_noise_limit = {}",
+            self.gyro_calib_noise_limit
+        ));
         for line in [
             "set thr_mid = 50",
             "set thr_expo = 0",
@@ -149,7 +169,10 @@ impl FirmwareProfile {
     /// settings (which reboots the flight controller).
     pub fn marker(&self) -> String {
         let s = self.cli_script();
-        s.last().and_then(|l| l.strip_prefix("set craft_name = ")).unwrap_or("").to_string()
+        s.last()
+            .and_then(|l| l.strip_prefix("set craft_name = "))
+            .unwrap_or("")
+            .to_string()
     }
 
     fn marker_of(&self, lines: &[String]) -> String {
@@ -190,7 +213,11 @@ impl ThrottleMap {
     /// `min_check`, which keeps the idle; above full: 2000), us.
     pub fn stick(&self, f: f64) -> u16 {
         let p = &self.profile;
-        let s = if f.is_finite() { (f / (4.0 * self.full_thrust_n)).clamp(0.0, 1.0) } else { 0.0 };
+        let s = if f.is_finite() {
+            (f / (4.0 * self.full_thrust_n)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let output = f64::from(p.min_command) + 1000.0 * s;
         let t = ((output - p.out_low()) / (f64::from(p.max_throttle) - p.out_low())).clamp(0.0, 1.0);
         let mc = f64::from(p.min_check);
@@ -367,15 +394,34 @@ mod tests {
         let m = StickMap::new(&FirmwareProfile::default(), 3.0).unwrap();
         let z = Vec3::zeros();
         // GIVEN a 12 deg right roll: WHEN mapped; THEN roll stick 1500 + 500 * 12 / 60
-        let s = m.sticks(&Quat::from_euler(12f64.to_radians(), 0.0, 0.0), &z, 5.0, &Quat::IDENTITY).unwrap();
+        let s = m
+            .sticks(
+                &Quat::from_euler(12f64.to_radians(), 0.0, 0.0),
+                &z,
+                5.0,
+                &Quat::IDENTITY,
+            )
+            .unwrap();
         assert_eq!((s.roll, s.pitch, s.yaw), (1600, 1500, 1500));
         // GIVEN 6 deg nose down (positive pitch about +y in FLU): pitch stick 1550
-        let s = m.sticks(&Quat::from_euler(0.0, 6f64.to_radians(), 0.0), &z, 5.0, &Quat::IDENTITY).unwrap();
+        let s = m
+            .sticks(
+                &Quat::from_euler(0.0, 6f64.to_radians(), 0.0),
+                &z,
+                5.0,
+                &Quat::IDENTITY,
+            )
+            .unwrap();
         assert_eq!(s.pitch, 1550);
         // GIVEN a yaw rate of +20 deg/s (counter-clockwise): stick below mid (Betaflight's
         // positive yaw is clockwise), 20 / 200 of the range
         let s = m
-            .sticks(&Quat::IDENTITY, &Vec3::new(0.0, 0.0, 20f64.to_radians()), 5.0, &Quat::IDENTITY)
+            .sticks(
+                &Quat::IDENTITY,
+                &Vec3::new(0.0, 0.0, 20f64.to_radians()),
+                5.0,
+                &Quat::IDENTITY,
+            )
             .unwrap();
         assert_eq!(s.yaw, 1450);
         // GIVEN a heading 0.1 rad left of the vehicle's: the heading loop asks a left turn
@@ -405,10 +451,17 @@ mod tests {
         let p = FirmwareProfile::default();
         let s = p.cli_script();
         // THEN ARM on AUX1, ANGLE always, linear rates, and the marker last
-        for want in ["aux 0 0 0 1700 2100 0 0", "aux 1 1 1 900 2100 0 0", "mixer QUADP", "set roll_expo = 0"] {
+        for want in [
+            "aux 0 0 0 1700 2100 0 0",
+            "aux 1 1 1 900 2100 0 0",
+            "mixer QUADP",
+            "set roll_expo = 0",
+        ] {
             assert!(s.iter().any(|l| l == want), "{want}");
         }
-        assert!(s.iter().any(|l| l == "set roll_rc_rate = 67") && s.iter().any(|l| l == "set roll_srate = 67"));
+        assert!(
+            s.iter().any(|l| l == "set roll_rc_rate = 67") && s.iter().any(|l| l == "set roll_srate = 67")
+        );
         let marker = p.marker();
         assert_eq!(marker.len(), 10);
         assert!(marker.starts_with("AB"));

@@ -310,6 +310,13 @@ impl StackConfig {
         if !(sv.stop_timeout_s > 0.0 && sv.stop_timeout_s.is_finite()) {
             return Err(("supervisor.stop_timeout_s".into(), "must be > 0 s".into()));
         }
+        if self.sim.hil != crate::sim::HilMode::Off && self.stack.clock != ClockMode::Realtime {
+            return Err((
+                "sim.hil".into(),
+                "hardware in the loop runs on the firmware's wall clock: needs stack.clock = \"realtime\""
+                    .into(),
+            ));
+        }
         self.sim.validate()?;
         self.estimator.validate()?;
         self.planner.validate()?;

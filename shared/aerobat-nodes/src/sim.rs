@@ -45,6 +45,18 @@ const DT: f64 = 1e-3;
 /// Tolerance of the motion-capture delivery time, s (the sensor crate's own).
 const MOCAP_TIME_EPS: f64 = 1e-9;
 
+/// Whose motor commands drive the plant (`sim.hil`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HilMode {
+    /// Aerobat's bridge (`aerobat/motor_command`).
+    #[default]
+    Off,
+    /// Betaflight SITL: the sim serves the firmware's UDP simulator interface (state out
+    /// to 9003, motor outputs in from 9002; `aerobat_betaflight::sitl`) on the wall clock.
+    Betaflight,
+}
+
 /// `[sim]` of `config/stack.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -70,6 +82,13 @@ pub struct SimConfig {
     /// sim -> estimator -> bridge -> sim work on `motor_delay_steps + 1` steps at once.
     /// In real time the sim applies the newest command at each tick. At most 5.
     pub motor_delay_steps: u64,
+    /// Hardware in the loop: `"off"` (default: Aerobat's motor commands) or
+    /// `"betaflight"` (the SITL firmware's motor outputs; needs `stack.clock =
+    /// "realtime"`: the firmware runs on the wall clock).
+    pub hil: HilMode,
+    /// `sim.hil = "betaflight"` with Betaflight's 3D mode (reversible motors): motor
+    /// outputs in [-1, 1] give signed thrust (`aerobat_betaflight::sitl::motor_thrust`).
+    pub hil_reversible: bool,
 }
 
 impl Default for SimConfig {
@@ -81,6 +100,8 @@ impl Default for SimConfig {
             crash_speed_mps: 1.0,
             crash_tilt_deg: 45.0,
             motor_delay_steps: 2,
+            hil: HilMode::Off,
+            hil_reversible: false,
         }
     }
 }

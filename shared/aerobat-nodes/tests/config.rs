@@ -52,6 +52,8 @@ fn bad_stack_configs_name_the_file_and_the_field() {
         ("[controller]\nperiod_ms = 0\n", "controller.period_ms"),
         ("[sim]\nmocap_dropouts = [[1.0, -2.0]]\n", "sim.mocap_dropouts[0]"),
         ("[lockstep]\nstep_timeout_ms = 0\n", "lockstep.step_timeout_ms"),
+        ("[sim]\nhil = \"betaflight\"\n", "sim.hil"),
+        ("[sim]\nhil = \"px5\"\n", "hil"),
         ("[stack]\nrealtime_priority = 120\n", "stack.realtime_priority"),
         (
             "[recorder.keep_every]\n\"aerobat/imu\" = 10\n",
