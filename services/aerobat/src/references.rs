@@ -180,6 +180,8 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
         realtime: false,
         prefix: None,
         max_wall_s: 120.0,
+        autopilot: None,
+        autopilot_bin: None,
     })?;
     if summary.failsafe_episodes > 0 || !summary.landed || summary.gaps > 0 || summary.plan_error.is_some() {
         return Err(CliError::failure(format!(

@@ -166,13 +166,21 @@ impl AutopilotBackend for SimBackend {
     }
 }
 
-/// The backend `cfg.backend` names; `negative_collective` is the vehicle's (motor level).
+/// The backend `cfg.backend` names; `negative_collective` is the vehicle's (motor level),
+/// `vehicle` its parameters (the Betaflight backend's thrust and weight).
 pub fn open(
     cfg: &BridgeConfig,
     bus: &Bus,
     negative_collective: bool,
+    vehicle: &aerobat_model::VehicleParams,
 ) -> Result<Box<dyn AutopilotBackend>, BackendError> {
     Ok(match cfg.backend {
         BackendKind::Sim => Box::new(SimBackend::new(bus, negative_collective)?),
+        BackendKind::Betaflight => Box::new(crate::betaflight::BetaflightBackend::open(
+            &cfg.betaflight,
+            cfg.betaflight.full_thrust_n.unwrap_or(vehicle.actuator.f_max),
+            cfg.landed_height_m,
+            vehicle.mass * vehicle.gravity,
+        )?),
     })
 }

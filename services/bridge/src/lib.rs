@@ -16,6 +16,7 @@
 
 pub mod attitude;
 pub mod backend;
+pub mod betaflight;
 
 use aerobat_bus::{BusError, Control, EventLoop, Exit, Subscriber, Wake};
 use aerobat_messages::{
@@ -169,8 +170,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     })?;
     aerobat_runtime::restore_saved_state("bridge", |snap| snap.bridge.as_ref().map(|st| node.restore(st)))?;
     let negative = service.stack.vehicle.vehicle.actuator.f_min < 0.0;
-    let backend =
-        backend::open(&cfg, &service.bus, negative).map_err(|e| RuntimeError::Other(e.to_string()))?;
+    let backend = backend::open(&cfg, &service.bus, negative, &service.stack.vehicle.vehicle)
+        .map_err(|e| RuntimeError::Other(e.to_string()))?;
     let caps = backend.capabilities();
     tracing::info!(backend = backend.name(), ?caps, "autopilot backend open");
     if caps.attitude_level {

@@ -10,12 +10,20 @@
 //! 9003: the seeded IMU sample (gyro, specific force), the true attitude (Betaflight SITL
 //! takes the simulator's attitude; its own AHRS is off), ISA pressure. The firmware is
 //! not lock-step: its clock is the wall clock, so the sim runs in real time here.
+//!
+//! State packets go only while the bridge reports the firmware's init over
+//! (`aerobat/autopilot/status` past `AP_STEP_CONNECTED`: it answered MSP). SITL's UDP
+//! threads run before its init: state packets that early left it without motor outputs
+//! and with a boot-grace flag that never cleared (observed, at a start and at the restart
+//! after the CLI's `save`).
 
 use crate::Shell;
 use aerobat_betaflight::sitl::{self, FdmPacket, ServoPacket};
-use aerobat_bus::{Bus, Publisher};
+use aerobat_bus::{Bus, Publisher, Subscriber};
 use aerobat_math::Vec3;
-use aerobat_messages::{Header, MotorCommand, FAILSAFE_NONE};
+use aerobat_messages::{
+    AutopilotStatus, Header, MotorCommand, AP_STEP_CONNECTED, AP_STEP_DISCONNECTED, FAILSAFE_NONE,
+};
 use aerobat_runtime::RuntimeError;
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 
@@ -33,6 +41,9 @@ pub(crate) struct Link {
     received: u64,
     refused: u64,
     motor_seq: u64,
+    /// The bridge reports the firmware's init over (`aerobat/autopilot/status` past
+    /// `AP_STEP_CONNECTED`: it answered MSP).
+    firmware_up: bool,
 }
 
 impl Link {
@@ -60,6 +71,7 @@ impl Link {
             received: 0,
             refused: 0,
             motor_seq: 0,
+            firmware_up: false,
         })
     }
 
@@ -147,6 +159,7 @@ impl Shell<'_> {
         bus: &Bus,
         link: &mut Link,
         motors: &Publisher<MotorCommand>,
+        status: &Subscriber<AutopilotStatus>,
     ) -> Result<(), RuntimeError> {
         aerobat_runtime::tight_timer_slack();
         let reversible = self.node.config().hil_reversible;
@@ -155,10 +168,24 @@ impl Shell<'_> {
         let mut done = 1u64;
         let mut silent_steps = 0u64;
         self.publish();
-        self.send_state(link);
         while !bus.termination_requested() {
             aerobat_runtime::sleep_until_ns(t0 + done * aerobat_nodes::STEP_NS);
             periods.tick();
+            let _ = status.drain(|s| {
+                let up = !matches!(s.step, AP_STEP_DISCONNECTED | AP_STEP_CONNECTED);
+                if up != link.firmware_up {
+                    tracing::info!(
+                        up,
+                        "firmware {}",
+                        if up {
+                            "up: streaming state"
+                        } else {
+                            "down: state paused"
+                        }
+                    );
+                }
+                link.firmware_up = up;
+            });
             if link.drain() {
                 self.health.received(self.node.time_ns());
                 silent_steps = 0;
@@ -177,7 +204,9 @@ impl Shell<'_> {
                 let r = motors.publish(&cmd);
                 self.sent(r);
                 self.publish();
-                self.send_state(link);
+                if link.firmware_up {
+                    self.send_state(link);
+                }
             }
             done = if behind > 5 { due } else { done + behind.min(5) };
         }

@@ -297,10 +297,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         None => {
             let mut link = betaflight::Link::open()?;
             let motors = bus.publisher::<MotorCommand>()?;
+            let status = bus.polled_subscriber::<aerobat_messages::AutopilotStatus>()?;
             tracing::info!(
                 "hardware in the loop: serving Betaflight SITL on UDP 9003 (state) / 9002 (motors)"
             );
-            shell.betaflight(&bus, &mut link, &motors)?;
+            shell.betaflight(&bus, &mut link, &motors, &status)?;
         }
         Some(commands) if lockstep => shell.lockstep(&bus, commands),
         Some(commands) => shell.realtime(&bus, commands)?,

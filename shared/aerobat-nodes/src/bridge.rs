@@ -19,6 +19,8 @@ pub enum BackendKind {
     /// Motor commands to the simulator over the bus (`aerobat/motor_command`).
     #[default]
     Sim,
+    /// Betaflight over MSP (`[bridge.betaflight]`): sticks for its ANGLE mode.
+    Betaflight,
 }
 
 impl BackendKind {
@@ -33,7 +35,7 @@ impl BackendKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BridgeConfig {
-    /// Autopilot backend (`"sim"`, `"mavlink"`).
+    /// Autopilot backend (`"sim"`, `"mavlink"`, `"betaflight"`).
     pub backend: BackendKind,
     /// An attitude command older than this (estimate stamp minus command stamp) is stale:
     /// failsafe descent, s.
@@ -54,6 +56,8 @@ pub struct BridgeConfig {
     pub land_after_s: f64,
     /// `[bridge.mavlink]`, used when `backend = "mavlink"`.
     pub mavlink: crate::mavlink::MavlinkConfig,
+    /// `[bridge.betaflight]`, used when `backend = "betaflight"`.
+    pub betaflight: crate::betaflight::BetaflightConfig,
 }
 
 impl Default for BridgeConfig {
@@ -68,6 +72,7 @@ impl Default for BridgeConfig {
             disarm_after_s: 10.0,
             land_after_s: 2.0,
             mavlink: crate::mavlink::MavlinkConfig::default(),
+            betaflight: crate::betaflight::BetaflightConfig::default(),
         }
     }
 }
@@ -92,6 +97,7 @@ impl BridgeConfig {
         pos("landed_speed_mps", self.landed_speed_mps)?;
         pos("disarm_after_s", self.disarm_after_s)?;
         pos("land_after_s", self.land_after_s)?;
+        self.betaflight.validate()?;
         Ok(())
     }
 }

@@ -48,6 +48,7 @@
 #![warn(missing_docs)]
 
 pub mod autopilot;
+pub mod betaflight;
 pub mod bridge;
 pub mod config;
 pub mod controller;

@@ -1,0 +1,645 @@
+//! `bridge.backend = "betaflight"`: Betaflight flies the attitude (ANGLE mode) and rate
+//! loops and the mixer; the bridge gives it sticks (`aerobat_betaflight::sticks`).
+//!
+//! One I/O thread per backend, on its own 100 Hz deadline (`bridge.betaflight.rc_rate_hz`):
+//!
+//! 1. **MSP link** (`bridge.betaflight.msp`, TCP in SITL): connect (retried), wait for
+//!    `MSP_API_VERSION` to answer, check `MSP_FC_VARIANT` is `BTFL`, read the craft name
+//!    (`MSP_NAME`). When it does not carry the profile's marker the bridge writes the
+//!    profile with the CLI over the same port and `save`s, which reboots the flight
+//!    controller (SITL exits; its launcher restarts it) and reconnects; with
+//!    `configure = false` it refuses to arm, naming the marker wanted.
+//! 2. **Status**: `MSP_STATUS_EX` every 50 ms (armed, arming-disable flags) and
+//!    `MSP_ATTITUDE` every 20 ms (the heading for the yaw loop; published as
+//!    `aerobat/autopilot/state`). No reply for `link_timeout_s`: link alarm.
+//! 3. **Sticks** (`bridge.betaflight.rc`, SITL's UDP RC input) every period, from the
+//!    newest setpoint of the attitude stream: arming through AUX1 only when the stream may
+//!    engage (a take-off this process saw) and Betaflight reports no arming-disable flag,
+//!    throttle low while arming; then the mapped sticks. A stale command is the stream's
+//!    level descent (level sticks, the descent collective), continued under `Land`
+//!    (Betaflight has no land mode) until motion capture shows the vehicle on the ground
+//!    (`bridge.landed_height_m`), then disarmed. An idle command disarms. A flight
+//!    controller that disarms on its own is reported as released and not re-armed until
+//!    the next take-off.
+//!
+//! RC goes only over a link whose firmware answered MSP (its init is over): SITL's UDP
+//! receiver thread runs before its init, and RC packets that early leave the MSP receiver
+//! selected (observed: RX_FAILSAFE for good after a restart).
+//!
+//! Betaflight's UDP receiver never fails safe by itself (it reports a full frame whatever
+//! arrives), so a dead bridge leaves the last sticks in force: the supervisor restarts the
+//! bridge, and a restarted bridge that finds the flight controller armed (it did not arm
+//! it) flies it down level and disarms at touchdown instead of taking the mission back.
+
+use crate::backend::{AutopilotBackend, BackendError, Telemetry};
+use aerobat_betaflight::msp::{self, Decoder, Direction, StatusEx};
+use aerobat_betaflight::sitl::RcPacket;
+use aerobat_betaflight::sticks::{StickMap, Sticks};
+use aerobat_math::{Quat, Vec3};
+use aerobat_messages::*;
+use aerobat_nodes::autopilot::{AttitudeSetpoint, Capabilities, SetpointKind};
+use aerobat_nodes::betaflight::{address, BetaflightConfig};
+use aerobat_runtime::monotonic_ns;
+use std::io::{ErrorKind, Read, Write};
+use std::net::{TcpStream, ToSocketAddrs, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+const NAME: &str = "betaflight";
+
+/// What the bridge's loop and the I/O thread share.
+#[derive(Default)]
+struct Shared {
+    setpoint: Mutex<Option<AttitudeSetpoint>>,
+    /// Newest motion-capture height (m) and its stamp (ns).
+    height: Mutex<Option<(f64, u64)>>,
+    out: Mutex<Telemetry>,
+    stop: AtomicBool,
+}
+
+/// The Betaflight backend (module docs).
+pub struct BetaflightBackend {
+    shared: Arc<Shared>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl BetaflightBackend {
+    /// Starts the I/O thread for `cfg`; `full_thrust_n` is the per-motor thrust at full
+    /// output (N), `landed_height_m` the touchdown height of a failsafe descent (m),
+    /// `weight_n` the vehicle's `m g` (N).
+    pub fn open(
+        cfg: &BetaflightConfig,
+        full_thrust_n: f64,
+        landed_height_m: f64,
+        weight_n: f64,
+    ) -> Result<Self, BackendError> {
+        let refused = |why: String| BackendError::Refused { backend: NAME, why };
+        let map = StickMap::new(&cfg.profile, full_thrust_n).map_err(|e| refused(e.to_string()))?;
+        let rc_addr = address(&cfg.rc, "udp").map_err(refused)?.to_string();
+        let msp_addr = address(&cfg.msp, "tcp").map_err(refused)?.to_string();
+        let link = |why: String| BackendError::Link { backend: NAME, why };
+        let rc = UdpSocket::bind("0.0.0.0:0").map_err(|e| link(format!("UDP socket for RC: {e}")))?;
+        rc.connect(&rc_addr)
+            .map_err(|e| link(format!("RC to {rc_addr}: {e}")))?;
+        let shared = Arc::new(Shared::default());
+        let mut io = Io::new(cfg, map, rc, msp_addr, landed_height_m, weight_n, shared.clone());
+        let thread = std::thread::Builder::new()
+            .name("betaflight-io".into())
+            .spawn(move || io.run())
+            .map_err(|e| link(format!("cannot start the I/O thread: {e}")))?;
+        Ok(Self {
+            shared,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for BetaflightBackend {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl AutopilotBackend for BetaflightBackend {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn capabilities(&self) -> Capabilities {
+        Capabilities {
+            attitude_level: true,
+            negative_collective: false,
+            stream_rate_hz: 100.0,
+        }
+    }
+
+    fn send_attitude(&mut self, sp: &AttitudeSetpoint) -> Result<(), BackendError> {
+        if let Ok(mut s) = self.shared.setpoint.lock() {
+            *s = Some(*sp);
+        }
+        Ok(())
+    }
+
+    fn on_mocap(&mut self, pose: &MocapPose) {
+        if let Ok(mut h) = self.shared.height.lock() {
+            *h = Some((pose.position[2], pose.header.stamp_ns));
+        }
+    }
+
+    fn telemetry(&mut self) -> Telemetry {
+        match self.shared.out.lock() {
+            Ok(mut t) => std::mem::take(&mut *t),
+            Err(_) => Telemetry::default(),
+        }
+    }
+}
+
+/// Where the MSP link is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Link {
+    Disconnected,
+    /// Waiting for the firmware's main loop (`MSP_API_VERSION`).
+    Handshake,
+    /// Reading variant and craft name.
+    Audit,
+    /// Configured; streaming status requests.
+    Ready,
+    /// Not a Betaflight, or not configured and `configure = false`.
+    Refused,
+}
+
+struct Io {
+    cfg: BetaflightConfig,
+    map: StickMap,
+    rc: UdpSocket,
+    msp_addr: String,
+    landed_height_m: f64,
+    /// The vehicle's weight `m g`, N.
+    weight_n: f64,
+    shared: Arc<Shared>,
+    tcp: Option<TcpStream>,
+    decoder: Decoder,
+    link: Link,
+    reason: String,
+    configure_tries: u32,
+    last_reply_ns: Option<u64>,
+    last_try_ns: u64,
+    status: Option<StatusEx>,
+    attitude: Option<Quat>,
+    /// The bridge armed the flight controller (and has not disarmed it).
+    armed_by_us: bool,
+    /// Found armed without us: fly it down level.
+    orphan: bool,
+    /// This bridge armed the flight controller at least once.
+    ever_armed: bool,
+    released: bool,
+    arm_since_ns: Option<u64>,
+    cycle: u64,
+    packets: u64,
+    sent: u64,
+    last_step: u8,
+}
+
+impl Io {
+    fn new(
+        cfg: &BetaflightConfig,
+        map: StickMap,
+        rc: UdpSocket,
+        msp_addr: String,
+        landed_height_m: f64,
+        weight_n: f64,
+        shared: Arc<Shared>,
+    ) -> Self {
+        Self {
+            cfg: cfg.clone(),
+            map,
+            rc,
+            msp_addr,
+            landed_height_m,
+            weight_n,
+            shared,
+            tcp: None,
+            decoder: Decoder::default(),
+            link: Link::Disconnected,
+            reason: "connecting".into(),
+            configure_tries: 0,
+            last_reply_ns: None,
+            last_try_ns: 0,
+            status: None,
+            attitude: None,
+            armed_by_us: false,
+            orphan: false,
+            ever_armed: false,
+            released: false,
+            arm_since_ns: None,
+            cycle: 0,
+            packets: 0,
+            sent: 0,
+            last_step: AP_STEP_DISCONNECTED,
+        }
+    }
+
+    fn run(&mut self) {
+        let period = (1e9 / self.cfg.rc_rate_hz) as u64;
+        let t0 = monotonic_ns();
+        while !self.shared.stop.load(Ordering::Relaxed) {
+            let now = monotonic_ns();
+            self.service_link(now);
+            let sp = self.shared.setpoint.lock().ok().and_then(|s| *s);
+            let (sticks, arm) = self.decide(sp.as_ref(), now);
+            // RC only to a firmware whose init is over (it answered MSP on this link): a
+            // SITL that gets RC before its receiver init keeps MSP as its receiver
+            if matches!(self.link, Link::Audit | Link::Ready | Link::Refused) {
+                self.send_rc(&sticks, arm);
+            }
+            self.report(sp.as_ref(), now);
+            self.cycle += 1;
+            aerobat_runtime::sleep_until_ns(t0 + self.cycle * period);
+        }
+    }
+
+    /// Connects, reads, and moves the handshake on.
+    fn service_link(&mut self, now: u64) {
+        if self.tcp.is_none() {
+            if now.saturating_sub(self.last_try_ns) < 200_000_000 {
+                return;
+            }
+            self.last_try_ns = now;
+            self.connect();
+            return;
+        }
+        if !self.read(now) {
+            self.disconnect("the MSP link closed");
+            return;
+        }
+        let every = |ms: u64| {
+            self.cycle
+                .is_multiple_of((ms * self.cfg.rc_rate_hz as u64 / 1000).max(1))
+        };
+        let (status_due, attitude_due, handshake_due) = (every(50), every(20), every(100));
+        match self.link {
+            Link::Handshake if handshake_due => self.request(msp::MSP_API_VERSION),
+            Link::Ready | Link::Refused => {
+                if status_due {
+                    self.request(msp::MSP_STATUS_EX);
+                }
+                if attitude_due && self.link == Link::Ready {
+                    self.request(msp::MSP_ATTITUDE);
+                }
+            }
+            _ => {}
+        }
+        let age = self.last_reply_ns.map(|t| now.saturating_sub(t));
+        if self.link == Link::Ready && age.is_some_and(|a| a as f64 * 1e-9 > 5.0 * self.cfg.link_timeout_s) {
+            self.disconnect("no MSP reply");
+        }
+    }
+
+    fn connect(&mut self) {
+        let addr = match self.msp_addr.to_socket_addrs().map(|mut a| a.next()) {
+            Ok(Some(a)) => a,
+            _ => {
+                self.reason = format!("MSP address `{}` does not resolve", self.msp_addr);
+                return;
+            }
+        };
+        match TcpStream::connect_timeout(&addr, Duration::from_millis(100)) {
+            Ok(s) => {
+                let _ = s.set_nodelay(true);
+                if s.set_nonblocking(true).is_err() {
+                    return;
+                }
+                tracing::info!("MSP link to {addr} open: waiting for the flight controller");
+                self.tcp = Some(s);
+                self.decoder = Decoder::default();
+                self.link = Link::Handshake;
+                self.reason = "waiting for MSP_API_VERSION".into();
+            }
+            Err(e) => self.reason = format!("MSP link to {addr}: {e}"),
+        }
+    }
+
+    fn disconnect(&mut self, why: &str) {
+        tracing::warn!("{why}: MSP link to {} down, reconnecting", self.msp_addr);
+        self.tcp = None;
+        self.link = Link::Disconnected;
+        self.reason = why.into();
+        self.status = None;
+    }
+
+    fn request(&mut self, cmd: u8) {
+        let Ok(frame) = msp::request(cmd, &[]) else {
+            return;
+        };
+        if let Some(s) = self.tcp.as_mut() {
+            if let Err(e) = s.write_all(&frame) {
+                if e.kind() != ErrorKind::WouldBlock {
+                    self.disconnect(&format!("MSP write: {e}"));
+                }
+            }
+        }
+    }
+
+    /// Reads what arrived; false when the link closed.
+    fn read(&mut self, now: u64) -> bool {
+        let mut buf = [0u8; 512];
+        let mut frames = Vec::new();
+        loop {
+            let Some(s) = self.tcp.as_mut() else {
+                return false;
+            };
+            match s.read(&mut buf) {
+                Ok(0) => return false,
+                Ok(n) => self.decoder.push(&buf[..n], |f| frames.push(f)),
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(_) => return false,
+            }
+        }
+        for f in frames {
+            self.on_frame(f, now);
+        }
+        true
+    }
+
+    fn on_frame(&mut self, f: msp::Frame, now: u64) {
+        self.last_reply_ns = Some(now);
+        self.packets += 1;
+        if f.direction != Direction::Reply {
+            return;
+        }
+        match f.cmd {
+            msp::MSP_API_VERSION if self.link == Link::Handshake => {
+                self.link = Link::Audit;
+                self.reason = "reading the flight controller's variant and craft name".into();
+                self.request(msp::MSP_FC_VARIANT);
+            }
+            msp::MSP_FC_VARIANT if f.payload != b"BTFL" => {
+                self.link = Link::Refused;
+                self.reason = format!(
+                    "MSP_FC_VARIANT is `{}`, not `BTFL`: not a Betaflight, not arming",
+                    String::from_utf8_lossy(&f.payload)
+                );
+                tracing::error!("{}", self.reason);
+            }
+            msp::MSP_FC_VARIANT => self.request(msp::MSP_NAME),
+            msp::MSP_NAME => self.audit(&String::from_utf8_lossy(&f.payload)),
+            msp::MSP_STATUS_EX => match StatusEx::parse(&f.payload) {
+                Ok(s) => self.on_status(s),
+                Err(e) => tracing::warn!("{e}"),
+            },
+            msp::MSP_ATTITUDE => {
+                if let Ok((roll, pitch, heading)) = msp::parse_attitude(&f.payload) {
+                    let q = Quat::from_euler(roll.to_radians(), pitch.to_radians(), -heading.to_radians());
+                    self.attitude = Some(q);
+                    self.publish_state(&q, now);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn audit(&mut self, name: &str) {
+        let marker = self.cfg.profile.marker();
+        if name == marker {
+            tracing::info!("flight controller configured (craft name {name}): ready");
+            self.link = Link::Ready;
+            self.reason = "configured".into();
+            return;
+        }
+        if !self.cfg.configure || self.configure_tries >= 2 {
+            self.link = Link::Refused;
+            self.reason = format!(
+                "craft name `{name}`, not `{marker}`: the flight controller does not have the \
+                 settings of bridge.betaflight.profile (set bridge.betaflight.configure = true to write them)"
+            );
+            tracing::error!("{}: not arming", self.reason);
+            return;
+        }
+        self.configure_tries += 1;
+        match self.write_settings() {
+            Ok(()) => self.disconnect("settings saved: the flight controller reboots"),
+            Err(e) => {
+                self.link = Link::Refused;
+                self.reason = format!("writing the settings failed: {e}");
+                tracing::error!("{}", self.reason);
+            }
+        }
+    }
+
+    /// The profile's CLI script, then `save` (blocking; only before a flight: the
+    /// bridge does not arm an unconfigured flight controller).
+    fn write_settings(&mut self) -> Result<(), String> {
+        tracing::info!(
+            "writing the Betaflight settings over the CLI (then save: the flight controller reboots)"
+        );
+        let lines = self.cfg.profile.cli_script();
+        let s = self.tcp.as_mut().ok_or("no link")?;
+        let mut talk = |text: &str, wait_ms: u64| -> Result<String, String> {
+            s.write_all(text.as_bytes())
+                .map_err(|e| format!("CLI write: {e}"))?;
+            std::thread::sleep(Duration::from_millis(wait_ms));
+            let mut out = Vec::new();
+            let mut buf = [0u8; 1024];
+            loop {
+                match s.read(&mut buf) {
+                    Ok(0) => break,
+                    Ok(n) => out.extend_from_slice(&buf[..n]),
+                    Err(_) => break,
+                }
+            }
+            Ok(String::from_utf8_lossy(&out).into_owned())
+        };
+        talk("#", 300)?;
+        talk("\r\n", 100)?; // the first CLI line after `#` is otherwise lost
+        for l in &lines {
+            let out = talk(&format!("{l}\r\n"), 40)?;
+            if out.contains("###ERROR") {
+                return Err(format!("`{l}`: {}", out.trim()));
+            }
+        }
+        talk("save\r\n", 200)?;
+        Ok(())
+    }
+
+    fn on_status(&mut self, s: StatusEx) {
+        if self.armed_by_us && !s.armed() && self.status.is_some_and(|p| p.armed()) {
+            tracing::warn!(
+                "the flight controller disarmed on its own (arming flags {}): released, not re-arming \
+                 until the next take-off",
+                msp::arming_flag_names(s.arming_disable)
+            );
+            self.armed_by_us = false;
+            self.released = true;
+            if let Ok(mut t) = self.shared.out.lock() {
+                t.released = true;
+            }
+        }
+        // armed at the first status of a link, before this bridge ever armed it: a
+        // restarted bridge over a flying vehicle
+        if s.armed() && self.status.is_none() && !self.ever_armed && !self.orphan {
+            tracing::warn!(
+                "the flight controller is armed and this bridge did not arm it: flying it down level"
+            );
+            self.orphan = true;
+        }
+        if s.armed() && self.arm_since_ns.is_some() {
+            tracing::info!("armed");
+            self.armed_by_us = true;
+            self.ever_armed = true;
+            self.arm_since_ns = None;
+        }
+        self.status = Some(s);
+    }
+
+    fn publish_state(&self, q: &Quat, now: u64) {
+        let state = AutopilotState {
+            header: Header::new(0, 0),
+            autopilot_time_us: 0,
+            receive_ns: now,
+            q: q.to_array(),
+            omega: [0.0; 3],
+            pos: [0.0; 3],
+            vel: [0.0; 3],
+            gyro: [0.0; 3],
+            accel: [0.0; 3],
+            valid: AP_VALID_ATTITUDE,
+            pad: [0; 7],
+        };
+        if let Ok(mut t) = self.shared.out.lock() {
+            t.state = Some(state);
+        }
+    }
+
+    fn on_ground(&self) -> bool {
+        let h = self.shared.height.lock().ok().and_then(|h| *h);
+        h.is_some_and(|(z, _)| z < self.landed_height_m)
+    }
+
+    /// The sticks and the arm switch for this period.
+    fn decide(&mut self, sp: Option<&AttitudeSetpoint>, now: u64) -> (Sticks, bool) {
+        let armed = self.status.is_some_and(|s| s.armed());
+        let ready = self.link == Link::Ready;
+        let kind = sp.map_or(SetpointKind::Idle, |s| s.kind);
+        let descending = matches!(kind, SetpointKind::LevelDescent | SetpointKind::Land);
+        if (self.armed_by_us || self.orphan) && (descending || self.orphan) && self.on_ground() && armed {
+            tracing::info!("on the ground after a failsafe descent: disarming");
+            self.armed_by_us = false;
+            self.orphan = false;
+            return (Sticks::IDLE, false);
+        }
+        if self.orphan {
+            return (self.level_descent(sp), true);
+        }
+        let fly = sp.is_some_and(|s| s.engage && s.kind == SetpointKind::Fly);
+        let want = ready && !self.released && (fly || (self.armed_by_us && descending));
+        if sp.is_some_and(|s| s.kind == SetpointKind::Idle) {
+            self.released = false;
+        }
+        if !want {
+            self.armed_by_us = false;
+            self.arm_since_ns = None;
+            return (Sticks::IDLE, false);
+        }
+        if armed && self.armed_by_us {
+            return (self.mapped(sp), true);
+        }
+        // arming: throttle low; the switch only when nothing else blocks it (a switch
+        // turned on while arming is disabled latches ARM_SWITCH until turned off)
+        let flags = self.status.map_or(u32::MAX, |s| s.arming_disable);
+        let blocked = flags & !msp::ARMING_DISABLED_ARM_SWITCH != 0;
+        if blocked {
+            self.arm_since_ns = None;
+            return (Sticks::IDLE, false);
+        }
+        let since = *self.arm_since_ns.get_or_insert(now);
+        let toggle = flags & msp::ARMING_DISABLED_ARM_SWITCH != 0 && now - since > 200_000_000;
+        if toggle {
+            self.arm_since_ns = None;
+        }
+        (Sticks::IDLE, !toggle)
+    }
+
+    fn mapped(&self, sp: Option<&AttitudeSetpoint>) -> Sticks {
+        let Some(sp) = sp else {
+            return Sticks::IDLE;
+        };
+        let q_d = Quat::from_array(sp.q);
+        let q = self.attitude.unwrap_or(q_d);
+        self.map
+            .sticks(&q_d, &Vec3::from(sp.omega), sp.f_total, &q)
+            .unwrap_or(Sticks::IDLE)
+    }
+
+    /// Level sticks with the stream's descent collective when it gives one, else a slow
+    /// sink (`0.95 m g`, the stream's descent without a vertical velocity).
+    fn level_descent(&self, sp: Option<&AttitudeSetpoint>) -> Sticks {
+        let descent = sp.filter(|s| matches!(s.kind, SetpointKind::LevelDescent | SetpointKind::Land));
+        let f = descent.map_or(0.95 * self.weight_n, |s| s.f_total);
+        Sticks {
+            throttle: self.map.throttle().stick(f),
+            ..Sticks::IDLE
+        }
+    }
+
+    fn send_rc(&mut self, sticks: &Sticks, arm: bool) {
+        let p = RcPacket {
+            timestamp: 0.0,
+            channels: sticks.channels(arm),
+        };
+        if self.rc.send(&p.encode()).is_ok() {
+            self.sent += 1;
+        }
+    }
+
+    fn step(&self, sp: Option<&AttitudeSetpoint>) -> u8 {
+        let armed = self.status.is_some_and(|s| s.armed());
+        match self.link {
+            Link::Disconnected => AP_STEP_DISCONNECTED,
+            Link::Handshake => AP_STEP_CONNECTED,
+            Link::Audit => AP_STEP_AUDIT,
+            Link::Refused => AP_STEP_REFUSED,
+            Link::Ready if self.released => AP_STEP_RELEASED,
+            Link::Ready if armed && sp.is_some_and(|s| s.kind == SetpointKind::Land) => AP_STEP_LANDING,
+            Link::Ready if armed => AP_STEP_FLYING,
+            Link::Ready if self.arm_since_ns.is_some() => AP_STEP_ARMING,
+            // ready to arm only without arming-disable flags
+            Link::Ready
+                if self
+                    .status
+                    .is_some_and(|s| s.arming_disable & !msp::ARMING_DISABLED_ARM_SWITCH == 0) =>
+            {
+                AP_STEP_STREAMING
+            }
+            Link::Ready => AP_STEP_AUDIT,
+        }
+    }
+
+    fn report(&mut self, sp: Option<&AttitudeSetpoint>, now: u64) {
+        let step = self.step(sp);
+        let due = self.cycle.is_multiple_of((self.cfg.rc_rate_hz as u64 / 5).max(1));
+        if !(due || step != self.last_step) {
+            return;
+        }
+        if step != self.last_step {
+            tracing::info!(step, reason = %self.reason, "autopilot step");
+        }
+        self.last_step = step;
+        let link_age_s = self
+            .last_reply_ns
+            .map_or(-1.0, |t| now.saturating_sub(t) as f64 * 1e-9);
+        let mut s = AutopilotStatus {
+            link_age_s,
+            setpoints_sent: self.sent,
+            packets_received: self.packets,
+            packets_bad: self.decoder.bad_checksum,
+            mode: self.status.map_or(0, |s| s.flight_modes),
+            custom_mode: self.status.map_or(0, |s| s.arming_disable),
+            step,
+            armed: u8::from(self.status.is_some_and(|s| s.armed())),
+            in_control_mode: u8::from(self.armed_by_us),
+            audit: match self.link {
+                Link::Ready => AP_AUDIT_OK,
+                Link::Refused => AP_AUDIT_FAILED,
+                _ => AP_AUDIT_PENDING,
+            },
+            failsafe: sp.map_or(FAILSAFE_NONE, |s| s.failsafe),
+            link_alarm: u8::from(link_age_s < 0.0 || link_age_s > self.cfg.link_timeout_s),
+            autopilot_failsafe: u8::from(self.released),
+            autopilot: AP_KIND_BETAFLIGHT,
+            ..AutopilotStatus::default()
+        };
+        let flags = self.status.map(|st| msp::arming_flag_names(st.arming_disable));
+        match (&flags, self.link) {
+            (Some(f), Link::Ready) => s.set_reason(&format!("arming disabled: {f}")),
+            _ => s.set_reason(&self.reason),
+        }
+        if let Ok(mut t) = self.shared.out.lock() {
+            t.status = Some(s);
+        }
+    }
+}

@@ -1,0 +1,79 @@
+//! `[bridge.betaflight]`: the Betaflight backend's link and the firmware settings it
+//! relies on (`aerobat_betaflight`).
+
+use serde::{Deserialize, Serialize};
+
+pub use aerobat_betaflight::sticks::FirmwareProfile;
+
+/// `[bridge.betaflight]` of `config/stack.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BetaflightConfig {
+    /// The MSP port: `tcp:HOST:PORT` (SITL: `tcp:127.0.0.1:5761`).
+    pub msp: String,
+    /// Where the RC sticks go: `udp:HOST:PORT` (SITL's RC input, `udp:127.0.0.1:9004`;
+    /// the firmware takes it as its receiver by itself at the first packet).
+    pub rc: String,
+    /// RC packets per second (the controller's rate is 100 Hz).
+    pub rc_rate_hz: f64,
+    /// Write the settings of `profile` when the flight controller's craft name does not
+    /// carry their marker (the CLI's `save` reboots it; SITL exits and is restarted by
+    /// its launcher). False: refuse to arm a flight controller that is not configured.
+    pub configure: bool,
+    /// No MSP reply for this long: link alarm, s.
+    pub link_timeout_s: f64,
+    /// Thrust of one motor at full output, N (default: the vehicle's `f_max`, what the
+    /// hardware-in-the-loop physics gives).
+    pub full_thrust_n: Option<f64>,
+    /// The firmware settings the stick and throttle maps assume.
+    pub profile: FirmwareProfile,
+}
+
+impl Default for BetaflightConfig {
+    fn default() -> Self {
+        Self {
+            msp: "tcp:127.0.0.1:5761".into(),
+            rc: "udp:127.0.0.1:9004".into(),
+            rc_rate_hz: 100.0,
+            configure: true,
+            link_timeout_s: 0.3,
+            full_thrust_n: None,
+            profile: FirmwareProfile::default(),
+        }
+    }
+}
+
+/// `HOST:PORT` of `scheme:HOST:PORT`, checked.
+pub fn address<'a>(url: &'a str, scheme: &str) -> Result<&'a str, String> {
+    let rest = url
+        .strip_prefix(scheme)
+        .and_then(|r| r.strip_prefix(':'))
+        .ok_or_else(|| format!("`{url}`: expected `{scheme}:HOST:PORT`"))?;
+    let (_, port) = rest
+        .rsplit_once(':')
+        .ok_or_else(|| format!("`{url}`: expected `{scheme}:HOST:PORT`"))?;
+    port.parse::<u16>()
+        .map_err(|_| format!("`{url}`: port `{port}` is not a number in 0..=65535"))?;
+    Ok(rest)
+}
+
+impl BetaflightConfig {
+    /// Checks every field; the error names the dotted field.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let f = |name: &str| format!("bridge.betaflight.{name}");
+        address(&self.msp, "tcp").map_err(|why| (f("msp"), why))?;
+        address(&self.rc, "udp").map_err(|why| (f("rc"), why))?;
+        if !(self.rc_rate_hz >= 50.0 && self.rc_rate_hz <= 1000.0) {
+            return Err((f("rc_rate_hz"), format!("{}: 50..=1000 Hz", self.rc_rate_hz)));
+        }
+        if !(self.link_timeout_s > 0.0 && self.link_timeout_s.is_finite()) {
+            return Err((f("link_timeout_s"), "must be finite and > 0 s".into()));
+        }
+        if let Some(t) = self.full_thrust_n {
+            if !(t > 0.0 && t.is_finite()) {
+                return Err((f("full_thrust_n"), format!("{t}: must be finite and > 0 N")));
+            }
+        }
+        self.profile.validate()
+    }
+}
