@@ -506,7 +506,7 @@ impl Io {
         let ready = self.link == Link::Ready;
         let kind = sp.map_or(SetpointKind::Idle, |s| s.kind);
         let descending = matches!(kind, SetpointKind::LevelDescent | SetpointKind::Land);
-        if (self.armed_by_us || self.orphan) && (descending || self.orphan) && self.on_ground() && armed {
+        if (self.orphan || self.armed_by_us && descending) && self.on_ground() && armed {
             tracing::info!("on the ground after a failsafe descent: disarming");
             self.armed_by_us = false;
             self.orphan = false;

@@ -451,6 +451,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)] // axis indexes the table and the moments alike
     fn quadp_mixer_moments_match_eq4() {
         // GIVEN Betaflight's QUADP table (mixer_init.c: roll, pitch, yaw per motor
         // rear/right/left/front) and its yaw sign (mixer.c: the yaw PID is negated unless
