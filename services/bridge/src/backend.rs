@@ -176,6 +176,7 @@ pub fn open(
 ) -> Result<Box<dyn AutopilotBackend>, BackendError> {
     Ok(match cfg.backend {
         BackendKind::Sim => Box::new(SimBackend::new(bus, negative_collective)?),
+        BackendKind::Mavlink => Box::new(crate::mavlink::MavlinkBackend::open(&cfg.mavlink)?),
         BackendKind::Betaflight => Box::new(crate::betaflight::BetaflightBackend::open(
             &cfg.betaflight,
             cfg.betaflight.full_thrust_n.unwrap_or(vehicle.actuator.f_max),
