@@ -21,6 +21,7 @@
 
 pub mod attitude;
 pub mod backend;
+pub mod betaflight;
 pub mod frames;
 pub mod mavlink;
 
@@ -202,8 +203,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     })?;
     aerobat_runtime::restore_saved_state("bridge", |snap| snap.bridge.as_ref().map(|st| node.restore(st)))?;
     let negative = service.stack.vehicle.vehicle.actuator.f_min < 0.0;
-    let backend =
-        backend::open(&cfg, &service.bus, negative).map_err(|e| RuntimeError::Other(e.to_string()))?;
+    let backend = backend::open(&cfg, &service.bus, negative, &service.stack.vehicle.vehicle)
+        .map_err(|e| RuntimeError::Other(e.to_string()))?;
     let caps = backend.capabilities();
     tracing::info!(backend = backend.name(), ?caps, "autopilot backend open");
     if caps.attitude_level {

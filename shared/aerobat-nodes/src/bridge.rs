@@ -22,6 +22,8 @@ pub enum BackendKind {
     /// Attitude setpoints to PX4 or ArduPilot over MAVLink (`[bridge.mavlink]`): the
     /// autopilot runs the attitude loop and mixer.
     Mavlink,
+    /// Betaflight over MSP (`[bridge.betaflight]`): sticks for its ANGLE mode.
+    Betaflight,
 }
 
 impl BackendKind {
@@ -36,7 +38,7 @@ impl BackendKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BridgeConfig {
-    /// Autopilot backend (`"sim"`, `"mavlink"`).
+    /// Autopilot backend (`"sim"`, `"mavlink"`, `"betaflight"`).
     pub backend: BackendKind,
     /// An attitude command older than this (estimate stamp minus command stamp) is stale:
     /// failsafe descent, s.
@@ -57,6 +59,8 @@ pub struct BridgeConfig {
     pub land_after_s: f64,
     /// `[bridge.mavlink]`, used when `backend = "mavlink"`.
     pub mavlink: crate::mavlink::MavlinkConfig,
+    /// `[bridge.betaflight]`, used when `backend = "betaflight"`.
+    pub betaflight: crate::betaflight::BetaflightConfig,
 }
 
 impl Default for BridgeConfig {
@@ -71,6 +75,7 @@ impl Default for BridgeConfig {
             disarm_after_s: 10.0,
             land_after_s: 2.0,
             mavlink: crate::mavlink::MavlinkConfig::default(),
+            betaflight: crate::betaflight::BetaflightConfig::default(),
         }
     }
 }
@@ -97,6 +102,9 @@ impl BridgeConfig {
         pos("land_after_s", self.land_after_s)?;
         if self.backend == BackendKind::Mavlink {
             self.mavlink.validate()?;
+        }
+        if self.backend == BackendKind::Betaflight {
+            self.betaflight.validate()?;
         }
         Ok(())
     }
