@@ -492,17 +492,24 @@ fn an_infeasible_mission_exits_1_naming_the_file() {
 
 #[test]
 fn the_readme_examples_are_the_shipped_files_and_they_plan() {
-    // GIVEN the ```toml blocks of README.md (vehicle first, then mission)
+    // GIVEN the ```toml blocks of README.md: the vehicle example (it opens with
+    // `[vehicle]`) and the mission example (it has waypoints); other blocks show config
     let readme = std::fs::read_to_string(Path::new(ROOT).join("README.md")).unwrap();
     let blocks: Vec<&str> = readme
         .split("```toml\n")
         .skip(1)
         .map(|b| b.split("```").next().unwrap())
         .collect();
-    assert_eq!(blocks.len(), 2, "README has a vehicle and a mission example");
+    let vehicles: Vec<&&str> = blocks.iter().filter(|b| b.starts_with("[vehicle]\n")).collect();
+    let missions: Vec<&&str> = blocks.iter().filter(|b| b.contains("[[waypoint]]")).collect();
+    assert_eq!(
+        (vehicles.len(), missions.len()),
+        (1, 1),
+        "README has one vehicle and one mission example"
+    );
     let d = scratch("readme");
-    let v = write(&d, "vehicle.toml", blocks[0]);
-    let m = write(&d, "mission.toml", blocks[1]);
+    let v = write(&d, "vehicle.toml", vehicles[0]);
+    let m = write(&d, "mission.toml", missions[0]);
     // THEN they hold the same values as the shipped files ...
     for (example, shipped) in [
         (&v, "config/vehicles/acl-variable-pitch.toml"),

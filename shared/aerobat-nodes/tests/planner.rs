@@ -112,13 +112,17 @@ fn mission_alone(m: &Mission, v: &VehicleConfig) -> Trajectory {
     match m.timing.fixed_times() {
         Some(t) => spec.solve(t).unwrap(),
         None => {
-            minimum_time(
-                &spec,
-                &m.timing.planning_vehicle(&v.vehicle),
-                &MinTimeOptions::default(),
-            )
-            .unwrap()
-            .trajectory
+            // with the thrust check the stack's planner is configured with
+            let opts = MinTimeOptions {
+                thrust_check: m
+                    .timing
+                    .thrust_check
+                    .unwrap_or(PlannerConfig::default().thrust_check),
+                ..MinTimeOptions::default()
+            };
+            minimum_time(&spec, &m.timing.planning_vehicle(&v.vehicle), &opts)
+                .unwrap()
+                .trajectory
         }
     }
 }
@@ -508,10 +512,16 @@ fn a_request_during_a_maneuver_at_the_bounds_finishes_it_first() {
 #[test]
 fn a_fixed_time_mission_beyond_the_bounds_is_flown_with_a_note() {
     // GIVEN backflip-360 (fixed times) whose predicted thrusts pass +-3 N (checked by
-    // the planner's own thrust_extremes on the mission alone)
+    // the planner's own thrust_extremes on the mission alone, with the stack's check)
     let m = mission("backflip-360");
     let v = vehicle("acl-variable-pitch");
-    let ex = aerobat_planner::thrust_extremes(&mission_alone(&m, &v), &v.vehicle, 32).unwrap();
+    let ex = aerobat_planner::thrust_extremes_with(
+        &mission_alone(&m, &v),
+        &v.vehicle,
+        32,
+        PlannerConfig::default().thrust_check,
+    )
+    .unwrap();
     let beyond = ex.violation(&v.vehicle) > 1e-6;
     // WHEN planned THEN it is flown (as `aerobat plan` plans it) and the reason notes
     // the bounds exactly when they are passed
