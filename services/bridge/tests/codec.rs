@@ -12,21 +12,8 @@ use std::process::Command;
 const PEER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/codec_peer.py");
 const N: usize = 250;
 
-fn have_pymavlink() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import pymavlink"])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !ok {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must have python3 with pymavlink"
-        );
-        eprintln!("skipped: python3 with pymavlink is not installed");
-    }
-    ok
-}
+mod common;
+use common::have_pymavlink;
 
 struct Rng(u64);
 impl Rng {

@@ -15,22 +15,8 @@ use std::time::{Duration, Instant};
 
 const DOUBLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/autopilot_double.py");
 
-/// pymavlink present? In CI it must be (`.ci/run` installs it).
-fn have_pymavlink() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import pymavlink"])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !ok {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must have python3 with pymavlink"
-        );
-        eprintln!("skipped: python3 with pymavlink is not installed");
-    }
-    ok
-}
+mod common;
+use common::have_pymavlink;
 
 struct Double {
     child: Child,
