@@ -5,8 +5,10 @@
 //! on `aerobat/autopilot/status` and `aerobat/autopilot/state`, motion capture forwarded.
 //!
 //! Runs on the wall clock (a real autopilot does): command freshness from the receive
-//! time on `CLOCK_MONOTONIC`; telemetry stamped on the stack's clock (monotonic in real
-//! time; in lock-step the newest estimate's stamp).
+//! time on `CLOCK_MONOTONIC`; telemetry stamped on the stack's clock as this process
+//! sees it, the newest estimate's stamp (in real time too: the stack's clock is the
+//! sim's or the sensors', not this host's `CLOCK_MONOTONIC`, and a telemetry stamp far
+//! ahead of it would move the recording's log time away from every other topic).
 
 use crate::backend::AutopilotBackend;
 use aerobat_bus::{Bus, Control, EventLoop, Exit, Publisher, Subscriber, Wake};
@@ -51,7 +53,6 @@ struct Shell<'a> {
     last_kind: SetpointKind,
     v_z: Option<f64>,
     ap_v_z: Option<f64>,
-    lockstep: bool,
     stack_ns: u64,
 }
 
@@ -113,11 +114,7 @@ impl Shell<'_> {
     }
 
     fn stamp(&self) -> u64 {
-        if self.lockstep {
-            self.stack_ns
-        } else {
-            monotonic_ns()
-        }
+        self.stack_ns
     }
 
     fn publish_telemetry(&mut self) {
@@ -165,7 +162,6 @@ pub fn run(
     ports: &Ports,
     health: &mut Health,
     bus: &Bus,
-    lockstep: bool,
 ) -> Result<(), RuntimeError> {
     let rate = backend.capabilities().stream_rate_hz.max(100.0);
     let period = Duration::from_secs_f64(1.0 / rate);
@@ -186,7 +182,6 @@ pub fn run(
         last_kind: SetpointKind::Idle,
         v_z: None,
         ap_v_z: None,
-        lockstep,
         stack_ns: 0,
     };
     loop {

@@ -168,16 +168,8 @@ fn run_attitude_level(
             source,
         })?;
     let ports = attitude::Ports::open(&service.bus)?;
-    let lockstep = service.lockstep();
     service.ready();
-    attitude::run(
-        stream,
-        backend,
-        &ports,
-        &mut service.health,
-        &service.bus,
-        lockstep,
-    )?;
+    attitude::run(stream, backend, &ports, &mut service.health, &service.bus)?;
     service.health.set_status(HEALTH_STOPPING);
     service.health.publish_now();
     Ok(())

@@ -148,22 +148,51 @@ fn tap<T: BusMessage>(
     }))
 }
 
+/// Opens one tap.
+type Opener = fn(&Bus, &RecorderConfig) -> Result<Box<dyn Tap>, BusError>;
+
+/// A tap for every topic, in the order of `aerobat_messages::TOPICS` (checked by a test):
+/// the topic and how to open its tap.
+fn openers() -> [(&'static Topic, Opener); 12] {
+    use aerobat_messages::*;
+    fn plain<T: BusMessage>(bus: &Bus, cfg: &RecorderConfig) -> Result<Box<dyn Tap>, BusError> {
+        tap::<T>(bus, cfg, |_| 0, false)
+    }
+    fn health(bus: &Bus, cfg: &RecorderConfig) -> Result<Box<dyn Tap>, BusError> {
+        tap::<ServiceHealth>(bus, cfg, |h: &ServiceHealth| h.service_id, true)
+    }
+    [
+        (Imu::TOPIC, plain::<Imu>),
+        (MocapPose::TOPIC, plain::<MocapPose>),
+        (SimTruth::TOPIC, plain::<SimTruth>),
+        (StateEstimate::TOPIC, plain::<StateEstimate>),
+        (Trajectory::TOPIC, plain::<Trajectory>),
+        (MissionRequest::TOPIC, plain::<MissionRequest>),
+        (PlanStatus::TOPIC, plain::<PlanStatus>),
+        (AttitudeCommand::TOPIC, plain::<AttitudeCommand>),
+        (MotorCommand::TOPIC, plain::<MotorCommand>),
+        (ServiceHealth::TOPIC, health),
+        (AutopilotStatus::TOPIC, plain::<AutopilotStatus>),
+        (AutopilotState::TOPIC, plain::<AutopilotState>),
+    ]
+}
+
 /// One tap per topic of `aerobat_messages::TOPICS`, in that order, thinned per
 /// `cfg.keep_every`.
 pub fn open_all(bus: &Bus, cfg: &RecorderConfig) -> Result<Vec<Box<dyn Tap>>, BusError> {
-    use aerobat_messages::*;
-    let taps = vec![
-        tap::<Imu>(bus, cfg, |_| 0, false)?,
-        tap::<MocapPose>(bus, cfg, |_| 0, false)?,
-        tap::<SimTruth>(bus, cfg, |_| 0, false)?,
-        tap::<StateEstimate>(bus, cfg, |_| 0, false)?,
-        tap::<Trajectory>(bus, cfg, |_| 0, false)?,
-        tap::<MissionRequest>(bus, cfg, |_| 0, false)?,
-        tap::<PlanStatus>(bus, cfg, |_| 0, false)?,
-        tap::<AttitudeCommand>(bus, cfg, |_| 0, false)?,
-        tap::<MotorCommand>(bus, cfg, |_| 0, false)?,
-        tap::<ServiceHealth>(bus, cfg, |h: &ServiceHealth| h.service_id, true)?,
-    ];
-    debug_assert!(taps.iter().zip(TOPICS).all(|(t, topic)| t.topic() == topic));
-    Ok(taps)
+    openers().iter().map(|(_, open)| open(bus, cfg)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tap_for_every_topic_in_table_order() {
+        // GIVEN the message crate's topic table; WHEN the recorder lists its taps
+        let names: Vec<&str> = openers().iter().map(|(t, _)| t.service).collect();
+        let table: Vec<&str> = aerobat_messages::TOPICS.iter().map(|t| t.service).collect();
+        // THEN every topic is recorded, in the table's order (the MCAP channel ids)
+        assert_eq!(names, table);
+    }
 }

@@ -63,6 +63,20 @@ pub struct FirmwareProfile {
     /// simulated IMU with in-flight vibration at rest needs 0 or the calibration never
     /// settles.
     pub gyro_calib_noise_limit: u8,
+    /// `angle_p_gain`: ANGLE mode's angle loop, rate asked per angle error in 0.1 1/s
+    /// (0..=200; 150 asks 15 deg/s per deg). Betaflight's 50 (5 1/s, a 0.2 s lag) is
+    /// slower than Aerobat's 100 Hz position loop expects of the attitude (its
+    /// `control.position` gains, kp 16 1/s^2 and kd 7 1/s, assume an attitude loop of
+    /// 15 1/s or more).
+    pub angle_p_gain: u8,
+    /// `p_roll, i_roll, d_roll` (and `d_max_roll = d_roll`: no dynamic D boost), the
+    /// roll rate loop in Betaflight's units (0..=250 each). See [`FirmwareProfile::rate_bandwidth`]
+    /// for what the P gain gives on a vehicle.
+    pub pid_roll: [u8; 3],
+    /// `p_pitch, i_pitch, d_pitch` (and `d_max_pitch = d_pitch`), as [`FirmwareProfile::pid_roll`].
+    pub pid_pitch: [u8; 3],
+    /// `p_yaw, i_yaw, d_yaw`, as [`FirmwareProfile::pid_roll`].
+    pub pid_yaw: [u8; 3],
 }
 
 impl Default for FirmwareProfile {
@@ -76,6 +90,10 @@ impl Default for FirmwareProfile {
             max_throttle: 2000,
             motor_idle: 550,
             gyro_calib_noise_limit: 48,
+            angle_p_gain: 150,
+            pid_roll: [120, 120, 60],
+            pid_pitch: [120, 120, 60],
+            pid_yaw: [250, 120, 0],
         }
     }
 }
@@ -93,6 +111,21 @@ impl FirmwareProfile {
         }
         if self.roll_pitch_rate == 0 || self.yaw_rate == 0 {
             return bad("roll_pitch_rate", "rates must be > 0".into());
+        }
+        if !(1..=200).contains(&self.angle_p_gain) {
+            return bad(
+                "angle_p_gain",
+                format!("{}: 1..=200 (Betaflight's range)", self.angle_p_gain),
+            );
+        }
+        for (field, pid) in [
+            ("pid_roll", self.pid_roll),
+            ("pid_pitch", self.pid_pitch),
+            ("pid_yaw", self.pid_yaw),
+        ] {
+            if pid[0] == 0 || pid.iter().any(|&g| g > 250) {
+                return bad(field, format!("{pid:?}: P in 1..=250, I and D in 0..=250"));
+            }
         }
         if !(self.min_command < self.max_throttle && self.max_throttle <= 2000) {
             return bad(
@@ -113,6 +146,28 @@ impl FirmwareProfile {
             );
         }
         Ok(())
+    }
+
+    /// The closed-loop bandwidth (rad/s) of Betaflight's roll or pitch rate loop with
+    /// proportional gain `p` on a plus vehicle: arm `arm_m` (m), motors of `full_thrust_n`
+    /// (N) at full output, axis inertia `inertia` (kg m^2). From `flight/pid.c` (P term
+    /// `0.032029 p` per deg/s) and `flight/mixer.c` (PID sum / 1000 is the motor mix, one
+    /// motor up and the opposite one down, over the output range `max_throttle -
+    /// out_low` of 1000 us): the torque per rad/s of rate error over the inertia.
+    pub fn rate_bandwidth(&self, p: u8, arm_m: f64, full_thrust_n: f64, inertia: f64) -> f64 {
+        self.mix_per_rad_s(p) * 2.0 * arm_m * full_thrust_n / inertia
+    }
+
+    /// As [`FirmwareProfile::rate_bandwidth`] for yaw: all four motors, `yaw_coefficient_m`
+    /// (m) of yaw moment per newton of thrust (Eq. 4).
+    pub fn yaw_rate_bandwidth(&self, p: u8, yaw_coefficient_m: f64, full_thrust_n: f64, inertia: f64) -> f64 {
+        self.mix_per_rad_s(p) * 4.0 * yaw_coefficient_m * full_thrust_n / inertia
+    }
+
+    /// Motor output fraction per rad/s of rate error for P gain `p`.
+    fn mix_per_rad_s(&self, p: u8) -> f64 {
+        let range = (f64::from(self.max_throttle) - self.out_low()) / 1000.0;
+        f64::from(p) * 0.032029 * 180.0 / std::f64::consts::PI / 1000.0 * range
     }
 
     /// The armed idle output, us.
@@ -148,6 +203,17 @@ impl FirmwareProfile {
             "set gyro_calib_noise_limit = {}",
             self.gyro_calib_noise_limit
         ));
+        v.push(format!("set angle_p_gain = {}", self.angle_p_gain));
+        for (axis, [p, i, d]) in [
+            ("roll", self.pid_roll),
+            ("pitch", self.pid_pitch),
+            ("yaw", self.pid_yaw),
+        ] {
+            v.push(format!("set p_{axis} = {p}"));
+            v.push(format!("set i_{axis} = {i}"));
+            v.push(format!("set d_{axis} = {d}"));
+            v.push(format!("set d_max_{axis} = {d}"));
+        }
         for line in [
             "set thr_mid = 50",
             "set thr_expo = 0",
@@ -456,6 +522,10 @@ mod tests {
             "aux 1 1 1 900 2100 0 0",
             "mixer QUADP",
             "set roll_expo = 0",
+            "set angle_p_gain = 150",
+            "set p_roll = 120",
+            "set d_max_pitch = 60",
+            "set p_yaw = 250",
         ] {
             assert!(s.iter().any(|l| l == want), "{want}");
         }

@@ -139,6 +139,17 @@ impl Firmware {
         self.starts.load(Ordering::Relaxed)
     }
 
+    /// Kills the running firmware process (SIGKILL, like pulling a flight controller's
+    /// power); the keeper thread starts a new one after [`RESTART_DELAY`].
+    pub fn power_cycle(&self) {
+        if let Ok(mut c) = self.child.lock() {
+            if let Some(ch) = c.as_mut() {
+                let _ = ch.kill();
+                let _ = ch.wait();
+            }
+        }
+    }
+
     /// Stops the firmware (SIGTERM to the process this started, then SIGKILL); also done
     /// when dropped.
     pub fn stop(self) {}
@@ -212,22 +223,31 @@ fn keep_running(
 /// Longest wait for the firmware to be ready to arm (configure, reboot, 5 s boot grace).
 pub const READY_TIMEOUT: Duration = Duration::from_secs(60);
 
+/// A firmware not ready to arm this long after its start (or its last power cycle) is
+/// power-cycled: about one SITL start in ten after the settings' `save` reboot hangs
+/// with its clock stopped (arming stays disabled by BOOT_GRACE_TIME and its motor
+/// packets stop), which a restart clears. Ready normally takes 9-12 s.
+pub const STUCK_AFTER: Duration = Duration::from_secs(20);
+
 /// Waits until the bridge reports the autopilot ready to arm (`AP_STEP_STREAMING`:
 /// connected, configured, no arming-disable flag), then sends `mission` stamped with the
 /// stack's newest time on `requests` (opened before the services started, so that the
-/// planner is connected to it); its request id. An error (with the bridge's last reason) when it
-/// does not get ready within [`READY_TIMEOUT`].
+/// planner is connected to it); its request id. A firmware not ready within
+/// [`STUCK_AFTER`] is power-cycled ([`Firmware::power_cycle`]); an error (with the
+/// bridge's last reason) when it does not get ready within [`READY_TIMEOUT`].
 pub fn send_when_ready(
     bus: &aerobat_bus::Bus,
     status: &aerobat_bus::Subscriber<aerobat_messages::AutopilotStatus>,
     requests: &aerobat_bus::Publisher<aerobat_messages::MissionRequest>,
     mission: &aerobat_planner::Mission,
     log: &Path,
+    firmware: &Firmware,
 ) -> Result<u64, CliError> {
     use aerobat_messages::*;
     let fail = |e: aerobat_bus::BusError| CliError::failure(e.to_string());
     let estimate = bus.subscriber::<StateEstimate>().map_err(fail)?;
     let t0 = std::time::Instant::now();
+    let mut since_cycle = t0;
     let mut last: Option<AutopilotStatus> = None;
     let mut now_ns = None;
     eprintln!("waiting for the autopilot to be ready to arm (configuration, boot)...");
@@ -257,6 +277,17 @@ pub fn send_when_ready(
                     s.reason()
                 )));
             }
+        }
+        if since_cycle.elapsed() > STUCK_AFTER {
+            let why = last.map_or("no status".to_string(), |s| {
+                format!("step {}, {}", s.step, s.reason())
+            });
+            tracing::warn!(
+                "Betaflight SITL not ready to arm after {} s ({why}): power-cycling it",
+                STUCK_AFTER.as_secs()
+            );
+            firmware.power_cycle();
+            since_cycle = std::time::Instant::now();
         }
         if t0.elapsed() > READY_TIMEOUT {
             let why = last.map_or("no status from the bridge".to_string(), |s| {

@@ -321,7 +321,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     );
     sup.start_all(&bus, &health)?;
     let request_id = match &firmware {
-        Some(_) => super::firmware::send_when_ready(&bus, &ap_status, &requests, &mission, &log)?,
+        Some(fw) => super::firmware::send_when_ready(&bus, &ap_status, &requests, &mission, &log, fw)?,
         None => 0,
     };
     let wall0 = Instant::now();
