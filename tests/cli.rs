@@ -526,3 +526,106 @@ fn the_readme_examples_are_the_shipped_files_and_they_plan() {
     let o = run(&["plan", m.to_str().unwrap(), "--vehicle", v.to_str().unwrap()]);
     assert_eq!(code(&o), 0, "{}", text(&o.stderr));
 }
+
+#[test]
+fn fly_refuses_a_mission_the_stack_cannot_carry_before_starting_it() {
+    // GIVEN a valid mission of 40 waypoints (a mission request carries at most 32)
+    let dir = scratch("fly_40_waypoints");
+    let mut text_of = String::from("name = \"forty\"\n[timing]\nmode = \"fixed\"\nsegment_times = [");
+    text_of += &vec!["1.0"; 39].join(", ");
+    text_of += "]\n";
+    for i in 0..40 {
+        text_of += &format!("[[waypoint]]\nposition = [{}, 0.0, 1.0]\n", 0.5 * f64::from(i));
+    }
+    let m = write(&dir, "forty.toml", &text_of);
+    let out = dir.join("forty.mcap");
+    // WHEN it is flown
+    let o = run(&[
+        "fly",
+        "--mission",
+        m.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    // THEN exit 2 naming the file and the limit, and no stack was started (no recording)
+    let err = text(&o.stderr);
+    assert_eq!(code(&o), 2, "{err}");
+    assert!(err.contains("forty.toml") && err.contains("32"), "{err}");
+    assert!(!out.exists(), "a recording was started");
+    // AND `plan` still plans it offline but says the stack cannot fly it
+    let p = run(&["plan", m.to_str().unwrap()]);
+    assert_eq!(code(&p), 0, "{}", text(&p.stderr));
+    assert!(
+        text(&p.stdout).contains("NOT flyable by the stack: 40 waypoints"),
+        "{}",
+        text(&p.stdout)
+    );
+}
+
+#[test]
+fn fly_with_a_mission_the_planner_refuses_exits_2_with_the_planners_reason() {
+    // GIVEN a mission whose second waypoint repeats the first (an empty segment)
+    let dir = scratch("fly_repeated_waypoint");
+    let m = write(
+        &dir,
+        "repeat.toml",
+        "name = \"repeat\"\n[timing]\nmode = \"fixed\"\nsegment_times = [1.0]\n\
+         [[waypoint]]\nposition = [0.0, 0.0, 1.0]\n[[waypoint]]\nposition = [0.0, 0.0, 1.0]\n",
+    );
+    let out = dir.join("repeat.mcap");
+    // WHEN it is flown on the stack
+    let o = run(&[
+        "fly",
+        "--mission",
+        m.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    // THEN exit 2 (bad input) with the planner's reason naming the waypoint
+    let err = text(&o.stderr);
+    assert_eq!(code(&o), 2, "{err}");
+    assert!(
+        err.contains("planner refused") && err.contains("repeats waypoint 0"),
+        "{err}"
+    );
+}
+
+#[test]
+fn replay_of_a_recording_without_the_stacks_topics_is_an_error() {
+    // GIVEN an MCAP file written by the mcap crate with one foreign JSON topic
+    let dir = scratch("replay_foreign");
+    let path = dir.join("foreign.mcap");
+    {
+        let mut w =
+            mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&path).unwrap())).unwrap();
+        let ch = w
+            .add_channel(0, "/camera/info", "json", &Default::default())
+            .unwrap();
+        for i in 0..5u64 {
+            let header = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i as u32,
+                log_time: i * 1_000_000,
+                publish_time: i * 1_000_000,
+            };
+            w.write_to_known_channel(&header, b"{}").unwrap();
+        }
+        w.finish().unwrap();
+    }
+    // WHEN it is replayed (with a config, so only the content can be wrong)
+    let o = run(&[
+        "replay",
+        path.to_str().unwrap(),
+        "--in-process",
+        "--config",
+        "config/stack.toml",
+    ]);
+    // THEN exit 2 naming the file and the topics it has, instead of "all 0 outputs matched"
+    let err = text(&o.stderr);
+    assert_eq!(code(&o), 2, "{err}\n{}", text(&o.stdout));
+    assert!(
+        err.contains("foreign.mcap") && err.contains("/camera/info"),
+        "{err}"
+    );
+    assert!(!text(&o.stdout).contains("matched"), "{}", text(&o.stdout));
+}

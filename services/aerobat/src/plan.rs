@@ -194,6 +194,20 @@ pub fn report(input: &Input, p: &Planned) -> String {
     let _ = writeln!(s, "total time  {:.4} s", tr.duration());
     let times: Vec<String> = tr.segment_times().iter().map(|t| format!("{t:.4}")).collect();
     let _ = writeln!(s, "segments    {} s", times.join(", "));
+    let n = input.mission.waypoints.len();
+    let carried = aerobat_messages::MAX_WAYPOINTS;
+    let _ = if n > carried {
+        writeln!(
+            s,
+            "stack       NOT flyable by the stack: {n} waypoints, a mission request carries at most {carried} \
+             (`fly` and `mission` refuse it)"
+        )
+    } else {
+        writeln!(
+            s,
+            "stack       flyable by the stack ({n} of at most {carried} waypoints)"
+        )
+    };
     let (lo, hi) = (v.actuator.f_min, v.actuator.f_max);
     for (label, e, bound, over) in [
         ("max thrust", &p.max, hi, p.max.thrust > hi + 1e-9),

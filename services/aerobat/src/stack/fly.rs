@@ -226,6 +226,15 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         )));
     };
     let mission = aerobat_nodes::config::load_mission(&mission_path).map_err(CliError::input)?;
+    // what the stack carries (a `MissionRequest`: at most MAX_WAYPOINTS waypoints), refused
+    // here with the file's name instead of a planner that fails at start-up
+    aerobat_messages::MissionRequest::from_mission(aerobat_messages::Header::new(0, 0), 0, &mission)
+        .map_err(|e| {
+            CliError::input(format!(
+                "mission `{}`: the stack cannot carry it: {e}",
+                mission_path.display()
+            ))
+        })?;
     if let Some(v) = &args.vehicle {
         cfg.stack.vehicle = std::fs::canonicalize(v)
             .map_err(|e| CliError::input(format!("vehicle file `{}`: {e}", v.display())))?;
@@ -400,7 +409,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         });
         if let Some(p) = &f.plan {
             if p.status != PLAN_OK && p.status != PLAN_PLANNING && f.traj.is_none() {
-                outcome = Err(CliError::failure(format!(
+                outcome = Err(CliError::input(format!(
                     "the planner refused the mission: {}",
                     p.reason()
                 )));

@@ -91,10 +91,25 @@ pub fn stack_of(
     ))
 }
 
-/// Opens a recording; a cut or damaged one with a warning saying what was recovered.
+/// Opens a recording; a cut or damaged one with a warning saying what was recovered,
+/// one without a message on any of the stack's topics is an error.
 pub fn open(path: &Path) -> Result<aerobat_recording::Recording, CliError> {
     let rec = aerobat_recording::open(path)
         .map_err(|e| CliError::input(format!("recording `{}`: {e}", path.display())))?;
+    let ours = |name: &str| aerobat_messages::TOPICS.iter().any(|t| t.service == name);
+    if !rec.topics().iter().any(|t| t.messages > 0 && ours(&t.name)) {
+        let found: Vec<&str> = rec.topics().iter().map(|t| t.name.as_str()).collect();
+        return Err(CliError::input(format!(
+            "recording `{}` holds no message on any of the stack's topics (it has: {}): not an \
+             Aerobat flight recording, nothing to replay",
+            path.display(),
+            if found.is_empty() {
+                "no topics".to_string()
+            } else {
+                found.join(", ")
+            }
+        )));
+    }
     let recovery = rec.recovery();
     if !recovery.complete {
         eprintln!(
