@@ -138,6 +138,10 @@ impl AutopilotBackend for BetaflightBackend {
     }
 }
 
+/// How long the arm switch is turned off to clear a latched ARMING_DISABLED_ARM_SWITCH,
+/// ns: five RC frames at 100 Hz.
+const ARM_SWITCH_OFF_NS: u64 = 50_000_000;
+
 /// Where the MSP link is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Link {
@@ -178,6 +182,9 @@ struct Io {
     ever_armed: bool,
     released: bool,
     arm_since_ns: Option<u64>,
+    /// The arm switch is held off until then (monotonic ns): the toggle of a latched
+    /// switch.
+    arm_off_until_ns: u64,
     cycle: u64,
     packets: u64,
     sent: u64,
@@ -216,6 +223,7 @@ impl Io {
             ever_armed: false,
             released: false,
             arm_since_ns: None,
+            arm_off_until_ns: 0,
             cycle: 0,
             packets: 0,
             sent: 0,
@@ -536,12 +544,18 @@ impl Io {
             self.arm_since_ns = None;
             return (Sticks::IDLE, false);
         }
-        let since = *self.arm_since_ns.get_or_insert(now);
-        let toggle = flags & msp::ARMING_DISABLED_ARM_SWITCH != 0 && now - since > 200_000_000;
-        if toggle {
-            self.arm_since_ns = None;
+        if now < self.arm_off_until_ns {
+            return (Sticks::IDLE, false);
         }
-        (Sticks::IDLE, !toggle)
+        let since = *self.arm_since_ns.get_or_insert(now);
+        if flags & msp::ARMING_DISABLED_ARM_SWITCH != 0 && now - since > 200_000_000 {
+            // off for several RC frames: one frame off can be missed by the firmware's
+            // receiver task, which leaves the switch latched for another round
+            self.arm_since_ns = None;
+            self.arm_off_until_ns = now + ARM_SWITCH_OFF_NS;
+            return (Sticks::IDLE, false);
+        }
+        (Sticks::IDLE, true)
     }
 
     fn mapped(&self, sp: Option<&AttitudeSetpoint>) -> Sticks {
