@@ -22,7 +22,9 @@
 pub mod attitude;
 pub mod backend;
 pub mod betaflight;
-pub mod frames;
+/// ENU/FLU <-> NED/FRD, shared with the sim's ArduPilot JSON interface (one place:
+/// `aerobat_math::frames`).
+pub use aerobat_math::frames;
 pub mod mavlink;
 
 use aerobat_bus::{BusError, Control, EventLoop, Exit, Subscriber, Wake};

@@ -24,6 +24,7 @@
 #![warn(missing_docs)]
 
 mod flat;
+pub mod frames;
 mod quat;
 
 pub use flat::FlatOutput;

@@ -13,7 +13,8 @@
 //! -z)`; FLU `(x, y, z)` is FRD `(x, -y, -z)`. Each map is its own inverse.
 //!
 //! Pure functions, no state; property-tested (round trip is the identity) and checked
-//! against a table of hand-derived attitudes (`tests/frames.rs`).
+//! against a table of hand-derived attitudes (`tests/frames.rs`). Used by the bridge's MAVLink backend and the sim's ArduPilot
+//! JSON interface.
 
 const H: f64 = std::f64::consts::FRAC_1_SQRT_2;
 /// `q_NED<-ENU`, Hamilton `[w, x, y, z]`.

@@ -1,7 +1,7 @@
 //! ENU/FLU <-> NED/FRD: a table of hand-derived attitudes and round trips (proptest).
 
+use aerobat_math::frames::*;
 use aerobat_math::Quat;
-use aerobat_service_bridge::frames::*;
 use proptest::prelude::*;
 use std::f64::consts::{FRAC_1_SQRT_2 as H, FRAC_PI_2, FRAC_PI_4, PI};
 
