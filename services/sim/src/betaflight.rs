@@ -21,9 +21,7 @@ use crate::Shell;
 use aerobat_betaflight::sitl::{self, FdmPacket, ServoPacket};
 use aerobat_bus::{Bus, Publisher, Subscriber};
 use aerobat_math::Vec3;
-use aerobat_messages::{
-    AutopilotStatus, Header, MotorCommand, AP_STEP_CONNECTED, AP_STEP_DISCONNECTED, FAILSAFE_NONE,
-};
+use aerobat_messages::{AutopilotStatus, MotorCommand, AP_STEP_CONNECTED, AP_STEP_DISCONNECTED};
 use aerobat_runtime::RuntimeError;
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 
@@ -107,24 +105,8 @@ impl Link {
 impl Shell<'_> {
     /// The motor command of the firmware's newest outputs (before any: idle, disarmed).
     fn firmware_command(&self, link: &mut Link, reversible: bool) -> MotorCommand {
-        let v = self.node.vehicle();
-        let (lo, hi) = (v.actuator.f_min, v.actuator.f_max);
         let speeds = link.last.map(|p| p.aerobat_order());
-        let thrust = match speeds {
-            Some(s) => s.map(|x| v.clamp_thrust(sitl::motor_thrust(x, lo, hi, reversible))),
-            None => [v.clamp_thrust(0.0); 4],
-        };
-        let armed = speeds.is_some_and(|s| s.iter().any(|x| *x != 0.0));
-        let cmd = MotorCommand {
-            header: Header::new(self.node.time_ns(), link.motor_seq),
-            thrust,
-            armed: u8::from(armed),
-            saturated: 0,
-            failsafe: FAILSAFE_NONE,
-            pad: [0; 5],
-        };
-        link.motor_seq += 1;
-        cmd
+        self.hil_command(speeds, reversible, &mut link.motor_seq)
     }
 
     /// Sends the state of the current step (its IMU sample and the true attitude).

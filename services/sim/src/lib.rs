@@ -16,9 +16,15 @@
 //! Motor link: with no motor command accepted for `sim.motor_link_timeout_s` of simulated
 //! time the node idles the motors (see `SimConfig`); the shell says so once per outage.
 //!
+//! * **Hardware in the loop** (`sim.hil`): the firmware's outputs drive the plant instead
+//!   (`betaflight`: Betaflight SITL's UDP packets on the wall clock; `ardupilot`:
+//!   ArduPilot SITL's JSON physics interface, lock-step with the firmware's packets).
+//!
 //! Health: received = motor commands, published = messages; OK, DEGRADED while motor
 //! commands are missing. Runs until SIGINT/SIGTERM (the supervisor stops the stack).
 
+mod ardupilot;
+pub mod ardupilot_json;
 mod betaflight;
 
 use aerobat_bus::{Bus, BusError, Publisher, Subscriber};
@@ -55,6 +61,33 @@ impl Shell<'_> {
                 self.warn(format_args!("publish: {e}"));
             }
         }
+    }
+
+    /// The motor command of a firmware's outputs, Aerobat's motor order, as fractions of
+    /// full thrust (`None` before any: idle, disarmed), stamped at the current step with
+    /// sequence number `seq` (then incremented): each through
+    /// [`aerobat_betaflight::sitl::motor_thrust`] and the vehicle's bounds; armed while
+    /// any output is non-zero.
+    fn hil_command(&self, fractions: Option<[f64; 4]>, reversible: bool, seq: &mut u64) -> MotorCommand {
+        let v = self.node.vehicle();
+        let (lo, hi) = (v.actuator.f_min, v.actuator.f_max);
+        let thrust = match fractions {
+            Some(s) => {
+                s.map(|x| v.clamp_thrust(aerobat_betaflight::sitl::motor_thrust(x, lo, hi, reversible)))
+            }
+            None => [v.clamp_thrust(0.0); 4],
+        };
+        let armed = fractions.is_some_and(|s| s.iter().any(|x| *x != 0.0));
+        let cmd = MotorCommand {
+            header: aerobat_messages::Header::new(self.node.time_ns(), *seq),
+            thrust,
+            armed: u8::from(armed),
+            saturated: 0,
+            failsafe: aerobat_messages::FAILSAFE_NONE,
+            pad: [0; 5],
+        };
+        *seq += 1;
+        cmd
     }
 
     /// Publishes the current step: truth, motion capture, IMU.
@@ -273,6 +306,11 @@ fn resume_truth() -> Result<Option<SimTruth>, RuntimeError> {
     }))
 }
 
+/// `(sim.ardupilot_port, sim.hil_reversible)`.
+fn shell_config(node: &SimNode) -> (u16, bool) {
+    (node.config().ardupilot_port, node.config().hil_reversible)
+}
+
 /// Runs the service until SIGINT or SIGTERM.
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let service = aerobat_runtime::start("sim", args)?;
@@ -301,8 +339,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let hil = node.config().hil;
     let commands = match hil {
         aerobat_nodes::sim::HilMode::Off => Some(bus.subscriber::<MotorCommand>()?),
-        aerobat_nodes::sim::HilMode::Betaflight => None,
+        aerobat_nodes::sim::HilMode::Betaflight | aerobat_nodes::sim::HilMode::Ardupilot => None,
     };
+    let cfg = shell_config(&node);
     health.set_status(HEALTH_OK);
     let mut shell = Shell {
         node,
@@ -316,6 +355,15 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         warnings: aerobat_runtime::Warnings::default(),
     };
     match &commands {
+        None if hil == aerobat_nodes::sim::HilMode::Ardupilot => {
+            let (port, reversible) = cfg;
+            let mut link = ardupilot::Link::open(port, reversible)?;
+            let motors = bus.publisher::<MotorCommand>()?;
+            tracing::info!(
+                "hardware in the loop: serving ArduPilot SITL's JSON physics on UDP {port} (lock-step)"
+            );
+            shell.ardupilot(&bus, &mut link, &motors)?;
+        }
         None => {
             let mut link = betaflight::Link::open()?;
             let motors = bus.publisher::<MotorCommand>()?;

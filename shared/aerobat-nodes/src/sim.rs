@@ -55,6 +55,10 @@ pub enum HilMode {
     /// Betaflight SITL: the sim serves the firmware's UDP simulator interface (state out
     /// to 9003, motor outputs in from 9002; `aerobat_betaflight::sitl`) on the wall clock.
     Betaflight,
+    /// ArduPilot SITL: the sim serves the firmware's JSON physics interface (servo
+    /// packets in on UDP `sim.ardupilot_port`, one JSON state line back per packet),
+    /// lock-step with the firmware: one packet is one physics step of `1 / frame_rate`.
+    Ardupilot,
 }
 
 /// `[sim]` of `config/stack.toml`.
@@ -90,13 +94,17 @@ pub struct SimConfig {
     /// then stops (PX4 `COM_OF_LOSS_T`, ArduPilot `GUID_TIMEOUT`, 0.3 s as the bridge's
     /// autopilot backends configure them: `shared/reference/autopilot-protocols.md` 7.6).
     pub motor_link_timeout_s: f64,
-    /// Hardware in the loop: `"off"` (default: Aerobat's motor commands) or
-    /// `"betaflight"` (the SITL firmware's motor outputs; needs `stack.clock =
-    /// "realtime"`: the firmware runs on the wall clock).
+    /// Hardware in the loop: `"off"` (default: Aerobat's motor commands),
+    /// `"betaflight"` or `"ardupilot"` (the SITL firmware's motor outputs; needs
+    /// `stack.clock = "realtime"`: the rest of the stack runs on the firmware's pace).
     pub hil: HilMode,
     /// `sim.hil = "betaflight"` with Betaflight's 3D mode (reversible motors): motor
-    /// outputs in [-1, 1] give signed thrust (`aerobat_betaflight::sitl::motor_thrust`).
+    /// outputs in [-1, 1] give signed thrust (`aerobat_betaflight::sitl::motor_thrust`);
+    /// `sim.hil = "ardupilot"`: PWM signed about 1500 us (variable pitch).
     pub hil_reversible: bool,
+    /// `sim.hil = "ardupilot"`: the UDP port the firmware sends its servo packets to
+    /// (default 9002, SITL instance `-I0`; +10 per instance).
+    pub ardupilot_port: u16,
 }
 
 impl Default for SimConfig {
@@ -111,6 +119,7 @@ impl Default for SimConfig {
             motor_link_timeout_s: 0.3,
             hil: HilMode::Off,
             hil_reversible: false,
+            ardupilot_port: 9002,
         }
     }
 }
@@ -125,6 +134,12 @@ impl SimConfig {
         self.mocap
             .validate()
             .map_err(|e| (format!("sim.{}", e.field), e.reason.clone()))?;
+        if self.hil == HilMode::Ardupilot && self.ardupilot_port == 0 {
+            return Err((
+                "sim.ardupilot_port".into(),
+                "must be a UDP port 1..=65535 (SITL -I0 sends to 9002)".into(),
+            ));
+        }
         if self.motor_delay_steps > 5 {
             return Err((
                 "sim.motor_delay_steps".into(),
