@@ -5,15 +5,16 @@
 //! `sim.ardupilot_port` and blocks until the reply. For each packet whose `frame_count`
 //! is the next one (or a skip forwards), the sim maps its first four outputs to
 //! per-motor thrust (ArduCopter quad-plus order, [`PwmMap`], the vehicle's actuator
-//! model), takes `1000 / frame_rate` steps of 1 ms, publishing truth, motion capture,
+//! model), advances the physics time by `1 / frame_rate` and takes the 1 ms steps that
+//! fit into it ([`PhysicsClock`]: one per packet at 1000 Hz), publishing truth, motion capture,
 //! IMU and the firmware's outputs as `aerobat/motor_command` at each (the recording
 //! holds the flight as in every mode), and replies with the state line of the new step:
-//! its seeded IMU sample and the true pose and velocity. Time is the packets' count,
+//! its seeded IMU sample and the true pose and velocity, stamped with the physics time. Time is the packets' count,
 //! never the wall clock, so the same packets give the same flight at any SITL
 //! `--speedup`. A repeated count gets the last reply again without a step; a count going
 //! back and a malformed packet are counted and ignored (never a panic).
 
-use crate::ardupilot_json::{self as json, Frame, JsonState, PwmMap, Sequencer, ServoPacket};
+use crate::ardupilot_json::{self as json, Frame, JsonState, PhysicsClock, PwmMap, Sequencer, ServoPacket};
 use crate::Shell;
 use aerobat_bus::{Bus, Publisher};
 use aerobat_messages::MotorCommand;
@@ -32,6 +33,7 @@ pub(crate) struct Link {
     /// The last reply and where it went (re-sent on a repeated count).
     last: Option<(String, SocketAddr)>,
     motor_seq: u64,
+    clock: PhysicsClock,
 }
 
 impl Link {
@@ -54,6 +56,7 @@ impl Link {
             },
             last: None,
             motor_seq: 0,
+            clock: PhysicsClock::default(),
         })
     }
 
@@ -72,19 +75,12 @@ impl Shell<'_> {
         self.hil_command(Some(fractions), link.map.reversible, &mut link.motor_seq)
     }
 
-    /// The state line of the current step (its IMU sample, the true pose).
-    fn json_state(&mut self) -> Result<String, json::StateError> {
+    /// The state line of the current step (its IMU sample, the true pose) at physics
+    /// time `t_s`.
+    fn json_state(&mut self, t_s: f64) -> Result<String, json::StateError> {
         let o = self.node.outputs();
         let t = &o.truth;
-        JsonState::from_aerobat(
-            aerobat_messages::ns_to_s(t.header.stamp_ns),
-            t.q,
-            o.imu.gyro,
-            o.imu.accel,
-            t.pos,
-            t.vel,
-        )
-        .map(|s| s.to_line())
+        JsonState::from_aerobat(t_s, t.q, o.imu.gyro, o.imu.accel, t.pos, t.vel).map(|s| s.to_line())
     }
 
     /// One datagram from the firmware.
@@ -121,14 +117,15 @@ impl Shell<'_> {
             Frame::Step => {
                 self.health.received(self.node.time_ns());
                 self.commands_missing(false);
-                for _ in 0..p.steps() {
+                let steps = link.clock.advance(p.frame_rate, self.node.step_index());
+                for _ in 0..steps {
                     let cmd = self.json_command(link, &p);
                     self.step(Some(&cmd));
                     let r = motors.publish(&cmd);
                     self.sent(r);
                     self.publish();
                 }
-                match self.json_state() {
+                match self.json_state(link.clock.t_s) {
                     Ok(line) => {
                         if let Err(e) = link.send(line, from) {
                             self.health.error();

@@ -5,9 +5,11 @@
 //! * **Servo packet** (SITL -> physics, UDP to [`PORT`]), little-endian, no padding:
 //!   `u16 magic, u16 frame_rate, u32 frame_count, u16 pwm[N]` with magic [`MAGIC_16`]
 //!   and 16 channels (40 bytes) or [`MAGIC_32`] and 32 channels (72 bytes,
-//!   `SERVO_32_ENABLE = 1`). `frame_rate` (Hz, `SIM_RATE_HZ`) is the time step SITL
-//!   asks for; the sim steps in 1 ms, so it must divide 1000 Hz (one packet is
-//!   `1000 / frame_rate` steps).
+//!   `SERVO_32_ENABLE = 1`). `frame_rate` (Hz) is the time step SITL asks for: the
+//!   physics time of the replies advances by exactly `1 / frame_rate` per packet. SITL
+//!   moves it by at most 1 Hz per frame towards `SIM_RATE_HZ` (from 1200 at boot), so
+//!   it is not always a divisor of the sim's 1 kHz: the sim takes the 1 ms steps that
+//!   fit into the physics time ([`PhysicsClock`]; exactly one per packet at 1000 Hz).
 //! * **Frames**: `frame_count` goes up by one per packet; SITL re-sends the same packet
 //!   (same count) when no reply came, and starts again from 0 when it restarts.
 //!   [`Sequencer`] classifies each count: the next one (or a skip forwards) steps the
@@ -43,7 +45,7 @@ pub const MAGIC_16: u16 = 18458;
 pub const MAGIC_32: u16 = 29569;
 /// Bytes before the PWM values (magic, frame_rate, frame_count).
 pub const HEADER_LEN: usize = 8;
-/// The sim's step rate, Hz (1 ms steps): `frame_rate` must divide it.
+/// The sim's step rate, Hz (1 ms steps).
 pub const STEP_HZ: u16 = 1000;
 
 /// Why a servo packet was refused.
@@ -72,7 +74,7 @@ pub enum PacketError {
 /// One servo packet, decoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ServoPacket {
-    /// Physics rate SITL asks for, Hz (divides [`STEP_HZ`]).
+    /// Physics rate SITL asks for, Hz (> 0).
     pub frame_rate: u16,
     /// Packet counter (see [`Sequencer`]).
     pub frame_count: u32,
@@ -108,7 +110,7 @@ impl ServoPacket {
             });
         }
         let frame_rate = u16_at(2);
-        if frame_rate == 0 || !STEP_HZ.is_multiple_of(frame_rate) {
+        if frame_rate == 0 {
             return Err(PacketError::FrameRate(frame_rate));
         }
         let frame_count = u32::from_le_bytes([b[4], b[5], b[6], b[7]]);
@@ -137,10 +139,25 @@ impl ServoPacket {
         }
         out
     }
+}
 
-    /// 1 ms steps per packet: `1000 / frame_rate`.
-    pub fn steps(&self) -> u64 {
-        u64::from(STEP_HZ / self.frame_rate)
+/// The physics time of the replies: `1 / frame_rate` more per stepped packet, s. The sim
+/// steps in 1 ms; [`PhysicsClock::advance`] says how many steps bring it to the newest
+/// step at or before the physics time.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PhysicsClock {
+    /// Physics time, s.
+    pub t_s: f64,
+}
+
+impl PhysicsClock {
+    /// Adds one frame of `frame_rate` (> 0); the 1 ms steps to take from step index
+    /// `step` (the sim's current one) to reach it.
+    pub fn advance(&mut self, frame_rate: u16, step: u64) -> u64 {
+        self.t_s += 1.0 / f64::from(frame_rate.max(1));
+        // 1e-9 s of slack: 1/1000 added up must land on the step, not just below it
+        let target = ((self.t_s + 1e-9) * f64::from(STEP_HZ)).floor() as u64;
+        target.saturating_sub(step)
     }
 }
 
@@ -369,7 +386,6 @@ mod tests {
         assert_eq!(p.pwm[0], 1000);
         assert_eq!(p.pwm[15], 1015);
         assert_eq!(p.pwm[16], 0);
-        assert_eq!(p.steps(), 1);
     }
 
     #[test]
@@ -377,7 +393,7 @@ mod tests {
         // GIVEN packets broken one way each; WHEN decoded; THEN each is refused by name
         let good = packet(500, 1, 1500, 32).encode();
         assert_eq!(good.len(), 72);
-        assert_eq!(ServoPacket::decode(&good).unwrap().steps(), 2);
+        assert!(ServoPacket::decode(&good).is_ok());
         assert!(matches!(
             ServoPacket::decode(&good[..71]),
             Err(PacketError::Short {
@@ -393,10 +409,32 @@ mod tests {
         let mut bad = good.clone();
         bad[0] ^= 1;
         assert!(matches!(ServoPacket::decode(&bad), Err(PacketError::Magic(_))));
-        for rate in [0u16, 1200, 300] {
-            let b = packet(rate, 1, 1500, 16).encode();
-            assert_eq!(ServoPacket::decode(&b), Err(PacketError::FrameRate(rate)));
+        let b = packet(0, 1, 1500, 16).encode();
+        assert_eq!(ServoPacket::decode(&b), Err(PacketError::FrameRate(0)));
+    }
+
+    #[test]
+    fn physics_clock_steps_what_fits() {
+        // GIVEN 1000 Hz frames; THEN one 1 ms step each, 1000 steps in 1 s exactly
+        let mut c = PhysicsClock::default();
+        let mut k = 0;
+        for _ in 0..1000 {
+            let n = c.advance(1000, k);
+            assert_eq!(n, 1);
+            k += n;
         }
+        assert_eq!(k, 1000);
+        // GIVEN 500 Hz; THEN two steps each; GIVEN 1200 Hz for 1 s; THEN 1000 steps in
+        // all, 0 or 1 per frame (the newest step at or before the physics time)
+        assert_eq!(c.advance(500, k), 2);
+        k += 2;
+        let k0 = k;
+        for _ in 0..1200 {
+            let n = c.advance(1200, k);
+            assert!(n <= 1);
+            k += n;
+        }
+        assert_eq!(k - k0, 1000);
     }
 
     #[test]

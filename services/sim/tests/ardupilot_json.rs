@@ -246,13 +246,13 @@ fn json_physics_follows_the_interface_rules() {
     let again = d.reply(Duration::from_secs(2)).expect("the last line re-sent");
     assert_eq!(again, last.text);
 
-    // GIVEN malformed packets (wrong magic, short, rate not dividing 1 kHz) and a
+    // GIVEN malformed packets (wrong magic, short, frame_rate 0) and a
     // frame_count going back; THEN no reply, and the next frame is one step on
     let mut bad = servo(1000, d.count + 1, [1000; 4]);
     bad[0] ^= 0xff;
     d.send_raw(&bad);
     d.send_raw(&servo(1000, d.count + 1, [1000; 4])[..20]);
-    d.send_raw(&servo(1200, d.count + 1, [1000; 4]));
+    d.send_raw(&servo(0, d.count + 1, [1000; 4]));
     d.send_raw(&servo(1000, d.count - 5, [1000; 4]));
     assert_eq!(
         d.reply(Duration::from_millis(300)),

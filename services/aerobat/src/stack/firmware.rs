@@ -47,7 +47,9 @@ pub fn locate_betaflight(bin: Option<&Path>) -> Result<PathBuf, CliError> {
 
 /// How to get ArduCopter SITL, for error messages.
 pub const ARDUPILOT_HINT: &str =
-    "no package registry ships ArduPilot SITL: build ArduCopter's SITL target from      ArduPilot's source (its BUILD.md; the binary is build/sitl/bin/arducopter) and give      its path with --autopilot-bin PATH";
+    "no package registry ships ArduPilot SITL: build ArduCopter's SITL target from \
+     ArduPilot's source (its BUILD.md; the binary is build/sitl/bin/arducopter) and give \
+     its path with --autopilot-bin PATH";
 
 /// The ArduCopter SITL binary: `bin`, required (there is no default), checked as for
 /// Betaflight before anything starts.
