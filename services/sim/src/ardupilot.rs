@@ -22,8 +22,9 @@ use aerobat_runtime::RuntimeError;
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-/// How long one receive waits before the loop checks for termination and health.
-const POLL: Duration = Duration::from_millis(50);
+/// How long one receive waits before the loop checks for termination and publishes its
+/// health (well inside the supervisor's 50 ms heartbeat deadline while SITL pauses).
+const POLL: Duration = Duration::from_millis(10);
 
 /// The UDP side of the JSON interface.
 pub(crate) struct Link {
