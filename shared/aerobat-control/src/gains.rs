@@ -86,6 +86,10 @@ pub struct ControlGains {
     pub position: PositionGains,
     /// `[control.attitude]`: Eq. 22.
     pub attitude: AttitudeGains,
+    /// `[control.rate_filter]` (optional, defaults of [`crate::RateFilterParams`]): the
+    /// body-rate observer of the stack's attitude loop.
+    #[serde(default)]
+    pub rate_filter: crate::RateFilterParams,
 }
 
 fn check(field: impl FnOnce() -> String, x: f64, allow_zero: bool) -> Result<(), GainsError> {
@@ -136,7 +140,8 @@ impl ControlGains {
     /// Checks both tables; the error names the first bad field.
     pub fn validate(&self) -> Result<(), GainsError> {
         self.position.validate()?;
-        self.attitude.validate()
+        self.attitude.validate()?;
+        self.rate_filter.validate()
     }
 }
 

@@ -32,6 +32,11 @@
 //!      documented priority scheme (roll/pitch over collective thrust over yaw).
 //!
 //!   Its output is a [`MotorCommand`].
+//! * [`RateFilter`], the body-rate observer the attitude loop feeds back instead of the
+//!   raw gyro where a gyro is noisy (the stack's bridge): the rates predicted from the
+//!   motor commands through the model (Eqs. 3-5, motor delay and lag), corrected by the
+//!   gyro at a low bandwidth, so vibration is filtered without the lag of a low-pass
+//!   (`[control.rate_filter]`).
 //!
 //! ## The error quaternion and the paper's product order (Eq. 21)
 //! `aerobat-math` implements Eq. 1, `v^i = q* (x) v^b (x) q`, with the Hamilton product, so
@@ -62,7 +67,8 @@
 //! ## Replay
 //! [`OuterLoop::state`] / [`OuterLoop::restore`] save and restore everything the position
 //! loop remembers ([`OuterState`], serde) so a replay can start mid-flight. The
-//! [`InnerLoop`] has no state: Eq. 22 uses only the present error.
+//! [`InnerLoop`] has no state: Eq. 22 uses only the present error. [`RateFilter::state`]
+//! / [`RateFilter::restore`] do the same for the rate observer.
 
 #![warn(missing_docs)]
 
@@ -76,10 +82,15 @@ mod common;
 mod gains;
 mod inner;
 mod outer;
+mod rate;
 
 pub use gains::{AttitudeGains, ControlGains, GainsError, PositionGains, DEFAULT_FEEDBACK_RATE_FILTER};
 pub use inner::{InnerLoop, MotorCommand};
 pub use outer::{OuterLoop, OuterState};
+pub use rate::{
+    RateFilter, RateFilterParams, RateFilterState, COMMAND_HISTORY, DEFAULT_ATTITUDE_BANDWIDTH,
+    DEFAULT_MOTOR_DELAY, DEFAULT_RATE_FILTER_BANDWIDTH,
+};
 
 use aerobat_math::{FlatOutput, Quat, Vec3};
 use aerobat_model::ParamError;

@@ -2,7 +2,7 @@
 //! failsafes, producing the motor commands an autopilot backend sends on.
 
 use crate::error::NodeError;
-use aerobat_control::InnerLoop;
+use aerobat_control::{InnerLoop, RateFilter, RateFilterState};
 use aerobat_flight::VehicleConfig;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{
@@ -257,6 +257,13 @@ pub struct BridgeState {
     /// the IMU samples since (the no-estimate failsafe's own attitude loop).
     #[serde(default)]
     pub reckoning: Option<Reckoning>,
+    /// The body-rate observer ([`aerobat_control::RateFilter`]) the inner loop feeds
+    /// back while flying.
+    #[serde(default)]
+    pub rate_filter: RateFilterState,
+    /// Stamp of the estimate the rate observer last took, ns (`None`: not running).
+    #[serde(default)]
+    pub rate_stamp_ns: Option<u64>,
 }
 
 /// Dead reckoning from the newest usable estimate on the IMU alone ([`BridgeNode::on_imu`]):
@@ -341,6 +348,7 @@ pub const AHEAD_LEN: usize = 4;
 #[derive(Clone, Debug)]
 pub struct BridgeNode {
     inner: InnerLoop,
+    rate: RateFilter,
     vehicle: VehicleParams,
     cfg: BridgeConfig,
     period_ns: u64,
@@ -366,8 +374,11 @@ impl BridgeNode {
         }
         let inner = InnerLoop::new(&vehicle.vehicle, &vehicle.control.attitude)
             .map_err(|e| NodeError::config("control.attitude", e.to_string()))?;
+        let rate = RateFilter::new(&vehicle.vehicle, &vehicle.control.rate_filter)
+            .map_err(|e| NodeError::config("control.rate_filter", e.to_string()))?;
         Ok(Self {
             inner,
+            rate,
             vehicle: vehicle.vehicle.clone(),
             cfg: cfg.clone(),
             period_ns: controller_period_ms * 1_000_000,
@@ -381,6 +392,8 @@ impl BridgeNode {
                 ahead: [None; AHEAD_LEN],
                 last_estimate_ns: None,
                 reckoning: None,
+                rate_filter: RateFilterState::default(),
+                rate_stamp_ns: None,
             },
         })
     }
@@ -472,8 +485,7 @@ impl BridgeNode {
         if let Some(c) = self.fresh_command(stamp) {
             if c.mode == ATTITUDE_MODE_FLY {
                 self.set_phase(Phase::Flying);
-                let q = quat(&e.q);
-                let omega = vec3(&e.omega);
+                let (q, omega) = self.filtered_state(e);
                 return match self.inner.update(&c.to_msg().to_control(), &q, &omega) {
                     Ok(m) => self.output(stamp, m.thrust, true, m.saturated),
                     // A demand that overflows (absurd but finite rates): level descent.
@@ -567,6 +579,29 @@ impl BridgeNode {
             - Vec3::new(g.kd[0] * omega.x, g.kd[1] * omega.y, g.kd[2] * omega.z)
     }
 
+    /// The attitude and body rates (rad/s) the inner loop feeds back for estimate `e`:
+    /// the rate observer ([`aerobat_control::RateFilter`], `[control.rate_filter]`) stepped to
+    /// `e`'s stamp with its attitude and bias-corrected gyro rates. The first estimate of a
+    /// flight, a stamp that does not advance or a refused sample give the estimate's own
+    /// (and restart the observer).
+    fn filtered_state(&mut self, e: &StateEstimate) -> (Quat, Vec3) {
+        let stamp = e.header.stamp_ns;
+        let gyro = vec3(&e.omega);
+        let q = quat(&e.q);
+        let dt = match self.st.rate_stamp_ns {
+            Some(prev) if stamp > prev => aerobat_messages::ns_to_s(stamp - prev),
+            _ => {
+                self.rate.reset(&self.rate.state().thrust);
+                aerobat_messages::ns_to_s(crate::STEP_NS)
+            }
+        };
+        self.st.rate_stamp_ns = Some(stamp);
+        self.rate.update(&gyro, &q, dt).unwrap_or_else(|_| {
+            self.rate.reset(&self.rate.state().thrust);
+            (q, gyro)
+        })
+    }
+
     /// The current `MotorCommand::failsafe` code (`FAILSAFE_*`).
     pub fn failsafe(&self) -> u8 {
         self.st.phase.failsafe_code()
@@ -628,7 +663,10 @@ impl BridgeNode {
 
     /// A copy of everything the node remembers.
     pub fn state(&self) -> BridgeState {
-        self.st.clone()
+        BridgeState {
+            rate_filter: self.rate.state(),
+            ..self.st.clone()
+        }
     }
 
     /// Restores a saved state; refused (state unchanged) when its command does not pass
@@ -637,6 +675,9 @@ impl BridgeNode {
         if let Some(c) = &s.command {
             c.to_msg().validate()?;
         }
+        self.rate
+            .restore(&s.rate_filter)
+            .map_err(|e| NodeError::Input(format!("BridgeState: {e}")))?;
         self.st = s.clone();
         Ok(())
     }
@@ -705,9 +746,17 @@ impl BridgeNode {
     fn output(&mut self, stamp: u64, thrust: [f64; 4], armed: bool, saturated: bool) -> MotorCommand {
         let header = Header::new(stamp, self.st.seq);
         self.st.seq += 1;
+        let thrust = thrust.map(|f| self.vehicle.clamp_thrust(f));
+        // The rate observer models the motors from what is sent: it runs while flying
+        // on the inner loop and restarts from the motors' command otherwise.
+        let recorded = self.st.phase == Phase::Flying && armed && self.rate.command(&thrust).is_ok();
+        if !recorded {
+            self.rate.reset(&thrust);
+            self.st.rate_stamp_ns = None;
+        }
         MotorCommand {
             header,
-            thrust: thrust.map(|f| self.vehicle.clamp_thrust(f)),
+            thrust,
             armed: u8::from(armed),
             saturated: u8::from(saturated),
             failsafe: self.st.phase.failsafe_code(),
