@@ -428,3 +428,195 @@ impl std::ops::Div for C64 {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::common::shipped;
+    use aerobat_model::{Plant, PlantState};
+    use std::f64::consts::PI;
+
+    fn filter(bandwidth: [f64; 3]) -> RateFilter {
+        let p = RateFilterParams {
+            bandwidth,
+            ..RateFilterParams::default()
+        };
+        RateFilter::new(&shipped(false).0, &p).unwrap()
+    }
+
+    #[test]
+    fn frequency_response_matches_the_analytic_transfer_function() {
+        // GIVEN the observer on the shipped vehicle, motors commanded to zero (no modelled
+        // moment) WHEN a sinusoidal gyro signal on the x axis is fed at 1 kHz THEN the
+        // measured gain and phase (least squares on the last 4 s, whole periods) are those of the exact
+        // discrete transfer function C (zI - (I-KC)A)^-1 K z to 1e-3, and near the
+        // continuous H(s) = (2 w s + w^2) / (s + w)^2 at low frequency.
+        let w = 10.0;
+        let dt = 1e-3;
+        for f_hz in [0.25, 1.0, 1.5, 5.0, 20.0, 100.0] {
+            let mut rf = filter([w, w, w]);
+            rf.reset(&[0.0; 4]);
+            let (mut sc, mut ss, mut n) = (0.0, 0.0, 0.0);
+            let steps = 8000;
+            for k in 0..steps {
+                let t = k as f64 * dt;
+                let y = Vec3::new((2.0 * PI * f_hz * t).sin() * 0.01, 0.0, 0.0);
+                let (_, out) = rf.update(&y, &Quat::IDENTITY, dt).unwrap();
+                rf.command(&[0.0; 4]).unwrap();
+                if k >= steps / 2 {
+                    sc += out.x * (2.0 * PI * f_hz * t).cos();
+                    ss += out.x * (2.0 * PI * f_hz * t).sin();
+                    n += 1.0;
+                }
+            }
+            // out = A sin(wt + phi) = A cos(phi) sin + A sin(phi) cos
+            let (a_sin, a_cos) = (2.0 * ss / n / 0.01, 2.0 * sc / n / 0.01);
+            let gain = a_sin.hypot(a_cos);
+            let phase = a_cos.atan2(a_sin);
+            let (g_exact, p_exact) = rf.gyro_response(0, f_hz, dt);
+            assert!(
+                (gain - g_exact).abs() < 1e-3,
+                "{f_hz} Hz: gain {gain} vs {g_exact}"
+            );
+            assert!(
+                (phase - p_exact).abs() < 1e-3,
+                "{f_hz} Hz: phase {phase} vs {p_exact}"
+            );
+            if f_hz <= 5.0 {
+                let s = C64(0.0, 2.0 * PI * f_hz);
+                let pole = s - C64(-w, 0.0);
+                let h = (s * C64(2.0 * w, 0.0) - C64(-w * w, 0.0)) / (pole * pole);
+                assert!(
+                    (g_exact - h.abs()).abs() < 0.02,
+                    "{f_hz} Hz: {g_exact} vs {}",
+                    h.abs()
+                );
+            }
+        }
+        // and the noise is cut: -20 dB/decade above w (|H| ~ 2 w / omega)
+        let rf = filter([w, w, w]);
+        assert!(rf.gyro_response(0, 100.0, dt).0 < 0.04);
+    }
+
+    #[test]
+    fn predicting_from_the_commands_follows_a_manoeuvre_without_lag() {
+        // GIVEN the plant of aerobat-model (RK4, lag, slew limit) hovering, fed each
+        // command 2 ms late, and the observer with a 1.5 rad/s bandwidth
+        // WHEN a roll-then-yaw doublet is commanded and the gyro is the true rate
+        // THEN the observer's error stays below 1 % of the peak rate, where a first-order
+        // low-pass of the same bandwidth lags by more than half of it.
+        let (v, _) = shipped(false);
+        let mut rf = filter([1.5, 1.5, 1.5]);
+        let hover = v.hover_thrust_per_motor();
+        let mut plant = Plant::new(v.clone(), PlantState::hover(&v, Vec3::new(0.0, 0.0, 1.0), 0.0));
+        let mut queue = std::collections::VecDeque::from(vec![[hover; 4]; 2]);
+        rf.reset(&[hover; 4]);
+        let (mut peak, mut err, mut lp_err, mut lp) = (0.0f64, 0.0f64, 0.0f64, Vec3::zeros());
+        let dt = 1e-3;
+        for k in 0..600 {
+            let t = k as f64 * dt;
+            let w_true = plant.state().omega;
+            let q = plant.state().q;
+            let (_, w) = rf.update(&w_true, &q, dt).unwrap();
+            lp += (w_true - lp) * (1.0 - (-1.5 * dt).exp());
+            peak = peak.max(w_true.amax());
+            err = err.max((w - w_true).amax());
+            lp_err = lp_err.max((lp - w_true).amax());
+            let d = match t {
+                t if t < 0.1 => [0.0, 0.0, 0.0, 0.0],
+                t if t < 0.15 => [0.4, 0.0, -0.4, 0.0],
+                t if t < 0.2 => [-0.4, 0.0, 0.4, 0.0],
+                t if t < 0.3 => [0.3, -0.3, 0.3, -0.3],
+                _ => [0.0; 4],
+            };
+            let cmd: [f64; 4] = std::array::from_fn(|i| hover + d[i]);
+            rf.command(&cmd).unwrap();
+            queue.push_back(cmd);
+            plant.step(&queue.pop_front().unwrap(), dt);
+        }
+        assert!(peak > 0.5, "the manoeuvre turns the vehicle: {peak} rad/s");
+        assert!(err < 0.01 * peak, "observer error {err} rad/s of {peak}");
+        assert!(lp_err > 0.5 * peak, "low-pass error {lp_err} rad/s of {peak}");
+    }
+
+    #[test]
+    fn the_attitude_follows_the_estimate_slowly_and_the_rates_fast() {
+        // GIVEN the observer at rest WHEN the estimator's attitude jumps by 1 deg about
+        // x (no rate) THEN after one step the observer moved by 1 - exp(-w_q dt) of it
+        // and after 5 / w_q almost all of it (exp(-5) left).
+        let mut rf = filter([10.0; 3]);
+        rf.reset(&[0.0; 4]);
+        let dt = 1e-3;
+        rf.update(&Vec3::zeros(), &Quat::IDENTITY, dt).unwrap();
+        rf.command(&[0.0; 4]).unwrap();
+        let target = Quat::from_axis_angle(&Vec3::x(), 1f64.to_radians());
+        let (q, _) = rf.update(&Vec3::zeros(), &target, dt).unwrap();
+        let frac = 1.0 - (-DEFAULT_ATTITUDE_BANDWIDTH * dt).exp();
+        let angle = 2.0 * q.vec().norm().asin();
+        assert!((angle - frac * 1f64.to_radians()).abs() < 1e-12, "{angle}");
+        let steps = (5.0 / DEFAULT_ATTITUDE_BANDWIDTH / dt) as usize;
+        let mut q = q;
+        for _ in 0..steps {
+            rf.command(&[0.0; 4]).unwrap();
+            q = rf.update(&Vec3::zeros(), &target, dt).unwrap().0;
+        }
+        let left = q.angle_to(&target) / 1f64.to_radians();
+        assert!((left - (-5.0f64).exp()).abs() < 2e-3, "{left}");
+    }
+
+    #[test]
+    fn bad_inputs_and_params_are_named_and_leave_the_state() {
+        // GIVEN a running observer WHEN fed NaN, a zero quaternion or dt <= 0 THEN the
+        // call is refused with the input named and the state is unchanged.
+        let mut rf = filter([10.0; 3]);
+        rf.update(&Vec3::zeros(), &Quat::IDENTITY, 1e-3).unwrap();
+        let before = rf.state();
+        let nan = Vec3::new(f64::NAN, 0.0, 0.0);
+        assert_eq!(
+            rf.update(&nan, &Quat::IDENTITY, 1e-3),
+            Err(ControlError::NotFinite("gyro"))
+        );
+        assert_eq!(
+            rf.update(&Vec3::zeros(), &Quat::new(0.0, 0.0, 0.0, 0.0), 1e-3),
+            Err(ControlError::NotAQuaternion("attitude"))
+        );
+        assert_eq!(
+            rf.update(&Vec3::zeros(), &Quat::IDENTITY, 0.0),
+            Err(ControlError::InvalidDt(0.0))
+        );
+        assert!(rf.command(&[f64::INFINITY, 0.0, 0.0, 0.0]).is_err());
+        assert_eq!(rf.state(), before);
+        // and invalid parameters name their field
+        let (v, _) = shipped(false);
+        let mut p = RateFilterParams::default();
+        p.bandwidth[2] = -1.0;
+        let e = RateFilter::new(&v, &p).unwrap_err().to_string();
+        assert!(e.contains("control.rate_filter.bandwidth[2]"), "{e}");
+        let p = RateFilterParams {
+            motor_delay: 0.1,
+            ..RateFilterParams::default()
+        };
+        assert!(RateFilter::new(&v, &p)
+            .unwrap_err()
+            .to_string()
+            .contains("motor_delay"));
+        let p = RateFilterParams {
+            attitude_bandwidth: f64::NAN,
+            ..RateFilterParams::default()
+        };
+        assert!(RateFilter::new(&v, &p)
+            .unwrap_err()
+            .to_string()
+            .contains("attitude_bandwidth"));
+        // a restored state continues bit for bit
+        let mut a = filter([10.0; 3]);
+        a.restore(&before).unwrap();
+        let mut b = filter([10.0; 3]);
+        b.restore(&before).unwrap();
+        let g = Vec3::new(0.1, -0.2, 0.3);
+        assert_eq!(
+            a.update(&g, &Quat::IDENTITY, 1e-3),
+            b.update(&g, &Quat::IDENTITY, 1e-3)
+        );
+    }
+}
