@@ -89,16 +89,17 @@ fn the_rate_observer_keeps_the_gyro_vibration_off_the_motors() {
     // yaw: K_d,z 0.15 N m s x 0.175 rad/s / (4 x 0.01 m))
     assert!(raw.thrust_std.iter().all(|s| *s > 0.5), "{raw:?}");
     assert!(raw.thrust_step_rms > 0.5, "{raw:?}");
-    // AND the observer cuts the motor-command jitter by 10x and its step-to-step change
-    // by 50x; the yaw rate jitter (which only the inner loop drives in hover) is
-    // nearly halved, to within 0.7 deg/s
+    // AND with the observer every motor command stays within the 0.05 N (more
+    // than 10x less) and its step-to-step change drops by more than 100x; the yaw rate
+    // jitter (which only the inner loop drives in hover) is nearly halved, within the
+    // issue's 1 deg/s
     for i in 0..4 {
-        assert!(filtered.thrust_std[i] < 0.07, "{filtered:?}");
+        assert!(filtered.thrust_std[i] <= 0.05, "{filtered:?}");
         assert!(filtered.thrust_std[i] < raw.thrust_std[i] / 10.0, "{filtered:?}");
     }
-    assert!(filtered.thrust_step_rms < 0.012, "{filtered:?}");
+    assert!(filtered.thrust_step_rms < 0.008, "{filtered:?}");
     assert!(
-        filtered.thrust_step_rms < raw.thrust_step_rms / 50.0,
+        filtered.thrust_step_rms < raw.thrust_step_rms / 100.0,
         "{filtered:?}"
     );
     assert!(filtered.rate_std_deg[2] < 0.7, "{filtered:?}");
@@ -106,8 +107,9 @@ fn the_rate_observer_keeps_the_gyro_vibration_off_the_motors() {
         filtered.rate_std_deg[2] < raw.rate_std_deg[2] / 1.7,
         "{filtered:?}"
     );
-    // AND roll and pitch rates are no worse (what remains there comes from the position
-    // loop: estimate noise through Eq. 6 and its differentiated feedback, see README)
+    // AND roll and pitch rates are no worse. (They stay near 5 deg/s, above the issue's
+    // 1 deg/s: the vehicle really sways by about 0.3 deg at 1-3 Hz, the position loop's
+    // answer to the estimate's position and velocity noise through Eq. 6; see README.)
     for i in 0..2 {
         assert!(filtered.rate_std_deg[i] < raw.rate_std_deg[i], "{filtered:?}");
     }
