@@ -8,6 +8,13 @@
 //!   twice: with normal scheduling, and with `stack.realtime_priority = 50` (SCHED_FIFO
 //!   for the 1 kHz services, as on a flight computer; it says so if it may not). Also
 //!   printed: the heap allocations each 1 kHz service counted in its loop (target 0).
+//! * the Foxglove view (README "Foxglove"): lock-step flights alternating with and
+//!   without its topics in the file (`recorder.foxglove`), the real-time factor and the
+//!   bytes per flight second of each (target: at most 10 % more bytes, the real-time
+//!   factor unchanged within noise); and a real-time hover serving the live view with a
+//!   Foxglove WebSocket client connected (tests/python/live_view.py): the sim's tick
+//!   periods as above and the client's pose frame rate (target >= 30 Hz). Needs python3
+//!   with websockets, mcap, mcap-ros2-support, foxglove-sdk (.ci/run installs them).
 //!
 //! `cargo bench --bench stack`
 
@@ -48,14 +55,10 @@ fn main() {
         rtf.len()
     );
     // the shipped config with real-time priority, its paths made absolute
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("config/stack.toml")).unwrap();
-    let mut cfg = aerobat_nodes::StackConfig::parse(&text, "config/stack.toml").unwrap();
-    cfg.resolve_paths(&root.join("config"));
-    cfg.stack.realtime_priority = 50;
-    let rt_config = dir.path().join("realtime-priority.toml");
-    std::fs::write(&rt_config, cfg.to_toml()).unwrap();
-    let rt_config = rt_config.display().to_string();
+    let rt_config = shipped_config_with(dir.path(), "realtime-priority", |c| {
+        c.stack.realtime_priority = 50
+    });
+    foxglove_view(dir.path());
     for (tag, extra) in [
         ("normal scheduling", vec!["--realtime"]),
         (
@@ -83,4 +86,96 @@ fn main() {
             println!("  {}", l.trim());
         }
     }
+}
+
+/// The shipped config changed by `edit`, its paths made absolute, written under `dir`.
+fn shipped_config_with(
+    dir: &std::path::Path,
+    name: &str,
+    edit: impl FnOnce(&mut aerobat_nodes::StackConfig),
+) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("config/stack.toml")).unwrap();
+    let mut cfg = aerobat_nodes::StackConfig::parse(&text, "config/stack.toml").unwrap();
+    cfg.resolve_paths(&root.join("config"));
+    edit(&mut cfg);
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, cfg.to_toml()).unwrap();
+    path.display().to_string()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+/// The Foxglove view's cost: file bytes and lock-step speed with and without its topics,
+/// and the live view with a client connected.
+fn foxglove_view(dir: &std::path::Path) {
+    let off = shipped_config_with(dir, "no-foxglove", |c| c.recorder.foxglove = false);
+    let (mut rtf, mut bps) = ([Vec::new(), Vec::new()], [Vec::new(), Vec::new()]);
+    for i in 0..5 {
+        // alternate, so that a drift of the machine's speed hits both alike
+        for (k, extra) in [vec![], vec!["--config", off.as_str()]].iter().enumerate() {
+            let tag = format!("fox{k}-{i}");
+            let (s, _) = fly(dir, &tag, extra);
+            rtf[k].push(s["real_time_factor"].as_f64().unwrap());
+            let side: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{tag}.mcap.json"))).unwrap())
+                    .unwrap();
+            bps[k].push(side["bytes"].as_f64().unwrap() / s["duration_s"].as_f64().unwrap());
+        }
+    }
+    let (b_on, b_off) = (median(bps[0].clone()), median(bps[1].clone()));
+    println!(
+        "Foxglove view, lock-step hover, median of 5 each: {:.0} bytes per flight second with it, {:.0} without ({:+.1} %, target <= +10 %); real-time factor {:.1}x with, {:.1}x without",
+        b_on,
+        b_off,
+        100.0 * (b_on / b_off - 1.0),
+        median(rtf[0].clone()),
+        median(rtf[1].clone())
+    );
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/live_view.py");
+    let live = dir.join("live.json");
+    let client = Command::new("python3")
+        .arg(&script)
+        .arg("collect")
+        .arg(format!("ws://{addr}"))
+        .arg(&live)
+        .spawn()
+        .expect("python3 runs");
+    let (_, log) = fly(dir, "live", &["--realtime", "--viewer", &addr]);
+    let collected = client
+        .wait_with_output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    let line = log
+        .lines()
+        .find(|l| l.contains("1 kHz tick period"))
+        .unwrap_or("no tick-period line in the sim's log");
+    let rate = if collected {
+        let out = Command::new("python3")
+            .arg(&script)
+            .arg("compare")
+            .arg(&live)
+            .arg(dir.join("live.mcap"))
+            .output()
+            .expect("python3 runs");
+        serde_json::from_slice::<serde_json::Value>(&out.stdout)
+            .ok()
+            .and_then(|d| d["pose_rate_hz"].as_f64())
+            .unwrap_or(f64::NAN)
+    } else {
+        f64::NAN
+    };
+    println!(
+        "real-time hover with a live Foxglove client: {} ; pose frames at the client {rate:.1} Hz (target >= 30 Hz)",
+        line.trim()
+    );
 }

@@ -6,6 +6,8 @@
 //! with the foxglove-sdk schemas (tests/python/check_recording.py).
 
 use std::path::{Path, PathBuf};
+mod common;
+use common::ok;
 use std::process::Command;
 
 fn root() -> PathBuf {
@@ -16,16 +18,6 @@ fn aerobat(cwd: &Path) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_aerobat"));
     c.current_dir(cwd).env("RUST_LOG", "warn");
     c
-}
-
-fn ok(out: std::process::Output) -> String {
-    let text = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
 }
 
 /// Flies the hover in lock-step into `dir/hover.mcap`.

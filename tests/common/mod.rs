@@ -1,4 +1,17 @@
 //! Helpers shared by the end-to-end test binaries (each includes this with `mod common;`).
+// (each binary uses some of them: the others are dead code there)
+#![allow(dead_code)]
+
+/// The stdout of a finished command; panics with its stdout and stderr unless it exited 0.
+pub fn ok(out: std::process::Output) -> String {
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
 
 /// From a flight's service log, the 1 kHz path report of `service` (`sim`, `estimator`
 /// or `bridge`, `aerobat_runtime::hot`): (steps counted, heap allocations).

@@ -3,7 +3,8 @@
 validated): the embedded stack config, vehicle and mission equal the given files (the
 config is compared as parsed TOML, paths aside), the `aerobat` metadata names a version
 and a host, every ros2msg/cdr message decodes (mcap-ros2-support) and every Foxglove
-message decodes against the foxglove-sdk package's own schema of its name.
+message decodes against the foxglove-sdk package's own schema of its name, and every
+world->body transform of foxglove/tf equals the simulator's truth (raw topic) of its stamp.
 
 usage: check_recording.py FILE.mcap VEHICLE.toml [MISSION.toml]
 prints one JSON object: counts per topic, schema names, the metadata.
@@ -33,6 +34,22 @@ def foxglove_class(schema_name):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
 
 
+def check_body_transform(t, truth):
+    """`t` (a decoded foxglove.FrameTransform world->body) against `truth` (stamp ns ->
+    decoded aerobat/sim/truth); True when a truth sample of its stamp was there."""
+    ns = t.timestamp.seconds * 1_000_000_000 + t.timestamp.nanos
+    s = truth.get(ns)
+    if s is None:
+        return False  # truth thinned by recorder.keep_every
+    assert t.parent_frame_id == "world", t.parent_frame_id
+    got = (t.translation.x, t.translation.y, t.translation.z)
+    assert max(abs(a - b) for a, b in zip(got, s.pos)) < 1e-12, (ns, got, s.pos)
+    # Foxglove's rotation is body -> world: the conjugate of Eq. 1's q (world -> body)
+    q = (t.rotation.w, -t.rotation.x, -t.rotation.y, -t.rotation.z)
+    assert max(abs(a - b) for a, b in zip(q, s.q)) < 1e-12, (ns, q, s.q)
+    return True
+
+
 def main():
     path, vehicle = sys.argv[1], sys.argv[2]
     mission = sys.argv[3] if len(sys.argv) > 3 else None
@@ -43,12 +60,16 @@ def main():
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         atts = {a.name: bytes(a.data) for a in reader.iter_attachments()}
         ros2 = Ros2Decoders()
-        classes = {}
+        classes, truth, decoders = {}, {}, {}
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             schemas[channel.topic] = schema.name
             if channel.message_encoding == "cdr":
-                ros2.decoder_for("cdr", schema)(message.data)
+                if schema.id not in decoders:
+                    decoders[schema.id] = ros2.decoder_for("cdr", schema)
+                decoded = decoders[schema.id](message.data)
+                if channel.topic == "aerobat/sim/truth":
+                    truth[decoded.header.stamp_ns] = decoded
             elif channel.message_encoding == "protobuf":
                 assert schema.encoding == "protobuf", schema.encoding
                 if schema.name not in classes:
@@ -60,6 +81,11 @@ def main():
             else:
                 raise SystemExit(f"{channel.topic}: unexpected encoding {channel.message_encoding}")
     assert summary is not None, "no summary"
+    matched = 0
+    for tf in fox.get("foxglove/tf", []):
+        for t in tf.transforms:
+            if t.child_frame_id == "body":
+                matched += check_body_transform(t, truth)
     aerobat = meta.get("aerobat")
     assert aerobat, f"no aerobat metadata: {list(meta)}"
     for key in ("version", "git_commit", "host", "software"):
@@ -79,6 +105,7 @@ def main():
             "metadata": aerobat,
             "stack_seed": cfg["stack"].get("seed"),
             "foxglove": {t: len(v) for t, v in fox.items()},
+            "body_transforms_matched": matched,
         },
         sys.stdout,
     )

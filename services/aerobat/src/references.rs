@@ -202,6 +202,7 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
         out: Some(fresh.clone()),
         summary: None,
         realtime: false,
+        viewer: None,
         prefix: None,
         max_wall_s: 120.0,
         autopilot: None,

@@ -20,12 +20,19 @@
 //! or a full disk is logged at error level naming the path, health goes to ERROR, and
 //! the recorder keeps draining (and dropping) so the flight goes on; it still exits 0
 //! and the sidecar says what failed.
+//!
+//! Beside the raw topics it writes the Foxglove view of the flight ([`view`]: transforms,
+//! scene, attitude command in the SDK's protobuf schemas, thinned to display rates) and,
+//! with `[viewer] listen`, serves the same messages live ([`live`]), also when
+//! `recorder.enabled = false`.
 
 #![warn(missing_docs)]
 
 pub mod embed;
+pub mod live;
 pub mod summary;
 pub mod taps;
+pub mod view;
 
 use aerobat_bus::{Control, EventLoop, Exit, Wake};
 use aerobat_messages::{
@@ -60,6 +67,13 @@ struct Sink {
     path: PathBuf,
     recorder: Option<Recorder>,
     ids: Vec<TopicId>,
+    /// The Foxglove topics' ids, in `view::FOXGLOVE_TOPICS` order.
+    fox_ids: Vec<TopicId>,
+    /// Messages written per Foxglove topic (their MCAP sequence numbers).
+    fox_seq: Vec<u64>,
+    /// The Foxglove view (built from every message recorded) and the live server.
+    view: view::View,
+    live: Option<live::Live>,
     error: Option<String>,
     /// Newest log time written, ns.
     written: u64,
@@ -69,8 +83,31 @@ struct Sink {
     future: u64,
 }
 
+/// The Foxglove view of `stack`'s vehicle.
+fn view_of(stack: &aerobat_nodes::LoadedStack) -> view::View {
+    let v = &stack.vehicle.vehicle;
+    view::View::new(v.arm, v.actuator.f_min, v.actuator.f_max)
+}
+
 impl Sink {
-    fn create(path: &Path, stack: &aerobat_nodes::LoadedStack) -> Sink {
+    /// No file (`recorder.enabled = false`): the view only, for the live server.
+    fn without_file(stack: &aerobat_nodes::LoadedStack, live: Option<live::Live>) -> Sink {
+        Sink {
+            path: PathBuf::new(),
+            recorder: None,
+            ids: Vec::new(),
+            fox_ids: Vec::new(),
+            fox_seq: vec![0; view::FOXGLOVE_TOPICS.len()],
+            view: view_of(stack),
+            live,
+            error: None,
+            written: 0,
+            clock: None,
+            future: 0,
+        }
+    }
+
+    fn create(path: &Path, stack: &aerobat_nodes::LoadedStack, live: Option<live::Live>) -> Sink {
         let cfg = &stack.config.recorder;
         let opened = path
             .parent()
@@ -102,31 +139,44 @@ impl Sink {
                     })
                     .collect::<Result<Vec<_>, aerobat_recording::RecorderError>>()
                     .map_err(|e| e.to_string())?;
-                Ok((r, ids))
+                let fox_topics = if cfg.foxglove {
+                    &view::FOXGLOVE_TOPICS[..]
+                } else {
+                    &[]
+                };
+                let fox_ids = fox_topics
+                    .iter()
+                    .map(|t| {
+                        let schema =
+                            (t.schema)().ok_or_else(|| format!("{}: the SDK gives no schema", t.name))?;
+                        r.add_topic_encoded(
+                            t.name,
+                            &aerobat_recording::TopicSchema {
+                                name: &schema.name,
+                                encoding: &schema.encoding,
+                                data: &schema.data,
+                            },
+                            view::FOXGLOVE_ENCODING,
+                        )
+                        .map_err(|e| e.to_string())
+                    })
+                    .collect::<Result<Vec<_>, String>>()?;
+                Ok((r, ids, fox_ids))
             });
+        let mut sink = Sink::without_file(stack, live);
+        sink.path = path.into();
         match opened {
-            Ok((r, ids)) => Sink {
-                path: path.into(),
-                recorder: Some(r),
-                ids,
-                error: None,
-                written: 0,
-                clock: None,
-                future: 0,
-            },
+            Ok((r, ids, fox_ids)) => {
+                sink.recorder = Some(r);
+                sink.ids = ids;
+                sink.fox_ids = fox_ids;
+            }
             Err(e) => {
                 tracing::error!(path = %path.display(), "not recording: {e}");
-                Sink {
-                    path: path.into(),
-                    recorder: None,
-                    ids: Vec::new(),
-                    error: Some(e),
-                    written: 0,
-                    clock: None,
-                    future: 0,
-                }
+                sink.error = Some(e);
             }
         }
+        sink
     }
 
     fn fail(&mut self, e: impl std::fmt::Display, health: &mut Health) {
@@ -213,16 +263,39 @@ impl Sink {
         }
         for p in &batch.items[..cut] {
             health.received(p.stamp_ns);
-            let Some(r) = self.recorder.as_mut() else { continue };
             let bytes = &batch.bytes[p.start..p.start + p.len];
             self.written = self.written.max(p.stamp_ns);
-            match r.record(self.ids[p.tap], p.seq, p.stamp_ns, p.stamp_ns, bytes) {
-                Ok(()) => health.published(),
-                Err(e) if e.is_fatal() => self.fail(e, health),
-                Err(e) => {
-                    health.error();
-                    tracing::warn!("{e}");
+            let service = taps[p.tap].topic().service;
+            let (recorder, live, fox_ids, fox_seq) =
+                (&mut self.recorder, &self.live, &self.fox_ids, &mut self.fox_seq);
+            let mut failed = None;
+            let mut record = |id: TopicId, seq: u64, bytes: &[u8]| {
+                let Some(r) = recorder.as_mut() else { return };
+                match r.record(id, seq, p.stamp_ns, p.stamp_ns, bytes) {
+                    Ok(()) => health.published(),
+                    Err(e) if e.is_fatal() => failed = Some(e),
+                    Err(e) => {
+                        health.error();
+                        tracing::warn!("{e}");
+                    }
                 }
+            };
+            if !self.ids.is_empty() {
+                record(self.ids[p.tap], p.seq, bytes);
+            }
+            if !fox_ids.is_empty() || live.is_some() {
+                self.view.feed(service, p.stamp_ns, bytes, &mut |o| {
+                    if let Some(l) = live {
+                        l.send(o.topic, o.stamp_ns, o.bytes);
+                    }
+                    if let Some(&id) = fox_ids.get(o.topic) {
+                        record(id, fox_seq[o.topic], o.bytes);
+                        fox_seq[o.topic] += 1;
+                    }
+                });
+            }
+            if let Some(e) = failed {
+                self.fail(e, health);
             }
         }
         if let Some(Err(e)) = self.recorder.as_mut().map(|r| r.maybe_flush(monotonic_ns())) {
@@ -245,14 +318,15 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut lp = EventLoop::new(&waitset);
     let drain_tick = lp.every(Duration::from_millis(cfg.drain_period_ms))?;
     let mut taps = taps::open_all(&service.bus, &cfg)?;
+    let live = start_live(&service.config().viewer.clone(), &mut service.health);
     let mut sink = if cfg.enabled {
         let now = std::time::SystemTime::now();
         let path = summary::recording_path(&service.config().stack.recordings, &cfg.file, now);
         tracing::info!(path = %path.display(), "recording to");
-        Some(Sink::create(&path, &service.stack))
+        Some(Sink::create(&path, &service.stack, live))
     } else {
         tracing::info!("recording disabled (recorder.enabled = false)");
-        None
+        live.map(|l| Sink::without_file(&service.stack, Some(l)))
     };
     service.ready();
     let health = &mut service.health;
@@ -283,7 +357,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     health.publish_now();
     if let Some(mut s) = sink {
         s.drain(&mut taps, &mut batch, health, true);
-        finish(&mut s, &taps);
+        if cfg.enabled {
+            finish(&mut s, &taps);
+        }
     }
     Ok(())
 }
@@ -318,4 +394,32 @@ fn finish(s: &mut Sink, taps: &[Box<dyn Tap>]) {
         error = s.error.as_deref().unwrap_or("none"),
         "recording summary"
     );
+}
+
+/// The live server of `[viewer]`, `None` when off. A bad address was refused when the
+/// config was loaded; one that cannot be served (in use, not this host's) is logged at
+/// error level and the recorder goes on without it (the flight and its file matter more).
+fn start_live(cfg: &aerobat_nodes::config::ViewerConfig, health: &mut Health) -> Option<live::Live> {
+    let addr = match cfg.address() {
+        Ok(a) => a?,
+        Err(e) => {
+            tracing::error!("viewer.listen: {e}; no live view");
+            health.error();
+            return None;
+        }
+    };
+    match live::Live::start(addr) {
+        Ok(l) => {
+            if !l.addr().ip().is_loopback() {
+                tracing::warn!(addr = %l.addr(), "the live viewer is reachable from the network (no authentication)");
+            }
+            tracing::info!(addr = %l.addr(), "live Foxglove viewer: ws://{}", l.addr());
+            Some(l)
+        }
+        Err(e) => {
+            tracing::error!("{e}; no live view, recording goes on");
+            health.error();
+            None
+        }
+    }
 }

@@ -99,6 +99,14 @@ pub fn sidecar(
             })
         })
         .collect();
+    // the Foxglove view's topics: recorded only (built here, not received)
+    let foxglove: serde_json::Map<String, serde_json::Value> = crate::view::FOXGLOVE_TOPICS
+        .iter()
+        .filter_map(|t| {
+            let n = stats?.topic(t.name)?.messages;
+            Some((t.name.to_string(), n.into()))
+        })
+        .collect();
     serde_json::json!({
         "path": path.display().to_string(),
         "finished": finished,
@@ -112,6 +120,7 @@ pub fn sidecar(
         "log_time_clamped": stats.map_or(0, |s| s.log_time_clamped),
         "bytes": stats.map_or(0, |s| s.bytes_written),
         "topics": topics,
+        "foxglove": foxglove,
     })
 }
 

@@ -129,6 +129,9 @@ pub struct RecorderConfig {
     /// of [`THINNABLE`] (a replay rebuilds or does not need them); default: none, every
     /// message is recorded. The reference flights in `recordings/` use it to stay small.
     pub keep_every: std::collections::BTreeMap<String, u64>,
+    /// Also write the Foxglove view of the flight (`foxglove/*` topics, README
+    /// "Foxglove"; default true). The live viewer serves them either way.
+    pub foxglove: bool,
 }
 
 /// Topics `recorder.keep_every` may thin: the state estimate (a replay of the controller
@@ -151,7 +154,33 @@ impl Default for RecorderConfig {
             drain_period_ms: 5,
             file: String::new(),
             keep_every: Default::default(),
+            foxglove: true,
         }
+    }
+}
+
+/// `[viewer]`: the live Foxglove view served by the recorder.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ViewerConfig {
+    /// `host:port` to serve the Foxglove WebSocket protocol on (e.g. `"127.0.0.1:8765"`;
+    /// port 0: the system picks one, the recorder logs it); empty (default): off. Keep it
+    /// on loopback and reach it through an SSH tunnel: the server has no authentication.
+    pub listen: String,
+}
+
+impl ViewerConfig {
+    /// The address to serve on, `None` when off; the error says what is wrong.
+    pub fn address(&self) -> Result<Option<std::net::SocketAddr>, String> {
+        if self.listen.trim().is_empty() {
+            return Ok(None);
+        }
+        self.listen.trim().parse().map(Some).map_err(|e| {
+            format!(
+                "`{}`: not an IP address and port such as \"127.0.0.1:8765\" ({e})",
+                self.listen
+            )
+        })
     }
 }
 
@@ -214,6 +243,8 @@ pub struct StackConfig {
     pub recorder: RecorderConfig,
     /// `[supervisor]`.
     pub supervisor: SupervisorConfig,
+    /// `[viewer]`.
+    pub viewer: ViewerConfig,
 }
 
 /// A stack config with the files it names, loaded and checked.
@@ -300,6 +331,9 @@ impl StackConfig {
             if *n == 0 {
                 return Err((field, "must be >= 1".into()));
             }
+        }
+        if let Err(reason) = self.viewer.address() {
+            return Err(("viewer.listen".into(), reason));
         }
         let sv = &self.supervisor;
         for (i, name) in sv.services.iter().enumerate() {

@@ -63,12 +63,28 @@ fn bad_stack_configs_name_the_file_and_the_field() {
             "[recorder.keep_every]\n\"aerobat/estimate\" = 0\n",
             "recorder.keep_every.\"aerobat/estimate\"",
         ),
+        ("[viewer]\nlisten = \"localhost:8765\"\n", "viewer.listen"),
+        ("[viewer]\nlisten = \"127.0.0.1\"\n", "viewer.listen"),
+        ("[viewer]\nlisten = \"127.0.0.1:99999\"\n", "viewer.listen"),
+        ("[viewer]\nlisen = \"127.0.0.1:8765\"\n", "lisen"),
     ];
     for (text, field) in cases {
         let e = parse_err(text);
         assert!(e.contains("bad/stack.toml"), "{e}");
         assert!(e.contains(field), "`{field}` not in: {e}");
     }
+}
+
+#[test]
+fn the_viewer_is_off_by_default_and_takes_an_address() {
+    // GIVEN the default config and one with `[viewer] listen`
+    // WHEN parsed, THEN the default serves nothing and the address is the one written
+    let off = StackConfig::parse("", "s.toml").unwrap();
+    assert_eq!(off.viewer.address(), Ok(None));
+    let on = StackConfig::parse("[viewer]\nlisten = \"127.0.0.1:8765\"\n", "s.toml").unwrap();
+    let addr = on.viewer.address().unwrap().unwrap();
+    assert!(addr.ip().is_loopback());
+    assert_eq!(addr.port(), 8765);
 }
 
 #[test]

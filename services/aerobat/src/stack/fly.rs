@@ -42,6 +42,9 @@ pub struct FlyArgs {
     /// Fly on the wall clock instead of lock-step.
     #[arg(long)]
     pub realtime: bool,
+    /// Serve the live Foxglove view here (`host:port`; overrides `viewer.listen`).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub viewer: Option<String>,
     /// iceoryx2 prefix of this flight's stack (default: a fresh one), e.g. to watch it
     /// with `aerobat status --prefix NAME` or send it a mission.
     #[arg(long)]
@@ -238,6 +241,12 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     }
     if let Some(s) = args.seed {
         cfg.stack.seed = s;
+    }
+    if let Some(v) = &args.viewer {
+        cfg.viewer.listen = v.clone();
+        cfg.viewer
+            .address()
+            .map_err(|e| CliError::input(format!("--viewer: {e}")))?;
     }
     cfg.stack.clock = if args.realtime || firmware_bin.is_some() {
         ClockMode::Realtime
