@@ -142,7 +142,7 @@ fn foxglove_view(dir: &std::path::Path) {
         .port();
     let addr = format!("127.0.0.1:{port}");
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/live_view.py");
-    let live = dir.join("live.json");
+    let live = dir.join("live-client.json"); // (live.json is the flight summary)
     let client = Command::new("python3")
         .arg(&script)
         .arg("collect")
@@ -151,28 +151,28 @@ fn foxglove_view(dir: &std::path::Path) {
         .spawn()
         .expect("python3 runs");
     let (_, log) = fly(dir, "live", &["--realtime", "--viewer", &addr]);
-    let collected = client
-        .wait_with_output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
+    let collected = client.wait_with_output().expect("the client ran");
     let line = log
         .lines()
         .find(|l| l.contains("1 kHz tick period"))
         .unwrap_or("no tick-period line in the sim's log");
-    let rate = if collected {
-        let out = Command::new("python3")
-            .arg(&script)
-            .arg("compare")
-            .arg(&live)
-            .arg(dir.join("live.mcap"))
-            .output()
-            .expect("python3 runs");
-        serde_json::from_slice::<serde_json::Value>(&out.stdout)
-            .ok()
-            .and_then(|d| d["pose_rate_hz"].as_f64())
-            .unwrap_or(f64::NAN)
-    } else {
-        f64::NAN
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg("compare")
+        .arg(&live)
+        .arg(dir.join("live.mcap"))
+        .output()
+        .expect("python3 runs");
+    let rate = serde_json::from_slice::<serde_json::Value>(&out.stdout)
+        .ok()
+        .and_then(|d| d["pose_rate_hz"].as_f64());
+    let Some(rate) = rate.filter(|_| collected.status.success()) else {
+        println!(
+            "live Foxglove client failed ({}): {}",
+            collected.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+        return;
     };
     println!(
         "real-time hover with a live Foxglove client: {} ; pose frames at the client {rate:.1} Hz (target >= 30 Hz)",
