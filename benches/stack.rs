@@ -178,4 +178,7 @@ fn foxglove_view(dir: &std::path::Path) {
         "real-time hover with a live Foxglove client: {} ; pose frames at the client {rate:.1} Hz (target >= 30 Hz)",
         line.trim()
     );
+    for l in log.lines().filter(|l| l.contains(" 1 kHz path: ")) {
+        println!("  {}", l.trim());
+    }
 }
