@@ -124,6 +124,47 @@ fn a_live_client_sees_pose_and_path_equal_to_the_recording() {
 }
 
 #[test]
+fn a_stuck_viewer_does_not_hold_up_the_flight() {
+    // GIVEN a real-time hover serving the live view, and a client that subscribes to
+    // every topic through a 4 KiB receive window and then reads nothing
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("stuck.mcap");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let script = root().join("tests/python/live_view.py");
+    let client = Command::new("python3")
+        .arg(&script)
+        .args(["stall", &format!("ws://{addr}"), "16"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3 with websockets");
+    // WHEN the flight runs
+    let flown = aerobat()
+        .args(["fly", "--realtime", "--mission", "config/missions/hover.toml"])
+        .args(["--viewer", &addr, "--out"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    let text = ok(flown);
+    let stalled: serde_json::Value = serde_json::from_str(&ok(client.wait_with_output().unwrap())).unwrap();
+    assert_eq!(stalled["subscribed"], 6, "the client subscribed to every topic");
+    // THEN it flies and lands without a gap, and the file still has every Foxglove
+    // frame: one per 20 IMU samples (the recorder never waited for the client)
+    assert!(text.contains("landed") && text.contains(" 0 gap(s)"), "{text}");
+    let side: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("stuck.mcap.json")).unwrap()).unwrap();
+    let imu = side["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "aerobat/imu")
+        .and_then(|t| t["recorded"].as_f64())
+        .unwrap();
+    let tf = side["foxglove"]["foxglove/tf"].as_f64().unwrap();
+    assert!((tf - imu / 20.0).abs() <= 2.0, "{tf} tf for {imu} IMU samples");
+}
+
+#[test]
 fn a_bad_viewer_address_is_refused_before_the_flight() {
     // GIVEN a viewer address that is not an IP address and port
     // WHEN fly is asked to serve there

@@ -9,6 +9,9 @@ usage:
       (default foxglove/tf foxglove/paths), keeps every message until the server closes
       (the flight ended) or 120 s, writes them to OUT.json with the advertised channels
       and the wall-clock receive times.
+  live_view.py stall ws://HOST:PORT SECONDS
+      a stuck viewer: a socket with a 4 KiB receive buffer, subscribes to every channel,
+      then reads nothing for SECONDS (the server's queue for it must fill and drop).
   live_view.py compare OUT.json FLIGHT.mcap
       decodes every live message with the foxglove-sdk package's schema of the channel's
       schema name, checks each equals, byte for byte, the recording's message of that
@@ -85,6 +88,40 @@ def collect(url, out, topics):
         )
 
 
+def stall(url, seconds):
+    import socket
+    from urllib.parse import urlparse
+
+    from websockets.sync.client import connect
+
+    u = urlparse(url)
+    deadline = time.monotonic() + 30.0
+    while True:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        # a small window, fixed before connecting: the server's writes back up at once
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        try:
+            sock.connect((u.hostname, u.port))
+            break
+        except OSError as e:
+            sock.close()
+            if time.monotonic() > deadline:
+                raise SystemExit(f"{url}: no Foxglove server: {e}")
+            time.sleep(0.1)
+    # max_queue=1: the client's reader thread stops taking frames off the socket
+    with connect(url, sock=sock, subprotocols=[SUBPROTOCOL], max_size=None, max_queue=1) as ws:
+        subscribed = 0
+        while not subscribed:
+            frame = ws.recv(timeout=10)
+            if isinstance(frame, str) and json.loads(frame)["op"] == "advertise":
+                chans = json.loads(frame)["channels"]
+                subs = [{"id": i + 1, "channelId": c["id"]} for i, c in enumerate(chans)]
+                ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                subscribed = len(chans)
+        time.sleep(seconds)
+    print(json.dumps({"subscribed": subscribed}))
+
+
 def compare(live_path, mcap_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
@@ -146,6 +183,8 @@ def compare(live_path, mcap_path):
 def main():
     if len(sys.argv) >= 4 and sys.argv[1] == "collect":
         collect(sys.argv[2], sys.argv[3], sys.argv[4:] or ["foxglove/tf", "foxglove/paths"])
+    elif len(sys.argv) == 4 and sys.argv[1] == "stall":
+        stall(sys.argv[2], float(sys.argv[3]))
     elif len(sys.argv) == 4 and sys.argv[1] == "compare":
         compare(sys.argv[2], sys.argv[3])
     else:
