@@ -107,10 +107,12 @@ pub fn open(path: &Path) -> Result<aerobat_recording::Recording, CliError> {
     Ok(rec)
 }
 
-/// The messages of a recording, for the replay.
+/// The messages of a recording's bus topics, for the replay (the Foxglove view's
+/// `foxglove/*` topics are protobuf, not bus payloads: left out).
 pub fn recorded(rec: &aerobat_recording::Recording) -> Vec<Recorded<'_>> {
     rec.messages()
         .iter()
+        .filter(|m| aerobat_messages::topic_by_service(&m.topic).is_some())
         .map(|m| Recorded {
             topic: &m.topic,
             bytes: &m.payload,
