@@ -73,7 +73,10 @@ fn topics(path: &Path) -> BTreeMap<String, Vec<Vec<u8>>> {
     let rec = aerobat_recording::open(path).expect("recording opens");
     let mut m: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
     for msg in rec.messages() {
-        if &*msg.topic != "aerobat/health" {
+        // the bus topics only: health is on the wall clock, and the Foxglove view
+        // (`foxglove/*`) pairs the newest messages of several topics as the recorder's
+        // wall-clock drains deliver them (a display, not a protocol output)
+        if &*msg.topic != "aerobat/health" && !msg.topic.starts_with("foxglove/") {
             m.entry(msg.topic.to_string())
                 .or_default()
                 .push(msg.payload.clone());
