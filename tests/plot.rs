@@ -48,12 +48,17 @@ fn check_figure(dir: &Path, name: &str) {
     );
 }
 
-/// Copies `src` to `dst` keeping every 10th message of `decimate` and none of `drop`.
+/// Copies the stack topics of `src` to `dst`, keeping every 10th message of `decimate`
+/// and none of `drop`.
 fn copy_recording(src: &Path, dst: &Path, decimate: &[&str], drop: &[&str]) {
     let rec = open(src).unwrap();
     let mut out = Recorder::create(dst, RecorderOptions::default()).unwrap();
     let mut ids = std::collections::HashMap::new();
     for t in rec.topics() {
+        // the stack's own (CDR) topics: the Foxglove view topics are not what the plots read
+        if t.message_encoding != "cdr" {
+            continue;
+        }
         let s = t.schema.as_ref().unwrap();
         ids.insert(
             t.name.clone(),
@@ -65,7 +70,10 @@ fn copy_recording(src: &Path, dst: &Path, decimate: &[&str], drop: &[&str]) {
     for m in rec.messages() {
         let n = count.entry(m.topic.to_string()).or_default();
         *n += 1;
-        if drop.contains(&&*m.topic) || (decimate.contains(&&*m.topic) && !(*n - 1).is_multiple_of(10)) {
+        if !ids.contains_key(&*m.topic)
+            || drop.contains(&&*m.topic)
+            || (decimate.contains(&&*m.topic) && !(*n - 1).is_multiple_of(10))
+        {
             continue;
         }
         out.record(
