@@ -527,6 +527,17 @@ fn the_readme_examples_are_the_shipped_files_and_they_plan() {
     assert_eq!(code(&o), 0, "{}", text(&o.stderr));
 }
 
+/// `aerobat fly --mission MISSION --out OUT`.
+fn fly_to(mission: &Path, out: &Path) -> Output {
+    run(&[
+        "fly",
+        "--mission",
+        mission.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 #[test]
 fn fly_refuses_a_mission_the_stack_cannot_carry_before_starting_it() {
     // GIVEN a valid mission of 40 waypoints (a mission request carries at most 32)
@@ -540,13 +551,7 @@ fn fly_refuses_a_mission_the_stack_cannot_carry_before_starting_it() {
     let m = write(&dir, "forty.toml", &text_of);
     let out = dir.join("forty.mcap");
     // WHEN it is flown
-    let o = run(&[
-        "fly",
-        "--mission",
-        m.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = fly_to(&m, &out);
     // THEN exit 2 naming the file and the limit, and no stack was started (no recording)
     let err = text(&o.stderr);
     assert_eq!(code(&o), 2, "{err}");
@@ -574,13 +579,7 @@ fn fly_with_a_mission_the_planner_refuses_exits_2_with_the_planners_reason() {
     );
     let out = dir.join("repeat.mcap");
     // WHEN it is flown on the stack
-    let o = run(&[
-        "fly",
-        "--mission",
-        m.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = fly_to(&m, &out);
     // THEN exit 2 (bad input) with the planner's reason naming the waypoint
     let err = text(&o.stderr);
     assert_eq!(code(&o), 2, "{err}");

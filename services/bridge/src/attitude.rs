@@ -113,17 +113,13 @@ impl Shell<'_> {
         self.health.set_status(status);
     }
 
-    fn stamp(&self) -> u64 {
-        self.stack_ns
-    }
-
     fn publish_telemetry(&mut self) {
         let t = self.backend.telemetry();
         if t.released {
             self.stream.release();
             tracing::warn!("the autopilot took control away: not taking it back until the next take-off");
         }
-        let stamp = self.stamp();
+        let stamp = self.stack_ns;
         if let Some(mut s) = t.status {
             s.header.stamp_ns = stamp;
             if self.ports.status.publish(&s).is_err() {
