@@ -23,9 +23,10 @@ pub fn hot_path_report(log: &str, service: &str) -> Option<(u64, u64)> {
         .split(|c: char| !c.is_ascii_digit())
         .filter_map(|w| w.parse().ok())
         .collect();
-    // "<service> 1 kHz path: N steps after a warm-up of W, A heap allocations"
+    // "<service> 1 kHz path: N steps after a warm-up of W, A heap allocations" and maybe
+    // "; B more in C steps where a peer's port connected or dropped" (not the steady state)
     match nums.as_slice() {
-        [1, n, _w, a] => Some((*n, *a)),
+        [1, n, _w, a, ..] => Some((*n, *a)),
         _ => None,
     }
 }

@@ -97,7 +97,7 @@ pub use bus::{prefix_from_env_or, unique_prefix, Bus, BusConfig, PrivatePrefix, 
 pub use config::{load_iceoryx2_config, ICEORYX2_CONFIG_ENV, SHIPPED_ICEORYX2_CONFIG};
 pub use error::BusError;
 pub use event_loop::{Control, EventLoop, Exit, Token, Wake};
-pub use ports::{Publisher, Subscriber};
+pub use ports::{port_changes, Publisher, Subscriber};
 
 /// The iceoryx2 version this crate is built against (re-exported so that services use the
 /// same one).

@@ -10,6 +10,28 @@ use iceoryx2::sample::Sample;
 use std::cell::Cell;
 use std::time::Duration;
 
+thread_local! {
+    /// Publishes of this thread whose set of connected subscribers or listeners differed
+    /// from the previous publish of the same port.
+    static PORT_CHANGES: Cell<u64> = const { Cell::new(0) };
+}
+
+/// How many publishes of this thread so far found a peer's port connected or dropped
+/// since the previous publish on the same topic (the number of subscribers delivered to,
+/// or of listeners notified, changed). iceoryx2 allocates when it connects or drops a
+/// port (a peer started or stopped), inside that publish; hot-path accounting
+/// (`aerobat_runtime::HotPath`) tells those steps apart from the steady state with it.
+pub fn port_changes() -> u64 {
+    PORT_CHANGES.with(Cell::get)
+}
+
+/// Counts a port change when `now` differs from the `last` count (not on the first).
+fn note_connections(last: &Cell<Option<usize>>, now: usize) {
+    if last.replace(Some(now)).is_some_and(|was| was != now) {
+        PORT_CHANGES.with(|c| c.set(c.get() + 1));
+    }
+}
+
 /// Publishes `T` on its topic and wakes the topic's listeners.
 pub struct Publisher<T: BusMessage> {
     topic: &'static Topic,
@@ -17,6 +39,8 @@ pub struct Publisher<T: BusMessage> {
     notifier: Notifier<Service>,
     factory: PubSubFactory<T>,
     subscribers: Cell<usize>,
+    /// Subscribers delivered to and listeners notified by the previous publish.
+    connected: [Cell<Option<usize>>; 2],
     sent: Cell<u64>,
     period: Option<PeriodEvent>,
 }
@@ -27,6 +51,8 @@ struct PeriodEvent {
     period_ns: u64,
     /// Index (`stamp / period_ns`) of the last period notified.
     last: Cell<Option<u64>>,
+    /// Listeners the previous notification reached.
+    listeners: Cell<Option<usize>>,
 }
 
 pub(crate) type PubSubFactory<T> =
@@ -55,6 +81,7 @@ impl<T: BusMessage> Publisher<T> {
             notifier,
             factory,
             subscribers,
+            connected: Default::default(),
             sent: Cell::new(0),
             period: None,
         }
@@ -80,6 +107,7 @@ impl<T: BusMessage> Publisher<T> {
             notifier: bus.event_notifier::<T>(event)?,
             period_ns,
             last: Cell::new(None),
+            listeners: Cell::new(None),
         });
         Ok(self)
     }
@@ -129,14 +157,18 @@ impl<T: BusMessage> Publisher<T> {
     fn notify(&self, stamp_ns: u64, delivered: usize) -> Result<usize, BusError> {
         self.sent.set(self.sent.get() + 1);
         self.subscribers.set(self.subscribers());
-        self.notifier.notify().map_err(|e| self.io("notify", e))?;
+        let listeners = self.notifier.notify().map_err(|e| self.io("notify", e))?;
+        note_connections(&self.connected[0], delivered);
+        note_connections(&self.connected[1], listeners);
         if let Some(p) = &self.period {
             let idx = stamp_ns / p.period_ns;
             if p.last.get().is_none_or(|l| idx > l) {
                 p.last.set(Some(idx));
-                p.notifier
+                let n = p
+                    .notifier
                     .notify()
                     .map_err(|e| self.io("notify the period event", e))?;
+                note_connections(&p.listeners, n);
             }
         }
         Ok(delivered)

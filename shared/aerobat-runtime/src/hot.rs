@@ -10,12 +10,24 @@
 //! shows whether its 1 kHz path allocated. Allocations outside a step (start-up, warnings
 //! on error paths that the shell takes outside, other threads) are not counted.
 //!
+//! iceoryx2 allocates when it connects or drops a port: the publish that first meets a
+//! new subscriber or listener (a peer started, e.g. restarted) or finds one gone (a peer
+//! stopped, e.g. the sim at the end of a flight before the last estimates reach the
+//! bridge). Those steps are topology changes, not the steady state: a step in which
+//! [`aerobat_bus::port_changes`] moved has its allocations reported apart,
+//! `...; A heap allocations; B more in C steps where a peer's port connected or dropped`.
+//!
 //! The allocator forwards to the system allocator; counting costs one thread-local read
 //! per allocation outside a step.
+//!
+//! To find where a hot path allocates, run the service with `AEROBAT_HOT_BACKTRACE=1`:
+//! the first [`BACKTRACES`] counted allocations of the process print their call stack to
+//! stderr (captured with the step's counting paused, so the capture's own allocations
+//! are not counted).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 
 thread_local! {
     /// Whether this thread is inside a counted step.
@@ -27,6 +39,13 @@ thread_local! {
 /// Set by the first allocation through [`CountingAllocator`]: a report can tell "none
 /// counted" from "not counting".
 static INSTALLED: AtomicBool = AtomicBool::new(false);
+
+/// How many counted allocations print their call stack with `AEROBAT_HOT_BACKTRACE=1`.
+pub const BACKTRACES: u32 = 5;
+
+/// Counted allocations whose call stack may still be printed (0: off). Set from the
+/// environment by [`HotPath::new`]: the allocator itself must not read it (that allocates).
+static TRACES_LEFT: AtomicU32 = AtomicU32::new(0);
 
 /// The system allocator, counting the allocations made inside [`HotPath::step`].
 pub struct CountingAllocator;
@@ -41,7 +60,23 @@ impl CountingAllocator {
         // while the thread is set up or torn down (`try_with`)
         if IN_STEP.try_with(Cell::get).unwrap_or(false) {
             let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+            if TRACES_LEFT.load(Ordering::Relaxed) > 0 {
+                Self::trace();
+            }
         }
+    }
+
+    /// Prints the call stack of a counted allocation, counting paused meanwhile.
+    #[cold]
+    fn trace() {
+        let take = TRACES_LEFT.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |n| n.checked_sub(1));
+        if take.is_err() {
+            return;
+        }
+        IN_STEP.with(|c| c.set(false));
+        let bt = std::backtrace::Backtrace::force_capture();
+        eprintln!("heap allocation in a counted hot-path step:\n{bt}");
+        IN_STEP.with(|c| c.set(true));
     }
 }
 
@@ -79,18 +114,27 @@ pub struct HotPath {
     steps: u64,
     /// This thread's count when counting started.
     base: u64,
+    /// Allocations made in counted steps that connected or dropped a port.
+    reconnect_allocs: u64,
+    /// Counted steps that connected or dropped a port.
+    reconnect_steps: u64,
 }
 
 impl HotPath {
     /// The hot path `what` of `service` (for the report, e.g. `"sim"`, `"1 kHz path"`)
     /// whose first `warmup` steps (count) are not counted.
     pub fn new(service: &'static str, what: &'static str, warmup: u64) -> Self {
+        if std::env::var_os("AEROBAT_HOT_BACKTRACE").is_some_and(|v| v == "1") {
+            TRACES_LEFT.store(BACKTRACES, Ordering::Relaxed);
+        }
         Self {
             service,
             what,
             warmup,
             steps: 0,
             base: ALLOCS.with(Cell::get),
+            reconnect_allocs: 0,
+            reconnect_steps: 0,
         }
     }
 
@@ -107,9 +151,14 @@ impl HotPath {
         if self.steps <= self.warmup {
             return f();
         }
+        let (allocs, changes) = (ALLOCS.with(Cell::get), aerobat_bus::port_changes());
         IN_STEP.with(|c| c.set(true));
         let r = f();
         IN_STEP.with(|c| c.set(false));
+        if aerobat_bus::port_changes() != changes {
+            self.reconnect_allocs += ALLOCS.with(Cell::get) - allocs;
+            self.reconnect_steps += 1;
+        }
         r
     }
 
@@ -118,9 +167,16 @@ impl HotPath {
         self.steps.saturating_sub(self.warmup)
     }
 
-    /// Heap allocations in the counted steps (of this thread, since [`HotPath::new`]).
+    /// Heap allocations in the counted steps (of this thread, since [`HotPath::new`]),
+    /// without those of steps that connected or dropped a port.
     pub fn allocations(&self) -> u64 {
-        ALLOCS.with(Cell::get) - self.base
+        ALLOCS.with(Cell::get) - self.base - self.reconnect_allocs
+    }
+
+    /// Heap allocations in counted steps that connected or dropped a port, and how many
+    /// such steps there were.
+    pub fn reconnect_allocations(&self) -> (u64, u64) {
+        (self.reconnect_allocs, self.reconnect_steps)
     }
 
     /// Logs the count (info; a warning when the path allocated), or that nothing was
@@ -132,11 +188,19 @@ impl HotPath {
             tracing::info!(
                 "{service} {what}: {steps} steps; heap allocations not counted (no counting allocator)"
             );
-        } else if allocs == 0 {
-            tracing::info!("{service} {what}: {steps} steps after a warm-up of {warmup}, 0 heap allocations");
+            return;
+        }
+        let reconnects = match self.reconnect_allocations() {
+            (0, 0) => String::new(),
+            (n, k) => format!("; {n} more in {k} steps where a peer's port connected or dropped"),
+        };
+        if allocs == 0 {
+            tracing::info!(
+                "{service} {what}: {steps} steps after a warm-up of {warmup}, 0 heap allocations{reconnects}"
+            );
         } else {
             tracing::warn!(
-                "{service} {what}: {steps} steps after a warm-up of {warmup}, {allocs} heap allocations"
+                "{service} {what}: {steps} steps after a warm-up of {warmup}, {allocs} heap allocations{reconnects}"
             );
         }
     }

@@ -55,3 +55,53 @@ fn a_step_that_only_reuses_memory_counts_nothing_and_other_threads_do_not_count(
     hot.step(|| buf.extend([1.0; 10]));
     assert_eq!(hot.allocations(), 1);
 }
+
+#[test]
+fn a_step_whose_publish_connects_a_new_listener_is_reported_apart_from_the_steady_state() {
+    use aerobat_bus::{Bus, BusConfig};
+    use aerobat_messages::{Header, MotorCommand};
+    // GIVEN a publisher with one subscriber, warmed up (the first publishes connect it)
+    let bus = Bus::new(BusConfig::isolated("hot_reconnect")).unwrap();
+    let publisher = bus.publisher::<MotorCommand>().unwrap();
+    let _first = bus.subscriber::<MotorCommand>().unwrap();
+    let cmd = |seq| MotorCommand {
+        header: Header::new(seq, seq),
+        ..Default::default()
+    };
+    let mut hot = HotPath::new("test", "path", 10);
+    let mut seq = 0;
+    let mut step = |hot: &mut HotPath| {
+        seq += 1;
+        hot.step(|| publisher.publish(&cmd(seq)).unwrap());
+    };
+    for _ in 0..50 {
+        step(&mut hot);
+    }
+    // THEN steady publishing allocates nothing
+    assert_eq!(hot.allocations(), 0);
+    assert_eq!(hot.reconnect_allocations(), (0, 0));
+    // WHEN a second subscriber with its listener appears (made outside any step), and
+    // the next publish connects it
+    let second = bus.subscriber::<MotorCommand>().unwrap();
+    step(&mut hot);
+    // THEN that one step allocated (iceoryx2 connecting the ports: the oracle that the
+    // case is real) and is reported apart; the steady-state count stays 0
+    let (allocs, steps) = hot.reconnect_allocations();
+    assert_eq!(steps, 1);
+    assert!(
+        allocs > 0,
+        "connecting a listener allocated nothing: the case is not exercised"
+    );
+    assert_eq!(hot.allocations(), 0);
+    // AND once connected, steps are steady again; dropping the subscriber is a change too
+    for _ in 0..20 {
+        step(&mut hot);
+    }
+    assert_eq!(hot.reconnect_allocations().1, 1);
+    drop(second);
+    for _ in 0..5 {
+        step(&mut hot);
+    }
+    assert_eq!(hot.reconnect_allocations().1, 2, "the dropped port is a change");
+    assert_eq!(hot.allocations(), 0);
+}
