@@ -3,7 +3,9 @@
 //!
 //! * `climb_1m/*`: the Fig. 5 climb, hover to hover 1 m up through two interior waypoints
 //!   (1/3 m and 2/3 m, free arrival times), and the single-segment climb;
-//! * `mission_10wp_3d/*`: a 10-waypoint 3-D loop (9 segments, heights 1 to 2 m).
+//! * `mission_10wp_3d/*`: a 10-waypoint 3-D loop (9 segments, heights 1 to 2 m);
+//! * `mintime_segments/N`: time against segment count, `N` segments of a 3-D spiral
+//!   (waypoints 0.7 rad apart on a 2 m circle, heights 1 +- 0.3 m), variable pitch.
 //!
 //! Targets on the 2-core machine: the climb (variable pitch) within 5 ms, the 10-waypoint
 //! mission within 50 ms.
@@ -94,6 +96,22 @@ fn bench(c: &mut Criterion) {
         let v = vehicle(vp);
         g.bench_function(name, |b| {
             b.iter(|| minimum_time(black_box(&mission), &v, &o).expect("feasible"))
+        });
+    }
+    g.finish();
+    let mut g = c.benchmark_group("mintime_segments");
+    g.sample_size(10);
+    let v = vehicle(true);
+    for n in [3usize, 9, 19] {
+        let pts: Vec<[f64; 3]> = (0..=n)
+            .map(|i| {
+                let a = i as f64 * 0.7;
+                [2.0 * a.cos(), 2.0 * a.sin(), 1.0 + 0.3 * (0.5 * a).sin()]
+            })
+            .collect();
+        let sp = spec(&pts);
+        g.bench_function(format!("{n}"), |b| {
+            b.iter(|| minimum_time(black_box(&sp), &v, &o).expect("feasible"))
         });
     }
     g.finish();

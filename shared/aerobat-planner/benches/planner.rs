@@ -1,4 +1,4 @@
-//! Closed-form solve (Sec. IV), all four axes, at 1 .. 10 000 segments.
+//! Closed-form solve (Sec. IV), all four axes, at 1 .. 100 000 segments.
 //! Run: `cargo bench -p aerobat-planner --bench planner`.
 
 use aerobat_planner::{PathSpec, Waypoint};
@@ -22,7 +22,8 @@ fn problem(nseg: usize) -> (PathSpec, Vec<f64>) {
 
 fn closed_form(c: &mut Criterion) {
     let mut g = c.benchmark_group("closed_form_solve");
-    for n in [1usize, 10, 100, 1000, 10_000] {
+    g.sample_size(10);
+    for n in [1usize, 10, 100, 1000, 10_000, 100_000] {
         let (spec, times) = problem(n);
         g.throughput(Throughput::Elements(n as u64));
         g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {

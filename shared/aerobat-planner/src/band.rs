@@ -1,5 +1,13 @@
-//! Banded Gaussian elimination with partial pivoting (the structure of LAPACK's `gbsv`)
-//! for several right-hand sides at once. Cost `O(n kl (kl + ku))`: linear in the size.
+//! Banded Gaussian elimination with partial pivoting (the structure of LAPACK's `gbtrf` /
+//! `gbtrs`) for several right-hand sides at once. Cost `O(n kl (kl + ku))`: linear in the
+//! size.
+//!
+//! The factorisation is kept ([`BandMatrix::factor`]) so that further right-hand sides
+//! (the sensitivities of the minimum-time optimiser) reuse it ([`BandMatrix::solve_factored`]).
+//! Each row's last structurally non-zero column is tracked through the row exchanges
+//! (LAPACK's `JU`), so the elimination and the back substitution skip the zeros at the end
+//! of the band; skipping `x - l * 0` leaves every entry bit for bit as the full sweep
+//! would (finite entries), so the results do not depend on this shortcut.
 
 /// A square band matrix with `kl` sub- and `ku` super-diagonals, with room for the
 /// `kl` extra super-diagonals that row exchanges create.
@@ -10,6 +18,24 @@ pub struct BandMatrix {
     ku: usize,
     width: usize,
     data: Vec<f64>,
+    /// After [`BandMatrix::factor`]: the row exchanged with row `k` at step `k`.
+    piv: Vec<usize>,
+    /// After [`BandMatrix::factor`]: multiplier of row `k` subtracted from row `k + 1 + i`,
+    /// at `lower[k * kl + i]`.
+    lower: Vec<f64>,
+    /// Last column of each row that was ever written ([`BandMatrix::add`]; updated by the
+    /// elimination): the entries beyond it are zero.
+    rend: Vec<usize>,
+    factored: bool,
+}
+
+/// The heap storage of a [`BandMatrix`], kept between solves ([`BandMatrix::zeros_in`]).
+#[derive(Clone, Debug, Default)]
+pub struct BandStorage {
+    data: Vec<f64>,
+    piv: Vec<usize>,
+    lower: Vec<f64>,
+    rend: Vec<usize>,
 }
 
 /// The elimination met a pivot that is zero relative to the matrix scale.
@@ -19,14 +45,64 @@ pub struct SingularAt(pub usize);
 impl BandMatrix {
     /// Zero `n x n` matrix with bandwidths `kl`, `ku`.
     pub fn zeros(n: usize, kl: usize, ku: usize) -> Self {
+        Self::zeros_in(n, kl, ku, BandStorage::default())
+    }
+
+    /// [`BandMatrix::zeros`] in the storage `buf` (its contents are overwritten): a
+    /// caller solving repeatedly reuses one buffer instead of allocating (and
+    /// page-faulting in) a fresh one per solve.
+    pub fn zeros_in(n: usize, kl: usize, ku: usize, buf: BandStorage) -> Self {
         let width = 2 * kl + ku + 1;
+        let BandStorage {
+            mut data,
+            mut piv,
+            mut lower,
+            mut rend,
+        } = buf;
+        data.clear();
+        data.resize(n * width, 0.0);
+        piv.clear();
+        lower.clear();
+        rend.clear();
+        rend.extend(0..n);
         Self {
             n,
             kl,
             ku,
             width,
-            data: vec![0.0; n * width],
+            data,
+            piv,
+            lower,
+            rend,
+            factored: false,
         }
+    }
+
+    /// The storage, for reuse by [`BandMatrix::zeros_in`].
+    pub fn into_storage(self) -> BandStorage {
+        BandStorage {
+            data: self.data,
+            piv: self.piv,
+            lower: self.lower,
+            rend: self.rend,
+        }
+    }
+
+    /// [`BandMatrix::add`] for an assembly that knows its entries lie in the declared band
+    /// (checked in debug builds only); the row end is then declared with
+    /// [`BandMatrix::extend_row_end`].
+    #[inline]
+    pub(crate) fn add_in_band(&mut self, i: usize, j: usize, v: f64) {
+        let k = self.idx(i, j);
+        self.data[k] += v;
+    }
+
+    /// Declares that row `i` may hold non-zero entries up to column `last` (within the
+    /// declared band).
+    #[inline]
+    pub(crate) fn extend_row_end(&mut self, i: usize, last: usize) {
+        debug_assert!(last <= i + self.ku && last < self.n);
+        self.rend[i] = self.rend[i].max(last);
     }
 
     /// Size `n`.
@@ -47,13 +123,14 @@ impl BandMatrix {
     #[inline]
     pub fn add(&mut self, i: usize, j: usize, v: f64) {
         assert!(
-            j + self.kl >= i && j <= i + self.ku,
-            "({i},{j}) outside kl={} ku={}",
+            j + self.kl >= i && j <= i + self.ku && !self.factored,
+            "({i},{j}) outside kl={} ku={} (or added after factor)",
             self.kl,
             self.ku
         );
         let k = self.idx(i, j);
         self.data[k] += v;
+        self.rend[i] = self.rend[i].max(j);
     }
 
     /// Element `(i, j)` (zero outside the band).
@@ -68,8 +145,10 @@ impl BandMatrix {
 
     /// Divides every row of `A` and of `b` (`nrhs` columns, row-major) by the row's
     /// largest absolute entry (row equilibration), so that the pivot test of
-    /// [`BandMatrix::solve_in_place`] is relative to each equation's own scale.
-    pub fn equilibrate_rows(&mut self, b: &mut [f64], nrhs: usize) {
+    /// [`BandMatrix::solve_in_place`] is relative to each equation's own scale. Returns
+    /// the factor applied to each row (1 where the row is zero).
+    pub fn equilibrate_rows(&mut self, b: &mut [f64], nrhs: usize) -> Vec<f64> {
+        let mut factors = vec![1.0; self.n];
         for i in 0..self.n {
             let row = &mut self.data[i * self.width..(i + 1) * self.width];
             let m = row.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -77,29 +156,45 @@ impl BandMatrix {
                 let inv = 1.0 / m;
                 row.iter_mut().for_each(|v| *v *= inv);
                 b[i * nrhs..(i + 1) * nrhs].iter_mut().for_each(|v| *v *= inv);
+                factors[i] = inv;
             }
         }
+        factors
     }
 
     /// Solves `A X = B` in place for `nrhs` right-hand sides stored row-major in `b`
-    /// (`b[i * nrhs + r]`); `A` is destroyed. Reports the row of a (relatively) zero pivot.
+    /// (`b[i * nrhs + r]`); `A` is replaced by its factors. Reports the row of a
+    /// (relatively) zero pivot.
     pub fn solve_in_place(&mut self, b: &mut [f64], nrhs: usize) -> Result<(), SingularAt> {
+        assert_eq!(b.len(), self.n * nrhs);
+        self.factor()?;
+        self.solve_factored(b, nrhs);
+        Ok(())
+    }
+
+    /// LU factorisation with partial pivoting, in place. Reports the row of a pivot that
+    /// is zero relative to the largest entry (`1e-13` of it).
+    pub fn factor(&mut self) -> Result<(), SingularAt> {
         let n = self.n;
-        assert_eq!(b.len(), n * nrhs);
         let scale = self.data.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         if !(scale > 0.0 && scale.is_finite()) {
             return Err(SingularAt(0));
         }
         let tol = scale * 1e-13;
-        let (kl, ku) = (self.kl, self.ku);
+        let (kl, w) = (self.kl, self.width);
+        self.piv.clear();
+        self.piv.resize(n, 0);
+        self.lower.clear();
+        self.lower.resize(n * kl, 0.0);
+        let d = &mut self.data[..];
+        let rend = &mut self.rend[..];
         for k in 0..n {
             let last_row = (k + kl).min(n - 1);
-            let last_col = (k + kl + ku).min(n - 1);
             // pivot search in column k
             let mut p = k;
-            let mut best = self.get(k, k).abs();
+            let mut best = d[k * w + kl].abs();
             for i in k + 1..=last_row {
-                let v = self.get(i, k).abs();
+                let v = d[i * w + k + kl - i].abs();
                 if v > best {
                     best = v;
                     p = i;
@@ -108,46 +203,121 @@ impl BandMatrix {
             if !(best > tol) {
                 return Err(SingularAt(k));
             }
+            self.piv[k] = p;
             if p != k {
-                for j in k..=last_col {
-                    let (a, c) = (self.idx(k, j), self.idx(p, j));
-                    self.data.swap(a, c);
+                let last = rend[k].max(rend[p]);
+                for j in k..=last {
+                    d.swap(k * w + j + kl - k, p * w + j + kl - p);
                 }
+                rend.swap(k, p);
+            }
+            let piv = d[k * w + kl];
+            let end = rend[k];
+            let len = end - k;
+            for i in k + 1..=last_row {
+                let ik = i * w + k + kl - i;
+                let l = d[ik] / piv;
+                self.lower[k * kl + (i - k - 1)] = l;
+                if l == 0.0 {
+                    continue;
+                }
+                d[ik] = 0.0;
+                let (top, bot) = d.split_at_mut(i * w);
+                let rk = &top[k * w + kl + 1..k * w + kl + 1 + len];
+                let o = k + 1 + kl - i;
+                for (x, y) in bot[o..o + len].iter_mut().zip(rk) {
+                    *x -= l * y;
+                }
+                rend[i] = rend[i].max(end);
+            }
+        }
+        self.factored = true;
+        Ok(())
+    }
+
+    /// Solves `A X = B` in place with the factors of [`BandMatrix::factor`] (which must
+    /// have succeeded), `nrhs` right-hand sides row-major in `b`.
+    pub fn solve_factored(&self, b: &mut [f64], nrhs: usize) {
+        match nrhs {
+            1 => self.solve_n::<1>(b),
+            3 => self.solve_n::<3>(b),
+            4 => self.solve_n::<4>(b),
+            _ => self.solve_dyn(b, nrhs),
+        }
+    }
+
+    fn solve_n<const R: usize>(&self, b: &mut [f64]) {
+        assert!(self.factored && b.len() == self.n * R);
+        let (n, kl, w) = (self.n, self.kl, self.width);
+        let d = &self.data[..];
+        for k in 0..n {
+            let p = self.piv[k];
+            if p != k {
+                for r in 0..R {
+                    b.swap(k * R + r, p * R + r);
+                }
+            }
+            let last_row = (k + kl).min(n - 1);
+            let bk: [f64; R] = std::array::from_fn(|r| b[k * R + r]);
+            for i in k + 1..=last_row {
+                let l = self.lower[k * kl + (i - k - 1)];
+                if l == 0.0 {
+                    continue;
+                }
+                for r in 0..R {
+                    b[i * R + r] -= l * bk[r];
+                }
+            }
+        }
+        for k in (0..n).rev() {
+            let end = self.rend[k];
+            let piv = d[k * w + kl];
+            let mut s: [f64; R] = std::array::from_fn(|r| b[k * R + r]);
+            let row = &d[k * w + kl + 1..k * w + kl + 1 + (end - k)];
+            for (jj, a) in row.iter().enumerate() {
+                let bj = &b[(k + 1 + jj) * R..(k + 2 + jj) * R];
+                for r in 0..R {
+                    s[r] -= a * bj[r];
+                }
+            }
+            for r in 0..R {
+                b[k * R + r] = s[r] / piv;
+            }
+        }
+    }
+
+    fn solve_dyn(&self, b: &mut [f64], nrhs: usize) {
+        assert!(self.factored && b.len() == self.n * nrhs);
+        let (n, kl, w) = (self.n, self.kl, self.width);
+        let d = &self.data[..];
+        for k in 0..n {
+            let p = self.piv[k];
+            if p != k {
                 for r in 0..nrhs {
                     b.swap(k * nrhs + r, p * nrhs + r);
                 }
             }
-            let piv = self.data[self.idx(k, k)];
-            for i in k + 1..=last_row {
-                let ik = self.idx(i, k);
-                let l = self.data[ik] / piv;
+            for i in k + 1..=(k + kl).min(n - 1) {
+                let l = self.lower[k * kl + (i - k - 1)];
                 if l == 0.0 {
                     continue;
-                }
-                self.data[ik] = 0.0;
-                for j in k + 1..=last_col {
-                    let kj = self.idx(k, j);
-                    let ij = self.idx(i, j);
-                    self.data[ij] -= l * self.data[kj];
                 }
                 for r in 0..nrhs {
                     b[i * nrhs + r] -= l * b[k * nrhs + r];
                 }
             }
         }
-        // back substitution
         for k in (0..n).rev() {
-            let last_col = (k + kl + ku).min(n - 1);
-            let piv = self.data[self.idx(k, k)];
+            let end = self.rend[k];
+            let piv = d[k * w + kl];
             for r in 0..nrhs {
                 let mut s = b[k * nrhs + r];
-                for j in k + 1..=last_col {
-                    s -= self.data[self.idx(k, j)] * b[j * nrhs + r];
+                for j in k + 1..=end {
+                    s -= d[k * w + j + kl - k] * b[j * nrhs + r];
                 }
                 b[k * nrhs + r] = s / piv;
             }
         }
-        Ok(())
     }
 }
 

@@ -77,4 +77,6 @@ pub enum PlanError {
 }
 
 #[cfg(test)]
+mod solve_reference;
+#[cfg(test)]
 mod tests;

@@ -420,3 +420,193 @@ fn very_uneven_segment_times_solve() {
         }
     }
 }
+
+/// A random mission: `n` waypoints on a wandering 3-D path with yaw, some interior
+/// waypoints with a fixed velocity, acceleration, jerk or snap (as `mask` bits select),
+/// and random segment times in [0.2, 2] s. Deterministic in `seed`.
+fn random_mission(n: usize, seed: u64, fixed: bool) -> (PathSpec, Vec<f64>) {
+    let mut rng = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = || {
+        rng = rng
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut p = [0.0, 0.0, 1.0];
+    let mut wps = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut w = wp(p);
+        w.yaw_deg = Some(360.0 * next() - 180.0);
+        if fixed && i > 0 && i + 1 < n {
+            let r = next();
+            let v = [2.0 * next() - 1.0, 2.0 * next() - 1.0, 2.0 * next() - 1.0];
+            if r < 0.15 {
+                w.velocity = Some(v);
+            } else if r < 0.3 {
+                w.acceleration = Some(v);
+            } else if r < 0.4 {
+                w.jerk = Some(v);
+                w.snap = Some([v[1], v[2], v[0]]);
+            }
+        }
+        wps.push(w);
+        for a in &mut p {
+            *a += 2.0 * next() - 1.0;
+        }
+    }
+    let spec = PathSpec::from_waypoints(&wps, 9.81).unwrap();
+    let times = (0..n - 1).map(|_| 0.2 + 1.8 * next()).collect();
+    (spec, times)
+}
+
+/// The inputs of `solve_axes` for `spec` as `PathSpec::solve` forms them, written out
+/// here independently: (fixed-derivative mask, known values of x, y, z with 3 axes,
+/// known values of yaw).
+fn axis_structure(spec: &PathSpec) -> (Vec<u8>, Vec<f64>, Vec<f64>) {
+    let nn = spec.nodes.len();
+    let mut mask = vec![0u8; nn];
+    let mut known = vec![0.0; nn * 5 * 3];
+    let mut ky = vec![0.0; nn * 5];
+    for (j, node) in spec.nodes.iter().enumerate() {
+        for k in 0..4 {
+            if let Some(v) = node.fixed[k] {
+                mask[j] |= 1 << k;
+                for ax in 0..3 {
+                    known[(j * 5 + k + 1) * 3 + ax] = v[ax];
+                }
+            }
+        }
+        for ax in 0..3 {
+            known[j * 15 + ax] = node.pos[ax];
+        }
+        ky[j * 5] = node.yaw;
+    }
+    mask[0] = crate::solve::ALL_FIXED;
+    mask[nn - 1] = crate::solve::ALL_FIXED;
+    (mask, known, ky)
+}
+
+#[test]
+fn fast_solve_reproduces_the_straightforward_elimination_bit_for_bit() {
+    // GIVEN random missions (2 to 40 waypoints, with and without fixed interior
+    // derivatives, yaw solved with x, y, z or on its own)
+    for seed in 0..300u64 {
+        let n = 2 + (seed as usize * 7) % 39;
+        let (spec, times) = random_mission(n, seed, seed % 2 == 0);
+        // WHEN solved by the fast path (PathSpec::solve) THEN every coefficient equals,
+        // bit for bit, the one of the former assembly and pivoted elimination
+        // (`solve_reference`, second implementation) for the same structure
+        let tr = spec.solve(&times).unwrap();
+        let nn = n;
+        let (mask, known, ky) = axis_structure(&spec);
+        let mut ymask = vec![0u8; nn];
+        ymask[0] = crate::solve::ALL_FIXED;
+        ymask[nn - 1] = crate::solve::ALL_FIXED;
+        let c3 = crate::solve_reference::solve_axes(&times, &mask, &known, 3).unwrap();
+        let cy = crate::solve_reference::solve_axes(&times, &ymask, &ky, 1).unwrap();
+        let interior_free = mask[1..nn - 1].iter().all(|&m| m == 0);
+        if interior_free {
+            // one elimination for all four axes, as PathSpec::solve does
+            let mut k4 = vec![0.0; nn * 5 * 4];
+            for r in 0..nn * 5 {
+                k4[r * 4..r * 4 + 3].copy_from_slice(&known[r * 3..r * 3 + 3]);
+                k4[r * 4 + 3] = ky[r];
+            }
+            let c4 = crate::solve_reference::solve_axes(&times, &mask, &k4, 4).unwrap();
+            for s in 0..n - 1 {
+                for ax in 0..4 {
+                    for i in 0..NCOEF {
+                        assert_eq!(
+                            tr.segments[s].coeffs[ax][i].to_bits(),
+                            c4[s * 4 + ax][i].to_bits(),
+                            "seed {seed} seg {s} axis {ax} c{i}"
+                        );
+                    }
+                }
+            }
+        } else {
+            for s in 0..n - 1 {
+                for i in 0..NCOEF {
+                    for ax in 0..3 {
+                        assert_eq!(
+                            tr.segments[s].coeffs[ax][i].to_bits(),
+                            c3[s * 3 + ax][i].to_bits(),
+                            "seed {seed} seg {s} axis {ax} c{i}"
+                        );
+                    }
+                    assert_eq!(tr.segments[s].coeffs[3][i].to_bits(), cy[s][i].to_bits());
+                }
+            }
+        }
+        // AND every coefficient matches the dense formulation (second method, nalgebra's
+        // LU on the 10 (n - 1) monomial unknowns) to 1e-7 of the segment's largest one
+        // (durations differing tenfold make the dense system's 8th-order rows differ by
+        // 1e8 in scale: its own rounding error reaches 1e-9)
+        if n <= 12 {
+            for ax in 0..4 {
+                let oracle = dense_oracle(&spec, &times, ax);
+                for s in 0..n - 1 {
+                    let big = oracle[s].iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                    for i in 0..NCOEF {
+                        let (a, b) = (tr.segments[s].coeffs[ax][i], oracle[s][i]);
+                        assert!(
+                            (a - b).abs() <= 1e-7 * big,
+                            "seed {seed} seg {s} axis {ax} c{i}: {a} vs {b}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn value_sensitivities_match_central_differences() {
+    // GIVEN random missions (with and without fixed interior derivatives)
+    for seed in 0..40u64 {
+        let n = 3 + (seed as usize * 5) % 14;
+        let (spec, times) = random_mission(n, 1000 + seed, seed % 2 == 0);
+        // durations within [0.5, 1.5] s: tenfold ratios would make the difference
+        // quotient's own rounding error (cond ~1e8 / h) larger than the tolerance
+        let times: Vec<f64> = times.iter().map(|t| 0.5 + (t - 0.2) / 1.8).collect();
+        let (mask, known, _) = axis_structure(&spec);
+        let sys = crate::solve::System::new(&times, &mask, &known, 3).unwrap();
+        let mut dv = Vec::new();
+        for seg in 0..n - 1 {
+            // WHEN the node values' sensitivity to ln t_seg comes from implicit
+            // differentiation through the factored band system
+            sys.value_sensitivity(seg, &mut dv);
+            // THEN it matches a central difference of two fresh solves (independent:
+            // no factors shared), h = 1e-4 in ln t
+            let h = 1e-4;
+            let at = |s: f64| {
+                let mut t = times.clone();
+                t[seg] *= s.exp();
+                crate::solve::System::new(&t, &mask, &known, 3)
+                    .unwrap()
+                    .values()
+                    .to_vec()
+            };
+            let (vp, vm) = (at(h), at(-h));
+            let scale = vp.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            for i in 0..dv.len() {
+                let fd = (vp[i] - vm[i]) / (2.0 * h);
+                assert!(
+                    (dv[i] - fd).abs() <= 1e-6 * scale,
+                    "seed {seed} seg {seg} entry {i}: {} vs {fd}",
+                    dv[i]
+                );
+            }
+            // and a fixed value (positions, fixed derivatives) does not move
+            for j in 0..n {
+                for m in 0..5 {
+                    if m == 0 || mask[j] & (1 << (m - 1)) != 0 {
+                        assert!((0..3).all(|ax| dv[(j * 5 + m) * 3 + ax] == 0.0));
+                    }
+                }
+            }
+        }
+    }
+}
