@@ -19,12 +19,10 @@
 
 #![warn(missing_docs)]
 
-mod config;
 mod log;
 mod sim;
 
-pub use config::{ConfigError, VehicleConfig};
+/// The vehicle file, from `aerobat-vehicle` (re-exported: the simulator flies it).
+pub use aerobat_vehicle::{ConfigError, VehicleConfig, DEFAULT_FEEDFORWARD_LEAD};
 pub use log::{FlightLog, FlightSummary, LogRow, CSV_HEADER};
-pub use sim::{
-    simulate, Hover, Reference, SimError, SimOptions, DEFAULT_FEEDFORWARD_LEAD, INNER_PERIOD, OUTER_DIVIDER,
-};
+pub use sim::{simulate, Hover, Reference, SimError, SimOptions, INNER_PERIOD, OUTER_DIVIDER};

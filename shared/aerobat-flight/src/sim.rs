@@ -1,7 +1,7 @@
 //! The closed loop: plant, 1 kHz attitude loop, 100 Hz position loop, reference.
 
 use crate::log::{FlightLog, LogRow, SummaryBuilder};
-use crate::VehicleConfig;
+use crate::{VehicleConfig, DEFAULT_FEEDFORWARD_LEAD};
 use aerobat_control::{AttitudeCommand, ControlError, InnerLoop, MotorCommand, OuterLoop, StateEstimate};
 use aerobat_math::{FlatOutput, Vec3};
 use aerobat_model::flatness;
@@ -94,10 +94,6 @@ pub struct SimOptions {
     /// Position errors are always taken against the reference at the present time.
     pub feedforward_lead: f64,
 }
-
-/// Default [`SimOptions::feedforward_lead`], s: the variable-pitch servo lag of the
-/// reference vehicle.
-pub const DEFAULT_FEEDFORWARD_LEAD: f64 = 0.015;
 
 impl Default for SimOptions {
     fn default() -> Self {

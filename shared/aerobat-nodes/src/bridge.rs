@@ -3,13 +3,13 @@
 
 use crate::error::NodeError;
 use aerobat_control::{InnerLoop, RateFilter, RateFilterState};
-use aerobat_flight::VehicleConfig;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{
     quat, vec3, AttitudeCommand, Header, Imu, MotorCommand, StateEstimate, ATTITUDE_MODE_FLY,
     FAILSAFE_BAD_ESTIMATE, FAILSAFE_LANDED, FAILSAFE_NONE, FAILSAFE_STALE_COMMAND,
 };
 use aerobat_model::VehicleParams;
+use aerobat_vehicle::VehicleConfig;
 use serde::{Deserialize, Serialize};
 
 /// Which autopilot link the bridge service drives.

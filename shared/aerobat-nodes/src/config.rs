@@ -13,8 +13,8 @@ use crate::error::ConfigError;
 use crate::estimator::EstimatorConfig;
 use crate::planner::PlannerConfig;
 use crate::sim::SimConfig;
-use aerobat_flight::VehicleConfig;
 use aerobat_planner::Mission;
+use aerobat_vehicle::VehicleConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 

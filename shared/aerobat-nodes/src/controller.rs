@@ -28,12 +28,12 @@
 
 use crate::NodeError;
 use aerobat_control::{OuterLoop, OuterState};
-use aerobat_flight::VehicleConfig;
 use aerobat_math::{FlatOutput, Quat};
 use aerobat_messages::{
     AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory, ATTITUDE_MODE_IDLE,
     PLAN_PLANNING,
 };
+use aerobat_vehicle::VehicleConfig;
 use serde::{Deserialize, Serialize};
 
 /// `[controller]` of `config/stack.toml`.
@@ -56,7 +56,7 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
             period_ms: 10,
-            feedforward_lead_s: aerobat_flight::DEFAULT_FEEDFORWARD_LEAD,
+            feedforward_lead_s: aerobat_vehicle::DEFAULT_FEEDFORWARD_LEAD,
             landed_height_m: 0.03,
             landed_speed_mps: 0.1,
         }

@@ -71,7 +71,6 @@
 //! that wound up).
 
 use crate::NodeError;
-use aerobat_flight::VehicleConfig;
 use aerobat_messages::{
     Header, MissionRequest, PlanStatus, Trajectory as TrajectoryMsg, MAX_SEGMENTS, PLAN_FAILED,
     PLAN_INFEASIBLE, PLAN_INVALID, PLAN_OK,
@@ -82,6 +81,7 @@ use aerobat_planner::{
     minimum_time, thrust_extremes_with, Mission, PathSpec, PlanError, Segment, ThrustCheck, Trajectory,
     Waypoint, YAW,
 };
+use aerobat_vehicle::VehicleConfig;
 use serde::{Deserialize, Serialize};
 
 /// `[planner]` of `config/stack.toml`.

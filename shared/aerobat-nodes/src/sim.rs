@@ -364,7 +364,7 @@ impl SimNode {
     /// at `f_min`), sensor noise from `seed`. Refuses invalid parameters (the error names
     /// the dotted field).
     pub fn new(
-        vehicle: &aerobat_flight::VehicleConfig,
+        vehicle: &aerobat_vehicle::VehicleConfig,
         cfg: &SimConfig,
         home: [f64; 2],
         home_yaw_deg: f64,

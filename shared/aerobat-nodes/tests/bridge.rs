@@ -1,12 +1,12 @@
 //! The bridge node: the inner loop (Eqs. 14, 21-22, mixer Eq. 4) and the failsafes,
 //! against hand-computed oracles.
 
-use aerobat_flight::VehicleConfig;
 use aerobat_math::Quat;
 use aerobat_messages::*;
 use aerobat_nodes::bridge::{
     BridgeConfig, BridgeNode, Phase, DESCENT_GAIN_PER_S, OPEN_LOOP_DESCENT_ACCEL_MPS2,
 };
+use aerobat_vehicle::VehicleConfig;
 use proptest::prelude::*;
 
 const MS: u64 = 1_000_000;

@@ -3,7 +3,6 @@
 //! `aerobat_control::OuterLoop` as oracles.
 
 use aerobat_control::OuterLoop;
-use aerobat_flight::VehicleConfig;
 use aerobat_math::{FlatOutput, Quat, Vec3};
 use aerobat_messages::{
     AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory, ATTITUDE_MODE_FLY,
@@ -14,9 +13,10 @@ use aerobat_model::flatness;
 use aerobat_nodes::controller::{ControllerConfig, ControllerNode, ControllerState, PlanWait};
 use aerobat_nodes::STEP_NS;
 use aerobat_planner::{PathSpec, Waypoint};
+use aerobat_vehicle::VehicleConfig;
 
 const MS: u64 = 1_000_000;
-const LEAD: f64 = aerobat_flight::DEFAULT_FEEDFORWARD_LEAD;
+const LEAD: f64 = aerobat_vehicle::DEFAULT_FEEDFORWARD_LEAD;
 
 fn vehicle() -> VehicleConfig {
     VehicleConfig::load(concat!(

@@ -2,13 +2,13 @@
 //! no-estimate failsafe on the IMU closed around the simulated plant (an inverted vehicle
 //! is rolled upright within the bounds, then lands).
 
-use aerobat_flight::VehicleConfig;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::*;
 use aerobat_model::PlantState;
 use aerobat_nodes::bridge::{BridgeConfig, BridgeNode, Phase};
 use aerobat_nodes::sim::{SimConfig, SimNode};
 use aerobat_nodes::STEP_NS;
+use aerobat_vehicle::VehicleConfig;
 use std::f64::consts::PI;
 
 const MS: u64 = 1_000_000;

@@ -5,7 +5,6 @@
 
 #![allow(clippy::needless_range_loop)] // axes and derivative orders index several arrays
 
-use aerobat_flight::VehicleConfig;
 use aerobat_messages::{
     Header, MissionRequest, Trajectory as TrajectoryMsg, TrajectorySegment, MAX_SEGMENTS, PLAN_INFEASIBLE,
     PLAN_INVALID, PLAN_OK,
@@ -14,6 +13,7 @@ use aerobat_nodes::planner::{
     join_pieces, Piece, PieceKind, PlanOutput, PlannerConfig, PlannerNode, SMOOTHSTEP_PEAK_SLOPE,
 };
 use aerobat_planner::{minimum_time, MinTimeOptions, Mission, Segment, Trajectory};
+use aerobat_vehicle::VehicleConfig;
 use std::path::PathBuf;
 
 fn root() -> PathBuf {

@@ -1,11 +1,11 @@
 //! The simulator node: ground contact, ballistics, sensor statistics, timing of the
 //! motion capture, determinism, refusal of bad commands, and restore.
 
-use aerobat_flight::VehicleConfig;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{Header, MotorCommand};
 use aerobat_nodes::sim::{SimConfig, SimNode, SimOutputs};
 use aerobat_nodes::{NodeError, STEP_NS};
+use aerobat_vehicle::VehicleConfig;
 use proptest::prelude::*;
 use std::path::Path;
 
