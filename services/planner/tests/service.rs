@@ -3,6 +3,7 @@
 //! SIGTERM ends the process cleanly.
 
 use aerobat_bus::{unique_prefix, Bus, BusConfig, Subscriber};
+use aerobat_convert::prelude::*;
 use aerobat_messages::{BusMessage, Header, MissionRequest, PlanStatus, Trajectory, PLAN_INVALID, PLAN_OK};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};

@@ -10,6 +10,7 @@
 //!
 //! The topic names are declared once, in [`FOXGLOVE_TOPICS`].
 
+use aerobat_convert::prelude::*;
 use aerobat_math::Quat;
 use aerobat_messages::{
     AttitudeCommand, BusMessage, MissionRequest, MocapPose, MotorCommand, SimTruth, StateEstimate, Trajectory,

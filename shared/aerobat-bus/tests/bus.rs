@@ -4,6 +4,7 @@
 
 use aerobat_bus::iceoryx2;
 use aerobat_bus::{Bus, BusConfig, BusError, Control, EventLoop, Exit, Wake};
+use aerobat_convert::prelude::*;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::*;
 use std::sync::mpsc;

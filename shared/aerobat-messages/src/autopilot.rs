@@ -4,10 +4,10 @@
 //! Aerobat's frames (inertial x, y, z up; body x forward, y left, z up; the quaternion of
 //! Eq. 1), whatever the wire frame was.
 
-use crate::convert::{read_text, write_text};
 use crate::error::Check;
 use crate::fields::impl_fields;
 use crate::msgs::{Header, REASON_LEN};
+use crate::validate::{read_text, write_text};
 use crate::MessageError;
 use iceoryx2::prelude::ZeroCopySend;
 

@@ -32,10 +32,12 @@
 //! range, a flag other than 0/1, a non-unit quaternion, a count beyond its array are
 //! refused with a [`MessageError`] that names the message and the field
 //! (`Trajectory.segments[3].coeffs[2][5]: not finite (NaN)`). Validation does not allocate
-//! unless it fails. Conversions to and from the library types (`aerobat_math::Quat`,
-//! `Vec3`, `aerobat_sensors::ImuSample`, `aerobat_control::AttitudeCommand`,
+//! unless it fails. The arrays convert to and from `aerobat_math::Vec3` and `Quat`
+//! ([`arr3`], [`vec3`], [`quat`]). The conversions to and from the algorithms' types
+//! (`aerobat_sensors::ImuSample`, `aerobat_control::AttitudeCommand`,
 //! `aerobat_planner::Trajectory` and `Mission`, `aerobat_estimator::Estimate`, ...) live
-//! next to each type; the ones that can fail validate first.
+//! with their users in `aerobat-convert`, so this crate depends on `aerobat-math` only
+//! (and iceoryx2): the wire does not change when an algorithm does.
 //!
 //! ## Topics, QoS and schemas
 //! [`TOPICS`] lists every topic once: iceoryx2 service name, payload type name, nominal
@@ -59,15 +61,14 @@
 #![warn(missing_docs)]
 
 pub mod autopilot;
-mod convert;
 mod error;
 pub mod fields;
 mod msgs;
 pub mod schema;
 mod topics;
+mod validate;
 
 pub use autopilot::*;
-pub use convert::{arr3, quat, read_text, vec3, write_text};
 pub use error::{MessageError, Problem};
 pub use fields::{Field, Fields, RosType};
 pub use msgs::*;
@@ -75,6 +76,7 @@ pub use topics::{
     topic_by_service, topic_by_type_name, Qos, Topic, CDR_HEADER, ESTIMATE_PERIOD_EVENT, MESSAGE_ENCODING,
     SCHEMA_ENCODING, TOPICS,
 };
+pub use validate::{arr3, quat, read_text, vec3, write_text};
 
 /// Re-export of the derive and trait used by every payload (so that users need not depend
 /// on iceoryx2 for it).

@@ -3,6 +3,7 @@
 
 use crate::error::NodeError;
 use aerobat_control::{InnerLoop, RateFilter, RateFilterState};
+use aerobat_convert::prelude::*;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{
     quat, vec3, AttitudeCommand, Header, Imu, MotorCommand, StateEstimate, ATTITUDE_MODE_FLY,

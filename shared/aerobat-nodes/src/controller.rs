@@ -28,6 +28,7 @@
 
 use crate::NodeError;
 use aerobat_control::{OuterLoop, OuterState};
+use aerobat_convert::prelude::*;
 use aerobat_math::{FlatOutput, Quat};
 use aerobat_messages::{
     AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory, ATTITUDE_MODE_IDLE,

@@ -21,6 +21,7 @@
 
 use crate::sim::SimConfig;
 use crate::NodeError;
+use aerobat_convert::prelude::*;
 use aerobat_estimator::{Estimator, EstimatorParams, EstimatorState, Status};
 use aerobat_messages::{
     ns_to_s, Header, Imu, MocapPose, StateEstimate, ESTIMATE_DIVERGED, ESTIMATE_UNINITIALISED,

@@ -71,6 +71,7 @@
 //! that wound up).
 
 use crate::NodeError;
+use aerobat_convert::prelude::*;
 use aerobat_messages::{
     Header, MissionRequest, PlanStatus, Trajectory as TrajectoryMsg, MAX_SEGMENTS, PLAN_FAILED,
     PLAN_INFEASIBLE, PLAN_INVALID, PLAN_OK,

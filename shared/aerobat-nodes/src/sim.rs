@@ -33,6 +33,7 @@
 
 use crate::error::NodeError;
 use crate::STEP_NS;
+use aerobat_convert::prelude::*;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{ns_to_s, Header, Imu as ImuMsg, MocapPose, MotorCommand, SimTruth};
 use aerobat_model::{Plant, PlantState, VehicleParams};

@@ -3,6 +3,7 @@
 //! `aerobat_control::OuterLoop` as oracles.
 
 use aerobat_control::OuterLoop;
+use aerobat_convert::prelude::*;
 use aerobat_math::{FlatOutput, Quat, Vec3};
 use aerobat_messages::{
     AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory, ATTITUDE_MODE_FLY,

@@ -1,6 +1,7 @@
 //! The estimator node against synthetic, noise-free sensors whose truth is known in
 //! closed form.
 
+use aerobat_convert::prelude::*;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{
     Header, Imu, MocapPose, StateEstimate, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK,

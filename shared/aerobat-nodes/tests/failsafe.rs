@@ -2,6 +2,7 @@
 //! no-estimate failsafe on the IMU closed around the simulated plant (an inverted vehicle
 //! is rolled upright within the bounds, then lands).
 
+use aerobat_convert::prelude::*;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::*;
 use aerobat_model::PlantState;

@@ -3,6 +3,7 @@
 //! reaches the motors and the airframe. Oracle: the same flight with the rate observer
 //! switched off (the raw estimate fed back), and the sim truth for the body rates.
 
+use aerobat_convert::prelude::*;
 use aerobat_messages::*;
 use aerobat_nodes::lockstep::{Lockstep, Published};
 use aerobat_nodes::StackConfig;

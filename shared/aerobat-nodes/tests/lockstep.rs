@@ -3,6 +3,7 @@
 //! controller, bridge. Oracles: the planned reference (tracking), the sim truth
 //! (estimator error), the ground (take-off and landing).
 
+use aerobat_convert::prelude::*;
 use aerobat_messages::*;
 use aerobat_nodes::lockstep::{Lockstep, Published};
 use aerobat_nodes::StackConfig;

@@ -5,6 +5,7 @@
 
 #![allow(clippy::needless_range_loop)] // axes and derivative orders index several arrays
 
+use aerobat_convert::prelude::*;
 use aerobat_messages::{
     Header, MissionRequest, Trajectory as TrajectoryMsg, TrajectorySegment, MAX_SEGMENTS, PLAN_INFEASIBLE,
     PLAN_INVALID, PLAN_OK,

@@ -7,6 +7,7 @@
 //! topic recorded at a lower rate (a decimated estimate or truth) or with holes (a
 //! recovered, truncated file) plots at the right times.
 
+use aerobat_convert::prelude::*;
 use aerobat_math::{FlatOutput, Quat, Vec3};
 use aerobat_messages::{AttitudeCommand, BusMessage, MotorCommand, SimTruth, StateEstimate, Trajectory};
 use std::collections::BTreeMap;

@@ -2,6 +2,7 @@
 //! velocity and hover thrust), the drawn files (an XML parser, a PNG decoder) and the
 //! skips of missing topics.
 
+use aerobat_convert::prelude::*;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{
     as_bytes, AttitudeCommand, Header, MotorCommand, SimTruth, StateEstimate, Trajectory, ATTITUDE_MODE_FLY,

@@ -18,6 +18,7 @@
 //! (UDP 9001-9004, TCP 5761): two flights at once need two network namespaces.
 
 use crate::error::CliError;
+use aerobat_convert::prelude::*;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

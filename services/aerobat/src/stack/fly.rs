@@ -11,6 +11,7 @@
 use super::supervisor::Supervisor;
 use crate::error::CliError;
 use aerobat_bus::{Bus, BusConfig};
+use aerobat_convert::prelude::*;
 use aerobat_messages::*;
 use aerobat_nodes::ClockMode;
 use serde::Serialize;

@@ -4,6 +4,7 @@
 
 use crate::error::CliError;
 use aerobat_bus::{Bus, BusConfig};
+use aerobat_convert::prelude::*;
 use aerobat_messages::*;
 use std::path::Path;
 use std::time::{Duration, Instant};
