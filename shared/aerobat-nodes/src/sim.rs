@@ -33,6 +33,7 @@
 
 use crate::error::NodeError;
 use crate::STEP_NS;
+use aerobat_convert::prelude::*;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{ns_to_s, Header, Imu as ImuMsg, MocapPose, MotorCommand, SimTruth};
 use aerobat_model::{Plant, PlantState, VehicleParams};
@@ -364,7 +365,7 @@ impl SimNode {
     /// at `f_min`), sensor noise from `seed`. Refuses invalid parameters (the error names
     /// the dotted field).
     pub fn new(
-        vehicle: &aerobat_flight::VehicleConfig,
+        vehicle: &aerobat_vehicle::VehicleConfig,
         cfg: &SimConfig,
         home: [f64; 2],
         home_yaw_deg: f64,
