@@ -18,7 +18,9 @@
 //!
 //! * **Hardware in the loop** (`sim.hil`): the firmware's outputs drive the plant instead
 //!   (`betaflight`: Betaflight SITL's UDP packets on the wall clock; `ardupilot`:
-//!   ArduPilot SITL's JSON physics interface, lock-step with the firmware's packets).
+//!   ArduPilot SITL's JSON physics interface, lock-step with the firmware's packets;
+//!   `px4`: PX4 SITL's simulator MAVLink interface over TCP, lock-step on the sensor
+//!   stamps, [`px4_hil`]).
 //!
 //! Health: received = motor commands, published = messages; OK, DEGRADED while motor
 //! commands are missing. Runs until SIGINT/SIGTERM (the supervisor stops the stack).
@@ -26,6 +28,8 @@
 mod ardupilot;
 pub mod ardupilot_json;
 mod betaflight;
+mod px4;
+pub mod px4_hil;
 
 use aerobat_bus::{Bus, BusError, Publisher, Subscriber};
 use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth};
@@ -339,7 +343,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let hil = node.config().hil;
     let commands = match hil {
         aerobat_nodes::sim::HilMode::Off => Some(bus.subscriber::<MotorCommand>()?),
-        aerobat_nodes::sim::HilMode::Betaflight | aerobat_nodes::sim::HilMode::Ardupilot => None,
+        aerobat_nodes::sim::HilMode::Betaflight
+        | aerobat_nodes::sim::HilMode::Ardupilot
+        | aerobat_nodes::sim::HilMode::Px4 => None,
     };
     let cfg = shell_config(&node);
     health.set_status(HEALTH_OK);
@@ -355,6 +361,15 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         warnings: aerobat_runtime::Warnings::default(),
     };
     match &commands {
+        None if hil == aerobat_nodes::sim::HilMode::Px4 => {
+            let port = shell.node.config().px4_port;
+            let mut link = px4::Link::open(port, cfg.1)?;
+            let motors = bus.publisher::<MotorCommand>()?;
+            tracing::info!(
+                "hardware in the loop: serving PX4 SITL's simulator interface on TCP {port} (lock-step)"
+            );
+            shell.px4(&bus, &mut link, &motors)?;
+        }
         None if hil == aerobat_nodes::sim::HilMode::Ardupilot => {
             let (port, reversible) = cfg;
             let mut link = ardupilot::Link::open(port, reversible)?;

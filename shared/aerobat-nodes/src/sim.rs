@@ -60,6 +60,10 @@ pub enum HilMode {
     /// packets in on UDP `sim.ardupilot_port`, one JSON state line back per packet),
     /// lock-step with the firmware: one packet is one physics step of `1 / frame_rate`.
     Ardupilot,
+    /// PX4 SITL: the sim serves PX4's simulator MAVLink interface (the TCP server on
+    /// `sim.px4_port`; `HIL_SENSOR` at 250 Hz and `HIL_GPS` at 10 Hz out,
+    /// `HIL_ACTUATOR_CONTROLS` in), lock-step with the firmware on the sensors' stamps.
+    Px4,
 }
 
 /// `[sim]` of `config/stack.toml`.
@@ -106,6 +110,9 @@ pub struct SimConfig {
     /// `sim.hil = "ardupilot"`: the UDP port the firmware sends its servo packets to
     /// (default 9002, SITL instance `-I0`; +10 per instance).
     pub ardupilot_port: u16,
+    /// `sim.hil = "px4"`: the TCP port PX4 SITL connects to (default 4560, instance 0;
+    /// +1 per instance).
+    pub px4_port: u16,
 }
 
 impl Default for SimConfig {
@@ -121,6 +128,7 @@ impl Default for SimConfig {
             hil: HilMode::Off,
             hil_reversible: false,
             ardupilot_port: 9002,
+            px4_port: 4560,
         }
     }
 }
@@ -139,6 +147,12 @@ impl SimConfig {
             return Err((
                 "sim.ardupilot_port".into(),
                 "must be a UDP port 1..=65535 (SITL -I0 sends to 9002)".into(),
+            ));
+        }
+        if self.hil == HilMode::Px4 && self.px4_port == 0 {
+            return Err((
+                "sim.px4_port".into(),
+                "must be a TCP port 1..=65535 (PX4 SITL instance 0 connects to 4560)".into(),
             ));
         }
         if self.motor_delay_steps > 5 {
