@@ -6,7 +6,9 @@
 //! * **Lock-step**: after publishing step `k` it waits (at most `lockstep.step_timeout_ms`
 //!   of wall time) for the motor command stamped `t_k`; older ones are ignored. On a
 //!   timeout it warns once per outage and steps holding the last command. No sleeping:
-//!   it runs as fast as the chain answers.
+//!   it runs as fast as the chain answers. Once the flight is over (landed, disarmed,
+//!   no plan pending; [`pause`]) simulated time pauses until a new plan comes, so a
+//!   lock-step `aerobat launch` does not simulate the landed vehicle for ever.
 //! * **Real time**: a 1 ms timer paces the steps; each tick takes the newest motor
 //!   command received stamped at or before the step (a newer one waits for its step:
 //!   a bridge's clock may run a little ahead of the sim's), steps and publishes. The stamps are still the sim's simulated time
@@ -28,11 +30,14 @@
 mod ardupilot;
 pub mod ardupilot_json;
 mod betaflight;
+pub mod pause;
 mod px4;
 pub mod px4_hil;
 
+use pause::Pause;
+
 use aerobat_bus::{Bus, BusError, Publisher, Subscriber};
-use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth};
+use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth, Trajectory};
 use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK, HEALTH_STOPPING};
 use aerobat_nodes::sim::SimNode;
 use aerobat_nodes::STEP_NS;
@@ -49,6 +54,8 @@ struct Shell<'a> {
     timeout: Duration,
     missing: bool,
     refusing: bool,
+    /// The newest applied motor command was armed (lock-step pause).
+    armed: bool,
     warnings: aerobat_runtime::Warnings,
 }
 
@@ -153,17 +160,41 @@ impl Shell<'_> {
     }
 
     /// Lock-step: publish step `k`, then wait for the command computed from step
-    /// `k - motor_delay_steps` (newer ones that arrive meanwhile are queued).
-    fn lockstep(&mut self, bus: &Bus, commands: &Subscriber<MotorCommand>) {
+    /// `k - motor_delay_steps` (newer ones that arrive meanwhile are queued). Simulated
+    /// time pauses while the flight is over ([`pause`]).
+    fn lockstep(&mut self, bus: &Bus, commands: &Subscriber<MotorCommand>, plans: &Subscriber<Trajectory>) {
         let delay = self.node.config().motor_delay_steps;
         let mut queue: VecDeque<MotorCommand> = VecDeque::with_capacity(2 * delay as usize + 4);
         let mut hot = HotPath::one_khz("sim");
+        let mut pause = Pause::default();
         while !bus.termination_requested() {
+            let _ = plans.drain(|t| pause.plan(t.start_ns, t.duration()));
+            if pause.over(self.node.time_ns(), self.node.landed(), self.armed) {
+                self.paused(bus, plans, &mut pause);
+                continue;
+            }
             if !hot.step(|| self.lockstep_step(bus, commands, &mut queue, delay)) {
                 break;
             }
         }
         hot.report();
+    }
+
+    /// Holds simulated time while the flight is over: heartbeats, waits for a plan.
+    fn paused(&mut self, bus: &Bus, plans: &Subscriber<Trajectory>, pause: &mut Pause) {
+        let step = self.node.step_index();
+        tracing::info!(
+            step,
+            "the flight is over (landed, disarmed, no plan pending): simulated time paused"
+        );
+        while !bus.termination_requested() && pause.over(self.node.time_ns(), true, false) {
+            let _ = plans.drain(|t| pause.plan(t.start_ns, t.duration()));
+            self.health.maybe_publish();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if !bus.termination_requested() {
+            tracing::info!(step, "a plan is pending: simulated time goes on");
+        }
     }
 
     /// One lock-step step; `false` when a termination request ended the wait.
@@ -213,6 +244,9 @@ impl Shell<'_> {
             }
         };
         self.commands_missing(cmd.is_none());
+        if let Some(c) = &cmd {
+            self.armed = c.armed != 0;
+        }
         self.step(cmd.as_ref());
         true
     }
@@ -358,6 +392,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         timeout,
         missing: false,
         refusing: false,
+        armed: false,
         warnings: aerobat_runtime::Warnings::default(),
     };
     match &commands {
@@ -388,7 +423,10 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
             );
             shell.betaflight(&bus, &mut link, &motors, &status)?;
         }
-        Some(commands) if lockstep => shell.lockstep(&bus, commands),
+        Some(commands) if lockstep => {
+            let plans = bus.polled_subscriber::<Trajectory>()?;
+            shell.lockstep(&bus, commands, &plans)
+        }
         Some(commands) => shell.realtime(&bus, commands)?,
     }
     let (k, crashes) = (shell.node.step_index(), shell.node.crashes());

@@ -31,8 +31,15 @@
 //!    can meet (a free-fall node on a vehicle with `f_min > 0`, an inverted segment on
 //!    one that cannot reverse its thrust, a fixed acceleration whose thrust is outside
 //!    `4 [f_min, f_max]`) are refused first, naming the waypoint. A fixed-time mission
-//!    whose predicted motor thrusts pass the bounds is flown (as `aerobat plan` does)
-//!    with a note in the status reason.
+//!    whose motor thrusts pass the bounds anywhere (the continuous check, Eq. 26 between
+//!    samples) is refused unless `planner.allow_over_bounds`, and then flown (as
+//!    `aerobat plan` plans it) with a note in the status reason; a note from the
+//!    configured `thrust_check` alone is kept as a note.
+//!
+//! Every flight is checked last against the geofence (`planner.geofence_min_m`,
+//! `geofence_max_m`) and the speed limit (`planner.max_speed_mps`) at
+//! [`LIMIT_SAMPLES`] points per segment: a flight that leaves them is refused, naming
+//! the piece, the time and the point.
 //! 3. **Roll back upright** ([`PieceKind::RollUpright`]) when the mission ends inverted
 //!    (sigma -1 on its last segment; with or without `land`, so every flight the planner
 //!    can finish ends upright): the time reverse of the Fig. 2 path (feasible because
@@ -108,6 +115,16 @@ pub struct PlannerConfig {
     /// with) or `"continuous"` (the true extremes between samples and the analytic limits
     /// at free-fall nodes, `aerobat_planner::ThrustCheck`; what `aerobat plan` uses).
     pub thrust_check: ThrustCheck,
+    /// Fly a fixed-time mission whose predicted motor thrusts pass the bounds (default
+    /// false: refused before flight, naming the motor, the thrust and the segment).
+    pub allow_over_bounds: bool,
+    /// Lower corner of the geofence, ENU m: every point of the planned flight (all its
+    /// pieces) must lie inside the box, or the mission is refused.
+    pub geofence_min_m: [f64; 3],
+    /// Upper corner of the geofence, ENU m.
+    pub geofence_max_m: [f64; 3],
+    /// Speed limit of the planned flight, m/s: a plan faster anywhere is refused.
+    pub max_speed_mps: f64,
 }
 
 impl Default for PlannerConfig {
@@ -119,6 +136,10 @@ impl Default for PlannerConfig {
             touchdown_z_m: -0.02,
             land: true,
             thrust_check: ThrustCheck::Sampled,
+            allow_over_bounds: false,
+            geofence_min_m: [-50.0, -50.0, -0.5],
+            geofence_max_m: [50.0, 50.0, 30.0],
+            max_speed_mps: 20.0,
         }
     }
 }
@@ -150,9 +171,39 @@ impl PlannerConfig {
                 format!("must be in [-0.1, 0] m, got {}", self.touchdown_z_m),
             ));
         }
+        if !(self.max_speed_mps > 0.0 && self.max_speed_mps <= 100.0) {
+            return Err((
+                "planner.max_speed_mps".into(),
+                format!("must be in (0, 100] m/s, got {}", self.max_speed_mps),
+            ));
+        }
+        let (lo, hi) = (self.geofence_min_m, self.geofence_max_m);
+        for (ax, name) in ["x", "y", "z"].iter().enumerate() {
+            if !(lo[ax].is_finite() && hi[ax].is_finite() && lo[ax] < hi[ax]) {
+                return Err((
+                    "planner.geofence_min_m".into(),
+                    format!(
+                        "{name}: must be finite and below geofence_max_m's ({} < {} is false)",
+                        lo[ax], hi[ax]
+                    ),
+                ));
+            }
+        }
+        if !(lo[2] <= self.touchdown_z_m && hi[2] > 0.0 && (0..2).all(|a| lo[a] <= 0.0 && hi[a] >= 0.0)) {
+            return Err((
+                "planner.geofence_min_m".into(),
+                format!(
+                    "the geofence [{lo:?}, {hi:?}] m must hold home (0, 0, 0) and the touchdown height {} m",
+                    self.touchdown_z_m
+                ),
+            ));
+        }
         Ok(())
     }
 }
+
+/// Samples per segment of the geofence and speed check of a planned flight.
+pub const LIMIT_SAMPLES: usize = 256;
 
 /// A previous trajectory that ends at rest at most this high, m, has ended landed: the
 /// next flight starts with a take-off from the ground below its end.
@@ -595,7 +646,17 @@ impl PlannerNode {
         })?;
         let mut mission_tr = self.plan_mission(&mission)?;
         let mut notes: Vec<String> = vec![];
-        if let Some(n) = self.bounds_note(&mission_tr) {
+        // refused on the true extremes (the sampled check can flag the removable
+        // singularity next to a free-fall node); the note keeps the configured check
+        if !self.cfg.allow_over_bounds {
+            if let Some(n) = self.bounds_note(&mission_tr, ThrustCheck::Continuous) {
+                return Err(refuse(
+                    PLAN_INFEASIBLE,
+                    format!("{n} (planner.allow_over_bounds = true flies it anyway)"),
+                ));
+            }
+        }
+        if let Some(n) = self.bounds_note(&mission_tr, self.cfg.thrust_check) {
             notes.push(n);
         }
 
@@ -658,7 +719,46 @@ impl PlannerNode {
         }
 
         let (joined, infos) = join_pieces(&pieces).map_err(|r| refuse(PLAN_INVALID, r))?;
+        self.limits(&joined, &infos)
+            .map_err(|why| refuse(PLAN_INFEASIBLE, why))?;
         Ok((joined, infos, start_ns, notes.join("; ")))
+    }
+
+    /// The geofence and the speed limit along the whole flight, [`LIMIT_SAMPLES`] points
+    /// per segment; the error names the limit, the piece, its time and the point.
+    fn limits(&self, tr: &Trajectory, infos: &[PieceInfo]) -> Result<(), String> {
+        let (lo, hi, vmax) = (
+            self.cfg.geofence_min_m,
+            self.cfg.geofence_max_m,
+            self.cfg.max_speed_mps,
+        );
+        let mut t0 = 0.0;
+        for (i, s) in tr.segments.iter().enumerate() {
+            let piece = infos
+                .iter()
+                .find(|p| (p.first_segment..p.first_segment + p.segments).contains(&i))
+                .map_or("flight", |p| p.kind.name());
+            for k in 0..=LIMIT_SAMPLES {
+                let tau = k as f64 / LIMIT_SAMPLES as f64;
+                let j = segment_jet(s, tau);
+                let (p, t) = (pos(&j), t0 + tau * s.duration);
+                if (0..3).any(|a| p[a] < lo[a] || p[a] > hi[a]) {
+                    return Err(format!(
+                        "{piece} leaves the geofence at t = {t:.2} s: ({:.2}, {:.2}, {:.2}) m outside \
+                         [{lo:?}, {hi:?}] m (planner.geofence_min_m / geofence_max_m)",
+                        p[0], p[1], p[2]
+                    ));
+                }
+                let v = (j[0][1].powi(2) + j[1][1].powi(2) + j[2][1].powi(2)).sqrt();
+                if v > vmax {
+                    return Err(format!(
+                        "{piece} reaches {v:.2} m/s at t = {t:.2} s, over planner.max_speed_mps = {vmax} m/s"
+                    ));
+                }
+            }
+            t0 += s.duration;
+        }
+        Ok(())
     }
 
     /// The lead-in from a reference in the air (module docs): an immediate transition
@@ -830,8 +930,8 @@ impl PlannerNode {
     }
 
     /// A note when the predicted motor thrusts of the mission pass the vehicle's bounds.
-    fn bounds_note(&self, tr: &Trajectory) -> Option<String> {
-        let ex = thrust_extremes_with(tr, &self.vehicle, 32, self.cfg.thrust_check).ok()?;
+    fn bounds_note(&self, tr: &Trajectory, check: ThrustCheck) -> Option<String> {
+        let ex = thrust_extremes_with(tr, &self.vehicle, 32, check).ok()?;
         if ex.violation(&self.vehicle) <= 1e-6 {
             return None;
         }

@@ -510,8 +510,98 @@ fn a_request_during_a_maneuver_at_the_bounds_finishes_it_first() {
     assert_c4(tb);
 }
 
+/// A fixed-time rest-to-rest hop from (0, 0, 1) to (d, 0, 1) m in `t` s: one 9th-order
+/// segment with both ends at rest to the 4th derivative, so the 9th-order smoothstep.
+fn hop(d: f64, t: f64) -> Mission {
+    Mission::from_toml_str(&format!(
+        "name = \"hop\"\n[timing]\nmode = \"fixed\"\nsegment_times = [{t}]\n\
+         [[waypoint]]\nposition = [0.0, 0.0, 1.0]\n[[waypoint]]\nposition = [{d}, 0.0, 1.0]\n"
+    ))
+    .unwrap()
+}
+
+fn node_with(cfg: &PlannerConfig) -> PlannerNode {
+    PlannerNode::new(&vehicle("acl-variable-pitch"), cfg, [0.0, 0.0], 0.0).unwrap()
+}
+
+/// Peak of the smoothstep's second derivative `s'' = 2520 tau^3 (1 - tau)^3 (1 - 2 tau)`,
+/// by dense evaluation.
+fn smoothstep_peak_accel() -> f64 {
+    (0..=100_000)
+        .map(|k| {
+            let u = k as f64 / 100_000.0;
+            2520.0 * u.powi(3) * (1.0 - u).powi(3) * (1.0 - 2.0 * u)
+        })
+        .fold(0.0, f64::max)
+}
+
 #[test]
-fn a_fixed_time_mission_beyond_the_bounds_is_flown_with_a_note() {
+fn a_fixed_time_mission_truly_beyond_the_bounds_is_refused_unless_allowed() {
+    // GIVEN a 3 m hop in 0.6 s: its peak acceleration d s''max / T^2 needs an average
+    // motor thrust m |a + g| / 4 above f_max, so some motor is surely beyond it
+    let v = vehicle("acl-variable-pitch").vehicle;
+    let (d, t) = (3.0, 0.6);
+    let a = d * smoothstep_peak_accel() / (t * t);
+    let mean = v.mass * (a * a + v.gravity * v.gravity).sqrt() / 4.0;
+    assert!(mean > 1.5 * v.actuator.f_max, "the oracle's premise: {mean} N");
+    // WHEN planned with the default config THEN refused before flight, saying how to
+    // fly it anyway
+    let out = node("acl-variable-pitch").on_request(&request(&hop(d, t), 1, 0));
+    assert_eq!(out.status.status, PLAN_INFEASIBLE, "{}", out.reason);
+    assert!(out.reason.contains("passes the motor bounds"), "{}", out.reason);
+    assert!(out.reason.contains("planner.allow_over_bounds"), "{}", out.reason);
+    assert!(out.trajectory.is_none());
+    // AND with planner.allow_over_bounds it is flown, with the note
+    let cfg = PlannerConfig {
+        allow_over_bounds: true,
+        ..PlannerConfig::default()
+    };
+    let out = node_with(&cfg).on_request(&request(&hop(d, t), 2, 0));
+    ok(&out);
+    assert!(out.reason.contains("passes the motor bounds"), "{}", out.reason);
+}
+
+#[test]
+fn the_speed_limit_and_the_geofence_refuse_flights_that_leave_them() {
+    // GIVEN a 10 m hop in 4 s: the smoothstep peaks at 630/256 d / T = 6.15 m/s at mid
+    // time and never passes x = 10 m (it is monotone)
+    let (d, t) = (10.0, 4.0);
+    let peak = 630.0 / 256.0 * d / t;
+    let plan = |cfg: PlannerConfig| node_with(&cfg).on_request(&request(&hop(d, t), 3, 0));
+    // WHEN the limit is just under the peak THEN refused, naming the limit; just over it
+    // THEN flown
+    let out = plan(PlannerConfig {
+        max_speed_mps: peak - 0.05,
+        ..PlannerConfig::default()
+    });
+    assert_eq!(out.status.status, PLAN_INFEASIBLE, "{}", out.reason);
+    assert!(out.reason.contains("planner.max_speed_mps"), "{}", out.reason);
+    ok(&plan(PlannerConfig {
+        max_speed_mps: peak + 0.05,
+        ..PlannerConfig::default()
+    }));
+    // WHEN the geofence ends 5 cm short of the far waypoint THEN refused, naming it;
+    // 5 cm beyond THEN flown
+    let fence = |x: f64| PlannerConfig {
+        geofence_max_m: [x, 50.0, 30.0],
+        ..PlannerConfig::default()
+    };
+    let out = plan(fence(d - 0.05));
+    assert_eq!(out.status.status, PLAN_INFEASIBLE, "{}", out.reason);
+    assert!(out.reason.contains("leaves the geofence"), "{}", out.reason);
+    ok(&plan(fence(d + 0.05)));
+    // AND a geofence that does not hold home is a config error naming the key
+    let (key, why) = PlannerConfig {
+        geofence_min_m: [1.0, -50.0, -0.5],
+        ..PlannerConfig::default()
+    }
+    .validate()
+    .unwrap_err();
+    assert_eq!(key, "planner.geofence_min_m", "{why}");
+}
+
+#[test]
+fn the_backflip_flagged_by_the_sampled_check_alone_is_flown_with_a_note() {
     // GIVEN backflip-360 (fixed times) whose predicted thrusts pass +-3 N (checked by
     // the planner's own thrust_extremes on the mission alone, with the stack's check)
     let m = mission("backflip-360");
@@ -524,8 +614,10 @@ fn a_fixed_time_mission_beyond_the_bounds_is_flown_with_a_note() {
     )
     .unwrap();
     let beyond = ex.violation(&v.vehicle) > 1e-6;
+    // (the sampled check's peak next to a free-fall node; the continuous check, which
+    // decides refusals, finds it within the bounds)
     // WHEN planned THEN it is flown (as `aerobat plan` plans it) and the reason notes
-    // the bounds exactly when they are passed
+    // the bounds exactly when the sampled check passes them
     let out = node("acl-variable-pitch").on_request(&request(&m, 4, 0));
     let tr = ok(&out);
     assert_eq!(

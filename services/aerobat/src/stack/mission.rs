@@ -21,9 +21,13 @@ pub fn run(path: &Path, prefix: &str) -> Result<String, CliError> {
     let estimate = bus.subscriber::<StateEstimate>().map_err(fail)?;
     let status = bus.subscriber::<PlanStatus>().map_err(fail)?;
     let requests = bus.publisher::<MissionRequest>().map_err(fail)?;
+    let health = bus.subscriber::<ServiceHealth>().map_err(fail)?;
     // The request is stamped with the stack's newest time (the estimate's stamp): the
-    // trajectory starts plan_delay later on the stack's clock.
+    // trajectory starts plan_delay later on the stack's clock. A paused lock-step stack
+    // (landed, nothing pending) publishes no estimate: then the estimator's heartbeat,
+    // kept for late subscribers, carries the stamp of its newest input, the same time.
     let mut now_ns = None;
+    let mut heartbeat_ns = None;
     let t0 = Instant::now();
     while now_ns.is_none() && t0.elapsed() < Duration::from_secs(2) {
         if !bus.wait(Duration::from_millis(10)) {
@@ -31,6 +35,14 @@ pub fn run(path: &Path, prefix: &str) -> Result<String, CliError> {
         }
         if let Ok(Some(e)) = estimate.latest() {
             now_ns = Some(e.header.stamp_ns);
+        }
+        let _ = health.drain(|h| {
+            if h.service_id == SERVICE_ESTIMATOR && h.received > 0 {
+                heartbeat_ns = Some(h.header.stamp_ns);
+            }
+        });
+        if now_ns.is_none() && t0.elapsed() > Duration::from_millis(500) {
+            now_ns = heartbeat_ns;
         }
     }
     let Some(now_ns) = now_ns else {
