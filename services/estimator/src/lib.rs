@@ -46,7 +46,7 @@ fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose) {
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("estimator", args)?;
     let cfg = service.config().clone();
-    let mut node = EstimatorNode::new(&cfg.estimator, &cfg.sim).map_err(|source| RuntimeError::Node {
+    let mut node = EstimatorNode::new(&cfg.estimator).map_err(|source| RuntimeError::Node {
         service: "estimator",
         source,
     })?;

@@ -266,13 +266,28 @@ impl StackConfig {
     /// named in it is read).
     pub fn parse(text: &str, origin: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = origin.as_ref().to_path_buf();
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let mut cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.clone(),
             message: e.to_string().trim_end().to_string(),
         })?;
+        cfg.fill_estimator_noise();
         cfg.validate()
             .map_err(|(field, reason)| ConfigError::Invalid { path, field, reason })?;
         Ok(cfg)
+    }
+
+    /// A file without `[estimator.noise]` (nor `[estimator.filter]`) was written when the
+    /// estimator matched its noise model to `[sim]`'s sensor models: give it those, so
+    /// every such file (the reference recordings' among them) means what it meant. The
+    /// estimator node itself reads only `[estimator]`.
+    fn fill_estimator_noise(&mut self) {
+        let e = &mut self.estimator;
+        if e.noise.is_none() && e.filter.is_none() {
+            e.noise = Some(crate::estimator::NoiseModel {
+                imu: self.sim.imu.clone(),
+                mocap: self.sim.mocap.clone(),
+            });
+        }
     }
 
     /// Checks every section; the error is `(dotted field, reason)`.
@@ -363,6 +378,14 @@ impl StackConfig {
             ));
         }
         self.sim.validate()?;
+        // [sim]'s sensor models are checked here too (not only when the sim node is
+        // built): a file without `[estimator.noise]` gives them to the estimator, and a
+        // bad value must name the section it was written in, not the estimator's
+        self.sim
+            .imu
+            .validate()
+            .and_then(|()| self.sim.mocap.validate())
+            .map_err(|e| (format!("sim.{}", e.field), e.reason))?;
         self.estimator.validate()?;
         self.planner.validate()?;
         self.controller.validate()?;

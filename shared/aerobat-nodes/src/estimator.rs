@@ -19,24 +19,54 @@
 //! No allocation per message (the filter's history and the frame queue are allocated in
 //! [`EstimatorNode::new`]).
 
-use crate::sim::SimConfig;
 use crate::NodeError;
 use aerobat_convert::prelude::*;
 use aerobat_estimator::{Estimator, EstimatorParams, EstimatorState, Status};
 use aerobat_messages::{
     ns_to_s, Header, Imu, MocapPose, StateEstimate, ESTIMATE_DIVERGED, ESTIMATE_UNINITIALISED,
 };
-use aerobat_sensors::MocapSample;
+use aerobat_sensors::{ImuParams, MocapParams, MocapSample};
 use serde::{Deserialize, Serialize};
+
+/// `[estimator.noise]`: the sensors the filter's noise model is matched to
+/// (`EstimatorParams::matched`). On a real vehicle: the datasheet values of its IMU and
+/// motion-capture system; in a simulated flight, those of `[sim.imu]` and `[sim.mocap]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NoiseModel {
+    /// `[estimator.noise.imu]`: noise densities, bias random walks, turn-on biases and
+    /// vibration (default: vehicle.md's conservative end, as `[sim.imu]`). `rate_hz`,
+    /// Hz, is the rate the vibration is sampled at (it turns `gyro_vibration_rms` into a
+    /// noise density); the filter itself integrates over the message stamps.
+    pub imu: ImuParams,
+    /// `[estimator.noise.mocap]`: position and attitude noise (default: vehicle.md's
+    /// conservative end, as `[sim.mocap]`). `rate_hz` and `latency` are not used: each
+    /// frame carries the time it was taken.
+    pub mocap: MocapParams,
+}
+
+impl Default for NoiseModel {
+    fn default() -> Self {
+        Self {
+            imu: ImuParams::conservative(),
+            mocap: MocapParams::conservative(),
+        }
+    }
+}
 
 /// `[estimator]` of `config/stack.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
-    /// Filter parameters. None (the default): the noise model is matched to the sensor
-    /// models of `[sim]` (`EstimatorParams::matched`), which on a real vehicle should be
-    /// the datasheet values of its IMU and motion-capture system.
+    /// Filter parameters, every one given. None (the default): matched to
+    /// [`EstimatorConfig::noise`].
     pub filter: Option<EstimatorParams>,
+    /// The sensor noise the filter is matched to, when [`EstimatorConfig::filter`] is not
+    /// given. Absent from a stack config file (all files written before this section
+    /// existed): `StackConfig::parse` fills in the sensor models of `[sim]`, which is
+    /// what those files meant. None here (a config built in code): [`NoiseModel`]'s
+    /// default, which is also `[sim]`'s.
+    pub noise: Option<NoiseModel>,
     /// After an estimate that says diverged, forget the initialisation so that the next
     /// motion-capture frame re-initialises the filter (default true). False: stay
     /// diverged until the service restarts.
@@ -47,14 +77,24 @@ impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
             filter: None,
+            noise: None,
             reset_on_divergence: true,
         }
     }
 }
 
 impl EstimatorConfig {
-    /// Checks the filter parameters; the error names the dotted field.
+    /// Checks the filter parameters and the noise model; the error names the dotted
+    /// field.
     pub fn validate(&self) -> Result<(), (String, String)> {
+        if let Some(n) = &self.noise {
+            n.imu
+                .validate()
+                .map_err(|e| (format!("estimator.noise.{}", e.field), e.reason.clone()))?;
+            n.mocap
+                .validate()
+                .map_err(|e| (format!("estimator.noise.{}", e.field), e.reason.clone()))?;
+        }
         match &self.filter {
             None => Ok(()),
             Some(p) => p
@@ -63,12 +103,13 @@ impl EstimatorConfig {
         }
     }
 
-    /// The filter parameters in effect: [`EstimatorConfig::filter`], or matched to the
-    /// sensor models of `sim`.
-    pub fn params(&self, sim: &SimConfig) -> EstimatorParams {
-        self.filter
-            .clone()
-            .unwrap_or_else(|| EstimatorParams::matched(&sim.imu, &sim.mocap))
+    /// The filter parameters in effect: [`EstimatorConfig::filter`], or matched to
+    /// [`EstimatorConfig::noise`].
+    pub fn params(&self) -> EstimatorParams {
+        self.filter.clone().unwrap_or_else(|| {
+            let n = self.noise.clone().unwrap_or_default();
+            EstimatorParams::matched(&n.imu, &n.mocap)
+        })
     }
 }
 
@@ -140,12 +181,12 @@ pub struct EstimatorNode {
 }
 
 impl EstimatorNode {
-    /// A node with the filter parameters of `cfg` (or matched to the sensor models of
-    /// `sim`); refuses invalid parameters naming the field.
-    pub fn new(cfg: &EstimatorConfig, sim: &SimConfig) -> Result<Self, NodeError> {
+    /// A node with the filter parameters of `cfg` (`[estimator]` alone: its own
+    /// `filter` or `noise`); refuses invalid parameters naming the field.
+    pub fn new(cfg: &EstimatorConfig) -> Result<Self, NodeError> {
         cfg.validate()
             .map_err(|(field, reason)| NodeError::config(field, reason))?;
-        let filter = Estimator::new(cfg.params(sim)).map_err(|e| match e {
+        let filter = Estimator::new(cfg.params()).map_err(|e| match e {
             aerobat_estimator::EstimatorError::InvalidParam { field, reason } => {
                 NodeError::config(field, reason)
             }

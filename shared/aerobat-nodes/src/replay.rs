@@ -585,7 +585,7 @@ pub fn replay(
     let node = |service: &'static str| move |source| ReplayError::Node { service, source };
     let mut nodes = Nodes {
         est: has(Service::Estimator)
-            .then(|| EstimatorNode::new(&c.estimator, &c.sim))
+            .then(|| EstimatorNode::new(&c.estimator))
             .transpose()
             .map_err(node("estimator"))?,
         ctl: has(Service::Controller)

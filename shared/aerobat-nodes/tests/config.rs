@@ -132,3 +132,67 @@ fn resolved_paths_read_as_the_layout() {
         s.config.stack.vehicle.display()
     );
 }
+
+#[test]
+fn the_estimator_noise_model_is_its_own_section_and_old_files_keep_theirs() {
+    use aerobat_estimator::EstimatorParams;
+    // GIVEN a file written before `[estimator.noise]` existed, with its own sim sensors
+    let old = "[sim.imu]\ngyro_noise_density = 0.002\n[sim.mocap]\nposition_sigma = 0.004\n";
+    // WHEN parsed
+    let c = StackConfig::parse(old, "old/stack.toml").unwrap();
+    // THEN the estimator is matched to those sensors, as the file meant when written
+    let noise = c.estimator.noise.clone().expect("filled from [sim]");
+    assert_eq!((noise.imu, noise.mocap), (c.sim.imu.clone(), c.sim.mocap.clone()));
+    assert_eq!(
+        c.estimator.params(),
+        EstimatorParams::matched(&c.sim.imu, &c.sim.mocap)
+    );
+    assert_eq!(c.estimator.params().mocap_position_sigma, 0.004);
+
+    // GIVEN a file with `[estimator.noise]` (a real vehicle's datasheet) and other sim sensors
+    let own = "[sim.mocap]\nposition_sigma = 0.004\n[estimator.noise.mocap]\nposition_sigma = 0.002\n";
+    // WHEN parsed, THEN the estimator takes its own section and the sim keeps its own
+    let c = StackConfig::parse(own, "own/stack.toml").unwrap();
+    assert_eq!(c.estimator.params().mocap_position_sigma, 0.002);
+    assert_eq!(c.sim.mocap.position_sigma, 0.004);
+    // AND the section survives the round trip the supervisor makes (the recorded config)
+    let again = StackConfig::parse(&c.to_toml(), "again/stack.toml").unwrap();
+    assert_eq!(again.estimator, c.estimator);
+
+    // GIVEN a bad value in it, WHEN parsed, THEN the error names the estimator's field
+    let e = parse_err("[estimator.noise.imu]\ngyro_noise_density = -1.0\n");
+    assert!(e.contains("estimator.noise.imu.gyro_noise_density"), "{e}");
+    let e = parse_err("[estimator.noise.mocap]\nposition_sigma = -1.0\n");
+    assert!(e.contains("estimator.noise.mocap.position_sigma"), "{e}");
+    assert!(parse_err("[estimator.noise]\nimu_x = 1\n").contains("imu_x"));
+    // GIVEN a bad sensor value in [sim] of a file without the section (so the estimator
+    // is given it too), WHEN parsed, THEN the error names [sim], where it was written
+    let e = parse_err("[sim.mocap]\nattitude_sigma = -0.1\n");
+    assert!(e.contains("sim.mocap.attitude_sigma"), "{e}");
+    assert!(!e.contains("estimator"), "{e}");
+
+    // GIVEN a config built in code (no file, nothing filled in)
+    let built = StackConfig::default();
+    // THEN the estimator's default noise model is [sim]'s default sensors, so in-process
+    // flights built from defaults are matched as before the section existed
+    assert_eq!(built.estimator.noise, None);
+    assert_eq!(
+        built.estimator.params(),
+        EstimatorParams::matched(&built.sim.imu, &built.sim.mocap)
+    );
+    // AND `[estimator.filter]`, when given, wins over any noise model
+    let f = "[sim.mocap]\nposition_sigma = 0.004\n[estimator.filter]\n";
+    let text = format!(
+        "{f}{}",
+        toml::to_string(&EstimatorParams::matched(&built.sim.imu, &built.sim.mocap,)).unwrap()
+    );
+    let c = StackConfig::parse(&text, "filter/stack.toml").unwrap();
+    assert_eq!(
+        c.estimator.noise, None,
+        "nothing filled in when the filter is given"
+    );
+    assert_eq!(
+        c.estimator.params().mocap_position_sigma,
+        built.sim.mocap.position_sigma
+    );
+}

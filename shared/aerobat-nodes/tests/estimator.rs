@@ -8,13 +8,12 @@ use aerobat_messages::{
     ESTIMATE_UNINITIALISED,
 };
 use aerobat_nodes::estimator::{EstimatorConfig, EstimatorNode, EstimatorNodeState};
-use aerobat_nodes::sim::SimConfig;
 use aerobat_nodes::STEP_NS;
 
 const G: f64 = 9.81;
 
 fn node() -> EstimatorNode {
-    EstimatorNode::new(&EstimatorConfig::default(), &SimConfig::default()).unwrap()
+    EstimatorNode::new(&EstimatorConfig::default()).unwrap()
 }
 
 /// The truth of a vehicle at rest at `p0` until `t0`, then accelerating at `a`
