@@ -15,22 +15,29 @@ fn short(name: &str) -> String {
     name.strip_prefix("aerobat-").unwrap_or(name).to_string()
 }
 
+/// The standard output of the cargo running these tests, called with `args` in the
+/// workspace root; a failure is reported with cargo's own message.
+fn cargo(args: &[&str]) -> Vec<u8> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap_or_else(|e| panic!("cargo {}: {e}", args.join(" ")));
+    assert!(
+        out.status.success(),
+        "cargo {} failed: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
 /// The workspace graph from `cargo metadata` (the source `cargo tree` reads): normal
 /// dependencies only (not dev- or build-dependencies), between workspace packages.
 fn cargo_graph() -> Graph {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
-        .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
-        .current_dir(root)
-        .output()
-        .expect("run cargo metadata");
-    assert!(
-        out.status.success(),
-        "cargo metadata failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).expect("cargo metadata JSON");
+    let out = cargo(&["metadata", "--format-version", "1", "--no-deps", "--offline"]);
+    let meta: serde_json::Value = serde_json::from_slice(&out).expect("cargo metadata JSON");
     let packages = meta["packages"].as_array().expect("packages");
     let members: BTreeSet<String> = packages
         .iter()
@@ -209,4 +216,32 @@ fn the_comparison_sees_a_missing_an_extra_and_a_misplaced_edge() {
         ["`nodes` is a workspace package the drawing leaves out"]
     );
     assert!(drawn(&text("math\n<- model")).is_err());
+}
+
+/// The crates `cargo tree` says package `p` builds with (normal dependencies, its own
+/// features only), one name each.
+fn built_with(p: &str) -> BTreeSet<String> {
+    let out = cargo(&["tree", "--offline", "-p", p, "-e", "normal", "--prefix", "none"]);
+    String::from_utf8_lossy(&out)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn only_the_users_of_minimum_time_build_the_optimiser() {
+    // GIVEN the optimiser's QP solver (clarabel), behind the planner's feature `optimiser`
+    let solver = "clarabel";
+    // WHEN cargo resolves each package alone
+    // THEN the figures, the conversions and the in-process simulator build without it
+    for p in ["aerobat-plot", "aerobat-convert", "aerobat-flight"] {
+        let deps = built_with(p);
+        assert!(deps.contains("aerobat-planner"), "{p}: {deps:?}");
+        assert!(!deps.contains(solver), "{p} pulls in the optimiser ({solver})");
+    }
+    // AND the planner node and the CLI, which plan minimum time, do (the check sees it)
+    for p in ["aerobat-nodes", "aerobat"] {
+        assert!(built_with(p).contains(solver), "{p} builds without {solver}");
+    }
 }

@@ -11,7 +11,10 @@
 //! * **Attitude constraints** (Sec. IV.B, Eq. 28): a roll/pitch with a signed thrust scale
 //!   becomes an acceleration constraint; `free_fall` fixes the acceleration to `-g^i`; a
 //!   sigma switch at a free-fall node flies the vehicle inverted ([`Waypoint`]).
-//! * **Minimum time** (Sec. IV.A): see the `mintime` module.
+//! * **Minimum time** (Sec. IV.A): see the `mintime` module. The optimiser
+//!   (`minimum_time` and its QP solver, clarabel) is feature `optimiser` (on by
+//!   default; the workspace's users that only evaluate trajectories, such as the figures,
+//!   build without it).
 //!
 //! Impossible or ill-posed problems come back as a [`PlanError`] that names the waypoint
 //! or segment and the reason; no function here panics on user input or returns NaN.
@@ -26,9 +29,11 @@ pub mod solve;
 mod spec;
 mod trajectory;
 
+#[cfg(feature = "optimiser")]
+pub use mintime::minimum_time;
 pub use mintime::{
-    minimum_time, predicted_flat_state, predicted_motor_thrusts, thrust_extremes, thrust_extremes_with,
-    MinTimeOptions, MinTimeSolution, MotorExtreme, ThrustCheck, ThrustExtremes,
+    predicted_flat_state, predicted_motor_thrusts, thrust_extremes, thrust_extremes_with, MinTimeOptions,
+    MinTimeSolution, MotorExtreme, ThrustCheck, ThrustExtremes,
 };
 pub use mission::{Mission, MissionError, Timing, TimingMode};
 pub use spec::{AttitudeConstraint, Node, PathSpec, Waypoint};

@@ -94,12 +94,17 @@
 //! (clarabel's default direct solver is sequential).
 
 mod eval;
+#[cfg(feature = "optimiser")]
 mod qp;
 
-use crate::{PathSpec, PlanError, Trajectory};
+#[cfg(feature = "optimiser")]
+use crate::PathSpec;
+use crate::{PlanError, Trajectory};
 use aerobat_model::VehicleParams;
+#[cfg(feature = "optimiser")]
+use eval::Bounds;
 pub use eval::ThrustCheck;
-use eval::{analyse, check_trajectory, Analysis, Bounds, Extreme, Motors, Tables};
+use eval::{analyse, check_trajectory, Analysis, Extreme, Motors, Tables};
 
 /// Options of [`minimum_time`].
 #[derive(Clone, Debug, PartialEq)]
@@ -314,6 +319,7 @@ fn extremes_of(traj: &Trajectory, an: &Analysis) -> Result<ThrustExtremes, PlanE
     }
 }
 
+#[cfg(feature = "optimiser")]
 /// Minimum-time segment durations for `spec` on `vehicle` under the motor bounds (Sec.
 /// IV.A, Eqs. 25-27; algorithm and errors in the module docs).
 pub fn minimum_time(
@@ -373,6 +379,7 @@ pub fn minimum_time(
     })
 }
 
+#[cfg(feature = "optimiser")]
 fn check_options(spec: &PathSpec, o: &MinTimeOptions) -> Result<(), PlanError> {
     let bad = |s: String| Err(PlanError::InvalidOption(s));
     if o.samples_per_segment < 3 {
@@ -417,6 +424,7 @@ fn check_options(spec: &PathSpec, o: &MinTimeOptions) -> Result<(), PlanError> {
     Ok(())
 }
 
+#[cfg(feature = "optimiser")]
 /// Conditions no time scale can change (module docs, Errors).
 fn precheck(spec: &PathSpec, veh: &VehicleParams) -> Result<(), PlanError> {
     let (lo, hi) = (veh.actuator.f_min, veh.actuator.f_max);
@@ -464,10 +472,12 @@ fn precheck(spec: &PathSpec, veh: &VehicleParams) -> Result<(), PlanError> {
     Ok(())
 }
 
+#[cfg(feature = "optimiser")]
 /// Peak of `s''` for the 9th-order smoothstep `s` (rest-to-rest segment): a segment of
 /// length `L` and duration `T` peaks at `S2_MAX L / T^2`.
 const S2_MAX: f64 = 9.372;
 
+#[cfg(feature = "optimiser")]
 /// Two start profiles (only the ratios matter): each segment flown rest to rest,
 /// `t_j ~ sqrt(L_j)` (the time of a 9th-order rest-to-rest segment of length `L_j` at a
 /// given peak acceleration), and the whole polyline flown as one rest-to-rest smoothstep
@@ -500,6 +510,7 @@ fn initial_ratios(spec: &PathSpec, veh: &VehicleParams) -> (Vec<f64>, Vec<f64>) 
     (per_segment, whole)
 }
 
+#[cfg(feature = "optimiser")]
 /// `u` in [0, 1] with `s(u) = y` for the 9th-order smoothstep `s` (bisection; `s` is
 /// increasing on [0, 1]).
 fn smoothstep_inverse(y: f64) -> f64 {
@@ -516,6 +527,7 @@ fn smoothstep_inverse(y: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
+#[cfg(feature = "optimiser")]
 /// The problem being optimised and its evaluation counter.
 struct Problem<'a> {
     spec: &'a PathSpec,
@@ -526,6 +538,7 @@ struct Problem<'a> {
     solves: usize,
 }
 
+#[cfg(feature = "optimiser")]
 /// One evaluated set of segment durations.
 #[derive(Clone, Debug)]
 struct Point {
@@ -538,12 +551,14 @@ struct Point {
     an: Analysis,
 }
 
+#[cfg(feature = "optimiser")]
 impl Point {
     fn feasible(&self) -> bool {
         self.an.phi <= 0.0
     }
 }
 
+#[cfg(feature = "optimiser")]
 impl Problem<'_> {
     /// The closed form for `times`; `None` when it cannot be evaluated there (overflow, or
     /// the elimination's relative pivot test trips on very uneven durations): such times
@@ -609,7 +624,9 @@ impl Problem<'_> {
     }
 }
 
+#[cfg(feature = "optimiser")]
 mod search;
+#[cfg(feature = "optimiser")]
 mod sqp;
 
 #[cfg(test)]

@@ -388,6 +388,7 @@ pub struct Extreme {
     pub interior: bool,
 }
 
+#[cfg(feature = "optimiser")]
 /// A place where the optimiser linearises the bounds: all four motors at one normalised
 /// time of one segment.
 #[derive(Clone, Copy, Debug, PartialEq)]
