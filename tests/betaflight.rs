@@ -49,7 +49,17 @@ fn decoded<T: BusMessage>(rec: &aerobat_recording::Recording) -> Vec<T> {
         .collect()
 }
 
+/// One real-time firmware flight at a time: two at once share the 2 cores (and two
+/// namespaces' worth of SITL), which the tracking bound is not meant to absorb.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn fly(root: &Path, out: &Path, summary: &Path) -> std::process::Output {
+    fly_command(root, out, summary).output().unwrap()
+}
+
+/// `aerobat fly --autopilot betaflight` of the step mission, in a network namespace of
+/// its own when allowed (`unshare` and `sh` exec: the child is `aerobat` itself).
+fn fly_command(root: &Path, out: &Path, summary: &Path) -> Command {
     let bin = env!("CARGO_BIN_EXE_aerobat");
     let args = format!(
         "ip link set lo up && exec '{bin}' fly --autopilot betaflight --mission \
@@ -76,7 +86,8 @@ fn fly(root: &Path, out: &Path, summary: &Path) -> std::process::Output {
         .arg(summary);
         c
     };
-    cmd.current_dir(root).env("RUST_LOG", "info").output().unwrap()
+    cmd.current_dir(root).env("RUST_LOG", "info");
+    cmd
 }
 
 #[test]
@@ -84,6 +95,7 @@ fn betaflight_sitl_flies_the_climb_and_sideways_step_within_0_3_m_and_lands() {
     if !have_betaflight() {
         return;
     }
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("betaflight.mcap");
@@ -132,4 +144,79 @@ fn betaflight_sitl_flies_the_climb_and_sideways_step_within_0_3_m_and_lands() {
     assert!(status
         .iter()
         .all(|a| a.autopilot_failsafe == 0 && a.failsafe == 0));
+}
+
+#[test]
+fn betaflight_sitl_killed_mid_flight_stops_the_flight_with_its_exit_status_and_keeps_the_recording() {
+    use std::io::BufRead;
+    if !have_betaflight() {
+        return;
+    }
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed.mcap");
+    let summary = dir.path().join("killed.json");
+    // GIVEN a Betaflight flight under way (the mission sent, the vehicle taking off)
+    let mut child = fly_command(&root, &out, &summary)
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let fly_pid = child.id();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let err = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut all = String::new();
+        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            if line.contains("mission sent") {
+                let _ = tx.send(());
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    let sent = rx.recv_timeout(std::time::Duration::from_secs(90)).is_ok();
+    if !sent {
+        let _ = child.kill();
+        let _ = child.wait();
+        panic!("the mission was never sent:\n{}", reader.join().unwrap());
+    }
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    // WHEN the firmware process (fly's child) is killed with SIGKILL
+    let pgrep = Command::new("pgrep")
+        .args(["-P", &fly_pid.to_string(), "-f", "betaflight_4.6.0_SITL"])
+        .output()
+        .unwrap();
+    let sitl: u32 = String::from_utf8_lossy(&pgrep.stdout)
+        .lines()
+        .next()
+        .and_then(|l| l.trim().parse().ok())
+        .expect("the SITL process is a child of fly");
+    // SAFETY: kill(2) on the firmware process this test's own flight started.
+    unsafe {
+        libc::kill(sitl as libc::pid_t, libc::SIGKILL);
+    }
+    let status = child.wait().unwrap();
+    let stderr = reader.join().unwrap();
+    // THEN fly fails (exit 1) naming the firmware and how it died
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("Betaflight SITL `")
+            && stderr.contains("exited mid-flight: killed by signal 9 (SIGKILL)"),
+        "{stderr}"
+    );
+    // AND the services were stopped, not restarted, and the recording is whole
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    assert_eq!(s["restarts"].as_u64(), Some(0), "{s}");
+    let rec = aerobat_recording::open(&out).expect("the recording opens");
+    let truth = decoded::<SimTruth>(&rec);
+    assert!(
+        truth.iter().any(|t| t.landed == 0),
+        "the recording holds the flight up to the kill"
+    );
+    // AND the firmware was not started again after the kill
+    let after = stderr.split("mission sent").nth(1).unwrap_or("");
+    assert!(!after.contains(": restarted"), "{stderr}");
 }

@@ -374,6 +374,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     let requests = bus.publisher::<MissionRequest>().map_err(sub)?;
     let firmware = match (&firmware_bin, &ap_params) {
         (Some(b), Some(p)) => Some(super::firmware::Firmware::start_with(
+            "ArduPilot SITL",
             b,
             &super::firmware::ardupilot_args(p, args.autopilot_speedup),
             &with_suffix(&out, ".ardupilot.log"),
@@ -395,7 +396,11 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     );
     sup.start_all(&bus, &health)?;
     let request_id = match &firmware {
-        Some(fw) => super::firmware::send_when_ready(&bus, &ap_status, &requests, &mission, &log, fw)?,
+        Some(fw) => {
+            let id = super::firmware::send_when_ready(&bus, &ap_status, &requests, &mission, &log, fw)?;
+            fw.mid_flight();
+            id
+        }
         None => 0,
     };
     let wall0 = Instant::now();
@@ -435,6 +440,17 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             break;
         }
         let _ = health.drain(|h| sup.heard(h));
+        // the firmware gone mid-flight: stop the flight (services stopped cleanly below,
+        // the recording kept) rather than fly the stack on without its autopilot
+        if let Some(why) = firmware.as_ref().and_then(|fw| fw.exited()) {
+            outcome = Err(CliError::failure(format!(
+                "{why}: the flight stopped at {:.3} s; the recording is kept in `{}`, logs in `{}`",
+                ns_to_s(f.sim_ns),
+                out.display(),
+                log.display()
+            )));
+            break;
+        }
         let _ = trajs.drain(|t| {
             if let Ok(tr) = t.to_planner() {
                 f.traj = Some(tr);
