@@ -18,6 +18,9 @@
 //!
 //! `cargo bench --bench stack`
 
+mod common;
+use common::shipped_config_with;
+
 use std::process::Command;
 
 fn fly(dir: &std::path::Path, tag: &str, extra: &[&str]) -> (serde_json::Value, String) {
@@ -86,22 +89,6 @@ fn main() {
             println!("  {}", l.trim());
         }
     }
-}
-
-/// The shipped config changed by `edit`, its paths made absolute, written under `dir`.
-fn shipped_config_with(
-    dir: &std::path::Path,
-    name: &str,
-    edit: impl FnOnce(&mut aerobat_nodes::StackConfig),
-) -> String {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("config/stack.toml")).unwrap();
-    let mut cfg = aerobat_nodes::StackConfig::parse(&text, "config/stack.toml").unwrap();
-    cfg.resolve_paths(&root.join("config"));
-    edit(&mut cfg);
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, cfg.to_toml()).unwrap();
-    path.display().to_string()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

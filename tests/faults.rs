@@ -10,19 +10,10 @@
 
 use aerobat_messages::{BusMessage, MotorCommand, FAILSAFE_BAD_ESTIMATE, FAILSAFE_STALE_COMMAND};
 use std::path::PathBuf;
+mod common;
+use common::pid_of;
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-fn pid_of(service: &str, config: &str) -> Option<u32> {
-    let out = Command::new("pgrep")
-        .args(["-f", &format!("service {service} --config {config}")])
-        .output()
-        .ok()?;
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .next()
-        .and_then(|l| l.trim().parse().ok())
-}
 
 fn running(service: &str, config: &str) -> u32 {
     let t0 = Instant::now();

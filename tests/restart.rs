@@ -7,19 +7,10 @@
 //! lock-step flights of `tests/stack.rs` (test binaries run one after the other).
 
 use std::path::PathBuf;
+mod common;
+use common::pid_of;
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-fn pid_of(service: &str, config: &str) -> Option<u32> {
-    let out = Command::new("pgrep")
-        .args(["-f", &format!("service {service} --config {config}")])
-        .output()
-        .ok()?;
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .next()
-        .and_then(|l| l.trim().parse().ok())
-}
 
 #[test]
 fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {

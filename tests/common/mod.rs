@@ -30,3 +30,16 @@ pub fn hot_path_report(log: &str, service: &str) -> Option<(u64, u64)> {
         _ => None,
     }
 }
+
+/// The process id of the flight's `service` (`sim`, `controller`, ...) started with
+/// `--config CONFIG` (the flight's resolved config, which names the flight), if running.
+pub fn pid_of(service: &str, config: &str) -> Option<u32> {
+    let out = std::process::Command::new("pgrep")
+        .args(["-f", &format!("service {service} --config {config}")])
+        .output()
+        .ok()?;
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .next()
+        .and_then(|l| l.trim().parse().ok())
+}
