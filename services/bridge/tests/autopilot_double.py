@@ -21,7 +21,14 @@ rules (non-finite field, |q| off unit by > 1e-3, thrust outside [0, 1], THROTTLE
 mixed rate bits, thrust != -thrust_body[2]) is reported as a VIOLATION event.
 
 Events go to stdout as JSON lines; the first line is {"event": "port", "port": N}.
-Loopback only; ends after --duration seconds or when stdin closes.
+Loopback only; ends after --duration seconds or when stdin closes. A line "blackout S" on
+stdin drops every packet both ways for S seconds from then (event "blackout" with
+`last_sent_mono`, CLOCK_MONOTONIC s of the last packet sent before it).
+
+--arrivals FILE (for benches/mavlink.rs): every SET_ATTITUDE_TARGET's arrival, stamped by
+the kernel when the datagram reached the socket (SO_TIMESTAMPNS, moved onto
+CLOCK_MONOTONIC), with its q, body rates and thrust, one JSON line each, written at the end:
+the double's own Python scheduling does not enter the stamps.
 """
 import argparse
 import json
@@ -37,6 +44,8 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 T0 = time.monotonic()
+# Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS); Python's socket module does not name it
+SO_TIMESTAMPNS = 35
 
 
 def now():
@@ -74,6 +83,13 @@ class Double:
         self.garbage_done = False
         self.rx_start = None
         self.rx_last = None
+        self.last_sent_mono = None
+        self.arrivals = [] if a.arrivals else None
+        self.arrival_mono = None
+        if a.arrivals:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            # CLOCK_REALTIME -> CLOCK_MONOTONIC, taken once (a 2-minute run: no drift that matters)
+            self.rt_minus_mono = time.clock_gettime_ns(time.CLOCK_REALTIME) - time.monotonic_ns()
 
     def make_params(self):
         if self.px4:
@@ -93,6 +109,12 @@ class Double:
         if self.peer is None or self.in_blackout():
             return
         self.sock.sendto(msg.pack(self.m), self.peer)
+        self.last_sent_mono = time.monotonic()
+
+    def start_blackout(self, seconds):
+        self.blackout = (now(), now() + seconds)
+        event("blackout", seconds=seconds, last_sent_mono=self.last_sent_mono,
+              start_mono=time.monotonic())
 
     def custom_mode(self):
         if self.px4:
@@ -235,6 +257,11 @@ class Double:
         if self.a.log_setpoints:
             event("sp", thrust=sp.thrust, q=[round(v, 6) for v in sp.q])
 
+    def note_arrival(self, sp):
+        if self.arrivals is not None and self.arrival_mono is not None:
+            self.arrivals.append((self.arrival_mono, list(sp.q), sp.body_roll_rate, sp.body_pitch_rate,
+                                  sp.body_yaw_rate, sp.thrust))
+
     def check_loss(self):
         if not (self.in_control_mode() and self.armed) or self.failsafe:
             return
@@ -284,10 +311,23 @@ class Double:
     def receive(self):
         while True:
             try:
-                data, peer = self.sock.recvfrom(4096)
+                if self.arrivals is None:
+                    data, peer = self.sock.recvfrom(4096)
+                else:
+                    data, anc, _, peer = self.sock.recvmsg(4096, socket.CMSG_SPACE(16))
+                    self.arrival_mono = None
+                    for level, kind, raw in anc:
+                        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(raw) >= 16:
+                            sec, nsec = struct.unpack("<qq", raw[:16])
+                            self.arrival_mono = (sec * 1_000_000_000 + nsec - self.rt_minus_mono) * 1e-9
             except BlockingIOError:
                 return
             if self.in_blackout():
+                # lost on the link; the arrival log still shows the bridge's stream timing
+                if self.arrivals is not None:
+                    for msg in self.m.parse_buffer(data) or []:
+                        if msg.get_type() == "SET_ATTITUDE_TARGET":
+                            self.note_arrival(msg)
                 continue
             if self.peer is None:
                 event("peer", port=peer[1])
@@ -309,6 +349,7 @@ class Double:
         elif ty == "PARAM_REQUEST_READ":
             self.on_param_read(msg)
         elif ty == "SET_ATTITUDE_TARGET":
+            self.note_arrival(msg)
             self.on_setpoint(msg)
         elif ty == "ODOMETRY":
             if not getattr(self, "seen_odo", False):
@@ -320,8 +361,13 @@ class Double:
         end = time.monotonic() + self.a.duration
         while time.monotonic() < end:
             r, _, _ = select.select([self.sock, sys.stdin], [], [], 0.002)
-            if sys.stdin in r and not sys.stdin.readline():
-                break
+            if sys.stdin in r:
+                line = sys.stdin.readline()
+                if not line:
+                    break
+                words = line.split()
+                if len(words) == 2 and words[0] == "blackout":
+                    self.start_blackout(float(words[1]))
             self.receive()
             if now() - self.last_hb >= 1.0 / self.a.heartbeat_hz:
                 self.last_hb = now()
@@ -329,6 +375,10 @@ class Double:
             self.check_loss()
             self.telemetry()
             self.garbage()
+        if self.arrivals is not None:
+            with open(self.a.arrivals, "w") as f:
+                for t, q, p, qq, r, thrust in self.arrivals:
+                    f.write(json.dumps({"mono_s": t, "q": q, "rates": [p, qq, r], "thrust": thrust}) + "\n")
         event("end", counted=self.counted)
 
 
@@ -350,6 +400,7 @@ def main():
     p.add_argument("--garbage-at", type=float, default=1.0)
     p.add_argument("--drop-first-mode", action="store_true", help="never ACK the first DO_SET_MODE")
     p.add_argument("--log-setpoints", action="store_true")
+    p.add_argument("--arrivals", default=None, help="write every setpoint's kernel arrival stamp here")
     a = p.parse_args()
     if a.mode is None:
         a.mode = 3 if a.autopilot == "px4" else 0  # PX4 POSCTL, ArduCopter STABILIZE
