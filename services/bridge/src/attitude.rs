@@ -141,9 +141,15 @@ impl Shell<'_> {
         let now = monotonic_ns();
         self.drain_inputs(now);
         let command = matches!(wake, Wake::Message(_));
+        // the command went stale since the last setpoint: the failsafe setpoint goes out
+        // on this tick, not up to a period later
+        let turned_stale = self
+            .stream
+            .stale_after_ns()
+            .is_some_and(|t| self.last_sent_ns <= t && now > t);
         // on each command at once; else on the stream's deadline (one period after the
         // last setpoint), so the stream never stops with the commands
-        if command || now.saturating_sub(self.last_sent_ns) >= self.period_ns {
+        if command || turned_stale || now.saturating_sub(self.last_sent_ns) >= self.period_ns {
             self.send(now);
         }
         self.publish_telemetry();

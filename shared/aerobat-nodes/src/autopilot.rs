@@ -308,6 +308,15 @@ impl AttitudeStream {
         self.seen_idle = false;
     }
 
+    /// When the newest command turns stale, ns on the receive clock: the first instant
+    /// `update` no longer flies it (`command_timeout_s` after its receipt). A shell that
+    /// streams on a period sends a setpoint as soon as this passes, so the failsafe does
+    /// not wait for the next period. `None` before the first command.
+    pub fn stale_after_ns(&self) -> Option<u64> {
+        let timeout_ns = (self.p.command_timeout_s * 1e9) as u64;
+        self.newest.map(|r| r.at_ns.saturating_add(timeout_ns))
+    }
+
     /// Commands refused so far, count.
     pub fn rejected_count(&self) -> u64 {
         self.rejected

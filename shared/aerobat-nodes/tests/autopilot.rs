@@ -205,3 +205,22 @@ proptest! {
         prop_assert!(map.normalise(f64::NAN).is_finite());
     }
 }
+
+#[test]
+fn the_stale_deadline_is_the_first_instant_the_command_is_no_longer_flown() {
+    // GIVEN a take-off and a fly command received at 1 s
+    let mut s = AttitudeStream::new(params()).unwrap();
+    assert_eq!(s.stale_after_ns(), None);
+    s.on_command(&cmd(ATTITUDE_MODE_IDLE, Quat::IDENTITY, 0.0), 0)
+        .unwrap();
+    let t = 1000 * MS;
+    s.on_command(&cmd(ATTITUDE_MODE_FLY, Quat::IDENTITY, 6.0), t)
+        .unwrap();
+    // WHEN its stale deadline is asked
+    let d = s.stale_after_ns().unwrap();
+    // THEN it is command_timeout_s after the receipt, and `update` (a second reading of
+    // the same rule) flies the command up to it and descends 1 ns later
+    assert_eq!(d, t + 50 * MS);
+    assert_eq!(s.update(d, None).kind, SetpointKind::Fly);
+    assert_eq!(s.update(d + 1, None).kind, SetpointKind::LevelDescent);
+}
