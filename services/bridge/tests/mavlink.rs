@@ -422,7 +422,9 @@ fn half_a_second_of_lost_packets_raises_the_link_alarm_and_recovers_without_rest
     // WHEN the link goes quiet for 0.5 s
     // THEN the alarm fires, then clears, and the bridge still flies (no restart)
     let alarm = rig.status_where(20.0, |s| s.link_alarm == 1).expect("link alarm");
-    assert!(alarm.link_age_s > 0.1);
+    // (the rig keeps the default `bridge.mavlink.link_timeout_s`)
+    let timeout = aerobat_nodes::mavlink::MavlinkConfig::default().link_timeout_s;
+    assert!(alarm.link_age_s > timeout, "alarm at {} s", alarm.link_age_s);
     let back = rig.status_where(5.0, |s| s.link_alarm == 0).expect("link back");
     assert_eq!(back.step, AP_STEP_FLYING);
     assert!(d.all("failsafe").is_empty(), "PX4's 1 s timeout did not trip");

@@ -37,7 +37,9 @@ pub struct MavlinkConfig {
     /// SET_ATTITUDE_TARGET rate, Hz (>= 100: the floor; the stream period is
     /// also the stale-command deadline's tick).
     pub stream_rate_hz: f64,
-    /// No packet from the autopilot for this long: link alarm, s.
+    /// No packet from the autopilot for this long: link alarm, s (0.08: with the
+    /// detection tick and the status's wake-up the alarm is within the 100 ms;
+    /// the autopilot's 100 Hz telemetry makes 80 ms of silence a lost link).
     pub link_timeout_s: f64,
     /// Setpoints streamed at least this long before the mode switch, s (the setpoints
     /// must be streaming before OFFBOARD / GUIDED is asked; the default 1.2 s keeps the
@@ -70,7 +72,7 @@ impl Default for MavlinkConfig {
             target_system: 1,
             target_component: 1,
             stream_rate_hz: 100.0,
-            link_timeout_s: 0.1,
+            link_timeout_s: 0.08,
             stream_before_mode_s: 1.2,
             ack_timeout_s: 0.3,
             command_tries: 3,
