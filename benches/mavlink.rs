@@ -23,8 +23,11 @@
 //!   The supervisor's restart back-off is raised to 1 s for this flight so that the
 //!   restarted controller does not come back before the failsafe shows.
 //!
+//! Each is flown with the shipped config and with `stack.realtime_priority = 50`.
+//!
 //! `cargo bench --bench mavlink` (needs python3 with pymavlink; `AEROBAT_BENCH_FLIGHTS`
-//! flights, default 3). Loopback only; one flight at a time.
+//! flights per config, default 3; `AEROBAT_BENCH_DIR` keeps their files). Loopback only;
+//! one flight at a time.
 
 mod common;
 use common::shipped_config_with;
@@ -325,14 +328,11 @@ fn main() {
     let dir =
         std::env::var_os("AEROBAT_BENCH_DIR").map_or(tmp.path().to_path_buf(), std::path::PathBuf::from);
     // the shipped config; with SCHED_FIFO for the 1 kHz services and the bridge (its I/O
-    // threads inherit it); with a shorter link timeout (what (b)'s target needs)
-    let variants: [(&str, Variant); 3] = [
+    // threads inherit it)
+    let variants: [(&str, Variant); 2] = [
         ("shipped config", &|_| {}),
         ("stack.realtime_priority = 50", &|c| {
             c.stack.realtime_priority = 50
-        }),
-        ("bridge.mavlink.link_timeout_s = 0.08", &|c| {
-            c.bridge.mavlink.link_timeout_s = 0.08
         }),
     ];
     let mut k = 0;
