@@ -9,7 +9,7 @@
 
 use std::io::Read;
 use std::net::UdpSocket;
-use std::path::PathBuf;
+
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
@@ -21,26 +21,9 @@ const G: f64 = 9.80665;
 const MASS: f64 = 0.58;
 const F_MAX: f64 = 3.0;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 /// The stack config with `sim.hil = "ardupilot"` on `port`, written into `dir`.
-fn config(dir: &std::path::Path, port: u16) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("config/stack.toml")).unwrap();
-    let mut v: toml::Value = toml::from_str(&text).unwrap();
-    let stack = v["stack"].as_table_mut().unwrap();
-    stack.insert("clock".into(), "realtime".into());
-    stack.remove("mission");
-    let vehicle = root().join("config/vehicles/acl-variable-pitch.toml");
-    stack.insert("vehicle".into(), vehicle.display().to_string().into());
-    stack.insert("recordings".into(), dir.display().to_string().into());
-    let sim = v["sim"].as_table_mut().unwrap();
-    sim.insert("hil".into(), "ardupilot".into());
-    sim.insert("ardupilot_port".into(), i64::from(port).into());
-    let path = dir.join("stack.toml");
-    std::fs::write(&path, toml::to_string(&v).unwrap()).unwrap();
-    path
+fn config(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
+    common::hil_config(dir, "ardupilot", "ardupilot_port", port)
 }
 
 struct Sim {

@@ -6,7 +6,7 @@
 
 use std::io::Read;
 use std::net::TcpListener;
-use std::path::{Path, PathBuf};
+
 use std::process::{Child, Command, Stdio};
 
 mod common;
@@ -17,10 +17,6 @@ const DOUBLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/px4_double.py")
 const MASS: &str = "0.58";
 const F_MAX: &str = "3.0";
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 fn have_pymavlink() -> bool {
     Command::new("python3")
         .args(["-c", "import pymavlink"])
@@ -29,21 +25,8 @@ fn have_pymavlink() -> bool {
 }
 
 /// The stack config with `sim.hil = "px4"` on `port`, written into `dir`.
-fn config(dir: &Path, port: u16) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("config/stack.toml")).unwrap();
-    let mut v: toml::Value = toml::from_str(&text).unwrap();
-    let stack = v["stack"].as_table_mut().unwrap();
-    stack.insert("clock".into(), "realtime".into());
-    stack.remove("mission");
-    let vehicle = root().join("config/vehicles/acl-variable-pitch.toml");
-    stack.insert("vehicle".into(), vehicle.display().to_string().into());
-    stack.insert("recordings".into(), dir.display().to_string().into());
-    let sim = v["sim"].as_table_mut().unwrap();
-    sim.insert("hil".into(), "px4".into());
-    sim.insert("px4_port".into(), i64::from(port).into());
-    let path = dir.join("stack.toml");
-    std::fs::write(&path, toml::to_string(&v).unwrap()).unwrap();
-    path
+fn config(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
+    common::hil_config(dir, "px4", "px4_port", port)
 }
 
 struct Sim(Child);
