@@ -143,6 +143,8 @@ fn flight(dir: &Path, i: usize, variant: Variant) -> Result<Flight, String> {
         variant(c);
     });
     let prefix = aerobat_bus::unique_prefix("mavbench");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let stop = Arc::new(AtomicBool::new(false));
     let (commands, wc) = watch::<AttitudeCommand>(&prefix, stop.clone());
     let (status, ws) = watch::<AutopilotStatus>(&prefix, stop.clone());

@@ -21,6 +21,8 @@ fn aerobat() -> Command {
 fn status_mission_and_a_nan_message_on_a_running_stack() {
     let dir = tempfile::tempdir().unwrap();
     let prefix = aerobat_bus::unique_prefix("live");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let out = dir.path().join("live.mcap");
     let summary = dir.path().join("live.json");
     // GIVEN a real-time hover of the whole stack under a known prefix

@@ -94,6 +94,8 @@ fn plot_writes_the_figures_of_a_stack_flight() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("climb.mcap");
     let prefix = aerobat_bus::unique_prefix("plot");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let f = aerobat()
         .args([
             "fly",

@@ -151,13 +151,14 @@ fn controller(prefix: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<
 
 struct Rig {
     _dir: tempfile::TempDir,
-    bus: Bus,
     prefix: String,
     config: PathBuf,
     status: Subscriber<AutopilotStatus>,
     bridge: Child,
     stop: Arc<AtomicBool>,
     ctl: Option<std::thread::JoinHandle<()>>,
+    /// Last: it owns the prefix, whose files go once its ports and the bridge are gone.
+    bus: Bus,
 }
 
 impl Rig {

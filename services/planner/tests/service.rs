@@ -51,6 +51,8 @@ fn the_service_plans_the_start_mission_for_late_subscribers_and_answers_requests
     )
     .unwrap();
     let prefix = unique_prefix("plannersvc");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let mut child = Command::new(env!("CARGO_BIN_EXE_aerobat-planner"))
         .arg("--config")
         .arg(&cfg)

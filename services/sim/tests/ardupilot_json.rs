@@ -162,7 +162,9 @@ fn json_physics_follows_the_interface_rules() {
         s.local_addr().unwrap().port()
     };
     let cfg = config(dir.path(), port);
-    let prefix = format!("aptest{}", std::process::id());
+    let prefix = aerobat_bus::unique_prefix("aptest");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let sim = Sim::start(&cfg, &prefix);
     let mut d = Double {
         sock: UdpSocket::bind("127.0.0.1:0").unwrap(),

@@ -80,7 +80,9 @@ fn px4_simulator_interface_follows_the_lockstep_contract() {
         .unwrap()
         .port();
     let cfg = config(dir.path(), port);
-    let prefix = format!("px4test{}", std::process::id());
+    let prefix = aerobat_bus::unique_prefix("px4test");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let sim = Sim(Command::new(env!("CARGO_BIN_EXE_aerobat-sim"))
         .args(["--config", &cfg.display().to_string(), "--prefix", &prefix])
         .env("RUST_LOG", "info")

@@ -150,6 +150,7 @@ fn one_hop(n: usize, variant: Variant) {
     };
     let total = n + WARMUP;
     let prefix = unique_prefix("bench");
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let (ready_tx, ready_rx) = mpsc::channel();
     let sub_prefix = prefix.clone();
     let subscriber = std::thread::spawn(move || {
@@ -272,6 +273,7 @@ fn unix_datagram_floor(n: usize, condition: &str) {
 fn ping_pong(n: usize) {
     let total = n + WARMUP;
     let prefix = unique_prefix("pingpong");
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let (ready_tx, ready_rx) = mpsc::channel();
     let echo_prefix = prefix.clone();
     let echo = std::thread::spawn(move || {

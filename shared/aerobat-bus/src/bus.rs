@@ -78,6 +78,10 @@ pub struct BusConfig {
     /// How long opening a service is retried while another process creates, removes or
     /// cleans it up (default 2 s).
     pub open_timeout: Duration,
+    /// The prefix is private to this bus's process (set by [`BusConfig::isolated`]): the
+    /// bus removes the prefix's last iceoryx2 files when it drops and no node is left
+    /// under it ([`PrivatePrefix`]).
+    pub own_prefix: bool,
 }
 
 impl BusConfig {
@@ -91,6 +95,7 @@ impl BusConfig {
             iceoryx2_config: None,
             handle_signals: true,
             open_timeout: Duration::from_secs(2),
+            own_prefix: false,
         }
     }
 
@@ -100,9 +105,43 @@ impl BusConfig {
         self
     }
 
-    /// A config with a fresh [`unique_prefix`] (tests).
+    /// A config with a fresh [`unique_prefix`] (tests), owned by the bus made from it.
     pub fn isolated(node_name: &str) -> Self {
-        Self::new(node_name).with_prefix(unique_prefix(node_name))
+        let mut cfg = Self::new(node_name).with_prefix(unique_prefix(node_name));
+        cfg.own_prefix = true;
+        cfg
+    }
+
+    /// The iceoryx2 config of this bus config (prefix, root path, config file) and where
+    /// the file came from.
+    fn iceoryx2(&self) -> Result<(Config, String), BusError> {
+        valid_prefix(&self.prefix).map_err(|why| BusError::InvalidPrefix {
+            prefix: self.prefix.clone(),
+            why,
+        })?;
+        let (mut config, origin) = load_iceoryx2_config(self.iceoryx2_config.as_deref())?;
+        config.global.prefix = iceoryx2::prelude::FileName::new(self.prefix.as_bytes()).map_err(|e| {
+            BusError::InvalidPrefix {
+                prefix: self.prefix.clone(),
+                why: format!("{e:?}"),
+            }
+        })?;
+        if let Some(root) = &self.root_path {
+            let mut s = root.display().to_string();
+            if !s.ends_with('/') {
+                s.push('/');
+            }
+            let path = iceoryx2::prelude::Path::new(s.as_bytes()).map_err(|e| BusError::Config {
+                path: s.clone(),
+                why: format!("root path: {e:?}"),
+            })?;
+            std::fs::create_dir_all(&s).map_err(|e| BusError::Config {
+                path: s.clone(),
+                why: format!("root path: {e}"),
+            })?;
+            config.global.set_root_path(&path);
+        }
+        Ok((config, origin))
     }
 }
 
@@ -125,6 +164,8 @@ pub struct Bus {
     signal_mode: SignalHandlingMode,
     open_timeout: Duration,
     terminated: std::cell::Cell<bool>,
+    /// Declared after `node`, so it drops after it (see [`BusConfig::own_prefix`]).
+    _owned: PrivatePrefix,
 }
 
 impl std::fmt::Debug for Bus {
@@ -140,31 +181,7 @@ impl std::fmt::Debug for Bus {
 impl Bus {
     /// Create the node (see the crate docs for the config lookup and isolation).
     pub fn new(cfg: BusConfig) -> Result<Self, BusError> {
-        valid_prefix(&cfg.prefix).map_err(|why| BusError::InvalidPrefix {
-            prefix: cfg.prefix.clone(),
-            why,
-        })?;
-        let (mut config, origin) = load_iceoryx2_config(cfg.iceoryx2_config.as_deref())?;
-        config.global.prefix =
-            iceoryx2::prelude::FileName::new(cfg.prefix.as_bytes()).map_err(|e| BusError::InvalidPrefix {
-                prefix: cfg.prefix.clone(),
-                why: format!("{e:?}"),
-            })?;
-        if let Some(root) = &cfg.root_path {
-            let mut s = root.display().to_string();
-            if !s.ends_with('/') {
-                s.push('/');
-            }
-            let path = iceoryx2::prelude::Path::new(s.as_bytes()).map_err(|e| BusError::Config {
-                path: s.clone(),
-                why: format!("root path: {e:?}"),
-            })?;
-            std::fs::create_dir_all(&s).map_err(|e| BusError::Config {
-                path: s.clone(),
-                why: format!("root path: {e}"),
-            })?;
-            config.global.set_root_path(&path);
-        }
+        let (config, origin) = cfg.iceoryx2()?;
         let signal_mode = if cfg.handle_signals {
             SignalHandlingMode::HandleTerminationRequests
         } else {
@@ -183,6 +200,7 @@ impl Bus {
             .create::<Service>()
             .map_err(|e| node_err(e.to_string()))?;
         tracing::debug!(prefix = %cfg.prefix, node = %cfg.node_name, config = %origin, "bus node created");
+        let owned = PrivatePrefix(cfg.own_prefix.then(|| config.clone()));
         Ok(Self {
             node,
             config,
@@ -191,6 +209,7 @@ impl Bus {
             signal_mode,
             open_timeout: cfg.open_timeout,
             terminated: std::cell::Cell::new(false),
+            _owned: owned,
         })
     }
 
@@ -647,31 +666,61 @@ impl PrivatePrefix {
     pub fn own(&mut self, bus: &Bus) {
         self.0 = Some(bus.iceoryx2_config().clone());
     }
+
+    /// Takes charge of `cfg`'s prefix without a bus (a test or tool whose child processes
+    /// make the nodes): declare it before starting them, drop it after they are reaped.
+    pub fn of(cfg: &BusConfig) -> Result<Self, BusError> {
+        Ok(Self(Some(cfg.iceoryx2()?.0)))
+    }
+
+    /// [`PrivatePrefix::of`] `prefix` with the default iceoryx2 config (tests and
+    /// benches; an invalid prefix owns nothing, as no bus can be made on it).
+    pub fn named(prefix: &str) -> Self {
+        Self::of(&BusConfig::new("owner").with_prefix(prefix)).unwrap_or_default()
+    }
+}
+
+impl PrivatePrefix {
+    /// Removes the stale resources of every dead node under the prefix: the nodes left
+    /// alive, and the dead ones whose clean-up failed (another process may be cleaning
+    /// them up at the same moment), or `None` when they cannot be listed.
+    fn sweep(cfg: &Config) -> Option<(usize, usize)> {
+        use iceoryx2::node::{Node, NodeState};
+        use iceoryx2::prelude::CallbackProgression;
+        let (mut alive, mut failed) = (0, 0);
+        Node::<crate::Service>::list(cfg, |state| {
+            match state {
+                NodeState::Dead(v) => failed += usize::from(v.try_remove_stale_resources().is_err()),
+                _ => alive += 1,
+            }
+            CallbackProgression::Continue
+        })
+        .ok()?;
+        Some((alive, failed))
+    }
 }
 
 impl Drop for PrivatePrefix {
     fn drop(&mut self) {
-        use iceoryx2::node::{Node, NodeState};
-        use iceoryx2::prelude::CallbackProgression;
         let Some(cfg) = &self.0 else { return };
-        let mut left = 0;
-        let listed = Node::<crate::Service>::list(cfg, |state| {
-            match state {
-                NodeState::Dead(v) => {
-                    if v.try_remove_stale_resources().is_err() {
-                        left += 1;
-                    }
+        // a dead node another process is cleaning up is retried for up to 0.2 s; a live
+        // node means the prefix is still in use (its files stay, nothing waits)
+        for _ in 0..20 {
+            match Self::sweep(cfg) {
+                Some((0, 0)) => {
+                    // SAFETY: no node is left under this private prefix, and no process
+                    // but this one uses it (the `own` contract), so nobody uses the segment.
+                    let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<crate::Service>(cfg) };
+                    return;
                 }
-                _ => left += 1,
+                Some((0, _)) => std::thread::sleep(Duration::from_millis(10)),
+                Some((alive, _)) => {
+                    tracing::debug!("{alive} node(s) alive under the prefix: its files stay");
+                    return;
+                }
+                None => return,
             }
-            CallbackProgression::Continue
-        });
-        if listed.is_ok() && left == 0 {
-            // SAFETY: no node is left under this private prefix, and no process but this
-            // one uses it (the `own` contract), so nobody uses the segment.
-            let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<crate::Service>(cfg) };
-        } else {
-            tracing::debug!("{left} node(s) left under the prefix: its management segment stays");
         }
+        tracing::debug!("dead nodes under the prefix could not be cleaned up: its files stay");
     }
 }

@@ -582,6 +582,8 @@ fn explicit_config_files_are_used_or_refused() {
 fn a_separate_root_path_isolates_too() {
     let dir = std::env::temp_dir().join(format!("aerobat-bus-root-{}", std::process::id()));
     let prefix = aerobat_bus::unique_prefix("root");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let mut c = BusConfig::new("a").with_prefix(&prefix);
     c.root_path = Some(dir.clone());
     let a = Bus::new(c).unwrap();

@@ -7,6 +7,8 @@ use aerobat_messages::{Header, Imu};
 #[test]
 fn the_environment_sets_the_prefix() {
     let p = unique_prefix("env");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&p);
     std::env::set_var(PREFIX_ENV, &p);
     assert_eq!(BusConfig::new("a").prefix, p);
     assert_eq!(

@@ -63,6 +63,8 @@ fn receive_from(sub: &aerobat_bus::Subscriber<Imu>, pid: u32, n: usize) -> Vec<u
 #[test]
 fn a_killed_publisher_process_restarts_and_is_cleaned_up() {
     let prefix = unique_prefix("proc");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let bus = Bus::new(BusConfig::new("parent").with_prefix(prefix.clone())).unwrap();
     let sub = bus.subscriber::<Imu>().unwrap();
 

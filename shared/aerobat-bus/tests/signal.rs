@@ -22,27 +22,33 @@ use std::time::{Duration, Instant};
 
 const CHILD_ENV: &str = "AEROBAT_BUS_SIGNAL_CHILD";
 
-/// The loop of the child; prints `READY` from its first wake-up and `EXIT <result>` as
-/// soon as `run` returns.
+/// The loop of the child; prints `READY <prefix>` from its first wake-up and `EXIT
+/// <result>` as soon as `run` returns.
 fn child_run(busy: bool) -> Exit {
     let bus = Bus::new(BusConfig::isolated("sigchild")).unwrap();
     let prefix = bus.prefix().to_string();
     let sub = bus.subscriber::<Imu>().unwrap();
-    std::thread::spawn(move || {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stopped = stop.clone();
+    let publisher = std::thread::spawn(move || {
         let mut cfg = BusConfig::new("sigpub").with_prefix(prefix);
         cfg.handle_signals = false;
         let bus = Bus::new(cfg).unwrap();
         let p = bus.publisher::<Imu>().unwrap();
+        let mut last = None;
         for seq in 0.. {
-            let _ = p.publish(&Imu {
-                header: Header::new(seq, seq),
-                ..Default::default()
-            });
-            std::thread::sleep(if busy {
-                Duration::from_millis(1)
-            } else {
-                Duration::from_secs(3600)
-            });
+            if stopped.load(std::sync::atomic::Ordering::Relaxed) {
+                break;
+            }
+            // busy: 1 kHz; idle: one message, then silence until told to stop
+            if busy || last.is_none() {
+                let _ = p.publish(&Imu {
+                    header: Header::new(seq, seq),
+                    ..Default::default()
+                });
+                last = Some(seq);
+            }
+            std::thread::sleep(Duration::from_millis(1));
         }
     });
     let waitset = bus.waitset().unwrap();
@@ -57,7 +63,7 @@ fn child_run(busy: bool) -> Exit {
             sub.drain(|_| {}).unwrap();
             if !ready {
                 ready = true;
-                println!("READY");
+                println!("READY {}", bus.prefix());
                 std::io::stdout().flush().unwrap();
             }
         }
@@ -66,6 +72,9 @@ fn child_run(busy: bool) -> Exit {
     // at once, before the loop, the ports and the node are dropped
     println!("EXIT {:?}", exit.as_ref().map_err(|e| e.to_string()));
     std::io::stdout().flush().unwrap();
+    // the publisher's node goes first, so that this bus, last on its prefix, removes it
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    publisher.join().unwrap();
     exit.unwrap()
 }
 
@@ -121,7 +130,8 @@ fn time_to_exit(mode: &str, signal: Signal) -> Duration {
             return (line[i..].to_string(), at);
         }
     };
-    next("READY");
+    let (ready, _) = next("READY");
+    let prefix = ready.trim_start_matches("READY").trim().to_string();
     // let the loop settle into its waits (not a multiple of its 20 ms bound, so that an
     // idle loop is caught mid-wait)
     std::thread::sleep(Duration::from_millis(110));
@@ -132,6 +142,8 @@ fn time_to_exit(mode: &str, signal: Signal) -> Duration {
     assert_eq!(line, "EXIT Ok(Terminated)", "{mode}");
     let status = child.0.wait().unwrap();
     assert!(status.success(), "{mode}: child {status}");
+    // the child removed its prefix's files; a dead node's are swept here
+    drop(aerobat_bus::PrivatePrefix::named(&prefix));
     at.duration_since(sent)
 }
 
