@@ -9,6 +9,7 @@ use aerobat_messages::{SimTruth, Trajectory};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+mod common;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -48,6 +49,43 @@ fn wait_still(
     None
 }
 
+/// The first truth above 0.5 m (within 60 s of wall time).
+fn airborne(sub: &aerobat_bus::Subscriber<SimTruth>) -> Option<SimTruth> {
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(60) {
+        if let Some(t) = sub.latest().ok().flatten().filter(|t| t.pos[2] > 0.5) {
+            return Some(t);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    None
+}
+
+/// The last truth of the sim `old` (pid, just killed) and the first of the one that
+/// replaced it on the stack of `cfg` (within 20 s of wall time).
+fn truths_across_a_restart(
+    sub: &aerobat_bus::Subscriber<SimTruth>,
+    old: u32,
+    cfg: &std::path::Path,
+) -> Option<(SimTruth, SimTruth)> {
+    let t0 = Instant::now();
+    let cfg = cfg.display().to_string();
+    let mut last_old = None;
+    while t0.elapsed() < Duration::from_secs(20) {
+        // checked before the drain: what is drained before a new sim runs is the old one's
+        let new = common::pid_of("sim", &cfg).is_some_and(|p| p != old);
+        // (the 1 kHz buffer holds 8 s of truths: the drain misses none)
+        let mut drained = Vec::new();
+        let _ = sub.drain(|t| drained.push(*t));
+        match (drained.first(), drained.last()) {
+            (Some(&first), _) if new => return last_old.map(|o| (o, first)),
+            (_, Some(&last)) => last_old = Some(last),
+            _ => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+    None
+}
+
 #[test]
 fn a_lockstep_launch_pauses_once_landed_and_resumes_for_a_new_mission() {
     // GIVEN the shipped stack config (lock-step, start mission climb-1m), recording into
@@ -61,6 +99,8 @@ fn a_lockstep_launch_pauses_once_landed_and_resumes_for_a_new_mission() {
         .replace("\"../recordings\"", &format!("\"{}\"", dir.path().display()));
     std::fs::write(&cfg, text).unwrap();
     let prefix = aerobat_bus::unique_prefix("launch");
+    // owned: its last iceoryx2 files go when this test is done (dropped last)
+    let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
     let bus = Bus::new(BusConfig::new("test").with_prefix(prefix.clone())).unwrap();
     let truths = bus.polled_subscriber::<SimTruth>().unwrap();
     let plans = bus.polled_subscriber::<Trajectory>().unwrap();
@@ -95,7 +135,29 @@ fn a_lockstep_launch_pauses_once_landed_and_resumes_for_a_new_mission() {
         .output()
         .unwrap();
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
-    // THEN simulated time goes on: the new flight is flown and it pauses again after it
+    // AND the sim is killed once the vehicle is up
+    airborne(&truths).expect("the second mission never took off");
+    let sim = common::pid_of("sim", &cfg.display().to_string()).expect("the sim runs");
+    assert!(Command::new("kill")
+        .args(["-9", &sim.to_string()])
+        .status()
+        .unwrap()
+        .success());
+    // THEN the restarted sim resumes the world where the killed one left it (lock-step:
+    // the world waited), in the air, not on the ground at t = 0: its first truth is the
+    // step after the killed sim's last (a few at most), within 1 cm
+    let (before, after) = truths_across_a_restart(&truths, sim, &cfg).expect("no truth across the restart");
+    let moved = (0..3)
+        .map(|i| (after.pos[i] - before.pos[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let dt = after.header.stamp_ns as i64 - before.header.stamp_ns as i64;
+    eprintln!("sim restarted: {dt} ns and {moved:.2e} m after the killed sim's last truth");
+    assert!(
+        (1..=5_000_000).contains(&dt) && after.landed == 0 && moved < 0.01,
+        "the killed sim's last truth {before:?}, the restarted one's first {after:?}"
+    );
+    // AND simulated time goes on: the new flight is flown and it pauses again after it
     let again = wait_still(&truths, Duration::from_secs(2), Duration::from_secs(120));
     let mut end2 = None;
     let _ = plans.drain(|t| end2 = Some(t.start_ns + (t.duration() * 1e9) as u64));

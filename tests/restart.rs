@@ -60,8 +60,11 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
     }
     let status = fly.wait().unwrap();
     let log = std::fs::read_to_string(format!("{}.log", out.display())).unwrap_or_default();
-    assert!(status.success(), "fly failed; service log:\n{log}");
+    // THEN fly exits 1: the killed recorder lost part of the flight (a lost recording is
+    // a failed flight, whatever the vehicle did)
+    assert_eq!(status.code(), Some(1), "service log:\n{log}");
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["recording_whole"], false, "{s}");
     // AND the vehicle stayed within 0.3 m of the reference, landed, and every restart is
     // counted
     let max = s["tracking_max_m"].as_f64().unwrap();
@@ -79,4 +82,24 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
     let second = aerobat_recording::open(dir.path().join("restart-1.mcap")).expect("second file opens");
     assert!(second.recovery().complete, "{:?}", second.recovery());
     assert!(second.messages().len() > 1000);
+    // AND the summary's one lost span runs from the killed file's newest IMU message to
+    // the restarted file's oldest, as read from the files themselves
+    let imu = |r: &aerobat_recording::Recording| {
+        r.topic_messages("aerobat/imu")
+            .map(|m| aerobat_messages::ns_to_s(m.log_time_ns))
+            .collect::<Vec<_>>()
+    };
+    let (a, b) = (imu(&first), imu(&second));
+    let lost = s["recording_kept"]["lost"].as_array().unwrap();
+    assert_eq!(lost.len(), 1, "{s}");
+    let (from, to) = (
+        lost[0]["from_s"].as_f64().unwrap(),
+        lost[0]["to_s"].as_f64().unwrap(),
+    );
+    assert_eq!(from, *a.last().unwrap(), "{s}");
+    assert_eq!(to, b[0], "{s}");
+    // (the kill came after a flush at most 1 s old, the restart within the backoff)
+    assert!(to - from > 0.05 && to - from < 2.0, "lost {from} .. {to}");
+    let files = s["recording_kept"]["files"].as_array().unwrap();
+    assert_eq!(files.len(), 2, "{s}");
 }

@@ -115,6 +115,12 @@ pub struct FlightSummary {
     pub messages_recorded: u64,
     /// Sequence gaps (messages missing) the recorder saw.
     pub gaps: u64,
+    /// The recording holds the whole flight (every file finished, no lost span; else
+    /// `fly` exits 1).
+    pub recording_whole: bool,
+    /// The recording's files (a restarted recorder starts a new one), what went wrong
+    /// with them, and the spans of the flight no file holds.
+    pub recording_kept: super::kept::Kept,
     /// Service restarts.
     pub restarts: u64,
     /// Services killed by the supervisor's watchdog (no heartbeat within the deadline).
@@ -475,18 +481,8 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         let _ = att.drain(|a| f.idle = a.mode == ATTITUDE_MODE_IDLE);
         // A restarted sim continues the world from the newest truth (not from the ground).
         let resume = with_suffix(&out, ".sim-resume.json");
-        sup.poll(&bus, &mut |name| match (name, &f.last_truth) {
-            ("sim", Some(t)) => match std::fs::write(&resume, truth_json(t)) {
-                Ok(()) => vec![(SIM_RESUME_ENV.to_string(), resume.display().to_string())],
-                Err(e) => {
-                    tracing::warn!(
-                        "cannot write `{}`: {e}: the sim restarts from home",
-                        resume.display()
-                    );
-                    Vec::new()
-                }
-            },
-            _ => Vec::new(),
+        sup.poll(&bus, &mut |name| {
+            super::supervisor::sim_resume_env(name, f.last_truth.as_ref(), &resume)
         });
         if let Some(p) = &f.plan {
             if p.status != PLAN_OK && p.status != PLAN_PLANNING && f.traj.is_none() {
@@ -546,7 +542,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         None => String::new(),
     };
     let _ = bus.cleanup_dead_nodes();
-    let (messages_recorded, gaps) = read_sidecar(&with_suffix(&out, ".json"));
+    let kept = super::kept::check(&out, f.sim_ns);
     let s = FlightSummary {
         mission: name,
         recording: out.display().to_string(),
@@ -564,8 +560,10 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             .plan
             .filter(|p| p.status != PLAN_OK)
             .map(|p| p.reason().to_string()),
-        messages_recorded,
-        gaps,
+        messages_recorded: kept.messages,
+        gaps: kept.gaps,
+        recording_whole: kept.is_whole(),
+        recording_kept: kept,
         restarts,
         watchdog_kills,
         crashes: f.touchdowns.iter().filter(|t| t.crash).count() as u64,
@@ -589,20 +587,14 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             ))
         )));
     }
+    if outcome.is_ok() && !s.recording_whole {
+        eprint!("{}", report(&s));
+        return Err(CliError::failure(format!(
+            "the recording does not hold the whole flight:\n  {}",
+            s.recording_kept.problems.join("\n  ")
+        )));
+    }
     outcome.map(|()| s)
-}
-
-/// The environment variable naming the file a restarted sim resumes from.
-pub const SIM_RESUME_ENV: &str = "AEROBAT_SIM_RESUME";
-
-/// A truth message as the JSON the sim service reads at a resume.
-fn truth_json(t: &SimTruth) -> String {
-    serde_json::json!({
-        "stamp_ns": t.header.stamp_ns,
-        "pos": t.pos, "vel": t.vel, "q": t.q, "omega": t.omega, "thrust": t.thrust,
-        "landed": t.landed,
-    })
-    .to_string()
 }
 
 /// `path` with `suffix` appended to its file name.
@@ -612,25 +604,13 @@ pub fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(s)
 }
 
-/// Messages and gaps from the recorder's sidecar JSON (0, 0 when it is missing).
-fn read_sidecar(path: &Path) -> (u64, u64) {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return (0, 0);
-    };
-    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
-        return (0, 0);
-    };
-    let get = |k: &str| v.get(k).and_then(|x| x.as_u64()).unwrap_or(0);
-    (get("messages"), get("gaps"))
-}
-
 /// The summary as text.
 pub fn report(s: &FlightSummary) -> String {
     format!(
         "flight `{}` ({}): {:.2} s simulated in {:.2} s of wall time ({:.1}x real time)\n\
          tracking: RMS {:.3} m, max {:.3} m over the {:.2} s trajectory\n\
          failsafes: {} episode(s), {} motor command(s); {}\n\
-         recorded {} messages, {} gap(s), {} restart(s) ({} by the watchdog): {}\n\
+         recorded {} messages{}, {} gap(s), {} restart(s) ({} by the watchdog): {}\n\
          touchdowns: {}, crashes: {}\n{}",
         s.mission,
         s.clock,
@@ -648,10 +628,15 @@ pub fn report(s: &FlightSummary) -> String {
             "NOT landed at the end"
         },
         s.messages_recorded,
+        if s.recording_whole {
+            String::new()
+        } else {
+            format!(" (INCOMPLETE: {} problem(s))", s.recording_kept.problems.len())
+        },
         s.gaps,
         s.restarts,
         s.watchdog_kills,
-        s.recording,
+        s.recording_kept.files.join(", "),
         s.touchdowns.len(),
         s.crashes,
         if s.autopilot.is_empty() {

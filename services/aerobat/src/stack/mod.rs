@@ -3,6 +3,7 @@
 
 pub mod firmware;
 pub mod fly;
+pub mod kept;
 pub mod mission;
 pub mod replay;
 pub mod replay_ipc;
@@ -100,6 +101,12 @@ pub fn launch(config: &Path, prefix: Option<&str>) -> Result<(), CliError> {
     let health = bus
         .subscriber::<aerobat_messages::ServiceHealth>()
         .map_err(|e| CliError::failure(e.to_string()))?;
+    let truths = bus
+        .polled_subscriber::<aerobat_messages::SimTruth>()
+        .map_err(|e| CliError::failure(e.to_string()))?;
+    // a restarted sim resumes the world from the newest truth (as under `fly`)
+    let resume = std::env::temp_dir().join(format!("{prefix}sim-resume.json"));
+    let mut last_truth = None;
     let lockstep =
         (loaded.config.stack.clock == aerobat_nodes::ClockMode::Lockstep).then_some(&loaded.config.lockstep);
     let mut sup = supervisor::Supervisor::new(config, &prefix, &loaded.config.supervisor, None)?
@@ -109,8 +116,12 @@ pub fn launch(config: &Path, prefix: Option<&str>) -> Result<(), CliError> {
     tracing::info!("all services running; Ctrl-C stops the stack");
     while bus.wait(std::time::Duration::from_millis(20)) {
         let _ = health.drain(|h| sup.heard(h));
-        sup.poll(&bus, &mut |_| Vec::new());
+        let _ = truths.drain(|t| last_truth = Some(*t));
+        sup.poll(&bus, &mut |name| {
+            supervisor::sim_resume_env(name, last_truth.as_ref(), &resume)
+        });
     }
+    let _ = std::fs::remove_file(&resume);
     tracing::info!("stopping the stack");
     let killed = sup.stop_all();
     let _ = bus.cleanup_dead_nodes();

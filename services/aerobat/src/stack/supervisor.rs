@@ -25,7 +25,7 @@
 
 use crate::error::CliError;
 use aerobat_bus::{Bus, Subscriber};
-use aerobat_messages::ServiceHealth;
+use aerobat_messages::{ServiceHealth, SimTruth};
 use aerobat_nodes::config::{LockstepConfig, SupervisorConfig};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -384,4 +384,37 @@ pub fn request_id() -> u64 {
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(1)
         .max(1)
+}
+
+/// The environment variable naming the file a restarted sim resumes from.
+pub const SIM_RESUME_ENV: &str = "AEROBAT_SIM_RESUME";
+
+/// A truth message as the JSON the sim service reads at a resume.
+fn truth_json(t: &SimTruth) -> String {
+    serde_json::json!({
+        "stamp_ns": t.header.stamp_ns,
+        "pos": t.pos, "vel": t.vel, "q": t.q, "omega": t.omega, "thrust": t.thrust,
+        "landed": t.landed,
+    })
+    .to_string()
+}
+
+/// The environment of a restarted `name`: for the sim, [`SIM_RESUME_ENV`] naming `path`,
+/// where the newest truth `last` is written first, so that it continues the world rather
+/// than start again on the ground; nothing for the other services, or when there is no
+/// truth yet or the file cannot be written (logged: the sim then restarts from home).
+pub fn sim_resume_env(name: &str, last: Option<&SimTruth>, path: &Path) -> Vec<(String, String)> {
+    let (Some(t), "sim") = (last, name) else {
+        return Vec::new();
+    };
+    match std::fs::write(path, truth_json(t)) {
+        Ok(()) => vec![(SIM_RESUME_ENV.to_string(), path.display().to_string())],
+        Err(e) => {
+            tracing::warn!(
+                "cannot write `{}`: {e}: the sim restarts from home",
+                path.display()
+            );
+            Vec::new()
+        }
+    }
 }
