@@ -21,6 +21,23 @@
 //! the recorder keeps draining (and dropping) so the flight goes on; it still exits 0
 //! and the sidecar says what failed.
 //!
+//! Limits ([`parts`]): before a message that finds the current file at
+//! `recorder.max_file_mb` (its bytes so far plus the open chunk uncompressed) or its span
+//! of log times at `recorder.max_file_s`, the file is finished with its sidecar and the
+//! recording goes on in the next part, `<stem>.1.mcap`, `<stem>.2.mcap`... Every part
+//! starts with the embedded records of [`embed`] and every schema and channel, so it
+//! reads and replays alone; MCAP sequence numbers go on across parts (no message is lost
+//! or written twice at a cut). Each sidecar adds `part` (0 for the first file), `ended`
+//! (`max_file_mb`, `max_file_s`, `min_free_mb` or `stopped`) and `next` (the next part's
+//! file name, null for the last). With `recorder.keep_files = N` only the newest N
+//! parts (and sidecars) of this recording stay: older ones are deleted, logged at info.
+//! `recorder.min_free_mb` is a free-space floor of the recordings folder (statvfs), read
+//! when a part opens and then at most once a second of wall time: below it the oldest
+//! finished parts are deleted first when `keep_files` is set (the newest data matter
+//! most); if the space is still short, the file is finished (readable), nothing more is
+//! written, the error names the folder, free space and floor, health goes to ERROR, the
+//! sidecar's `error` says why, and the flight goes on.
+//!
 //! Beside the raw topics it writes the Foxglove view of the flight ([`view`]: transforms,
 //! scene, attitude command in the SDK's protobuf schemas, thinned to display rates) and,
 //! with `[viewer] listen`, serves the same messages live ([`live`]), also when
@@ -30,6 +47,7 @@
 
 pub mod embed;
 pub mod live;
+pub mod parts;
 pub mod summary;
 pub mod taps;
 pub mod view;
@@ -38,7 +56,7 @@ use aerobat_bus::{Control, EventLoop, Exit, Wake};
 use aerobat_messages::{
     s_to_ns, BusMessage, MotorCommand, ServiceHealth, HEALTH_ERROR, HEALTH_STOPPING, TOPICS,
 };
-use aerobat_recording::{Recorder, RecorderOptions, TopicId};
+use aerobat_recording::{Recorder, RecorderOptions, RecorderStats, TopicId};
 use aerobat_runtime::{monotonic_ns, Health, RuntimeError, ServiceArgs};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -61,9 +79,10 @@ struct Batches {
     held: Batch,
 }
 
-/// The recording side: the recorder (none if the file could not be created) and the
-/// first error.
+/// The recording side: the recorder of the current part (none if the file could not be
+/// created, or once the recording stopped) and the first error.
 struct Sink {
+    /// The current part's file.
     path: PathBuf,
     recorder: Option<Recorder>,
     ids: Vec<TopicId>,
@@ -81,12 +100,101 @@ struct Sink {
     clock: Option<u64>,
     /// Messages stamped beyond the clock plus [`FUTURE_HORIZON_NS`], count.
     future: u64,
+    /// What every part starts with and how it is cut (none without a file).
+    parts: Option<Parts>,
+}
+
+/// The recording's parts: what each one embeds, the limits, the ring.
+struct Parts {
+    /// The first part's file, which names the others ([`parts::part_path`]).
+    base: PathBuf,
+    /// Index of the current part.
+    index: u32,
+    /// Log time of the current part's first message, ns.
+    first_ns: Option<u64>,
+    limits: parts::Limits,
+    ring: parts::Ring,
+    /// The metadata and attachments of [`embed`], copied into every part.
+    meta: aerobat_recording::MetadataRecord,
+    files: Vec<aerobat_recording::AttachmentRecord>,
+    cfg: aerobat_nodes::config::RecorderConfig,
+    /// The current part's counters and why it ended once it was finished early (the
+    /// floor), for the last sidecar.
+    closed: Option<(RecorderStats, parts::Ended)>,
+    /// Wall time of the next free-space check, ns (none: at the next drain).
+    next_free_check_ns: Option<u64>,
 }
 
 /// The Foxglove view of `stack`'s vehicle.
 fn view_of(stack: &aerobat_nodes::LoadedStack) -> view::View {
     let v = &stack.vehicle.vehicle;
     view::View::new(v.arm, v.actuator.f_min, v.actuator.f_max)
+}
+
+/// A part's recorder at `path`: the embedded records first (a file cut short still
+/// carries them), then every topic; returns it with the raw and the Foxglove topic ids.
+fn open_part(path: &Path, p: &Parts) -> Result<(Recorder, Vec<TopicId>, Vec<TopicId>), String> {
+    let cfg = &p.cfg;
+    path.parent()
+        .map_or(Ok(()), std::fs::create_dir_all)
+        .map_err(|e| format!("cannot create the recordings folder of {}: {e}", path.display()))?;
+    let options = RecorderOptions {
+        flush_interval_ns: s_to_ns(cfg.flush_interval_s),
+        chunk_size: p.limits.chunk_size(),
+        ..RecorderOptions::default()
+    };
+    let mut r = Recorder::create(path, options).map_err(|e| e.to_string())?;
+    let mut meta = p.meta.clone();
+    if cfg.rotates() {
+        // which part of which recording this is (a part replays alone, but may be found alone)
+        meta.entries.insert("part".into(), p.index.to_string());
+        meta.entries.insert(
+            "recording".into(),
+            p.base
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        );
+    }
+    r.add_metadata(&meta).map_err(|e| e.to_string())?;
+    for f in &p.files {
+        r.add_attachment(f).map_err(|e| e.to_string())?;
+    }
+    let ids = TOPICS
+        .iter()
+        .map(|t| {
+            let id = r.add_topic(
+                t.service,
+                t.schema_name,
+                t.schema,
+                aerobat_messages::MESSAGE_ENCODING,
+            )?;
+            r.set_seq_stride(id, cfg.keep_every_of(t.service));
+            Ok(id)
+        })
+        .collect::<Result<Vec<_>, aerobat_recording::RecorderError>>()
+        .map_err(|e| e.to_string())?;
+    let fox_topics = if cfg.foxglove {
+        &view::FOXGLOVE_TOPICS[..]
+    } else {
+        &[]
+    };
+    let fox_ids = fox_topics
+        .iter()
+        .map(|t| {
+            let schema = (t.schema)().ok_or_else(|| format!("{}: the SDK gives no schema", t.name))?;
+            r.add_topic_encoded(
+                t.name,
+                &aerobat_recording::TopicSchema {
+                    name: &schema.name,
+                    encoding: &schema.encoding,
+                    data: &schema.data,
+                },
+                view::FOXGLOVE_ENCODING,
+            )
+            .map_err(|e| e.to_string())
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    Ok((r, ids, fox_ids))
 }
 
 impl Sink {
@@ -104,79 +212,164 @@ impl Sink {
             written: 0,
             clock: None,
             future: 0,
+            parts: None,
         }
     }
 
     fn create(path: &Path, stack: &aerobat_nodes::LoadedStack, live: Option<live::Live>) -> Sink {
         let cfg = &stack.config.recorder;
-        let opened = path
-            .parent()
-            .map_or(Ok(()), std::fs::create_dir_all)
-            .map_err(|e| format!("cannot create the recordings folder of {}: {e}", path.display()))
-            .and_then(|()| {
-                let options = RecorderOptions {
-                    flush_interval_ns: s_to_ns(cfg.flush_interval_s),
-                    ..RecorderOptions::default()
-                };
-                let mut r = Recorder::create(path, options).map_err(|e| e.to_string())?;
-                // what a replay needs, first: a file cut short still carries it
-                let (meta, files) = embed::of_stack(stack).records(aerobat_runtime::version::unix_time_ns());
-                r.add_metadata(&meta).map_err(|e| e.to_string())?;
-                for f in &files {
-                    r.add_attachment(f).map_err(|e| e.to_string())?;
-                }
-                let ids = TOPICS
-                    .iter()
-                    .map(|t| {
-                        let id = r.add_topic(
-                            t.service,
-                            t.schema_name,
-                            t.schema,
-                            aerobat_messages::MESSAGE_ENCODING,
-                        )?;
-                        r.set_seq_stride(id, cfg.keep_every_of(t.service));
-                        Ok(id)
-                    })
-                    .collect::<Result<Vec<_>, aerobat_recording::RecorderError>>()
-                    .map_err(|e| e.to_string())?;
-                let fox_topics = if cfg.foxglove {
-                    &view::FOXGLOVE_TOPICS[..]
-                } else {
-                    &[]
-                };
-                let fox_ids = fox_topics
-                    .iter()
-                    .map(|t| {
-                        let schema =
-                            (t.schema)().ok_or_else(|| format!("{}: the SDK gives no schema", t.name))?;
-                        r.add_topic_encoded(
-                            t.name,
-                            &aerobat_recording::TopicSchema {
-                                name: &schema.name,
-                                encoding: &schema.encoding,
-                                data: &schema.data,
-                            },
-                            view::FOXGLOVE_ENCODING,
-                        )
-                        .map_err(|e| e.to_string())
-                    })
-                    .collect::<Result<Vec<_>, String>>()?;
-                Ok((r, ids, fox_ids))
-            });
+        let (meta, files) = embed::of_stack(stack).records(aerobat_runtime::version::unix_time_ns());
         let mut sink = Sink::without_file(stack, live);
-        sink.path = path.into();
-        match opened {
+        sink.parts = Some(Parts {
+            base: path.into(),
+            index: 0,
+            first_ns: None,
+            limits: parts::Limits::of(cfg),
+            ring: parts::Ring::default(),
+            meta,
+            files,
+            cfg: cfg.clone(),
+            closed: None,
+            next_free_check_ns: None,
+        });
+        sink.open(path);
+        sink
+    }
+
+    /// Opens the part at `path` as the current one; an error is logged and kept.
+    fn open(&mut self, path: &Path) {
+        self.path = path.into();
+        let Some(p) = self.parts.as_mut() else { return };
+        p.first_ns = None;
+        p.closed = None;
+        match open_part(path, p) {
             Ok((r, ids, fox_ids)) => {
-                sink.recorder = Some(r);
-                sink.ids = ids;
-                sink.fox_ids = fox_ids;
+                self.recorder = Some(r);
+                self.ids = ids;
+                self.fox_ids = fox_ids;
             }
             Err(e) => {
                 tracing::error!(path = %path.display(), "not recording: {e}");
-                sink.error = Some(e);
+                self.error.get_or_insert(e);
             }
         }
-        sink
+    }
+
+    /// Ends the current part (`ended` says why) and writes its sidecar; `next` names the
+    /// part that follows it. Returns whether the file was finished.
+    fn end_part(&mut self, taps: &[Box<dyn Tap>], ended: parts::Ended, next: Option<&Path>) -> bool {
+        // finished earlier (the floor): its counters and reason were kept
+        let closed = self.parts.as_ref().and_then(|p| p.closed.clone());
+        let ended = closed.as_ref().map_or(ended, |c| c.1);
+        let (finished, stats) = match self.recorder.as_mut().map(|r| r.finish()) {
+            Some(Ok(stats)) => (true, Some(stats)),
+            Some(Err(e)) => {
+                if self.error.is_none() {
+                    tracing::error!(path = %self.path.display(), "finishing the recording failed: {e}");
+                    self.error = Some(e.to_string());
+                }
+                (false, self.recorder.as_ref().map(|r| r.stats()))
+            }
+            None => match closed {
+                Some((stats, _)) => (true, Some(stats)),
+                None => (false, None),
+            },
+        };
+        self.recorder = None;
+        let part = self.parts.as_ref().map_or(0, |p| p.index);
+        let mut doc = summary::sidecar(&self.path, taps, stats.as_ref(), finished, self.error.as_deref());
+        doc["part"] = part.into();
+        doc["ended"] = ended.name().into();
+        doc["next"] = next
+            .and_then(|n| n.file_name())
+            .map(|n| n.to_string_lossy().into_owned())
+            .into();
+        let side = summary::sidecar_path(&self.path);
+        let text = serde_json::to_string_pretty(&doc).unwrap_or_default();
+        if let Err(e) = std::fs::write(&side, text + "\n") {
+            tracing::error!(path = %side.display(), "cannot write the recording summary: {e}");
+        }
+        if let Some(p) = self.parts.as_mut() {
+            p.closed = stats.filter(|_| finished).map(|s| (s, ended));
+        }
+        tracing::info!(
+            path = %self.path.display(),
+            finished,
+            part,
+            ended = ended.name(),
+            received = doc["received"].as_u64(),
+            messages = doc["messages"].as_u64(),
+            gaps = doc["gaps"].as_u64(),
+            missing = doc["missing"].as_u64(),
+            restarts = doc["restarts"].as_u64(),
+            error = self.error.as_deref().unwrap_or("none"),
+            "recording summary"
+        );
+        finished
+    }
+
+    /// Before a message logged at `stamp_ns`: when the current part would pass a limit,
+    /// ends it and goes on in the next part (then trims the ring).
+    fn maybe_rotate(&mut self, taps: &[Box<dyn Tap>], stamp_ns: u64) {
+        let (Some(r), Some(p)) = (self.recorder.as_ref(), self.parts.as_ref()) else {
+            return;
+        };
+        let Some(ended) = p.limits.reached(p.first_ns, r.size_bytes(), stamp_ns) else {
+            return;
+        };
+        let next = parts::part_path(&p.base, p.index + 1);
+        self.end_part(taps, ended, Some(&next));
+        let Some(p) = self.parts.as_mut() else { return };
+        p.ring.push(self.path.clone());
+        p.index += 1;
+        tracing::info!(path = %next.display(), part = p.index, "recording goes on in the next part ({})", ended.name());
+        self.open(&next);
+        if let Some(p) = self.parts.as_mut() {
+            p.ring.trim(p.limits.keep);
+        }
+    }
+
+    /// The free-space floor, at most every [`parts::FREE_CHECK_PERIOD_NS`] of wall time
+    /// `now_ns`: below it, the oldest finished parts go first when `keep_files` makes
+    /// them expendable (a flight recorder's newest data matter most); if the space is
+    /// still short, the current part is finished (readable, its sidecar says why) and
+    /// nothing more is written.
+    fn check_floor(&mut self, taps: &[Box<dyn Tap>], health: &mut Health, now_ns: u64) {
+        let Some(p) = self.parts.as_mut() else { return };
+        if self.recorder.is_none() || p.limits.floor_bytes == 0 {
+            return;
+        }
+        if p.next_free_check_ns.is_some_and(|t| now_ns < t) {
+            return;
+        }
+        p.next_free_check_ns = Some(now_ns.saturating_add(parts::FREE_CHECK_PERIOD_NS));
+        let dir = self.path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let floor = p.limits.floor_bytes;
+        let mut free = match parts::free_bytes(&dir) {
+            Ok(f) => f,
+            Err(e) => {
+                // not measurable is not full: recording goes on, the error is counted
+                health.error();
+                tracing::warn!(path = %dir.display(), "cannot read the free space: {e}");
+                return;
+            }
+        };
+        while free < floor && p.limits.keep > 0 && p.ring.delete_oldest("below recorder.min_free_mb") {
+            free = parts::free_bytes(&dir).unwrap_or(0);
+        }
+        if free >= floor {
+            return;
+        }
+        let (free_mb, floor_mb) = (free as f64 / parts::MB, floor as f64 / parts::MB);
+        self.fail(
+            format!(
+                "free space of {} is {free_mb:.1} MB, below recorder.min_free_mb = {floor_mb} MB: \
+                 recording stopped, the file is finished",
+                dir.display()
+            ),
+            health,
+        );
+        self.end_part(taps, parts::Ended::MinFreeMb, None);
     }
 
     fn fail(&mut self, e: impl std::fmt::Display, health: &mut Health) {
@@ -194,6 +387,8 @@ impl Sink {
     /// for the next drain, so log times stay in order), holds back the rest (none when
     /// `last` or when no IMU sample came), flushes when due.
     fn drain(&mut self, taps: &mut [Box<dyn Tap>], b: &mut Batches, health: &mut Health, last: bool) {
+        // before anything of this drain is written: below the floor nothing more is
+        self.check_floor(taps, health, monotonic_ns());
         let Batches { batch, held } = b;
         batch.clear();
         for p in &held.items {
@@ -262,6 +457,8 @@ impl Sink {
             held.push_from(batch, p);
         }
         for p in &batch.items[..cut] {
+            // a message and the Foxglove messages built from it go into one part
+            self.maybe_rotate(taps, p.stamp_ns);
             health.received(p.stamp_ns);
             let bytes = &batch.bytes[p.start..p.start + p.len];
             self.written = self.written.max(p.stamp_ns);
@@ -296,6 +493,9 @@ impl Sink {
             }
             if let Some(e) = failed {
                 self.fail(e, health);
+            }
+            if let (Some(parts), Some(_)) = (self.parts.as_mut(), self.recorder.as_ref()) {
+                parts.first_ns.get_or_insert(p.stamp_ns);
             }
         }
         if let Some(Err(e)) = self.recorder.as_mut().map(|r| r.maybe_flush(monotonic_ns())) {
@@ -358,42 +558,10 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     if let Some(mut s) = sink {
         s.drain(&mut taps, &mut batch, health, true);
         if cfg.enabled {
-            finish(&mut s, &taps);
+            s.end_part(&taps, parts::Ended::Stopped, None);
         }
     }
     Ok(())
-}
-
-/// Finishes the file, writes the sidecar and logs the summary.
-fn finish(s: &mut Sink, taps: &[Box<dyn Tap>]) {
-    let (finished, stats) = match s.recorder.as_mut().map(|r| r.finish()) {
-        Some(Ok(stats)) => (true, Some(stats)),
-        Some(Err(e)) => {
-            if s.error.is_none() {
-                tracing::error!(path = %s.path.display(), "finishing the recording failed: {e}");
-                s.error = Some(e.to_string());
-            }
-            (false, s.recorder.as_ref().map(|r| r.stats()))
-        }
-        None => (false, None),
-    };
-    let doc = summary::sidecar(&s.path, taps, stats.as_ref(), finished, s.error.as_deref());
-    let side = summary::sidecar_path(&s.path);
-    let text = serde_json::to_string_pretty(&doc).unwrap_or_default();
-    if let Err(e) = std::fs::write(&side, text + "\n") {
-        tracing::error!(path = %side.display(), "cannot write the recording summary: {e}");
-    }
-    tracing::info!(
-        path = %s.path.display(),
-        finished,
-        received = doc["received"].as_u64(),
-        messages = doc["messages"].as_u64(),
-        gaps = doc["gaps"].as_u64(),
-        missing = doc["missing"].as_u64(),
-        restarts = doc["restarts"].as_u64(),
-        error = s.error.as_deref().unwrap_or("none"),
-        "recording summary"
-    );
 }
 
 /// The live server of `[viewer]`, `None` when off. A bad address was refused when the

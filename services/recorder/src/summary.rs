@@ -27,8 +27,9 @@ pub fn utc_stamp(t: SystemTime) -> String {
     )
 }
 
-/// `<recordings>/<file>`, or `<recordings>/flight-<UTC yyyymmdd-hhmmss>.mcap` (with `-1`,
-/// `-2`... when that exists already) when `file` is empty.
+/// `<recordings>/<file>`, or `<recordings>/flight-<UTC yyyymmdd-hhmmss>.mcap` when `file`
+/// is empty; with `-1`, `-2`... after the stem when that file or one of its parts
+/// (`<stem>.<n>.mcap`, [`crate::parts`]) exists already.
 pub fn recording_path(recordings: &Path, file: &str, now: SystemTime) -> PathBuf {
     if !file.is_empty() {
         // a restarted recorder never overwrites the file of its previous run
@@ -40,7 +41,7 @@ pub fn recording_path(recordings: &Path, file: &str, now: SystemTime) -> PathBuf
         let mut p = path.clone();
         let mut n = 1;
         // (only files: anything else in the way is an error to report, not to dodge)
-        while p.is_file() {
+        while crate::parts::taken(&p) {
             p = recordings.join(format!("{stem}-{n}{ext}"));
             n += 1;
         }
@@ -49,7 +50,7 @@ pub fn recording_path(recordings: &Path, file: &str, now: SystemTime) -> PathBuf
     let base = format!("flight-{}", utc_stamp(now));
     let mut path = recordings.join(format!("{base}.mcap"));
     let mut n = 1;
-    while path.exists() {
+    while path.exists() || crate::parts::taken(&path) {
         path = recordings.join(format!("{base}-{n}.mcap"));
         n += 1;
     }
@@ -66,6 +67,10 @@ pub fn sidecar_path(recording: &Path) -> PathBuf {
 /// The sidecar document: per topic the messages received from the bus and recorded and
 /// the sequence gaps (messages missing), publisher restarts and steps back seen on the
 /// bus; the totals; the path; whether the file was finished, and the first error.
+/// `recorded`, `messages` and `bytes` are this file's; `received`, `gaps`, `missing`,
+/// `restarts` and `backwards` are the bus side since the recording began (a part of a
+/// rotated recording counts them up to its end). The recorder adds `part`, `ended` and
+/// `next` (see [`crate`]).
 pub fn sidecar(
     path: &Path,
     taps: &[Box<dyn Tap>],

@@ -132,7 +132,32 @@ pub struct RecorderConfig {
     /// Also write the Foxglove view of the flight (`foxglove/*` topics, README
     /// "Foxglove"; default true). The live viewer serves them either way.
     pub foxglove: bool,
+    /// Size limit of one file of the recording, MB (10^6 bytes; 0, the default: none).
+    /// A file about to pass it is finished and the recording goes on in the next part
+    /// (`<stem>.1.mcap`, `<stem>.2.mcap`...), each a complete MCAP that replays alone.
+    /// 0 or at least [`MIN_FILE_MB`].
+    pub max_file_mb: f64,
+    /// Stack-time span of one file, s (message log times; 0, the default: none); the
+    /// same rotation as `max_file_mb`. 0 or at least [`MIN_FILE_S`].
+    pub max_file_s: f64,
+    /// Parts of one recording kept (0, the default: all): after a rotation the oldest
+    /// parts (and their sidecars) beyond this many, the part being written included, are
+    /// deleted. 0 or at least 2; needs `max_file_mb` or `max_file_s`.
+    pub keep_files: u32,
+    /// Free-space floor of the recordings folder, MB (10^6 bytes; 0: none). Checked when
+    /// a file is opened and then about once a second (wall clock): below it the recorder
+    /// deletes the oldest finished parts of this recording when `keep_files` is set, and
+    /// if that does not lift it, finishes the file and stops writing (health ERROR; the
+    /// flight goes on). Default 500.
+    pub min_free_mb: f64,
 }
+
+/// Smallest non-zero `recorder.max_file_mb`, MB: a part also holds the embedded files,
+/// schemas and summary (about 0.1 MB with the Foxglove view).
+pub const MIN_FILE_MB: f64 = 0.1;
+
+/// Smallest non-zero `recorder.max_file_s`, s.
+pub const MIN_FILE_S: f64 = 1.0;
 
 /// Topics `recorder.keep_every` may thin: the state estimate (a replay of the controller
 /// or bridge then rebuilds it with the estimator node, checked on the messages kept) and
@@ -143,6 +168,53 @@ impl RecorderConfig {
     /// The `keep_every` of `topic` (1: every message).
     pub fn keep_every_of(&self, topic: &str) -> u64 {
         self.keep_every.get(topic).copied().unwrap_or(1)
+    }
+
+    /// Whether a limit rotates the recording into parts.
+    pub fn rotates(&self) -> bool {
+        self.max_file_mb > 0.0 || self.max_file_s > 0.0
+    }
+
+    /// Checks the size, span, ring and floor keys; the error is `(dotted field, reason)`.
+    fn validate_limits(&self) -> Result<(), (String, String)> {
+        let limit = |key: &str, v: f64, min: f64, unit: &str| {
+            if v.is_finite() && (v == 0.0 || v >= min) {
+                Ok(())
+            } else {
+                Err((
+                    format!("recorder.{key}"),
+                    format!("must be 0 (no limit) or a finite value >= {min} {unit}, got {v}"),
+                ))
+            }
+        };
+        limit("max_file_mb", self.max_file_mb, MIN_FILE_MB, "MB")?;
+        limit("max_file_s", self.max_file_s, MIN_FILE_S, "s")?;
+        if !(self.min_free_mb.is_finite() && self.min_free_mb >= 0.0) {
+            return Err((
+                "recorder.min_free_mb".into(),
+                format!(
+                    "must be a finite value >= 0 MB (0: no floor), got {}",
+                    self.min_free_mb
+                ),
+            ));
+        }
+        if self.keep_files == 1 {
+            return Err((
+                "recorder.keep_files".into(),
+                "must be 0 (keep all) or >= 2: 1 would delete each part as soon as it is finished".into(),
+            ));
+        }
+        if self.keep_files > 0 && !self.rotates() {
+            return Err((
+                "recorder.keep_files".into(),
+                format!(
+                    "{} parts, but nothing rotates the recording: set recorder.max_file_mb or \
+                     recorder.max_file_s, or keep_files = 0",
+                    self.keep_files
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -155,6 +227,10 @@ impl Default for RecorderConfig {
             file: String::new(),
             keep_every: Default::default(),
             foxglove: true,
+            max_file_mb: 0.0,
+            max_file_s: 0.0,
+            keep_files: 0,
+            min_free_mb: 500.0,
         }
     }
 }
@@ -347,6 +423,7 @@ impl StackConfig {
                 return Err((field, "must be >= 1".into()));
             }
         }
+        r.validate_limits()?;
         if let Err(reason) = self.viewer.address() {
             return Err(("viewer.listen".into(), reason));
         }

@@ -4,12 +4,12 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 use mcap::{McapError, WriteOptions, Writer};
 
-use crate::sink::{Output, Sink};
+use crate::sink::{Output, Sink, SinkCounters};
 use crate::stats::{RecorderStats, SeqEvent, TopicStats};
 use crate::{CDR_LE_HEADER, MESSAGE_ENCODING_CDR, SCHEMA_ENCODING_ROS2MSG};
 
@@ -230,8 +230,41 @@ pub struct Recorder {
     flushes: u64,
     log_time_clamped: u64,
     dropped: u64,
-    /// Bytes the file has accepted, counted by the sink.
-    bytes_written: Arc<AtomicU64>,
+    /// Bytes the file and the sink have accepted, counted by the sink.
+    counters: Arc<SinkCounters>,
+    /// Bytes the sink had accepted when the last message was recorded: a change since
+    /// means the chunk it went into has been written.
+    chunk_mark: u64,
+    /// Uncompressed record bytes of the messages in the open chunk and their message
+    /// index entries (reset when one ends).
+    open_chunk_bytes: u64,
+    /// Chunks ended since the first message (seen as the sink growing), count.
+    chunks: u64,
+    /// Bytes of the schema and channel records and of the metadata and attachment
+    /// index entries, which the summary repeats.
+    summary_records: u64,
+}
+
+/// Bytes of a message record besides its data (opcode, length, channel id, sequence,
+/// log time, publish time) plus its message index entry (log time, offset).
+const MESSAGE_RECORD_OVERHEAD: u64 = 1 + 8 + 2 + 4 + 8 + 8 + 16;
+
+/// Bytes of a chunk record besides its records (opcode, length, start and end times,
+/// uncompressed size and CRC, compression name, records length) and of a message index
+/// record's header per channel, at most.
+const CHUNK_OVERHEAD: u64 = 1 + 8 + 8 + 8 + 8 + 4 + 4 + 4 + 8;
+
+/// Bytes of a chunk index record without its per-channel offsets, and per channel.
+const CHUNK_INDEX: u64 = 1 + 8 + 8 + 8 + 8 + 8 + 4 + 8 + 4 + 4 + 8 + 8;
+const CHUNK_INDEX_PER_CHANNEL: u64 = 2 + 8;
+
+/// Bytes of the summary's fixed records at most: statistics (without per-channel
+/// counts), up to 6 summary offsets, the data end, footer and closing magic.
+const SUMMARY_FIXED: u64 = (1 + 8 + 8 + 2 + 4 + 4 + 4 + 4 + 8 + 8 + 4) + 6 * 26 + 13 + 29 + 8;
+
+/// Bytes of an mcap string or byte array: a 4-byte length and the bytes.
+fn field(len: usize) -> u64 {
+    4 + len as u64
 }
 
 impl Recorder {
@@ -265,8 +298,8 @@ impl Recorder {
             .chunk_size(Some(options.chunk_size.max(1)))
             .disable_seeking(true)
             .library(concat!("aerobat-recording/", env!("CARGO_PKG_VERSION")));
-        let bytes_written = Arc::new(AtomicU64::new(0));
-        let sink = Sink::new(output, options.sync_on_flush, Arc::clone(&bytes_written));
+        let counters = Arc::new(SinkCounters::default());
+        let sink = Sink::new(output, options.sync_on_flush, Arc::clone(&counters));
         let mut recorder = Self {
             path,
             options,
@@ -280,7 +313,11 @@ impl Recorder {
             flushes: 0,
             log_time_clamped: 0,
             dropped: 0,
-            bytes_written,
+            counters,
+            chunk_mark: 0,
+            open_chunk_bytes: 0,
+            chunks: 0,
+            summary_records: 0,
         };
         // The header only goes into the sink's buffer here, so this fails only on a
         // misconfiguration; an unwritable file shows at the first flush.
@@ -373,6 +410,11 @@ impl Recorder {
             .add_schema(schema_name, schema.encoding, schema_text)
             .and_then(|schema_id| writer.add_channel(schema_id, topic, message_encoding, &BTreeMap::new()));
         let channel_id = added.map_err(|err| self.fail_on(err))?;
+        // schema (opcode, length, id, name, encoding, data) and channel (opcode, length,
+        // id, schema id, topic, encoding, empty metadata) records, as the summary repeats them
+        self.summary_records += (1 + 8 + 2 + field(schema_name.len()) + field(schema.encoding.len()))
+            + field(schema_text.len())
+            + (1 + 8 + 2 + 2 + field(topic.len()) + field(message_encoding.len()) + 4);
         self.topics.push(Topic {
             channel_id,
             cdr: message_encoding == MESSAGE_ENCODING_CDR,
@@ -395,7 +437,10 @@ impl Recorder {
         };
         let writer = self.writer()?;
         let written = writer.write_metadata(&record);
-        written.map_err(|err| self.fail_on(err))
+        written.map_err(|err| self.fail_on(err))?;
+        // its metadata index entry: opcode, length, offset, length, name
+        self.summary_records += 1 + 8 + 8 + 8 + field(metadata.name.len());
+        Ok(())
     }
 
     /// Writes an attachment (a named file with its media type, CRC-checked by readers).
@@ -410,7 +455,12 @@ impl Recorder {
         };
         let writer = self.writer()?;
         let written = writer.attach(&record);
-        written.map_err(|err| self.fail_on(err))
+        written.map_err(|err| self.fail_on(err))?;
+        // its attachment index entry: opcode, length, offset, length, times, size, name,
+        // media type
+        self.summary_records +=
+            1 + 8 + 8 * 5 + field(attachment.name.len()) + field(attachment.media_type.len());
+        Ok(())
     }
 
     /// Declares `topic` thinned to every `stride`-th sequence number: its gaps are counted
@@ -481,6 +531,15 @@ impl Recorder {
             self.topics[topic.0].stats.dropped += 1;
             return Err(self.fail_on(err));
         }
+        // mcap ends a chunk past its target size before the next message goes in: when the
+        // sink grew, this message opened a new chunk
+        let mark = self.counters.accepted.load(Ordering::Relaxed);
+        if mark != self.chunk_mark {
+            self.chunk_mark = mark;
+            self.open_chunk_bytes = 0;
+            self.chunks += 1;
+        }
+        self.open_chunk_bytes += MESSAGE_RECORD_OVERHEAD + self.scratch.len() as u64;
         self.last_log_time = Some(log_time);
         self.messages += 1;
         self.unflushed_messages += 1;
@@ -543,7 +602,7 @@ impl Recorder {
         tracing::debug!(
             path = %self.path.display(),
             messages = pending,
-            bytes = self.bytes_written.load(Ordering::Relaxed),
+            bytes = self.counters.written.load(Ordering::Relaxed),
             "recording flushed"
         );
         Ok(())
@@ -586,12 +645,31 @@ impl Recorder {
     pub fn stats(&self) -> RecorderStats {
         RecorderStats {
             messages: self.messages,
-            bytes_written: self.bytes_written.load(Ordering::Relaxed),
+            bytes_written: self.counters.written.load(Ordering::Relaxed),
             flushes: self.flushes,
             log_time_clamped: self.log_time_clamped,
             dropped: self.dropped,
             topics: self.topics.iter().map(|t| t.stats.clone()).collect(),
         }
+    }
+
+    /// The size the file would have if it were finished now, bytes, at most: what the
+    /// sink has accepted, the open chunk's messages uncompressed (compression only
+    /// shrinks them) with their message indexes, and a bound of the summary (schemas,
+    /// channels, statistics, a chunk index per chunk, metadata and attachment indexes,
+    /// footer). Callers cut files by it (the recorder's size limit).
+    pub fn size_bytes(&self) -> u64 {
+        let accepted = self.counters.accepted.load(Ordering::Relaxed);
+        let channels = self.topics.len() as u64;
+        // a chunk ended (flush, metadata, attachment) since the last message: none is open
+        let open = if accepted == self.chunk_mark && self.open_chunk_bytes > 0 {
+            self.open_chunk_bytes + CHUNK_OVERHEAD + channels * (1 + 8 + 2 + 4)
+        } else {
+            0
+        };
+        let chunk_indexes = (self.chunks + 1) * (CHUNK_INDEX + channels * CHUNK_INDEX_PER_CHANNEL);
+        let summary = self.summary_records + SUMMARY_FIXED + channels * 10 + chunk_indexes;
+        accepted + open + summary
     }
 
     /// The counters of one topic.
@@ -805,6 +883,68 @@ mod tests {
     }
 
     #[test]
+    fn size_bytes_bounds_the_finished_file_closely() {
+        // GIVEN recorders on in-memory disks with 4 KiB chunks, metadata, an attachment
+        // and two topics, flushed every 500 messages
+        for (n, compression) in [
+            (1u64, Compression::Zstd),
+            (100, Compression::Zstd),
+            (1234, Compression::Zstd),
+            (5000, Compression::Zstd),
+            (5000, Compression::None),
+        ] {
+            let data = Arc::new(Mutex::new(Vec::new()));
+            let disk = SmallDisk {
+                data: Arc::clone(&data),
+                limit: usize::MAX,
+            };
+            let options = RecorderOptions {
+                chunk_size: 4096,
+                compression,
+                ..RecorderOptions::default()
+            };
+            let mut r = Recorder::with_output("/m.mcap".into(), Box::new(disk), options).unwrap();
+            let meta = crate::MetadataRecord {
+                name: "aerobat".into(),
+                entries: [("k".to_string(), "v".to_string())].into(),
+            };
+            r.add_metadata(&meta).unwrap();
+            r.add_attachment(&crate::AttachmentRecord {
+                name: "a.toml".into(),
+                media_type: "application/toml".into(),
+                log_time_ns: 0,
+                create_time_ns: 0,
+                data: vec![7; 3000],
+            })
+            .unwrap();
+            let imu = r
+                .add_topic("/imu", "t/msg/Imu", "uint64 t\nfloat64[3] w\n", "cdr")
+                .unwrap();
+            let other = r.add_topic("/other", "t/msg/O", "uint64 t\n", "cdr").unwrap();
+            // WHEN n messages are recorded and the file is finished
+            for i in 0..n {
+                r.record(imu, i, i, i, &imu_payload(i)).unwrap();
+                if i % 3 == 0 {
+                    r.record(other, i, i, i, &i.to_le_bytes()).unwrap();
+                }
+                if i % 500 == 499 {
+                    r.flush().unwrap();
+                }
+            }
+            let bound = r.size_bytes();
+            r.finish().unwrap();
+            // THEN the file (the oracle: its bytes on the disk) is at most the bound, and
+            // not far below it: within one chunk plus 1 %
+            let len = data.lock().unwrap().len() as u64;
+            assert!(len <= bound, "{n} {compression:?}: {len} > {bound}");
+            assert!(
+                bound - len <= 4096 + len / 100,
+                "{n} {compression:?}: {len} far below {bound}"
+            );
+        }
+    }
+
+    #[test]
     fn the_sink_writes_nothing_after_its_first_error() {
         // GIVEN a sink over a disk with room for 10 bytes
         let data = Arc::new(Mutex::new(Vec::new()));
@@ -812,7 +952,7 @@ mod tests {
             data: Arc::clone(&data),
             limit: 10,
         };
-        let mut sink = Sink::new(Box::new(disk), false, Arc::new(AtomicU64::new(0)));
+        let mut sink = Sink::new(Box::new(disk), false, Arc::new(SinkCounters::default()));
         // WHEN 16 bytes are flushed, then more bytes are written after the error
         sink.write_all(&[1; 16]).unwrap();
         let err = sink.flush().unwrap_err();

@@ -21,6 +21,15 @@ impl Output for File {
 /// Bytes are passed to the output in blocks of about this size.
 const BLOCK: usize = 64 * 1024;
 
+/// Byte counts of a [`Sink`], shared with its recorder.
+#[derive(Debug, Default)]
+pub(crate) struct SinkCounters {
+    /// Bytes the output has accepted (the file's length).
+    pub(crate) written: AtomicU64,
+    /// Bytes the sink has accepted, its buffer included (the file's length once flushed).
+    pub(crate) accepted: AtomicU64,
+}
+
 /// Buffered, append-only, fail-stop writer.
 ///
 /// The MCAP writer runs with seeking disabled (each chunk is compressed in memory and written
@@ -36,20 +45,20 @@ pub(crate) struct Sink {
     position: u64,
     sync_on_flush: bool,
     failed: Option<io::ErrorKind>,
-    written: Arc<AtomicU64>,
+    counters: Arc<SinkCounters>,
 }
 
 impl Sink {
-    /// A sink over `out`; `written` counts the bytes the output has accepted (the file's
-    /// length), for the recorder's statistics.
-    pub(crate) fn new(out: Box<dyn Output>, sync_on_flush: bool, written: Arc<AtomicU64>) -> Self {
+    /// A sink over `out`; `counters` count the bytes, for the recorder's statistics and
+    /// size limit.
+    pub(crate) fn new(out: Box<dyn Output>, sync_on_flush: bool, counters: Arc<SinkCounters>) -> Self {
         Self {
             out,
             buf: Vec::with_capacity(BLOCK),
             position: 0,
             sync_on_flush,
             failed: None,
-            written,
+            counters,
         }
     }
 
@@ -75,7 +84,9 @@ impl Sink {
 
     fn write_through(&mut self, data: &[u8]) -> io::Result<()> {
         self.guarded(|out| out.write_all(data))?;
-        self.written.fetch_add(data.len() as u64, Ordering::Relaxed);
+        self.counters
+            .written
+            .fetch_add(data.len() as u64, Ordering::Relaxed);
         Ok(())
     }
 
@@ -103,6 +114,7 @@ impl Write for Sink {
             self.buf.extend_from_slice(data);
         }
         self.position += data.len() as u64;
+        self.counters.accepted.store(self.position, Ordering::Relaxed);
         Ok(data.len())
     }
 

@@ -329,6 +329,11 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     cfg.stack.recordings = out.parent().unwrap_or(Path::new(".")).to_path_buf();
     cfg.recorder.file = file_name;
     cfg.recorder.enabled = true;
+    // one flight, one file (read back below and by the tests): no rotation, no ring; the
+    // free-space floor stays
+    cfg.recorder.max_file_mb = 0.0;
+    cfg.recorder.max_file_s = 0.0;
+    cfg.recorder.keep_files = 0;
     let prefix = args
         .prefix
         .clone()
