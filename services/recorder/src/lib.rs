@@ -232,14 +232,18 @@ impl Sink {
             closed: None,
             next_free_check_ns: None,
         });
+        // a failure is kept in `error`: run() reports it in health
         sink.open(path);
         sink
     }
 
-    /// Opens the part at `path` as the current one; an error is logged and kept.
-    fn open(&mut self, path: &Path) {
+    /// Opens the part at `path` as the current one; an error is logged and kept, and
+    /// false returned.
+    fn open(&mut self, path: &Path) -> bool {
         self.path = path.into();
-        let Some(p) = self.parts.as_mut() else { return };
+        let Some(p) = self.parts.as_mut() else {
+            return false;
+        };
         p.first_ns = None;
         p.closed = None;
         match open_part(path, p) {
@@ -247,10 +251,12 @@ impl Sink {
                 self.recorder = Some(r);
                 self.ids = ids;
                 self.fox_ids = fox_ids;
+                true
             }
             Err(e) => {
                 tracing::error!(path = %path.display(), "not recording: {e}");
                 self.error.get_or_insert(e);
+                false
             }
         }
     }
@@ -310,7 +316,7 @@ impl Sink {
 
     /// Before a message logged at `stamp_ns`: when the current part would pass a limit,
     /// ends it and goes on in the next part (then trims the ring).
-    fn maybe_rotate(&mut self, taps: &[Box<dyn Tap>], stamp_ns: u64) {
+    fn maybe_rotate(&mut self, taps: &[Box<dyn Tap>], stamp_ns: u64, health: &mut Health) {
         let (Some(r), Some(p)) = (self.recorder.as_ref(), self.parts.as_ref()) else {
             return;
         };
@@ -323,7 +329,11 @@ impl Sink {
         p.ring.push(self.path.clone());
         p.index += 1;
         tracing::info!(path = %next.display(), part = p.index, "recording goes on in the next part ({})", ended.name());
-        self.open(&next);
+        if !self.open(&next) {
+            // the flight goes on without a file, as when the first could not be created
+            health.error();
+            health.set_status(HEALTH_ERROR);
+        }
         if let Some(p) = self.parts.as_mut() {
             p.ring.trim(p.limits.keep);
         }
@@ -355,7 +365,11 @@ impl Sink {
             }
         };
         while free < floor && p.limits.keep > 0 && p.ring.delete_oldest("below recorder.min_free_mb") {
-            free = parts::free_bytes(&dir).unwrap_or(0);
+            match parts::free_bytes(&dir) {
+                Ok(f) => free = f,
+                // unreadable now: stop deleting (what is left is judged at the next check)
+                Err(_) => break,
+            }
         }
         if free >= floor {
             return;
@@ -458,7 +472,7 @@ impl Sink {
         }
         for p in &batch.items[..cut] {
             // a message and the Foxglove messages built from it go into one part
-            self.maybe_rotate(taps, p.stamp_ns);
+            self.maybe_rotate(taps, p.stamp_ns, health);
             health.received(p.stamp_ns);
             let bytes = &batch.bytes[p.start..p.start + p.len];
             self.written = self.written.max(p.stamp_ns);

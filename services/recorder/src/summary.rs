@@ -135,6 +135,29 @@ mod tests {
     use std::time::Duration;
 
     #[test]
+    fn a_restarted_recorder_never_reuses_a_name_whose_parts_remain() {
+        // GIVEN a folder where the ring left only part 2 of `x.mcap`
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("x.2.mcap"), b"").unwrap();
+        let now = UNIX_EPOCH + Duration::from_secs(951_782_400);
+        // WHEN a new recording named `x.mcap` (or by date, with such a part) is placed
+        std::fs::write(dir.path().join("flight-20000229-000000.1.mcap"), b"").unwrap();
+        // THEN it takes the next free stem, whose parts cannot meet the old ones
+        assert_eq!(
+            recording_path(dir.path(), "x.mcap", now),
+            dir.path().join("x-1.mcap")
+        );
+        assert_eq!(
+            recording_path(dir.path(), "", now),
+            dir.path().join("flight-20000229-000000-1.mcap")
+        );
+        assert_eq!(
+            recording_path(dir.path(), "y.mcap", now),
+            dir.path().join("y.mcap")
+        );
+    }
+
+    #[test]
     fn utc_stamp_matches_known_dates() {
         // GIVEN instants whose UTC date is known (epoch, a leap day, the 2000 boundary)
         // THEN the civil conversion gives them
