@@ -22,7 +22,7 @@
 //! and the sidecar says what failed.
 //!
 //! Limits ([`parts`]): before a message that finds the current file at
-//! `recorder.max_file_mb` (its bytes so far plus the open chunk uncompressed) or its span
+//! `recorder.max_file_mb` (a bound of its finished size: `Recorder::size_bytes`) or its span
 //! of log times at `recorder.max_file_s`, the file is finished with its sidecar and the
 //! recording goes on in the next part, `<stem>.1.mcap`, `<stem>.2.mcap`... Every part
 //! starts with the embedded records of [`embed`] and every schema and channel, so it

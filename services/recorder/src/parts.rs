@@ -20,7 +20,8 @@ pub const FREE_CHECK_PERIOD_NS: u64 = 1_000_000_000;
 
 /// A part's chunk is at most this fraction of `max_file_mb`, so that the open chunk
 /// (counted uncompressed by [`aerobat_recording::Recorder::size_bytes`]) cuts a part
-/// at most this much early.
+/// at most about this much early, and the message that passes the limit adds at most
+/// one chunk.
 const CHUNKS_PER_PART: u64 = 16;
 
 /// `base` split into (stem, extension with its dot; empty when none).

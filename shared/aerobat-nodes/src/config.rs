@@ -153,7 +153,8 @@ pub struct RecorderConfig {
 }
 
 /// Smallest non-zero `recorder.max_file_mb`, MB: a part also holds the embedded files,
-/// schemas and summary (about 0.1 MB with the Foxglove view).
+/// the schemas (twice: once more in the summary) and the indexes, tens of kB with the
+/// Foxglove view, and always at least one message.
 pub const MIN_FILE_MB: f64 = 0.1;
 
 /// Smallest non-zero `recorder.max_file_s`, s.
