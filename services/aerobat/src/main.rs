@@ -15,6 +15,8 @@
 //!   in-process) and compares every output; `aerobat references` does it for the
 //!   reference flights of `recordings/` (`--remake`: fly them again).
 //! * `aerobat info FILE.mcap` says what a recording holds and what a replay of it needs.
+//! * `aerobat graph` prints the stack's dataflow (service -> topic -> service) from the
+//!   services' one declaration of their topics, as a table or Graphviz DOT.
 //! * `aerobat plot FILE.mcap --out DIR` draws the paper's figures from a recording (SVG, PNG).
 //!
 //! Results go to stdout, logs and progress to stderr (`RUST_LOG` filters them). Exit codes:
@@ -23,6 +25,7 @@
 
 mod embedded;
 mod error;
+mod graph;
 mod info;
 mod load;
 mod output;
@@ -78,6 +81,10 @@ enum Command {
     /// What a recording holds: duration, topics with counts, rates and gaps, the
     /// embedded stack config, vehicle, mission and version, and what a replay needs.
     Info(info::InfoArgs),
+    /// The stack's dataflow: which service writes and reads which topic (the one
+    /// declaration, `aerobat_nodes::dataflow`), for a config or `--all`, as a table or
+    /// Graphviz DOT (`--format dot`).
+    Graph(graph::GraphArgs),
     /// Replay the reference flights of `recordings/` (`--remake`: fly them again, print
     /// what changed, replace the files).
     References(references::ReferencesArgs),
@@ -137,6 +144,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Replay(a) => return stack::replay::run(&a).map(|t| print!("{t}")),
         Command::Plot(a) => return plot::run(&a).map(|t| print!("{t}")),
         Command::Info(a) => return info::run(&a).map(|t| print!("{t}")),
+        Command::Graph(a) => return graph::run(&a).map(|t| print!("{t}")),
         Command::References(a) => return references::run(&a).map(|_| ()),
         Command::Status(a) => return stack::status::run(&a.prefix()).map(|t| print!("{t}")),
         Command::Mission { file, stack: a } => {

@@ -15,6 +15,12 @@
 //! | [`controller::ControllerNode`] | estimate, trajectory, plan status | attitude command (100 Hz) |
 //! | [`bridge::BridgeNode`] | estimate, attitude command | motor command (1 kHz) |
 //!
+//! **Which service reads and writes which topic** is declared once, in [`dataflow`]
+//! ([`dataflow::DATAFLOW`], one entry per name of [`SERVICES`], typed by the topic table
+//! of `aerobat-messages`, with the config each port depends on): the replays derive
+//! their inputs and outputs from it, `aerobat graph` prints it, and a test checks it
+//! against the ports the running services open on the bus.
+//!
 //! ## The step protocol (both clocks)
 //! The simulator's step is 1 ms; step `k` has stamp `t_k = k * 1_000_000` ns.
 //! 1. **sim** publishes, in this order: the truth at `t_k`, the motion-capture frames
@@ -52,6 +58,7 @@ pub mod betaflight;
 pub mod bridge;
 pub mod config;
 pub mod controller;
+pub mod dataflow;
 pub mod error;
 pub mod estimator;
 pub mod lockstep;
@@ -63,7 +70,8 @@ pub mod sim;
 pub use config::{ClockMode, LoadedStack, StackConfig};
 pub use error::{ConfigError, NodeError};
 
-/// The services of a stack, by the names `config/stack.toml` and the command line use.
+/// The services of a stack, by the names `config/stack.toml` and the command line use
+/// (what each reads and writes: [`dataflow::DATAFLOW`], in this order).
 pub const SERVICES: [&str; 6] = ["sim", "estimator", "planner", "controller", "bridge", "recorder"];
 
 /// The simulator step, ns (1 kHz).

@@ -24,6 +24,7 @@
 use crate::bridge::{BridgeNode, BridgeState};
 use crate::config::LoadedStack;
 use crate::controller::{ControllerNode, ControllerState};
+use crate::dataflow::{Port, ServicePorts, DATAFLOW, REPLAY};
 use crate::estimator::{EstimatorNode, EstimatorNodeState};
 use crate::planner::{PlannerNode, PlannerState};
 use crate::NodeError;
@@ -68,30 +69,40 @@ impl Service {
         }
     }
 
-    /// The topics the service reads.
-    pub fn inputs(self) -> Vec<&'static str> {
-        match self {
-            Service::Estimator => vec![Imu::TOPIC.service, MocapPose::TOPIC.service],
-            Service::Controller => vec![
-                StateEstimate::TOPIC.service,
-                Trajectory::TOPIC.service,
-                PlanStatus::TOPIC.service,
-                MissionRequest::TOPIC.service,
-            ],
-            Service::Bridge => vec![StateEstimate::TOPIC.service, AttitudeCommand::TOPIC.service],
-            Service::Planner => vec![MissionRequest::TOPIC.service],
-        }
+    /// What the service reads and writes ([`crate::dataflow`]).
+    pub fn ports(self) -> &'static ServicePorts {
+        let i = match self {
+            Service::Estimator => 1,
+            Service::Planner => 2,
+            Service::Controller => 3,
+            Service::Bridge => 4,
+        };
+        &DATAFLOW[i]
     }
 
-    /// The topics the service publishes (and a replay compares).
-    pub fn outputs(self) -> Vec<&'static str> {
-        match self {
-            Service::Estimator => vec![StateEstimate::TOPIC.service],
-            Service::Controller => vec![AttitudeCommand::TOPIC.service],
-            Service::Bridge => vec![MotorCommand::TOPIC.service],
-            Service::Planner => vec![Trajectory::TOPIC.service, PlanStatus::TOPIC.service],
-        }
+    /// The topics the service reads in a replay (its declared reads open for the whole
+    /// run under [`REPLAY`]), in declaration order.
+    pub fn inputs(self) -> Vec<&'static str> {
+        replayed(self.ports().reads)
     }
+
+    /// The topics the service publishes in a replay (and the replay compares): its
+    /// declared writes under [`REPLAY`] but the health heartbeat, which is the shell's,
+    /// not the node's.
+    pub fn outputs(self) -> Vec<&'static str> {
+        replayed(self.ports().writes)
+            .into_iter()
+            .filter(|t| *t != ServiceHealth::TOPIC.service)
+            .collect()
+    }
+}
+
+fn replayed(ports: &[Port]) -> Vec<&'static str> {
+    ports
+        .iter()
+        .filter(|p| p.open_while_running_under(REPLAY))
+        .map(|p| p.topic.service)
+        .collect()
 }
 
 /// The first output that differs from the recording.

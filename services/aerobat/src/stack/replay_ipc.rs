@@ -117,7 +117,7 @@ pub fn replay(
         }
     }
     // one bus: a topic a replayed service publishes reaches its readers from that service
-    let produced: Vec<&str> = set.iter().flat_map(|s| s.outputs()).collect();
+    let produced: Vec<&'static str> = set.iter().flat_map(|s| s.outputs()).collect();
     let order = feed_order(recorded, &set, &produced, from_ns);
 
     let prefix = aerobat_bus::unique_prefix("replay");
@@ -315,11 +315,16 @@ struct Pacer {
 }
 
 impl Pacer {
-    fn new(stack: &LoadedStack, recorded: &[Recorded<'_>], produced: &[&str], from_ns: Option<u64>) -> Self {
+    fn new(
+        stack: &LoadedStack,
+        recorded: &[Recorded<'_>],
+        produced: &[&'static str],
+        from_ns: Option<u64>,
+    ) -> Self {
         let c = &stack.config;
-        let watches = OUTPUT_TOPICS
+        // `produced` is the set's declared outputs (`Service::outputs`), disjoint per service
+        let watches = produced
             .iter()
-            .filter(|t| produced.contains(t))
             .map(|&topic| {
                 let mut stamps: Vec<u64> = recorded
                     .iter()
@@ -420,15 +425,6 @@ impl Pacer {
         }
     }
 }
-
-/// The topics a replayed service can publish.
-const OUTPUT_TOPICS: [&str; 5] = [
-    StateEstimate::TOPIC.service,
-    AttitudeCommand::TOPIC.service,
-    MotorCommand::TOPIC.service,
-    Trajectory::TOPIC.service,
-    PlanStatus::TOPIC.service,
-];
 
 fn sub<T: BusMessage>(bus: &Bus, topics: &[&str]) -> Result<Option<Subscriber<T>>, CliError> {
     topics
