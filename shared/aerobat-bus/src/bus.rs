@@ -115,6 +115,15 @@ pub fn prefix_from_env_or(default: &str) -> String {
     }
 }
 
+/// The owners of one topic's ports ([`Bus::port_owners`]): node names, one per port.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct PortOwners {
+    /// Node name of each publisher, sorted.
+    pub publishers: Vec<String>,
+    /// Node name of each subscriber, sorted.
+    pub subscribers: Vec<String>,
+}
+
 /// One process's (or thread's) connection to the stack: an iceoryx2 node with the stack's
 /// prefix. Not `Send`: create one per thread.
 pub struct Bus {
@@ -366,6 +375,48 @@ impl Bus {
     /// Number of nodes alive under this prefix (this one included).
     pub fn alive_nodes(&self) -> Result<usize, BusError> {
         self.count_nodes(|state| matches!(state, NodeState::Alive(_)))
+    }
+
+    /// Who has ports on `T`'s topic under this prefix, read from iceoryx2's records of
+    /// the service (not from what the processes say): the names of the nodes (the
+    /// service names, `BusConfig::node_name`) of its publishers and of its subscribers,
+    /// one entry per port, sorted. A port whose node is gone is named `?`. Opens the
+    /// service (creates it if nobody has), without a port: this node is not listed.
+    pub fn port_owners<T: BusMessage>(&self) -> Result<PortOwners, BusError> {
+        use iceoryx2::node::NodeView;
+        use iceoryx2::service::port_factory::PortFactory;
+        let pubsub = self.open_pubsub::<T>()?;
+        let mut names = std::collections::BTreeMap::new();
+        Node::<Service>::list(&self.config, |state| {
+            let (id, details) = match &state {
+                NodeState::Alive(v) => (*v.id(), v.details()),
+                NodeState::Dead(v) => (*v.id(), v.details()),
+                NodeState::Inaccessible(_) | NodeState::Undefined(_) => return CallbackProgression::Continue,
+            };
+            if let Some(d) = details {
+                names.insert(id, d.name().as_str().to_string());
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| BusError::Io {
+            service: "nodes".into(),
+            op: "list",
+            why: format!("{e:?}"),
+        })?;
+        let name = |id| names.get(&id).cloned().unwrap_or_else(|| "?".to_string());
+        let dynamic = pubsub.dynamic_config();
+        let mut owners = PortOwners::default();
+        dynamic.list_publishers(|d| {
+            owners.publishers.push(name(d.node_id));
+            CallbackProgression::Continue
+        });
+        dynamic.list_subscribers(|d| {
+            owners.subscribers.push(name(d.node_id));
+            CallbackProgression::Continue
+        });
+        owners.publishers.sort();
+        owners.subscribers.sort();
+        Ok(owners)
     }
 
     /// Lists the nodes under this prefix and counts those for which `f` is true.

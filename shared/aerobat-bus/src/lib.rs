@@ -93,7 +93,9 @@ mod pooled;
 mod ports;
 mod service;
 
-pub use bus::{prefix_from_env_or, unique_prefix, Bus, BusConfig, PrivatePrefix, DEFAULT_PREFIX, PREFIX_ENV};
+pub use bus::{
+    prefix_from_env_or, unique_prefix, Bus, BusConfig, PortOwners, PrivatePrefix, DEFAULT_PREFIX, PREFIX_ENV,
+};
 pub use config::{load_iceoryx2_config, ICEORYX2_CONFIG_ENV, SHIPPED_ICEORYX2_CONFIG};
 pub use error::BusError;
 pub use event_loop::{Control, EventLoop, Exit, Token, Wake};
