@@ -141,6 +141,8 @@ fn every_service_holds_on_the_live_bus_exactly_the_ports_it_declares() {
         let dir = tempfile::tempdir().unwrap();
         let (path, cfg) = shipped_config(dir.path(), clock);
         let prefix = aerobat_bus::unique_prefix("graph");
+        // owned: its last iceoryx2 files go when this check is done (dropped last)
+        let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
         let bus = Bus::new(BusConfig::new("graph-check").with_prefix(prefix.clone())).unwrap();
         let health = bus.polled_subscriber::<ServiceHealth>().unwrap();
         let _stack = Launched(

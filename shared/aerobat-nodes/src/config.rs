@@ -290,7 +290,7 @@ impl Default for SupervisorConfig {
                 .iter()
                 .map(|s| s.to_string())
                 .collect(),
-            restart_backoff_s: vec![0.05, 0.2, 0.5, 1.0, 2.0],
+            restart_backoff_s: vec![0.0, 0.2, 0.5, 1.0, 2.0],
             stop_timeout_s: 3.0,
             heartbeat_deadline_ms: 50,
             heartbeat_deadline_slow_ms: 5000,

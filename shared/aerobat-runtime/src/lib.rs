@@ -70,6 +70,9 @@ pub struct Service {
     pub health: Health,
     /// The PM QoS request of `stack.cpu_wakeup_latency_us`, held while the service runs.
     _wakeup_latency: Option<std::fs::File>,
+    /// When [`start`] began, and how long it took to load the config and open the bus
+    /// (logged by [`Service::ready`]: the parts of a restart's latency).
+    started: (Instant, Duration, Duration),
 }
 
 impl Service {
@@ -89,6 +92,17 @@ impl Service {
     pub fn ready(&mut self) {
         self.health.set_status(aerobat_messages::HEALTH_OK);
         self.health.publish_now();
+        let (t0, config, bus) = self.started;
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        let total = t0.elapsed();
+        tracing::info!(
+            service = self.name,
+            config_ms = ms(config),
+            bus_ms = ms(bus),
+            ports_ms = ms(total.saturating_sub(config + bus)),
+            total_ms = ms(total),
+            "ready"
+        );
     }
 
     /// `lockstep.step_timeout_ms` as a duration.
@@ -102,13 +116,16 @@ impl Service {
 /// `stack.prefix`) and the health publisher. `name` is one of
 /// [`aerobat_nodes::SERVICES`].
 pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeError> {
+    let t0 = Instant::now();
     init_tracing();
     let stack = StackConfig::load(&args.config)?;
+    let config = t0.elapsed();
     let prefix = args
         .prefix
         .clone()
         .unwrap_or_else(|| aerobat_bus::prefix_from_env_or(&stack.config.stack.prefix));
     let bus = Bus::new(BusConfig::new(name).with_prefix(prefix))?;
+    let bus_open = t0.elapsed() - config;
     // iceoryx2 installs its SIGINT/SIGTERM handler on the first check for a termination
     // request: do it now, so that a SIGTERM during start-up ends the service cleanly.
     let _ = bus.termination_requested();
@@ -152,6 +169,7 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
         bus,
         health,
         _wakeup_latency: wakeup_latency,
+        started: (t0, config, bus_open),
     })
 }
 

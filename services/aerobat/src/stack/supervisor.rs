@@ -280,11 +280,9 @@ impl Supervisor {
                 s.consecutive_restarts += 1;
                 s.restart_at = Some(now + Duration::from_secs_f64(wait));
                 tracing::warn!(service = %s.name, "exited ({why}); restarting in {wait} s");
-                match bus.cleanup_dead_nodes() {
-                    Ok(n) if n > 0 => tracing::info!("cleaned the resources of {n} dead node(s)"),
-                    Ok(_) => {}
-                    Err(e) => tracing::warn!("dead-node cleanup: {e}"),
-                }
+                // before the restart: cleaning while the replacement starts was measured
+                // no faster overall (the two contend; `cargo bench --bench restart`)
+                cleanup_dead(bus);
             }
             if self.slots[i].child.is_none() && self.slots[i].restart_at.is_some_and(|t| now >= t) {
                 let name = self.slots[i].name.clone();
@@ -416,5 +414,19 @@ pub fn sim_resume_env(name: &str, last: Option<&SimTruth>, path: &Path) -> Vec<(
             );
             Vec::new()
         }
+    }
+}
+
+/// Removes the iceoryx2 resources of the stack's dead nodes, logging how many and how long
+/// it took.
+fn cleanup_dead(bus: &Bus) {
+    let t0 = Instant::now();
+    match bus.cleanup_dead_nodes() {
+        Ok(n) if n > 0 => tracing::info!(
+            "cleaned the resources of {n} dead node(s) in {:.1} ms",
+            t0.elapsed().as_secs_f64() * 1e3
+        ),
+        Ok(_) => {}
+        Err(e) => tracing::warn!("dead-node cleanup: {e}"),
     }
 }
