@@ -48,13 +48,22 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let requests = service.bus.subscriber::<MissionRequest>()?;
     let health = &mut service.health;
     // A restarted planner must not plan the start mission again (its trajectory would
-    // start in the past): if estimates are flowing, the stack is already flying it.
+    // start in the past): if estimates are flowing, the stack is already flying it. Up
+    // to 100 ms of wall time for one (a fresh stack has none: its planner starts before
+    // the estimator), over at the first one past t = 0 (a restart in flight).
     let flying = {
         let estimates = service
             .bus
             .polled_subscriber::<aerobat_messages::StateEstimate>()?;
-        let _ = service.bus.wait(std::time::Duration::from_millis(100));
-        estimates.latest()?.is_some_and(|e| e.header.stamp_ns > 0)
+        let t0 = std::time::Instant::now();
+        let mut flying = false;
+        while !flying && t0.elapsed() < std::time::Duration::from_millis(100) {
+            if !service.bus.wait(std::time::Duration::from_millis(2)) {
+                break;
+            }
+            flying = estimates.latest()?.is_some_and(|e| e.header.stamp_ns > 0);
+        }
+        flying
     };
     match initial {
         Some(_) if flying => {
