@@ -406,21 +406,16 @@ impl Bus {
         use iceoryx2::service::port_factory::PortFactory;
         let pubsub = self.open_pubsub::<T>()?;
         let mut names = std::collections::BTreeMap::new();
-        Node::<Service>::list(&self.config, |state| {
+        self.count_nodes(|state| {
             let (id, details) = match &state {
                 NodeState::Alive(v) => (*v.id(), v.details()),
                 NodeState::Dead(v) => (*v.id(), v.details()),
-                NodeState::Inaccessible(_) | NodeState::Undefined(_) => return CallbackProgression::Continue,
+                NodeState::Inaccessible(_) | NodeState::Undefined(_) => return false,
             };
             if let Some(d) = details {
                 names.insert(id, d.name().as_str().to_string());
             }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| BusError::Io {
-            service: "nodes".into(),
-            op: "list",
-            why: format!("{e:?}"),
+            false
         })?;
         let name = |id| names.get(&id).cloned().unwrap_or_else(|| "?".to_string());
         let dynamic = pubsub.dynamic_config();
@@ -439,20 +434,8 @@ impl Bus {
     }
 
     /// Lists the nodes under this prefix and counts those for which `f` is true.
-    fn count_nodes(&self, mut f: impl FnMut(NodeState<Service>) -> bool) -> Result<usize, BusError> {
-        let mut n = 0;
-        Node::<Service>::list(&self.config, |state| {
-            if f(state) {
-                n += 1;
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| BusError::Io {
-            service: "nodes".into(),
-            op: "list",
-            why: format!("{e:?}"),
-        })?;
-        Ok(n)
+    fn count_nodes(&self, f: impl FnMut(NodeState<Service>) -> bool) -> Result<usize, BusError> {
+        count_nodes(&self.config, f)
     }
 
     /// Call `f` until it succeeds, fails for good, or `open_timeout` passes; `transient`
@@ -704,6 +687,23 @@ transient!(
     EventCreateError
 );
 
+/// Lists the nodes under `config`'s prefix and counts those for which `f` is true.
+fn count_nodes(config: &Config, mut f: impl FnMut(NodeState<Service>) -> bool) -> Result<usize, BusError> {
+    let mut n = 0;
+    Node::<Service>::list(config, |state| {
+        if f(state) {
+            n += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| BusError::Io {
+        service: "nodes".into(),
+        op: "list",
+        why: format!("{e:?}"),
+    })?;
+    Ok(n)
+}
+
 /// A stack's private prefix (one made by [`unique_prefix`] for one flight or replay),
 /// whose last file, iceoryx2's global management segment (a node counter that outlives
 /// every node), is removed on drop once no node is left under the prefix. Declare it
@@ -736,15 +736,13 @@ impl PrivatePrefix {
     /// alive, and the dead ones whose clean-up failed (another process may be cleaning
     /// them up at the same moment), or `None` when they cannot be listed.
     fn sweep(cfg: &Config) -> Option<(usize, usize)> {
-        use iceoryx2::node::{Node, NodeState};
-        use iceoryx2::prelude::CallbackProgression;
-        let (mut alive, mut failed) = (0, 0);
-        Node::<crate::Service>::list(cfg, |state| {
-            match state {
-                NodeState::Dead(v) => failed += usize::from(v.try_remove_stale_resources().is_err()),
-                _ => alive += 1,
+        let mut failed = 0;
+        let alive = count_nodes(cfg, |state| match state {
+            NodeState::Dead(v) => {
+                failed += usize::from(v.try_remove_stale_resources().is_err());
+                false
             }
-            CallbackProgression::Continue
+            _ => true,
         })
         .ok()?;
         Some((alive, failed))

@@ -97,7 +97,7 @@ pub fn check(first: &Path, end_ns: u64) -> Kept {
 /// Adds `file`'s sidecar counts to `kept`, and a problem when it is missing, unreadable,
 /// not finished or names an error; whether the file was finished without error.
 fn sidecar(file: &Path, kept: &mut Kept) -> bool {
-    let path = crate::stack::fly::with_suffix(file, ".json");
+    let path = aerobat_service_recorder::summary::sidecar_path(file);
     let doc = std::fs::read_to_string(&path)
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
