@@ -305,11 +305,13 @@ fn a_drained_notification_does_not_fire_again_and_idle_does_not_spin() {
     let waitset = b.waitset().unwrap();
     let mut lp = EventLoop::new(&waitset);
     let t = lp.on_message(&sub).unwrap();
+    // The timer's grid starts when it is attached: take the start before it, so a
+    // slow machine between attaching and running cannot make the 400 ms look short.
+    let start = Instant::now();
     let stop = lp.every(Duration::from_millis(400)).unwrap();
     p.publish(&MotorCommand::default()).unwrap();
     p.publish(&MotorCommand::default()).unwrap();
     let cpu0 = thread_cpu_ticks();
-    let start = Instant::now();
     let (mut wakes, mut msgs) = (0, 0);
     let exit = lp
         .run(|w| match w {
@@ -341,11 +343,12 @@ fn timers_tick_and_deadlines_fire_on_silence() {
     let p = b.publisher::<AttitudeCommand>().unwrap();
     let waitset = b.waitset().unwrap();
     let mut lp = EventLoop::new(&waitset);
+    // Before the timer's grid starts, so a slow start cannot add ticks.
+    let start = Instant::now();
     let tick = lp.every(Duration::from_millis(10)).unwrap();
     let watchdog = lp
         .on_message_with_deadline(&sub, Duration::from_millis(50))
         .unwrap();
-    let start = Instant::now();
     let (mut ticks, mut missed, mut msgs) = (0, 0, 0);
     lp.run(|w| {
         match w {
