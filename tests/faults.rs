@@ -49,6 +49,14 @@ fn stopped_services_survive_sigcont_or_are_restarted_by_the_watchdog_and_the_veh
     let summary = dir.path().join("faults.json");
     let resolved = format!("{}.stack.toml", out.display());
     let fly_err = dir.path().join("fly.stderr");
+    // the bridge's ride-through off, so that the failsafes (not the ride-through on the
+    // newest command) carry the vehicle while the watchdog restarts a service
+    let config = common::config_with(
+        &root,
+        dir.path(),
+        "no-ride-through.toml",
+        &[("ride_through_s = 0.15", "ride_through_s = 0.0")],
+    );
     // GIVEN a real-time flight of a long hover (1 m, 14 s)
     let mut fly = Command::new(env!("CARGO_BIN_EXE_aerobat"))
         .current_dir(&root)
@@ -58,6 +66,8 @@ fn stopped_services_survive_sigcont_or_are_restarted_by_the_watchdog_and_the_veh
             "--realtime",
             "--mission",
             "tests/missions/hover-long.toml",
+            "--config",
+            &config,
             "--out",
         ])
         .arg(&out)

@@ -82,10 +82,11 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
     let second = aerobat_recording::open(dir.path().join("restart-1.mcap")).expect("second file opens");
     assert!(second.recovery().complete, "{:?}", second.recovery());
     assert!(second.messages().len() > 1000);
-    // AND the summary's one lost span runs from the killed file's newest IMU message to
-    // the restarted file's oldest, as read from the files themselves
+    // AND the summary's one lost span runs from the killed file's newest state estimate
+    // to the restarted file's oldest, as read from the files themselves (the IMU does not
+    // date it: a restarted recorder receives its newest 256 ms)
     let imu = |r: &aerobat_recording::Recording| {
-        r.topic_messages("aerobat/imu")
+        r.topic_messages("aerobat/estimate")
             .map(|m| aerobat_messages::ns_to_s(m.log_time_ns))
             .collect::<Vec<_>>()
     };

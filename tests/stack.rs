@@ -143,16 +143,12 @@ fn lockstep_flights_of_the_reference_missions_stay_on_track() {
 
 /// config/stack.toml with absolute paths and a 10 s lock-step timeout.
 fn patient_config(dir: &Path) -> String {
-    let text = std::fs::read_to_string(root().join("config/stack.toml"))
-        .unwrap()
-        .replace("step_timeout_ms = 250", "step_timeout_ms = 10000")
-        .replace("\"vehicles/", &format!("\"{}/config/vehicles/", root().display()))
-        .replace("\"missions/", &format!("\"{}/config/missions/", root().display()))
-        .replace("\"../recordings\"", &format!("\"{}\"", dir.display()));
-    assert!(text.contains("step_timeout_ms = 10000"));
-    let p = dir.join("patient.toml");
-    std::fs::write(&p, text).unwrap();
-    p.display().to_string()
+    common::config_with(
+        &root(),
+        dir,
+        "patient.toml",
+        &[("step_timeout_ms = 250", "step_timeout_ms = 10000")],
+    )
 }
 
 #[test]

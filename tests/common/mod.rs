@@ -43,3 +43,26 @@ pub fn pid_of(service: &str, config: &str) -> Option<u32> {
         .next()
         .and_then(|l| l.trim().parse().ok())
 }
+
+/// `config/stack.toml` of the checkout at `root` with each `(from, to)` replaced (every
+/// `from` must be there) and its relative paths made absolute, written into `dir` as
+/// `name`; its path.
+pub fn config_with(
+    root: &std::path::Path,
+    dir: &std::path::Path,
+    name: &str,
+    edits: &[(&str, &str)],
+) -> String {
+    let mut text = std::fs::read_to_string(root.join("config/stack.toml")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "config/stack.toml has no `{from}`");
+        text = text.replace(from, to);
+    }
+    let text = text
+        .replace("\"vehicles/", &format!("\"{}/config/vehicles/", root.display()))
+        .replace("\"missions/", &format!("\"{}/config/missions/", root.display()))
+        .replace("\"../recordings\"", &format!("\"{}\"", dir.display()));
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}

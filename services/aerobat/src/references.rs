@@ -209,6 +209,7 @@ fn remake(dir: &Path, list: &List, f: &Flight) -> Result<String, CliError> {
         autopilot_bin: None,
         autopilot_params: PathBuf::from("config/ardupilot-sitl.parm"),
         autopilot_speedup: 1.0,
+        kill: Vec::new(),
     })?;
     if summary.failsafe_episodes > 0 || !summary.landed || summary.gaps > 0 || summary.plan_error.is_some() {
         return Err(CliError::failure(format!(

@@ -51,6 +51,8 @@ struct Shell<'a> {
     imu: Option<&'a Subscriber<Imu>>,
     /// Real time, estimates overdue: the loop runs every millisecond on the IMU.
     on_imu: bool,
+    /// The node's checkpoint, saved with every motor command sent.
+    warm: aerobat_runtime::checkpoint::Warm,
 }
 
 impl Shell<'_> {
@@ -134,6 +136,7 @@ impl Shell<'_> {
     }
 
     fn send(&mut self, out: &aerobat_messages::MotorCommand) {
+        self.warm.save(out.header.stamp_ns, &self.node);
         match self.backend.send(out) {
             Ok(()) => self.health.published(),
             Err(e) => {
@@ -177,7 +180,8 @@ fn run_attitude_level(
     Ok(())
 }
 
-/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`).
+/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`; a
+/// restart resumes the node from its checkpoint, saved with every motor command).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("bridge", args)?;
     // iceoryx2 installs its SIGINT/SIGTERM handler lazily, at the first check: do it now,
@@ -196,6 +200,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         source,
     })?;
     aerobat_runtime::restore_saved_state("bridge", |snap| snap.bridge.as_ref().map(|st| node.restore(st)))?;
+    let (warm, _) = aerobat_runtime::checkpoint::Warm::start("bridge", service.bus.prefix(), &mut node);
     let negative = service.stack.vehicle.vehicle.actuator.f_min < 0.0;
     let backend = backend::open(&cfg, &service.bus, negative, &service.stack.vehicle.vehicle)
         .map_err(|e| RuntimeError::Other(e.to_string()))?;
@@ -230,6 +235,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         last_estimate: None,
         imu: imu.as_ref(),
         on_imu: false,
+        warm,
     };
     let mut hot = HotPath::one_khz("bridge");
     loop {

@@ -27,12 +27,16 @@ use std::time::Duration;
 struct Shell {
     node: ControllerNode,
     health: Health,
+    /// The node's checkpoint, saved after every input that changed it.
+    warm: aerobat_runtime::checkpoint::Warm,
 }
 
 impl Shell {
     fn request(&mut self, r: &MissionRequest) {
         self.health.received(r.header.stamp_ns);
-        match self.node.on_mission_request(r) {
+        let r0 = self.node.on_mission_request(r);
+        self.warm.save(r.header.stamp_ns, &self.node);
+        match r0 {
             Ok(()) => tracing::info!(request = r.request_id, "mission request"),
             Err(e) => {
                 self.health.rejected();
@@ -43,7 +47,9 @@ impl Shell {
 
     fn trajectory(&mut self, t: &Trajectory) {
         self.health.received(t.header.stamp_ns);
-        match self.node.on_trajectory(t) {
+        let r = self.node.on_trajectory(t);
+        self.warm.save(t.header.stamp_ns, &self.node);
+        match r {
             Ok(()) => tracing::debug!(trajectory = t.trajectory_id, start_ns = t.start_ns, "trajectory"),
             Err(e) => {
                 self.health.rejected();
@@ -54,7 +60,9 @@ impl Shell {
 
     fn status(&mut self, s: &PlanStatus) {
         self.health.received(s.header.stamp_ns);
-        match self.node.on_plan_status(s) {
+        let r = self.node.on_plan_status(s);
+        self.warm.save(s.header.stamp_ns, &self.node);
+        match r {
             Ok(PlanResolution::Refused) => tracing::warn!(
                 request = s.request_id,
                 status = s.status,
@@ -73,7 +81,8 @@ impl Shell {
     }
 }
 
-/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`).
+/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`; a
+/// restart resumes the node from its checkpoint, saved after each input that changed it).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("controller", args)?;
     let lockstep = service.lockstep();
@@ -93,6 +102,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     aerobat_runtime::restore_saved_state("controller", |snap| {
         snap.controller.as_ref().map(|st| node.restore(st))
     })?;
+    let (warm, _) = aerobat_runtime::checkpoint::Warm::start("controller", service.bus.prefix(), &mut node);
     let bus = &service.bus;
     // woken once per outer period by the estimator (ESTIMATE_PERIOD_EVENT), it drains
     // the estimates queued since: no wake-up for the 9 in 10 that get no outer step
@@ -111,7 +121,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let aerobat_runtime::Service {
         bus: _bus, health, ..
     } = service;
-    let mut sh = Shell { node, health };
+    let mut sh = Shell { node, health, warm };
 
     let drain_plans = |sh: &mut Shell| -> Result<(), RuntimeError> {
         requests.drain(|r| sh.request(r))?;
@@ -170,6 +180,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
             }
             match stepped {
                 Ok(Some(cmd)) => {
+                    sh.warm.save(stamp, &sh.node);
                     let after = sh.node.stats();
                     let degraded = after.unusable_estimates > before.unusable_estimates
                         || after.failed_steps > before.failed_steps;

@@ -16,6 +16,12 @@ use aerobat_messages::{
     HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING, HEALTH_STOPPING,
 };
 use aerobat_nodes::estimator::EstimatorNode;
+/// The node's checkpoint is saved with the first IMU sample of every such period of
+/// stamps, ns: its IMU history makes it about 100 kB, and a restart catches up from it
+/// through the samples since, which the sensor topics keep (256 ms of IMU, 160 ms of
+/// motion capture), to exactly where a save every step would have put it.
+const CHECKPOINT_PERIOD_NS: u64 = 10_000_000;
+
 /// Period of the fallback drain (see `run`).
 const FALLBACK: std::time::Duration = std::time::Duration::from_millis(20);
 
@@ -32,7 +38,20 @@ fn health_status(estimate_status: u8) -> u8 {
     }
 }
 
-fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose) {
+fn publish(out: &aerobat_bus::Publisher<StateEstimate>, health: &mut Health, e: &StateEstimate) {
+    match out.publish(e) {
+        Ok(_) => health.published(),
+        Err(err) => {
+            health.error();
+            aerobat_runtime::log_sparse(health.current().errors, "publishing the estimate failed", &err);
+        }
+    }
+}
+
+fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose, handled: &dyn Fn(u64) -> bool) {
+    if handled(m.header.stamp_ns) {
+        return;
+    }
     match node.on_mocap(m) {
         Ok(_) => health.received(m.header.stamp_ns),
         Err(e) => {
@@ -42,7 +61,8 @@ fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose) {
     }
 }
 
-/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`).
+/// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`; a
+/// restart resumes the node from its checkpoint, [`CHECKPOINT_PERIOD_NS`]).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("estimator", args)?;
     let cfg = service.config().clone();
@@ -53,6 +73,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     aerobat_runtime::restore_saved_state("estimator", |snap| {
         snap.estimator.as_ref().map(|st| node.restore(st))
     })?;
+    // Resumed warm: the sensor topics' history hands this subscriber the recent samples,
+    // those up to the checkpoint's stamp already handled by the process it replaces.
+    let (mut warm, resumed) =
+        aerobat_runtime::checkpoint::Warm::start("estimator", service.bus.prefix(), &mut node);
+    let handled = |stamp: u64| resumed.is_some_and(|r| stamp <= r);
     let bus = &service.bus;
     let imu = bus.subscriber::<Imu>()?;
     let mocap = bus.subscriber::<MocapPose>()?;
@@ -79,29 +104,37 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     // frame published between the two: a race a loaded machine hits). Frames of later
     // steps wait in the node's queue for their delivery stamp, so the result does not
     // depend on how far ahead the sim runs.
+    // Catching up after a warm restart (the samples missed while down, handed over by
+    // the topic's history): only the newest estimate of the burst is published, so the
+    // controller and the bridge never see the stamps go back.
+    let mut catching_up = resumed.is_some();
+    let mut saved = resumed.unwrap_or(0);
     let mut step = |health: &mut Health| -> Result<(), RuntimeError> {
         imu.clear_events()?;
+        let mut held = None;
         loop {
             let Some(s) = imu.receive()? else {
                 // frames without a sample yet (the first ones, or a sim holding): queued
-                mocap.drain(|m| take_mocap(&mut node, health, m))?;
+                mocap.drain(|m| take_mocap(&mut node, health, m, &handled))?;
                 break;
             };
-            mocap.drain(|m| take_mocap(&mut node, health, m))?;
+            mocap.drain(|m| take_mocap(&mut node, health, m, &handled))?;
+            if handled(s.header.stamp_ns) {
+                continue;
+            }
             match node.on_imu(&s) {
                 Ok(estimate) => {
+                    let stamp = s.header.stamp_ns;
+                    if stamp / CHECKPOINT_PERIOD_NS != saved / CHECKPOINT_PERIOD_NS {
+                        warm.save(stamp, &node);
+                        saved = stamp;
+                    }
                     health.received(s.header.stamp_ns);
                     health.set_status(health_status(estimate.status));
-                    match out.publish(&estimate) {
-                        Ok(_) => health.published(),
-                        Err(e) => {
-                            health.error();
-                            aerobat_runtime::log_sparse(
-                                health.current().errors,
-                                "publishing the estimate failed",
-                                &e,
-                            );
-                        }
+                    if catching_up {
+                        held = Some(estimate);
+                    } else {
+                        publish(&out, health, &estimate);
                     }
                 }
                 Err(e) => {
@@ -109,6 +142,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     aerobat_runtime::log_sparse(node.stats().imu_refused, "IMU sample refused", &e);
                 }
             }
+        }
+        if let Some(e) = held {
+            tracing::info!(stamp_ns = e.header.stamp_ns, "caught up after the restart");
+            publish(&out, health, &e);
+            catching_up = false;
         }
         Ok(())
     };

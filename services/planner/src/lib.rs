@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 const HEARTBEAT: Duration = Duration::from_millis(100);
 
 /// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`: restored,
-/// without planning the start mission).
+/// without planning the start mission; a restart resumes from its checkpoint, saved after
+/// every answer, the same way).
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("planner", args)?;
     let stack = &service.stack;
@@ -33,8 +34,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let restored = aerobat_runtime::restore_saved_state("planner", |snap| {
         snap.planner.clone().map(|st| node.restore(st))
     })?;
+    // a restart resumes the flight it planned (its checkpoint): the start mission, if
+    // any, was answered by the process it replaces
+    let (mut warm, resumed) =
+        aerobat_runtime::checkpoint::Warm::start("planner", service.bus.prefix(), &mut node);
     let initial = match &stack.mission {
-        Some(_) if restored => None,
+        Some(_) if restored || resumed.is_some() => None,
         Some(m) => Some(
             PlannerNode::initial_request(m).map_err(|source| RuntimeError::Node {
                 service: "planner",
@@ -51,7 +56,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     // start in the past): if estimates are flowing, the stack is already flying it. Up
     // to 100 ms of wall time for one (a fresh stack has none: its planner starts before
     // the estimator), over at the first one past t = 0 (a restart in flight).
-    let flying = {
+    let flying = initial.is_some() && {
         let estimates = service
             .bus
             .polled_subscriber::<aerobat_messages::StateEstimate>()?;
@@ -69,7 +74,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         Some(_) if flying => {
             tracing::info!("the stack is already flying: the start mission is not planned again")
         }
-        Some(req) => answer(&mut node, &req, &trajectories, &statuses, health),
+        Some(req) => answer(&mut node, &mut warm, &req, &trajectories, &statuses, health),
         None => {}
     }
     health.set_status(HEALTH_OK);
@@ -87,7 +92,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     health.error();
                 }
                 for req in &batch {
-                    answer(&mut node, req, &trajectories, &statuses, health);
+                    answer(&mut node, &mut warm, req, &trajectories, &statuses, health);
                 }
             }
             Wake::Tick(t) if t == tick => {
@@ -111,6 +116,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
 /// Plans one request and publishes the answer (trajectory, then status), logging it.
 fn answer(
     node: &mut PlannerNode,
+    warm: &mut aerobat_runtime::checkpoint::Warm,
     req: &MissionRequest,
     trajectories: &Publisher<Trajectory>,
     statuses: &Publisher<PlanStatus>,
@@ -120,6 +126,8 @@ fn answer(
     let started = Instant::now();
     let out: PlanOutput = node.on_request(req);
     let took = started.elapsed().as_secs_f64();
+    // before publishing: a kill between the two must not lose the flight published
+    warm.save(req.header.stamp_ns, node);
     if let Some(tr) = &out.trajectory {
         match trajectories.publish_in_place(|slot| {
             *slot = **tr;

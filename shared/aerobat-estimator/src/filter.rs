@@ -124,6 +124,35 @@ pub struct EstimatorState {
     pub history: Vec<HistoryEntry>,
 }
 
+/// [`EstimatorState`]'s fields in its order, borrowed ([`Estimator::state_view`]).
+#[derive(Serialize)]
+struct EstimatorStateView<'a> {
+    t: Option<f64>,
+    initialised: bool,
+    nominal: &'a Nominal,
+    covariance: &'a Covariance,
+    last_imu: Option<ImuSample>,
+    last_mocap_t: Option<f64>,
+    fused: u64,
+    rejected: u64,
+    consecutive_rejected: u32,
+    history: HistoryView<'a>,
+}
+
+/// The history ring, oldest first, serialised as a sequence (as `Vec<HistoryEntry>`).
+struct HistoryView<'a>(&'a Estimator);
+
+impl Serialize for HistoryView<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeSeq;
+        let mut seq = s.serialize_seq(Some(self.0.len))?;
+        for i in 0..self.0.len {
+            seq.serialize_element(self.0.entry(i))?;
+        }
+        seq.end()
+    }
+}
+
 /// What the filter thinks of itself.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Status {
@@ -579,6 +608,24 @@ impl Estimator {
             gyro_bias_var: var(IDX_GYRO_BIAS),
             accel_bias_var: var(IDX_ACCEL_BIAS),
         })
+    }
+
+    /// The same as [`Estimator::state`] for a serialiser, without allocating: a view that
+    /// serialises as [`EstimatorState`] does (the history straight from the ring), for
+    /// checkpoints saved every step.
+    pub fn state_view(&self) -> impl Serialize + '_ {
+        EstimatorStateView {
+            t: self.t,
+            initialised: self.initialised,
+            nominal: &self.x,
+            covariance: &self.p,
+            last_imu: self.last_imu,
+            last_mocap_t: self.last_mocap_t,
+            fused: self.fused,
+            rejected: self.rejected,
+            consecutive_rejected: self.consecutive_rejected,
+            history: HistoryView(self),
+        }
     }
 
     /// A snapshot of everything the filter remembers (allocates the history copy).

@@ -50,6 +50,19 @@ impl Qos {
         subscriber_buffer: 1024,
         ..Qos::FAST
     };
+    /// A 1 kHz sensor stream whose recent past a restarted consumer needs: the newest
+    /// 256 samples (256 ms) go to a subscriber that connects late, so that an estimator
+    /// restarted warm (from its checkpoint) catches up through the samples it missed
+    /// while it was down, as if it had not stopped.
+    pub const SENSOR_FAST: Qos = Qos {
+        history: 256,
+        ..Qos::FAST
+    };
+    /// The same for a 100 Hz sensor stream: the newest 16 samples (160 ms).
+    pub const SENSOR_MEDIUM: Qos = Qos {
+        history: 16,
+        ..Qos::MEDIUM
+    };
     /// A sporadic topic whose newest sample a late subscriber needs (history 1).
     pub const LATCHED: Qos = Qos {
         subscriber_buffer: 4,
@@ -435,7 +448,7 @@ pub const TOPICS: &[Topic] = &[
         schema: IMU_SCHEMA,
         size: core::mem::size_of::<Imu>(),
         rate_hz: 1000.0,
-        qos: Qos::FAST,
+        qos: Qos::SENSOR_FAST,
     },
     Topic {
         service: "aerobat/mocap",
@@ -444,7 +457,7 @@ pub const TOPICS: &[Topic] = &[
         schema: MOCAP_SCHEMA,
         size: core::mem::size_of::<MocapPose>(),
         rate_hz: 100.0,
-        qos: Qos::MEDIUM,
+        qos: Qos::SENSOR_MEDIUM,
     },
     Topic {
         service: "aerobat/sim/truth",

@@ -42,10 +42,18 @@ pub struct BridgeConfig {
     /// Autopilot backend (`"sim"`, `"mavlink"`, `"betaflight"`).
     pub backend: BackendKind,
     /// An attitude command older than this (estimate stamp minus command stamp) is stale:
-    /// failsafe descent, s.
+    /// failsafe descent, s. The motor-level bridge flies a command older than one outer
+    /// period on along its body rates (a controller that stopped, e.g. restarting:
+    /// ride-through) and takes the larger of this and `ride_through_s`.
     pub command_timeout_s: f64,
-    /// No usable estimate for this long: failsafe descent then disarm, s.
+    /// No usable estimate for this long: the bridge flies on the IMU (real time), s.
     pub estimate_timeout_s: f64,
+    /// Ride-through, s: a command is flown on (along its body rates) until this old, and
+    /// without estimates the newest fly command is flown on the attitude reckoned from
+    /// the IMU until this long after the newest estimate (an estimator or a controller
+    /// restarting mid manoeuvre); then the failsafe descent. At most
+    /// `estimate_timeout_s` (and `command_timeout_s`): no ride-through.
+    pub ride_through_s: f64,
     /// Vertical speed of a failsafe descent, m/s.
     pub descent_speed_mps: f64,
     /// A failsafe descent counts as landed below this height, m.
@@ -70,6 +78,7 @@ impl Default for BridgeConfig {
             backend: BackendKind::Sim,
             command_timeout_s: 0.05,
             estimate_timeout_s: 0.02,
+            ride_through_s: 0.15,
             descent_speed_mps: 0.3,
             landed_height_m: 0.05,
             landed_speed_mps: 0.15,
@@ -96,6 +105,12 @@ impl BridgeConfig {
         };
         pos("command_timeout_s", self.command_timeout_s)?;
         pos("estimate_timeout_s", self.estimate_timeout_s)?;
+        if !(self.ride_through_s >= 0.0 && self.ride_through_s.is_finite()) {
+            return Err((
+                "bridge.ride_through_s".into(),
+                format!("must be finite and >= 0, got {}", self.ride_through_s),
+            ));
+        }
         pos("descent_speed_mps", self.descent_speed_mps)?;
         pos("landed_height_m", self.landed_height_m)?;
         pos("landed_speed_mps", self.landed_speed_mps)?;
@@ -265,6 +280,10 @@ pub struct BridgeState {
     /// Stamp of the estimate the rate observer last took, ns (`None`: not running).
     #[serde(default)]
     pub rate_stamp_ns: Option<u64>,
+    /// The command flown before `command` (the rates of change a ride-through carries
+    /// on, [`BridgeNode::command_at`]).
+    #[serde(default)]
+    pub previous: Option<StoredCommand>,
 }
 
 /// Dead reckoning from the newest usable estimate on the IMU alone ([`BridgeNode::on_imu`]):
@@ -395,6 +414,7 @@ impl BridgeNode {
                 reckoning: None,
                 rate_filter: RateFilterState::default(),
                 rate_stamp_ns: None,
+                previous: None,
             },
         })
     }
@@ -431,8 +451,16 @@ impl BridgeNode {
             }
             return Ok(());
         }
-        self.st.command = Some(stored);
+        self.fly_next(stored);
         Ok(())
+    }
+
+    /// `c` becomes the command flown, the one before it the previous one.
+    fn fly_next(&mut self, c: StoredCommand) {
+        if let Some(old) = self.st.command.filter(|o| o.stamp_ns < c.stamp_ns) {
+            self.st.previous = Some(old);
+        }
+        self.st.command = Some(c);
     }
 
     /// Makes the newest command kept for later the flown one once the estimates reach it.
@@ -441,7 +469,7 @@ impl BridgeNode {
             if let Some(c) = self.st.ahead[i] {
                 if c.stamp_ns <= stamp {
                     if self.st.command.is_none_or(|p| p.stamp_ns <= c.stamp_ns) {
-                        self.st.command = Some(c);
+                        self.fly_next(c);
                     }
                     self.st.ahead[i] = None;
                 }
@@ -487,7 +515,7 @@ impl BridgeNode {
             if c.mode == ATTITUDE_MODE_FLY {
                 self.set_phase(Phase::Flying);
                 let (q, omega) = self.filtered_state(e);
-                return match self.inner.update(&c.to_msg().to_control(), &q, &omega) {
+                return match self.inner.update(&self.command_at(&c, stamp), &q, &omega) {
                     Ok(m) => self.output(stamp, m.thrust, true, m.saturated),
                     // A demand that overflows (absurd but finite rates): level descent.
                     Err(_) => {
@@ -534,7 +562,9 @@ impl BridgeNode {
     /// [`BridgeNode::descent_thrust`] on the reckoned vertical velocity; disarmed after
     /// `bridge.disarm_after_s`. Stamped like the sample (the simulator's step grid).
     /// `None`: nothing to send (estimates not overdue, not flying, nothing to reckon from,
-    /// a sample that fails `validate()`, counted as refused).
+    /// a sample that fails `validate()`, counted as refused). Before the failsafe, within
+    /// `bridge.ride_through_s` of the newest estimate, a flying bridge flies its fresh
+    /// command on the reckoned attitude instead (no failsafe code).
     pub fn on_imu(&mut self, imu: &Imu) -> Option<MotorCommand> {
         let stamp = imu.header.stamp_ns;
         let g = self.vehicle.gravity;
@@ -561,8 +591,58 @@ impl BridgeNode {
             self.set_phase(Phase::Disarmed);
             return Some(self.idle(stamp));
         }
+        let (q, omega) = (quat(&r.q).normalized(), vec3(&r.omega));
+        if let Some(out) = self.ride_through(stamp, last, &q, &omega) {
+            return Some(out);
+        }
         self.set_phase(Phase::BadEstimate { since_ns: since });
-        Some(self.level_descent(stamp, &quat(&r.q).normalized(), &vec3(&r.omega), r.v_z))
+        Some(self.level_descent(stamp, &q, &omega, r.v_z))
+    }
+
+    /// Within `bridge.ride_through_s` of the newest estimate (`last`), still flying a fresh
+    /// fly command: that command ([`BridgeNode::command_at`]) by the inner loop on the
+    /// reckoned attitude `q` and rates `omega` (no failsafe: the flight goes on blind for
+    /// a moment, as through an estimator restart).
+    fn ride_through(&mut self, stamp: u64, last: u64, q: &Quat, omega: &Vec3) -> Option<MotorCommand> {
+        let within = stamp.saturating_sub(last) < aerobat_messages::s_to_ns(self.cfg.ride_through_s);
+        let c = self
+            .fresh_command(stamp)
+            .filter(|c| c.mode == ATTITUDE_MODE_FLY)?;
+        if !(within && self.st.phase == Phase::Flying) {
+            return None;
+        }
+        let m = self.inner.update(&self.command_at(&c, stamp), q, omega).ok()?;
+        Some(self.output(stamp, m.thrust, true, m.saturated))
+    }
+
+    /// The attitude command to fly at `stamp`: `c` itself up to one outer period after its
+    /// stamp (when the controller's next one is due: in real time it often comes a
+    /// fraction of a millisecond after the estimate of that stamp, and normal flight
+    /// must not depend on a guess); after that (a command that
+    /// stopped coming, flown on until it is stale) what the controller would have sent,
+    /// carried on from `c` over `e = stamp - c`'s stamp with the rates of change since
+    /// the previous command (one period before it): body rates `omega + alpha e`, the
+    /// attitude turned through `omega e + alpha e^2 / 2` (a turn about a steady axis, as
+    /// in a flip), collective thrust `f + f_dot e`.
+    fn command_at(&self, c: &StoredCommand, stamp: u64) -> aerobat_control::AttitudeCommand {
+        let mut m = c.to_msg();
+        if stamp <= c.stamp_ns + self.period_ns {
+            return m.to_control();
+        }
+        let e = aerobat_messages::ns_to_s(stamp - c.stamp_ns);
+        let omega = vec3(&c.omega_d);
+        let (alpha, f_dot) = match self.st.previous {
+            Some(p) if p.stamp_ns < c.stamp_ns && c.stamp_ns - p.stamp_ns <= 2 * self.period_ns => {
+                let dt = aerobat_messages::ns_to_s(c.stamp_ns - p.stamp_ns);
+                ((omega - vec3(&p.omega_d)) / dt, (c.f_total - p.f_total) / dt)
+            }
+            _ => (Vec3::zeros(), 0.0),
+        };
+        let mean_rate = omega + alpha * (0.5 * e);
+        m.q_d = quat(&c.q_d).integrate(&mean_rate, e).normalized().to_array();
+        m.omega_d = (omega + alpha * e).into();
+        m.f_total = c.f_total + f_dot * e;
+        m.to_control()
     }
 
     /// The moment of the failsafe attitude law (N m) towards `q_d` from `q` at body rates
@@ -684,10 +764,11 @@ impl BridgeNode {
     }
 
     fn timeout_ns(&self) -> u64 {
-        aerobat_messages::s_to_ns(self.cfg.command_timeout_s)
+        aerobat_messages::s_to_ns(self.cfg.command_timeout_s.max(self.cfg.ride_through_s))
     }
 
-    /// The stored command when `|estimate stamp - command stamp| <= command_timeout_s`.
+    /// The stored command when `|estimate stamp - command stamp|` is at most the larger
+    /// of `command_timeout_s` and `ride_through_s`.
     fn fresh_command(&self, stamp: u64) -> Option<StoredCommand> {
         let c = self.st.command?;
         (stamp.abs_diff(c.stamp_ns) <= self.timeout_ns()).then_some(c)
@@ -763,5 +844,19 @@ impl BridgeNode {
             failsafe: self.st.phase.failsafe_code(),
             pad: [0; 5],
         }
+    }
+}
+
+impl crate::Checkpointed for BridgeNode {
+    type State = BridgeState;
+
+    /// The state itself: a [`BridgeState`] holds nothing on the heap, so the copy
+    /// allocates nothing.
+    fn checkpoint(&self) -> impl Serialize + '_ {
+        self.state()
+    }
+
+    fn resume(&mut self, state: BridgeState) -> Result<(), NodeError> {
+        self.restore(&state)
     }
 }

@@ -689,3 +689,41 @@ impl ControllerNode {
         Ok(())
     }
 }
+
+/// Serialises as [`ControllerState`] (same fields, same order), borrowing the node.
+#[derive(Serialize)]
+struct ControllerView<'a> {
+    outer: OuterState,
+    active: &'a Option<Plan>,
+    next: &'a Option<Plan>,
+    pending: &'a [PendingPlan],
+    landed: bool,
+    last_period: Option<u64>,
+    last_update_ns: Option<u64>,
+    last_fly: Option<aerobat_control::AttitudeCommand>,
+    seq: u64,
+    stats: ControllerStats,
+}
+
+impl crate::Checkpointed for ControllerNode {
+    type State = ControllerState;
+
+    fn checkpoint(&self) -> impl Serialize + '_ {
+        ControllerView {
+            outer: self.outer.state(),
+            active: &self.active,
+            next: &self.next,
+            pending: &self.pending,
+            landed: self.landed,
+            last_period: self.last_period,
+            last_update_ns: self.last_update_ns,
+            last_fly: self.last_fly,
+            seq: self.seq,
+            stats: self.stats,
+        }
+    }
+
+    fn resume(&mut self, state: ControllerState) -> Result<(), NodeError> {
+        self.restore(&state)
+    }
+}

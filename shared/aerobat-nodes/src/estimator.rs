@@ -425,3 +425,32 @@ impl EstimatorNode {
         Ok(())
     }
 }
+
+/// Serialises as [`EstimatorNodeState`] (same fields, same order), borrowing the node.
+#[derive(Serialize)]
+#[serde(bound = "")]
+struct EstimatorView<'a, F: Serialize, Q: Iterator<Item = &'a QueuedFrame> + Clone> {
+    filter: F,
+    last_imu_ns: Option<u64>,
+    seq: u64,
+    queue: crate::checkpoint::SeqView<Q>,
+    stats: EstimatorStats,
+}
+
+impl crate::Checkpointed for EstimatorNode {
+    type State = EstimatorNodeState;
+
+    fn checkpoint(&self) -> impl Serialize + '_ {
+        EstimatorView {
+            filter: self.filter.state_view(),
+            last_imu_ns: self.last_imu_ns,
+            seq: self.seq,
+            queue: crate::checkpoint::SeqView(self.queue[..self.queued].iter().flatten()),
+            stats: self.stats,
+        }
+    }
+
+    fn resume(&mut self, state: EstimatorNodeState) -> Result<(), NodeError> {
+        self.restore(&state)
+    }
+}

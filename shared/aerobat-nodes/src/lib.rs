@@ -49,13 +49,15 @@
 //! happens at the same simulated time on every run.
 //!
 //! Every node sets the header of what it outputs: the stamp (as above) and its own
-//! sequence numbers from 0 (a restarted service starts again at 0).
+//! sequence numbers from 0 (a service restarted warm, from its [`checkpoint`], goes on
+//! from its checkpoint's numbers; the sim and the recorder start again at 0).
 
 #![warn(missing_docs)]
 
 pub mod autopilot;
 pub mod betaflight;
 pub mod bridge;
+pub mod checkpoint;
 pub mod config;
 pub mod controller;
 pub mod dataflow;
@@ -67,6 +69,7 @@ pub mod planner;
 pub mod replay;
 pub mod sim;
 
+pub use checkpoint::Checkpointed;
 pub use config::{ClockMode, LoadedStack, StackConfig};
 pub use error::{ConfigError, NodeError};
 

@@ -1152,3 +1152,15 @@ fn shift_yaw(tr: &mut Trajectory, shift: f64) {
         }
     }
 }
+
+impl crate::Checkpointed for PlannerNode {
+    type State = PlannerState;
+
+    fn checkpoint(&self) -> impl Serialize + '_ {
+        &self.state
+    }
+
+    fn resume(&mut self, state: PlannerState) -> Result<(), NodeError> {
+        self.restore(state)
+    }
+}

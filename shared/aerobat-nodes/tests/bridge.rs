@@ -116,15 +116,16 @@ fn stale_command_levels_and_descends_then_lands_then_recovers() {
         b.on_estimate(&estimate(0, q, [0.0, 0.0, 1.0], [0.0; 3])).failsafe,
         0
     );
-    // a command exactly command_timeout_s old is still fresh
-    let t_edge = s_to_ns(cfg.command_timeout_s);
+    // a command exactly as old as the larger of command_timeout_s and ride_through_s
+    // is still flown (a ride-through: no failsafe)
+    let t_edge = s_to_ns(cfg.command_timeout_s.max(cfg.ride_through_s));
     assert_eq!(
         b.on_estimate(&estimate(t_edge, q, [0.0, 0.0, 1.0], [0.0; 3]))
             .failsafe,
         0
     );
 
-    // WHEN the estimates go on past command_timeout_s without a new command
+    // WHEN the estimates go on past that without a new command
     for (k, vz) in [(0u64, 0.0), (1, -0.3), (2, -0.5)] {
         let t = t_edge + (k + 1) * MS;
         let out = b.on_estimate(&estimate(t, q, [0.0, 0.0, 1.0], [0.0, 0.0, vz]));
@@ -169,6 +170,70 @@ fn stale_command_levels_and_descends_then_lands_then_recovers() {
     assert_eq!(b.failsafe_count(), 1);
 }
 
+/// A rolling command: attitude `roll` about body x from `q0`, rates `omega` (rad/s)
+/// about x, thrust `f` (N).
+fn rolling(stamp: u64, q0: Quat, roll: f64, omega: f64, f: f64) -> AttitudeCommand {
+    AttitudeCommand {
+        q_d: (q0 * Quat::from_euler(roll, 0.0, 0.0)).to_array(),
+        omega_d: [omega, 0.0, 0.0],
+        ..command(stamp, q0, f, ATTITUDE_MODE_FLY)
+    }
+}
+
+#[test]
+fn a_command_that_stops_coming_is_flown_on_as_the_controller_would_have_sent_it() {
+    // GIVEN two bridges flying a roll that speeds up at a steady alpha (as in a flip),
+    // commands every 10 ms, the thrust falling at a steady rate
+    let cfg = BridgeConfig::default();
+    let (mut a, v) = node(false, &cfg);
+    let (mut b, _) = node(false, &cfg);
+    let m_g = v.vehicle.mass * v.vehicle.gravity;
+    let (w0, alpha, f_dot) = (2.0, 30.0, -8.0);
+    // the exact kinematics, integrated in 1 us steps (an independent second method):
+    // roll angle and rate t s after the first command
+    let roll_at = |t: f64| {
+        let n = (t * 1e6).round() as u64;
+        (0..n).fold(0.0, |th, i| th + (w0 + alpha * (i as f64 + 0.5) * 1e-6) * 1e-6)
+    };
+    let cmd_at = |stamp: u64| {
+        let t = ns_to_s(stamp);
+        rolling(stamp, Quat::IDENTITY, roll_at(t), w0 + alpha * t, m_g + f_dot * t)
+    };
+    let est = |stamp: u64| {
+        let q = Quat::from_euler(roll_at(ns_to_s(stamp)), 0.0, 0.0);
+        StateEstimate {
+            omega: [w0 + alpha * ns_to_s(stamp), 0.0, 0.0],
+            ..estimate(stamp, q, [0.0, 0.0, 2.0], [0.0; 3])
+        }
+    };
+    for t in (0..=10).map(|k| k * MS) {
+        if t % (10 * MS) == 0 {
+            a.on_attitude_command(&cmd_at(t)).unwrap();
+            b.on_attitude_command(&cmd_at(t)).unwrap();
+        }
+        assert_eq!(a.on_estimate(&est(t)), b.on_estimate(&est(t)));
+    }
+    // WHEN a's controller stops after the command at 10 ms while b's goes on with the
+    // exact command every millisecond after the next one was due (21 ms on)
+    let mut worst: f64 = 0.0;
+    let last = (cfg.ride_through_s * 1000.0).round() as u64 + 10;
+    for t in (11..=last).map(|k| k * MS) {
+        if t > 20 * MS {
+            b.on_attitude_command(&cmd_at(t)).unwrap();
+        }
+        let (oa, ob) = (a.on_estimate(&est(t)), b.on_estimate(&est(t)));
+        // THEN a flies on without a failsafe, giving b's motor thrusts
+        assert_eq!(oa.failsafe, FAILSAFE_NONE, "at {} ms", t / MS);
+        for (fa, fb) in oa.thrust.iter().zip(ob.thrust) {
+            worst = worst.max((fa - fb).abs());
+        }
+    }
+    assert!(worst < 1e-6, "thrusts differ by {worst} N");
+    // AND once it is older than the ride-through it is stale: level descent
+    let t = s_to_ns(cfg.ride_through_s) + 11 * MS;
+    assert_eq!(a.on_estimate(&est(t)).failsafe, FAILSAFE_STALE_COMMAND);
+}
+
 #[test]
 fn stale_command_in_the_air_recovers_without_landing() {
     // GIVEN a stale-command descent in progress
@@ -177,12 +242,12 @@ fn stale_command_in_the_air_recovers_without_landing() {
     b.on_attitude_command(&command(0, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY))
         .unwrap();
     b.on_estimate(&estimate(0, Quat::IDENTITY, [0.0, 0.0, 2.0], [0.0; 3]));
-    let out = b.on_estimate(&estimate(100 * MS, Quat::IDENTITY, [0.0, 0.0, 2.0], [0.0; 3]));
+    let out = b.on_estimate(&estimate(200 * MS, Quat::IDENTITY, [0.0, 0.0, 2.0], [0.0; 3]));
     assert_eq!(out.failsafe, FAILSAFE_STALE_COMMAND);
     // WHEN the controller publishes again
-    b.on_attitude_command(&command(110 * MS, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY))
+    b.on_attitude_command(&command(210 * MS, Quat::IDENTITY, m_g, ATTITUDE_MODE_FLY))
         .unwrap();
-    let out = b.on_estimate(&estimate(110 * MS, Quat::IDENTITY, [0.0, 0.0, 1.9], [0.0; 3]));
+    let out = b.on_estimate(&estimate(210 * MS, Quat::IDENTITY, [0.0, 0.0, 1.9], [0.0; 3]));
     // THEN back on track
     assert_eq!((out.failsafe, out.armed), (FAILSAFE_NONE, 1));
     for f in out.thrust {

@@ -193,8 +193,10 @@ fn an_inverted_vehicle_without_estimates_is_rolled_upright_then_lands_softly() {
     let (mut sim, mut b, t0) = in_the_air(&v, 1.5, inverted, -1.0);
     // WHEN the estimates stop (the estimator is killed) and only the IMU goes on
     let o = estimator_lost(&mut sim, &mut b, t0);
-    // THEN the failsafe starts estimate_timeout_s (20 ms) after the last estimate
-    assert_eq!(o.first_failsafe_ns, Some(t0 + 20 * MS));
+    // THEN the failsafe starts ride_through_s (150 ms) after the last estimate: until
+    // then the bridge flies its last command (hover inverted) on the IMU
+    let ride = aerobat_messages::s_to_ns(BridgeConfig::default().ride_through_s);
+    assert_eq!(o.first_failsafe_ns, Some(t0 + ride));
     // it rolls upright within half a second (bang-bang bound for 180 deg at the bounds:
     // 2 sqrt(pi I / (d (f_max - f_min))) = 0.27 s; the roll has priority over the
     // collective, so it falls meanwhile, and the descent law catches it at 1.5 g at most)

@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 pub use aerobat_bus;
 pub use aerobat_nodes;
 
+pub mod checkpoint;
 pub mod hot;
 pub use hot::{CountingAllocator, HotPath};
 pub mod version;

@@ -70,6 +70,11 @@ pub struct FlyArgs {
     /// physics is lock-step with it).
     #[arg(long, default_value_t = 1.0)]
     pub autopilot_speedup: f64,
+    /// Kill -9 a service mid-flight (repeatable): `SERVICE@SECONDS` after the
+    /// trajectory's start, or `SERVICE@segK.F` (segment K of the flight's trajectory, 0
+    /// based, plus the fraction F of it); the supervisor restarts it warm. A fault test.
+    #[arg(long = "kill", value_name = "SERVICE@WHEN", value_parser = super::faults::parse_kill)]
+    pub kill: Vec<super::faults::KillAt>,
 }
 
 /// `--autopilot` values.
@@ -132,6 +137,8 @@ pub struct FlightSummary {
     pub crashes: u64,
     /// `--autopilot`: the firmware flown (empty: the built-in bridge).
     pub autopilot: String,
+    /// The services `--kill` killed, and when.
+    pub kills: Vec<super::faults::KillSummary>,
 }
 
 /// One touchdown, from the sim's truth (the last airborne truth before `landed`).
@@ -442,11 +449,14 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
+    let mut kills = super::faults::Kills::new(&args.kill);
     let mut last_progress = (Instant::now(), 0u64);
     let mut end_ns: Option<u64> = None;
     let mut outcome: Result<(), CliError> = Ok(());
     loop {
-        if !bus.wait(Duration::from_millis(10)) {
+        // every 10 ms, every 1 ms while a kill is due within 20 ms of stack time
+        let near = kills.next_due().is_some_and(|d| d <= f.sim_ns + 20_000_000);
+        if !bus.wait(Duration::from_millis(if near { 1 } else { 10 })) {
             outcome = Err(CliError::failure("interrupted"));
             break;
         }
@@ -476,6 +486,13 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             }
         });
         let _ = truth.drain(|t| f.truth(t));
+        if let Some(tr) = &f.traj {
+            if let Err(e) = kills.resolve(tr, f.start_ns) {
+                outcome = Err(e);
+                break;
+            }
+        }
+        kills.fire(f.sim_ns, &mut sup);
         if firmware.is_some() {
             // HIL: the motor commands are the firmware's; failsafes are in the status
             let _ = motors.drain(|_| {});
@@ -574,6 +591,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         crashes: f.touchdowns.iter().filter(|t| t.crash).count() as u64,
         touchdowns: f.touchdowns,
         autopilot,
+        kills: kills.done(),
     };
     if let Some(p) = &args.summary {
         let text = serde_json::to_string_pretty(&s).unwrap_or_default();
@@ -616,7 +634,7 @@ pub fn report(s: &FlightSummary) -> String {
          tracking: RMS {:.3} m, max {:.3} m over the {:.2} s trajectory\n\
          failsafes: {} episode(s), {} motor command(s); {}\n\
          recorded {} messages{}, {} gap(s), {} restart(s) ({} by the watchdog): {}\n\
-         touchdowns: {}, crashes: {}\n{}",
+         touchdowns: {}, crashes: {}\n{}{}",
         s.mission,
         s.clock,
         s.duration_s,
@@ -648,6 +666,10 @@ pub fn report(s: &FlightSummary) -> String {
             String::new()
         } else {
             format!("autopilot: {}\n", s.autopilot)
-        }
+        },
+        s.kills
+            .iter()
+            .map(|k| format!("killed {} at {:.3} s (--kill {})\n", k.service, k.at_s, k.spec))
+            .collect::<String>()
     )
 }

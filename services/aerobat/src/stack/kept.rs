@@ -5,21 +5,24 @@
 //! no error). Anything else is a lost recording: `fly` reports what and where, and exits
 //! with status 1. A file its recorder did not finish (killed, or stopped by an error) lost the span
 //! from its newest message to the oldest of the next file (the restarted recorder's), or
-//! to the flight's end: the IMU, which the sim publishes every step, dates both ends. A
+//! to the flight's end: the state estimate, published every step and kept for no late
+//! subscriber (unlike the IMU, whose newest 256 ms a restarted recorder receives), dates
+//! both ends. A
 //! hole inside one file is not a recording loss (the sim was down, say; messages the
 //! recorder missed on the bus are its sidecar's gaps). Only the files next to an
 //! unfinished one are read, so a clean flight costs no second read.
 
-use aerobat_messages::{ns_to_s, BusMessage, Imu};
+use aerobat_messages::{ns_to_s, BusMessage, StateEstimate};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 /// A span of the flight no recording file holds, stack time, s.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LostSpan {
-    /// Newest IMU stamp in the unfinished file, s.
+    /// Newest state-estimate stamp in the unfinished file, s.
     pub from_s: f64,
-    /// Oldest IMU stamp in the next file (the flight's last step when there is none), s.
+    /// Oldest state-estimate stamp in the next file (the flight's last step when there is
+    /// none), s.
     pub to_s: f64,
 }
 
@@ -125,7 +128,7 @@ fn sidecar(file: &Path, kept: &mut Kept) -> bool {
     }
 }
 
-/// The span each unfinished file lost: from its newest IMU stamp to the oldest of the
+/// The span each unfinished file lost: from its newest estimate stamp to the oldest of the
 /// next file, or to `end_ns` for the last.
 fn lost_spans(
     files: &[PathBuf],
@@ -137,9 +140,11 @@ fn lost_spans(
         let r = aerobat_recording::open(f)
             .map_err(|e| problems.push(format!("`{}` cannot be read: {e}", f.display())))
             .ok()?;
-        let mut imu = r.topic_messages(Imu::TOPIC.service).map(|m| m.log_time_ns);
-        let first = imu.next()?;
-        Some((first, imu.last().unwrap_or(first)))
+        let mut est = r
+            .topic_messages(StateEstimate::TOPIC.service)
+            .map(|m| m.log_time_ns);
+        let first = est.next()?;
+        Some((first, est.last().unwrap_or(first)))
     };
     let mut lost = Vec::new();
     for (i, f) in files.iter().enumerate().filter(|(i, _)| !finished[*i]) {
@@ -225,11 +230,11 @@ mod tests {
         assert!(!k.is_whole());
     }
 
-    /// An MCAP file at `path` holding IMU messages stamped `stamps_ms`, finished or cut
+    /// An MCAP file at `path` holding state estimates stamped `stamps_ms`, finished or cut
     /// off before its footer as a killed recorder leaves it.
-    fn imu_file(path: &Path, stamps_ms: impl Iterator<Item = u64>, finish: bool) {
+    fn estimate_file(path: &Path, stamps_ms: impl Iterator<Item = u64>, finish: bool) {
         use aerobat_recording::{Recorder, RecorderOptions};
-        let t = Imu::TOPIC;
+        let t = StateEstimate::TOPIC;
         let mut r = Recorder::create(path, RecorderOptions::default()).unwrap();
         let id = r
             .add_topic(
@@ -253,13 +258,13 @@ mod tests {
 
     #[test]
     fn an_unfinished_file_lost_the_span_to_the_next_file_or_to_the_end() {
-        // GIVEN a killed recorder's file with IMU every ms over 0..1 s (cut off after its
+        // GIVEN a killed recorder's file with estimates every ms over 0..1 s (cut off after its
         // last flush), its restart's file from 1.4 s to 2 s with a 0.3 s hole inside (the
         // sim was down), finished, and a flight that ran to 2.5 s
         let dir = tempfile::tempdir().unwrap();
         let a = dir.path().join("f.mcap");
-        imu_file(&a, 0..1000, false);
-        imu_file(
+        estimate_file(&a, 0..1000, false);
+        estimate_file(
             &dir.path().join("f-1.mcap"),
             (1400..2001).filter(|ms| !(1500..1800).contains(ms)),
             true,

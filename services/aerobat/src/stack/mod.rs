@@ -1,6 +1,7 @@
 //! The stack commands: `launch`, `fly`, `status`, `mission`, `replay` and the hidden
 //! `service` (one service process, started by the supervisor or by a replay).
 
+pub mod faults;
 pub mod firmware;
 pub mod fly;
 pub mod kept;

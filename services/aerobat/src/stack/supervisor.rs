@@ -22,6 +22,11 @@
 //! for the planner and recorder, plus in lock-step the longest wait the service's loop
 //! may block in (`lockstep.step_timeout_ms`, the controller's `lockstep.plan_timeout_ms`).
 //! A service is watched from its first heartbeat on (start-up is the ready timeout's).
+//!
+//! **Warm restarts.** A restarted service gets `AEROBAT_WARM_RESTART=1` and resumes its
+//! node from the checkpoint its previous process saved after every step
+//! (`aerobat_runtime::checkpoint`); a first start does not. The checkpoint files are
+//! removed when the stack stops.
 
 use crate::error::CliError;
 use aerobat_bus::{Bus, Subscriber};
@@ -286,7 +291,9 @@ impl Supervisor {
             }
             if self.slots[i].child.is_none() && self.slots[i].restart_at.is_some_and(|t| now >= t) {
                 let name = self.slots[i].name.clone();
-                let env = env_for(&name);
+                // warm: it resumes from the checkpoint of the process it replaces
+                let mut env = env_for(&name);
+                env.push((aerobat_runtime::checkpoint::WARM_ENV.to_string(), "1".to_string()));
                 match self.spawn_with(&name, &env) {
                     Ok(c) => {
                         let s = &mut self.slots[i];
@@ -323,6 +330,13 @@ impl Supervisor {
             gone.push((s.name.clone(), why));
         }
         gone
+    }
+
+    /// Sends SIGKILL to the running process of `name` (a fault test; it is restarted
+    /// like any that died); its pid, or `None` when it is not running.
+    pub fn kill(&mut self, name: &str) -> Option<u32> {
+        let c = self.slots.iter_mut().find(|s| s.name == name)?.child.as_mut()?;
+        c.kill().ok().map(|()| c.id())
     }
 
     /// The process ids of the services running now, by name.
@@ -365,6 +379,8 @@ impl Supervisor {
                 }
             }
         }
+        let names: Vec<&str> = self.slots.iter().map(|s| s.name.as_str()).collect();
+        aerobat_runtime::checkpoint::remove_all(&self.prefix, &names);
         killed
     }
 }
