@@ -44,11 +44,12 @@
 //! * continuous check: Brent's maximiser over the whole bracket of the sample
 //!   (`[tau_i-1, tau_i+1]`, the first / last interval for an end sample), which holds a
 //!   local maximum at least as high as the sample; and every sampling interval with an
-//!   end within [`RIPPLE_MARGIN`] of the bound or of the segment's top sample is searched
-//!   too, for a second peak that no sample shows (on a time-optimal path the thrust rides
-//!   the bound over flat humps with ripples finer than the sampling). The refined values
-//!   are the continuous extremes to about 1e-9 N (checked against a 1000 times denser
-//!   evaluation in `tests/continuous.rs`);
+//!   end within [`RIPPLE_MARGIN`] of the bound or of the path's top sample (over all
+//!   segments and motors, on that side) is searched too, for a second peak that no sample
+//!   shows (on a time-optimal path the thrust rides the bound over flat humps with ripples
+//!   finer than the sampling). The refined values are the continuous extremes to far
+//!   below 1e-6 N (checked against a 1000 times denser evaluation in
+//!   `tests/continuous.rs`);
 //! * sampled check: five steps of bracketed successive parabolic interpolation (an
 //!   extreme at a segment end refined inside the first sampling interval only when its
 //!   midpoint still rises), which can miss a peak next to a node.
@@ -73,8 +74,10 @@ pub const ACTIVE_MARGIN: f64 = 0.2;
 const REFINE_STEPS: usize = 5;
 /// Bracket width (normalised time) at which Brent's maximiser stops
 /// ([`ThrustCheck::Continuous`]): the thrust error of a smooth maximum is then about
-/// `|f''| 1e-20`, far below 1e-6 N.
-const BRENT_XTOL: f64 = 1e-10;
+/// `|f''| 1e-16` N (`f''` in N per unit `tau^2`), far below 1e-6 N. Closer than about
+/// 3e-8 the thrust differences near a maximum are rounding (1e-15 N) and parabolic steps
+/// no longer help, so a tighter tolerance only adds golden-section steps.
+const BRENT_XTOL: f64 = 1e-8;
 /// Most Brent iterations per extreme.
 const BRENT_MAX_ITER: usize = 100;
 /// A segment end where `||a + g||` is below this fraction of the scale of the `a + g`
@@ -473,16 +476,26 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
         phi: f64::NEG_INFINITY,
         ..Analysis::invalid()
     };
-    let mut vals: Vec<Option<[f64; 4]>> = vec![None; n];
-    let mut taus: Vec<f64> = vec![0.0; n];
+    // all samples first: the ripple search's level needs the path's top samples
+    let nseg = tab.len();
+    let mut all_vals: Vec<Option<[f64; 4]>> = vec![None; nseg * n];
+    let mut all_taus: Vec<f64> = vec![0.0; nseg * n];
     let step = 1.0 / (n - 1) as f64;
-    for seg in 0..tab.len() {
+    // per side (upper, lower): the largest sampled `+-f` of any motor on the path
+    let mut top = [f64::NEG_INFINITY; 2];
+    for seg in 0..nseg {
+        let vals = &mut all_vals[seg * n..(seg + 1) * n];
+        let taus = &mut all_taus[seg * n..(seg + 1) * n];
         for (i, (v, t)) in vals.iter_mut().zip(taus.iter_mut()).enumerate() {
             let tau = if i == n - 1 { 1.0 } else { i as f64 * step };
             match tab.motors(seg, tau, veh) {
                 Motors::Ok(m, used) => {
                     *v = Some(m);
                     *t = used;
+                    for f in m {
+                        top[0] = top[0].max(f);
+                        top[1] = top[1].max(-f);
+                    }
                 }
                 Motors::Skipped => {
                     *v = None;
@@ -492,6 +505,10 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
                 Motors::Invalid => return Analysis::invalid(),
             }
         }
+    }
+    for seg in 0..nseg {
+        let vals = &all_vals[seg * n..(seg + 1) * n];
+        let taus = &all_taus[seg * n..(seg + 1) * n];
         for m in 0..4 {
             for upper in [true, false] {
                 let sg = if upper { 1.0 } else { -1.0 };
@@ -522,8 +539,8 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
                         continue;
                     }
                     let e = match tab.check {
-                        ThrustCheck::Continuous => refine_brent(tab, veh, raw, &taus, &vals, i, step),
-                        ThrustCheck::Sampled => refine(tab, veh, raw, &taus, &vals, i, step),
+                        ThrustCheck::Continuous => refine_brent(tab, veh, raw, taus, vals, i, step),
+                        ThrustCheck::Sampled => refine(tab, veh, raw, taus, vals, i, step),
                     };
                     consider(&mut out, &b, e);
                     if b.slack(e.thrust, upper) < ACTIVE_MARGIN {
@@ -531,7 +548,8 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
                     }
                 }
                 if tab.check == ThrustCheck::Continuous {
-                    hidden_peaks(tab, veh, &mut out, (seg, m, upper), &taus, &vals);
+                    let top = top[usize::from(!upper)];
+                    hidden_peaks(tab, veh, &mut out, (seg, m, upper), top, taus, vals);
                 }
             }
         }
@@ -543,28 +561,33 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
 }
 
 /// Fraction of the thrust window within which a sampling interval next to the bound or to
-/// the segment's top sample is searched for a peak that no sample shows (continuous
+/// the path's top sample is searched for a peak that no sample shows (continuous
 /// check).
 pub const RIPPLE_MARGIN: f64 = 0.02;
 
 /// Continuous check: on a time-optimal path the thrust rides the bound over wide, nearly
 /// flat humps with ripples smaller than the sampling can resolve, and a second peak can
 /// sit between two samples that both fall (neither is a discrete local maximum). Every
-/// interval `[tau_i, tau_i+1]` with an end within [`RIPPLE_MARGIN`] of the bound or of the
-/// segment's top sample is searched by Brent's method; a peak found strictly inside that
-/// is not already known is added like a discrete one.
+/// interval `[tau_i, tau_i+1]` with an end within [`RIPPLE_MARGIN`] of the bound or of
+/// `top` (the path's largest sampled `+-f` on this side, any motor) is searched by Brent's
+/// method; a peak found strictly inside that is not already known is added like a
+/// discrete one. `top` is the path's, not the segment's: a ripple rises less than
+/// `RIPPLE_MARGIN` above its samples (the premise of this search), so a segment whose
+/// samples stay further below the path's top holds neither the global extreme nor, unless
+/// near the bound, a constraint; searching each segment's own top cost most of the
+/// optimiser's time.
 fn hidden_peaks(
     tab: &Tables,
     veh: &VehicleParams,
     out: &mut Analysis,
     (seg, motor, upper): (usize, usize, bool),
+    top: f64,
     taus: &[f64],
     vals: &[Option<[f64; 4]>],
 ) {
     let b = Bounds::of(veh);
     let sg = if upper { 1.0 } else { -1.0 };
     let g = |i: usize| vals[i].map(|v| sg * v[motor]);
-    let top = (0..taus.len()).filter_map(g).fold(f64::NEG_INFINITY, f64::max);
     let bound = if upper { b.hi } else { -b.lo };
     let level = (bound.min(top)) - RIPPLE_MARGIN * b.range();
     let neg = |tau: f64| tab.motor(seg, motor, tau, veh).map(|f| -sg * f);
@@ -578,9 +601,10 @@ fn hidden_peaks(
         let (a, c) = (taus[i], taus[i + 1]);
         let x = a + 0.381_966_011_250_105 * (c - a);
         let Some(fx) = neg(x) else { continue };
-        let (tau, fb) = brent_min(&neg, a, c, (x, fx));
+        let window = (a + 1e3 * BRENT_XTOL, c - 1e3 * BRENT_XTOL);
+        let (tau, fb) = brent_min(&neg, a, c, (x, fx), Some(window));
         let val = -fb;
-        let inside = tau > a + 1e3 * BRENT_XTOL && tau < c - 1e3 * BRENT_XTOL;
+        let inside = tau > window.0 && tau < window.1;
         if !(inside && val > ga.max(gc)) {
             continue;
         }
@@ -748,7 +772,7 @@ fn refine_brent(
     } else {
         (taus[i], -gi)
     };
-    let (bt, fb) = brent_min(&neg, a, c, x0);
+    let (bt, fb) = brent_min(&neg, a, c, x0, None);
     let (tau, val) = if -fb > gi { (bt, -fb) } else { (taus[i], gi) };
     Extreme {
         tau,
@@ -759,8 +783,18 @@ fn refine_brent(
 }
 
 /// Brent's `localmin` on `[a, b]` from the evaluated start `(x, f(x))`; returns the best
-/// point evaluated (a `None` value ends the search).
-fn brent_min(f: &dyn Fn(f64) -> Option<f64>, mut a: f64, mut b: f64, (x0, f0): (f64, f64)) -> (f64, f64) {
+/// point evaluated (a `None` value ends the search). With `window = Some((lo, hi))` the
+/// caller keeps only a minimum strictly inside `(lo, hi)`: the search stops as soon as its
+/// bracket (which always holds the best point) has left that window, since its result
+/// would be discarded (a monotone interval otherwise costs the whole golden-section
+/// descent to the end).
+fn brent_min(
+    f: &dyn Fn(f64) -> Option<f64>,
+    mut a: f64,
+    mut b: f64,
+    (x0, f0): (f64, f64),
+    window: Option<(f64, f64)>,
+) -> (f64, f64) {
     const CGOLD: f64 = 0.381_966_011_250_105;
     let (mut x, mut w, mut v) = (x0, x0, x0);
     let (mut fx, mut fw, mut fv) = (f0, f0, f0);
@@ -770,6 +804,9 @@ fn brent_min(f: &dyn Fn(f64) -> Option<f64>, mut a: f64, mut b: f64, (x0, f0): (
         let tol = 1e-12 * x.abs() + 0.25 * BRENT_XTOL;
         let t2 = 2.0 * tol;
         if (x - m).abs() <= t2 - 0.5 * (b - a) {
+            break;
+        }
+        if window.is_some_and(|(lo, hi)| b <= lo || a >= hi) {
             break;
         }
         let mut golden = true;
