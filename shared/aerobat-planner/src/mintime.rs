@@ -22,6 +22,9 @@
 //! force pointing down, where the attitude map of Eqs. 9-13 is singular, is evaluated on
 //! the held (non-flipping) attitude the controller flies there (details in `eval`).
 //! [`ThrustCheck::Sampled`] is the former check, kept for the reference flights.
+//! The optimiser's inner evaluations refine only what decides feasibility and the
+//! constraints (extremes within 20 % of a bound, ripples near a bound: `eval::Scope`);
+//! the returned [`MinTimeSolution::extremes`] come from the full check.
 //!
 //! ## Algorithm
 //! 1. **Feasible start.** Two start profiles (only their ratios matter): every segment
@@ -105,6 +108,8 @@ use aerobat_model::VehicleParams;
 use eval::Bounds;
 pub use eval::ThrustCheck;
 use eval::{analyse, check_trajectory, Analysis, Extreme, Motors, Tables};
+#[cfg(feature = "optimiser")]
+use eval::{analyse_for, Scope};
 
 /// Options of [`minimum_time`].
 #[derive(Clone, Debug, PartialEq)]
@@ -367,7 +372,10 @@ pub fn minimum_time(
     let initial_total_time = start.total;
     let (best, iterations) = sqp::optimise(&mut prob, start, opts)?;
     let traj = best.traj.expect("an accepted point has a trajectory");
-    let extremes = extremes_of(&traj, &best.an)?;
+    // the inner evaluations refine only what the constraints need; the report refines
+    // the global extremes too
+    let tab = best.tab.as_ref().expect("an accepted point has tables");
+    let extremes = extremes_of(&traj, &analyse(tab, vehicle, opts.samples_per_segment))?;
     Ok(MinTimeSolution {
         segment_times: best.times,
         total_time: best.total,
@@ -582,7 +590,7 @@ impl Problem<'_> {
         let traj = self.solve(&times)?;
         let tab = traj.as_ref().map(|t| self.tables(t));
         let an = match &tab {
-            Some(t) => analyse(t, self.veh, self.n),
+            Some(t) => analyse_for(t, self.veh, self.n, Scope::Constraints),
             None => Analysis::invalid(),
         };
         let total = times.iter().sum();

@@ -471,6 +471,25 @@ impl Analysis {
 /// Samples the path of `tab` at `n >= 2` points per segment, refines its extremes and
 /// collects the sites (module docs).
 pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
+    analyse_for(tab, veh, n, Scope::Report)
+}
+
+/// What an [`Analysis`] is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scope {
+    /// Everything: the constraints and the path's refined global extremes (reports).
+    Report,
+    /// The optimiser's inner evaluations: only what decides feasibility and the constraints.
+    /// Extremes with a slack above [`ACTIVE_MARGIN`] are taken at their samples (a
+    /// sample cannot miss a bound by that much: the refinement moves a value by far
+    /// less), and the ripple search covers only the intervals near the bound, not
+    /// those near the path's top; so `phi`, its sign and the extremes near the bounds
+    /// are those of [`Scope::Report`], the global `max` / `min` may be a sample's.
+    Constraints,
+}
+
+/// [`analyse`] for `scope`.
+pub fn analyse_for(tab: &Tables, veh: &VehicleParams, n: usize, scope: Scope) -> Analysis {
     let b = Bounds::of(veh);
     let mut out = Analysis {
         phi: f64::NEG_INFINITY,
@@ -535,7 +554,11 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
                     } else {
                         out.min.is_none_or(|e| raw.thrust < e.thrust)
                     };
-                    if !(near || best) {
+                    if !near && (!best || scope == Scope::Constraints) {
+                        if scope == Scope::Constraints {
+                            // for phi (which must stay finite when nothing is near a bound)
+                            consider(&mut out, &b, raw);
+                        }
                         continue;
                     }
                     let e = match tab.check {
@@ -548,7 +571,10 @@ pub fn analyse(tab: &Tables, veh: &VehicleParams, n: usize) -> Analysis {
                     }
                 }
                 if tab.check == ThrustCheck::Continuous {
-                    let top = top[usize::from(!upper)];
+                    let top = match scope {
+                        Scope::Report => top[usize::from(!upper)],
+                        Scope::Constraints => f64::INFINITY,
+                    };
                     hidden_peaks(tab, veh, &mut out, (seg, m, upper), top, taus, vals);
                 }
             }
