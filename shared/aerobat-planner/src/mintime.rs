@@ -22,7 +22,7 @@
 //! force pointing down, where the attitude map of Eqs. 9-13 is singular, is evaluated on
 //! the held (non-flipping) attitude the controller flies there (details in `eval`).
 //! [`ThrustCheck::Sampled`] is the former check, kept for the reference flights.
-//! The optimiser's inner evaluations refine only what decides feasibility and the
+//! The optimiser's inner evaluations (continuous check) refine only what decides feasibility and the
 //! constraints (extremes within 20 % of a bound, ripples near a bound: `eval::Scope`);
 //! the returned [`MinTimeSolution::extremes`] come from the full check.
 //!
@@ -590,7 +590,14 @@ impl Problem<'_> {
         let traj = self.solve(&times)?;
         let tab = traj.as_ref().map(|t| self.tables(t));
         let an = match &tab {
-            Some(t) => analyse_for(t, self.veh, self.n, Scope::Constraints),
+            Some(t) => {
+                // the sampled check stays bit for bit as it was (reference flights)
+                let scope = match self.check {
+                    ThrustCheck::Continuous => Scope::Constraints,
+                    ThrustCheck::Sampled => Scope::Report,
+                };
+                analyse_for(t, self.veh, self.n, scope)
+            }
             None => Analysis::invalid(),
         };
         let total = times.iter().sum();
