@@ -7,8 +7,10 @@
 //! * `mintime_segments/N`: time against segment count, `N` segments of a 3-D spiral
 //!   (waypoints 0.7 rad apart on a 2 m circle, heights 1 +- 0.3 m), variable pitch.
 //!
-//! Targets on the 2-core machine: the climb (variable pitch) within 5 ms, the 10-waypoint
-//! mission within 50 ms.
+//! Targets on the 2-core machine: the climb (variable pitch) within 5 ms; issue 11 item
+//! 5: the 10-waypoint mission within 5 ms and 500 waypoints within 2 s (not met, README
+//! Benchmarks). Counts beyond 19 segments take seconds per plan: the table of wall time
+//! against segment count comes from `examples/mintime_scaling.rs`, one plan per count.
 
 use aerobat_model::{ActuatorKind, ActuatorParams, VehicleParams};
 use aerobat_planner::{minimum_time, MinTimeOptions, PathSpec, Waypoint};
