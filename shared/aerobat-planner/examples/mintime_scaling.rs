@@ -1,32 +1,26 @@
 //! Minimum-time wall time against segment count (issue 11 item 5's table), for counts
 //! beyond what `benches/mintime.rs` can repeat: one plan per count, the spiral of the
 //! `mintime_segments` bench (waypoints 0.7 rad apart on a 2 m circle, heights 1 +- 0.3 m),
-//! variable-pitch ACL quadrotor, default options (continuous check).
+//! variable-pitch ACL quadrotor of `config/vehicles`, default options (continuous check).
 //!
 //! Run: `cargo run --release -p aerobat-planner --example mintime_scaling -- 10 20 50`
 //! (segment counts; each line: wall time, iterations, closed-form solves, total time).
 
-use aerobat_model::{ActuatorKind, ActuatorParams, VehicleParams};
+use aerobat_model::VehicleParams;
 use aerobat_planner::{minimum_time, MinTimeOptions, PathSpec, Waypoint};
 
-/// The variable-pitch ACL quadrotor of vehicle.md (as in the benches).
-fn vehicle() -> VehicleParams {
-    VehicleParams {
-        name: "acl".into(),
-        mass: 0.58,
-        inertia: [0.006, 0.006, 0.011],
-        arm: 0.175,
-        yaw_coefficient: 0.010,
-        gravity: 9.81,
-        actuator: ActuatorParams {
-            f_min: -3.0,
-            f_max: 3.0,
-            kind: ActuatorKind::VariablePitch {
-                rate_limit: 85.0,
-                lag: 0.015,
-            },
-        },
-    }
+/// The shipped variable-pitch ACL quadrotor (`config/vehicles/acl-variable-pitch.toml`,
+/// the values of the benches' literal).
+fn vehicle() -> Result<VehicleParams, String> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/vehicles/acl-variable-pitch.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let doc: toml::Value = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    doc.get("vehicle")
+        .cloned()
+        .ok_or_else(|| format!("{}: no [vehicle] table", path.display()))?
+        .try_into()
+        .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// `n` segments of the bench's spiral.
@@ -49,7 +43,13 @@ fn main() {
         eprintln!("usage: mintime_scaling SEGMENTS...");
         std::process::exit(2);
     }
-    let v = vehicle();
+    let v = match vehicle() {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("mintime_scaling: {e}");
+            std::process::exit(1);
+        }
+    };
     let o = MinTimeOptions::default();
     for n in counts {
         let spec = spiral(n);
