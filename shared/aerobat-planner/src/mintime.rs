@@ -22,6 +22,9 @@
 //! force pointing down, where the attitude map of Eqs. 9-13 is singular, is evaluated on
 //! the held (non-flipping) attitude the controller flies there (details in `eval`).
 //! [`ThrustCheck::Sampled`] is the former check, kept for the reference flights.
+//! The optimiser's inner evaluations (continuous check) refine only what decides feasibility and the
+//! constraints (extremes within 20 % of a bound, ripples near a bound: `eval::Scope`);
+//! the returned [`MinTimeSolution::extremes`] come from the full check.
 //!
 //! ## Algorithm
 //! 1. **Feasible start.** Two start profiles (only their ratios matter): every segment
@@ -61,10 +64,16 @@
 //!
 //! ## Cost
 //! Each iteration solves the closed form about `n^2 / 2 + n + 5` times for `n` segments
-//! (the curvature dominates), each solve costs `O(n)`: `O(n^3)` per iteration. Measured
-//! (`benches/mintime.rs`): the Fig. 5 climb (3 segments) in about 2 ms, a 10-waypoint 3-D
-//! mission in about 30 ms; 20 segments take about 0.3 s and 30 segments about 2 s (and
-//! 150-200 iterations: the trust region shrinks often on long paths).
+//! when the curvature is re-measured (`n` when it is reused), each solve costs `O(n)`:
+//! `O(n^3)` per iteration. The time, though, goes to evaluating motor thrusts (the
+//! inversion of Eqs. 2-4 at about 0.2 us a sample): every restoration step analyses the
+//! whole path (32 samples a segment and their refinement), and the model evaluates every
+//! constraint site once per segment. Measured on the 2-core machine
+//! (`examples/mintime_scaling.rs`, the bench's spiral, variable pitch): 10 segments in
+//! 0.11 s, 20 in 0.87 s, 50 in 10 s, 100 in 47 s, with 22-160 iterations (README
+//! Benchmarks). Linear cost per iteration would need sensitivities truncated where they
+//! have decayed (the Jacobian of the constraints is dense in principle), a sparse QP and
+//! no dense eigenvalue clipping; it is not done.
 //!
 //! ## Errors
 //! A vehicle that fails `VehicleParams::validate` (for instance one that cannot hover
@@ -105,6 +114,8 @@ use aerobat_model::VehicleParams;
 use eval::Bounds;
 pub use eval::ThrustCheck;
 use eval::{analyse, check_trajectory, Analysis, Extreme, Motors, Tables};
+#[cfg(feature = "optimiser")]
+use eval::{analyse_for, Scope};
 
 /// Options of [`minimum_time`].
 #[derive(Clone, Debug, PartialEq)]
@@ -367,7 +378,10 @@ pub fn minimum_time(
     let initial_total_time = start.total;
     let (best, iterations) = sqp::optimise(&mut prob, start, opts)?;
     let traj = best.traj.expect("an accepted point has a trajectory");
-    let extremes = extremes_of(&traj, &best.an)?;
+    // the inner evaluations refine only what the constraints need; the report refines
+    // the global extremes too
+    let tab = best.tab.as_ref().expect("an accepted point has tables");
+    let extremes = extremes_of(&traj, &analyse(tab, vehicle, opts.samples_per_segment))?;
     Ok(MinTimeSolution {
         segment_times: best.times,
         total_time: best.total,
@@ -582,7 +596,14 @@ impl Problem<'_> {
         let traj = self.solve(&times)?;
         let tab = traj.as_ref().map(|t| self.tables(t));
         let an = match &tab {
-            Some(t) => analyse(t, self.veh, self.n),
+            Some(t) => {
+                // the sampled check stays bit for bit as it was (reference flights)
+                let scope = match self.check {
+                    ThrustCheck::Continuous => Scope::Constraints,
+                    ThrustCheck::Sampled => Scope::Report,
+                };
+                analyse_for(t, self.veh, self.n, scope)
+            }
             None => Analysis::invalid(),
         };
         let total = times.iter().sum();
