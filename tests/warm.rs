@@ -128,8 +128,8 @@ fn flip_zero_thrust(service: &str) {
 
 // The estimator killed at the flip's zero-thrust point is not tested here: the bridge's
 // ride-through flies the newest command on the attitude reckoned from the IMU, and over
-// an 80-100 ms restart at that point it has ended 0.25-0.74 m off the plan (README "Warm
-// restarts"; issue 15's note): the target is not met there yet.
+// an 80-100 ms restart at that point it has ended 0.23-0.28 m off the plan (README "Warm
+// restarts"), too close to the 0.3 m target for a test that must not fail by chance.
 
 #[test]
 fn estimator_killed_at_the_backflip_apex_resumes_and_the_vehicle_flies_on() {

@@ -51,6 +51,8 @@ struct Shell<'a> {
     imu: Option<&'a Subscriber<Imu>>,
     /// Real time, estimates overdue: the loop runs every millisecond on the IMU.
     on_imu: bool,
+    /// When the newest IMU sample was drained (wall clock): the IMU is alive.
+    imu_seen: Option<std::time::Instant>,
     /// The node's checkpoint, saved with every motor command sent.
     warm: aerobat_runtime::checkpoint::Warm,
 }
@@ -78,24 +80,37 @@ impl Shell<'_> {
         }
     }
 
-    /// Feeds the IMU samples received to the node; sends the newest failsafe command it
-    /// made (`true` when it made one).
+    /// Feeds the IMU samples received to the node and sends the newest command it made
+    /// (ride-through or failsafe); `true` when any sample came (the IMU is alive).
     fn drain_imu(&mut self) -> bool {
         let Some(imu) = self.imu else { return false };
         let mut out = None;
         let node = &mut self.node;
-        if let Err(e) = imu.drain(|s| {
+        let got = match imu.drain(|s| {
             if let Some(m) = node.on_imu(s) {
                 out = Some(m);
             }
         }) {
-            self.health.error();
-            self.warn(format_args!("imu: {e}"));
-        }
+            Ok(n) => n > 0,
+            Err(e) => {
+                self.health.error();
+                self.warn(format_args!("imu: {e}"));
+                false
+            }
+        };
         if let Some(m) = &out {
             self.send(m);
         }
-        out.is_some()
+        if got {
+            self.imu_seen = Some(std::time::Instant::now());
+        }
+        got
+    }
+
+    /// An IMU sample came within `window` of wall time (drained just now or by the
+    /// millisecond loop on the IMU).
+    fn imu_alive(&mut self, window: Duration) -> bool {
+        self.drain_imu() || self.imu_seen.is_some_and(|t| t.elapsed() < window)
     }
 
     fn on_estimate(&mut self, e: &StateEstimate, lockstep: bool, step_timeout: Duration) {
@@ -219,8 +234,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     };
     let waitset = service.bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
-    let on_estimate =
-        lp.on_message_with_deadline(&estimates, Duration::from_secs_f64(cfg.estimate_timeout_s))?;
+    let estimate_timeout = Duration::from_secs_f64(cfg.estimate_timeout_s);
+    let on_estimate = lp.on_message_with_deadline(&estimates, estimate_timeout)?;
     // wakes the loop for the health heartbeat when no estimate comes
     let _heartbeat = lp.every(HEALTH_PERIOD)?;
     service.ready();
@@ -235,6 +250,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         last_estimate: None,
         imu: imu.as_ref(),
         on_imu: false,
+        imu_seen: None,
         warm,
     };
     let mut hot = HotPath::one_khz("bridge");
@@ -256,7 +272,10 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     match r {
                         Ok(0) if !lockstep => {
                             shell.drain_commands();
-                            if shell.drain_imu() {
+                            // (the samples drained may all be short of the estimate
+                            // timeout by their stamps, or the millisecond loop on the IMU
+                            // drained them already: the IMU is alive either way)
+                            if shell.imu_alive(estimate_timeout) {
                                 // on the IMU every millisecond until the estimates are back
                                 shell.on_imu = true;
                                 shell.health.maybe_publish();
