@@ -209,7 +209,7 @@ impl Bus {
             .create::<Service>()
             .map_err(|e| node_err(e.to_string()))?;
         tracing::debug!(prefix = %cfg.prefix, node = %cfg.node_name, config = %origin, "bus node created");
-        let owned = PrivatePrefix(cfg.own_prefix.then(|| config.clone()));
+        let owned = PrivatePrefix(cfg.own_prefix.then(|| (config.clone(), cfg.prefix.clone())));
         Ok(Self {
             node,
             config,
@@ -707,21 +707,51 @@ fn count_nodes(config: &Config, mut f: impl FnMut(NodeState<Service>) -> bool) -
 /// A stack's private prefix (one made by [`unique_prefix`] for one flight or replay),
 /// whose last file, iceoryx2's global management segment (a node counter that outlives
 /// every node), is removed on drop once no node is left under the prefix. Declare it
-/// before the [`Bus`] it [`own`](PrivatePrefix::own)s, so it drops after it.
+/// before the [`Bus`] it [`own`](PrivatePrefix::own)s, so it drops after it. The
+/// services' checkpoint files of the prefix ([`checkpoint_path`]) go with it.
 #[derive(Default)]
-pub struct PrivatePrefix(Option<Config>);
+pub struct PrivatePrefix(Option<(Config, String)>);
+
+/// Where the checkpoint of `service` in the stack on `prefix` lives (warm restarts,
+/// `aerobat_runtime::checkpoint`): `/dev/shm` when it exists (memory), else the
+/// temporary directory.
+pub fn checkpoint_path(prefix: &str, service: &str) -> std::path::PathBuf {
+    let shm = std::path::Path::new("/dev/shm");
+    let dir = if shm.is_dir() {
+        shm.to_path_buf()
+    } else {
+        std::env::temp_dir()
+    };
+    dir.join(format!("{prefix}checkpoint_{service}"))
+}
+
+/// Removes every checkpoint file of `prefix` (none is in use: no node is left).
+fn remove_checkpoints(prefix: &str) {
+    let any = checkpoint_path(prefix, "");
+    let (Some(dir), Some(stem)) = (any.parent(), any.file_name().and_then(|f| f.to_str())) else {
+        return;
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        if e.file_name().to_str().is_some_and(|n| n.starts_with(stem)) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
 
 impl PrivatePrefix {
     /// Takes charge of `bus`'s prefix: call it only for a prefix no other process will
     /// open after this one is gone.
     pub fn own(&mut self, bus: &Bus) {
-        self.0 = Some(bus.iceoryx2_config().clone());
+        self.0 = Some((bus.iceoryx2_config().clone(), bus.prefix().to_string()));
     }
 
     /// Takes charge of `cfg`'s prefix without a bus (a test or tool whose child processes
     /// make the nodes): declare it before starting them, drop it after they are reaped.
     pub fn of(cfg: &BusConfig) -> Result<Self, BusError> {
-        Ok(Self(Some(cfg.iceoryx2()?.0)))
+        Ok(Self(Some((cfg.iceoryx2()?.0, cfg.prefix.clone()))))
     }
 
     /// [`PrivatePrefix::of`] `prefix` with the default iceoryx2 config (tests and
@@ -751,7 +781,7 @@ impl PrivatePrefix {
 
 impl Drop for PrivatePrefix {
     fn drop(&mut self) {
-        let Some(cfg) = &self.0 else { return };
+        let Some((cfg, prefix)) = &self.0 else { return };
         // a dead node another process is cleaning up is retried for up to 0.2 s; a live
         // node means the prefix is still in use (its files stay, nothing waits)
         for _ in 0..20 {
@@ -760,6 +790,7 @@ impl Drop for PrivatePrefix {
                     // SAFETY: no node is left under this private prefix, and no process
                     // but this one uses it (the `own` contract), so nobody uses the segment.
                     let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<crate::Service>(cfg) };
+                    remove_checkpoints(prefix);
                     return;
                 }
                 Some((0, _)) => std::thread::sleep(Duration::from_millis(10)),

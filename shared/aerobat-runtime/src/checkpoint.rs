@@ -46,15 +46,10 @@ const SLOT: usize = SLOT_HEADER + CAPACITY;
 /// The size of a checkpoint file, bytes.
 pub const FILE_LEN: usize = HEADER + 2 * SLOT;
 
-/// The checkpoint file of `service` in the stack on `prefix`.
+/// The checkpoint file of `service` in the stack on `prefix` (the bus's
+/// `checkpoint_path`: a private prefix's owner removes them too).
 pub fn path(prefix: &str, service: &str) -> PathBuf {
-    let shm = Path::new("/dev/shm");
-    let dir = if shm.is_dir() {
-        shm.to_path_buf()
-    } else {
-        std::env::temp_dir()
-    };
-    dir.join(format!("{prefix}checkpoint_{service}"))
+    aerobat_bus::checkpoint_path(prefix, service)
 }
 
 /// Removes the checkpoint files of `services` on `prefix` (the stack stopped); files that
