@@ -8,10 +8,10 @@
 //!
 //! Its own test binary: it runs on the wall clock (test binaries run one after the other).
 
-use aerobat_messages::{BusMessage, MotorCommand, FAILSAFE_BAD_ESTIMATE, FAILSAFE_STALE_COMMAND};
+use aerobat_messages::{MotorCommand, FAILSAFE_BAD_ESTIMATE, FAILSAFE_STALE_COMMAND};
 use std::path::PathBuf;
 mod common;
-use common::pid_of;
+use common::{pid_of, recorded};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -31,14 +31,6 @@ fn signal(pid: u32, sig: libc::c_int) {
     unsafe {
         libc::kill(pid as libc::pid_t, sig);
     }
-}
-
-fn motor_commands(rec: &aerobat_recording::Recording) -> Vec<MotorCommand> {
-    rec.topic_messages(MotorCommand::TOPIC.service)
-        .filter(|m| m.payload.len() == std::mem::size_of::<MotorCommand>())
-        // SAFETY: the length is checked; MotorCommand is plain old data (repr(C)).
-        .map(|m| unsafe { std::ptr::read_unaligned(m.payload.as_ptr() as *const MotorCommand) })
-        .collect()
 }
 
 #[test]
@@ -133,7 +125,7 @@ fn stopped_services_survive_sigcont_or_are_restarted_by_the_watchdog_and_the_veh
     // (estimator stopped) and stale-command ones (controller stopped), every one stamped
     // on the 1 ms step grid, and the sim refused no motor command
     let rec = aerobat_recording::open(&out).expect("recording opens");
-    let cmds = motor_commands(&rec);
+    let cmds: Vec<MotorCommand> = recorded(&rec);
     let bad = cmds
         .iter()
         .filter(|m| m.failsafe == FAILSAFE_BAD_ESTIMATE)

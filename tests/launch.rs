@@ -61,27 +61,24 @@ fn airborne(sub: &aerobat_bus::Subscriber<SimTruth>) -> Option<SimTruth> {
     None
 }
 
-/// The last truth of the sim `old` (pid, just killed) and the first of the one that
-/// replaced it on the stack of `cfg` (within 20 s of wall time).
-fn truths_across_a_restart(
-    sub: &aerobat_bus::Subscriber<SimTruth>,
-    old: u32,
-    cfg: &std::path::Path,
-) -> Option<(SimTruth, SimTruth)> {
+/// The killed sim's last truth and the restarted sim's first, told apart by the header's
+/// sequence number (a new sim process counts from 0; told apart by the new process's pid
+/// instead, a restart quicker than this test's poll would mix the two in one drain).
+fn truths_across_a_restart(sub: &aerobat_bus::Subscriber<SimTruth>) -> Option<(SimTruth, SimTruth)> {
     let t0 = Instant::now();
-    let cfg = cfg.display().to_string();
-    let mut last_old = None;
+    let mut last: Option<SimTruth> = None;
     while t0.elapsed() < Duration::from_secs(20) {
-        // checked before the drain: what is drained before a new sim runs is the old one's
-        let new = common::pid_of("sim", &cfg).is_some_and(|p| p != old);
-        // (the 1 kHz buffer holds 8 s of truths: the drain misses none)
-        let mut drained = Vec::new();
-        let _ = sub.drain(|t| drained.push(*t));
-        match (drained.first(), drained.last()) {
-            (Some(&first), _) if new => return last_old.map(|o| (o, first)),
-            (_, Some(&last)) => last_old = Some(last),
-            _ => std::thread::sleep(Duration::from_millis(5)),
+        let mut found = None;
+        let _ = sub.drain(|t| {
+            if found.is_none() {
+                found = last.filter(|l| t.header.seq < l.header.seq).map(|l| (l, *t));
+                last = Some(*t);
+            }
+        });
+        if found.is_some() {
+            return found;
         }
+        std::thread::sleep(Duration::from_millis(5));
     }
     None
 }
@@ -146,7 +143,7 @@ fn a_lockstep_launch_pauses_once_landed_and_resumes_for_a_new_mission() {
     // THEN the restarted sim resumes the world where the killed one left it (lock-step:
     // the world waited), in the air, not on the ground at t = 0: its first truth is the
     // step after the killed sim's last (a few at most), within 1 cm
-    let (before, after) = truths_across_a_restart(&truths, sim, &cfg).expect("no truth across the restart");
+    let (before, after) = truths_across_a_restart(&truths).expect("no truth across the restart");
     let moved = (0..3)
         .map(|i| (after.pos[i] - before.pos[i]).powi(2))
         .sum::<f64>()

@@ -9,40 +9,26 @@
 
 mod common;
 
-use common::hot_path_report;
-use std::path::PathBuf;
-use std::process::Command;
+use common::{fly_realtime, hot_path_report};
 
 #[test]
 fn a_real_time_flight_allocates_nothing_in_its_1_khz_loops() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("rt.mcap");
-    let summary = dir.path().join("rt.json");
     // GIVEN a real-time flight of the hover mission (14 s), services logging their
     // allocation reports
-    let st = Command::new(env!("CARGO_BIN_EXE_aerobat"))
-        .current_dir(&root)
-        .env("RUST_LOG", "warn,aerobat_runtime::hot=info")
-        .args([
-            "fly",
-            "--realtime",
-            "--mission",
-            "config/missions/hover.toml",
-            "--out",
-        ])
-        .arg(&out)
-        .arg("--summary")
-        .arg(&summary)
-        .output()
-        .unwrap();
-    let log = std::fs::read_to_string(format!("{}.log", out.display())).unwrap_or_default();
-    assert!(
-        st.status.success(),
-        "fly failed:\n{}\n{log}",
-        String::from_utf8_lossy(&st.stderr)
+    let flight = fly_realtime(
+        "config/missions/hover.toml",
+        &out,
+        "warn,aerobat_runtime::hot=info",
+        &[],
     );
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let (log, s) = (flight.log, flight.summary);
+    assert!(
+        flight.run.status.success(),
+        "fly failed:\n{}\n{log}",
+        String::from_utf8_lossy(&flight.run.stderr)
+    );
     assert_eq!(s["landed"], true, "{s}");
     // WHEN it has landed and stopped THEN each 1 kHz loop reports 0 heap allocations
     // over more than 5000 steps. (A failsafe warning on a machine too busy for real

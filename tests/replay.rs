@@ -95,8 +95,9 @@ fn replay(rec: &Path, args: &[&str]) -> Replay {
     let failed_service = String::from_utf8_lossy(&out.stderr).contains("its log is in");
     for dir in [
         Path::new("/dev/shm"),
-        Path::new("/tmp/iceoryx2"),
-        Path::new("/tmp/iceoryx2/services"),
+        // config/iceoryx2.toml's root path
+        Path::new("/dev/shm/iceoryx2"),
+        Path::new("/dev/shm/iceoryx2/services"),
     ] {
         assert!(
             leftovers(dir).is_empty(),

@@ -11,21 +11,15 @@
 //!
 //! Its own test binary: real-time flights, one at a time.
 
-use aerobat_messages::{BusMessage, SimTruth, StateEstimate};
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+
+use aerobat_messages::{SimTruth, StateEstimate};
+use common::{fly_realtime, recorded};
+use std::path::Path;
 use std::sync::Mutex;
 
 /// Real-time flights must not share the CPUs with each other.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn messages<T: BusMessage + Copy>(rec: &aerobat_recording::Recording) -> Vec<T> {
-    rec.topic_messages(T::TOPIC.service)
-        .filter(|m| m.payload.len() == std::mem::size_of::<T>())
-        // SAFETY: the length is checked; the message types are plain old data (repr(C)).
-        .map(|m| unsafe { std::ptr::read_unaligned(m.payload.as_ptr() as *const T) })
-        .collect()
-}
 
 /// Tilt of body z from inertial z, deg.
 fn tilt_deg(q: [f64; 4]) -> f64 {
@@ -37,29 +31,17 @@ fn tilt_deg(q: [f64; 4]) -> f64 {
 /// returns the sim truth at the kill.
 fn fly_with_kill(dir: &Path, mission: &str, service: &str, when: &str) -> SimTruth {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let tag = format!(
         "{service}-{}",
         Path::new(mission).file_stem().unwrap().to_string_lossy()
     );
     let out = dir.join(format!("{tag}.mcap"));
-    let summary = dir.join(format!("{tag}.json"));
-    let run = Command::new(env!("CARGO_BIN_EXE_aerobat"))
-        .current_dir(&root)
-        .env("RUST_LOG", "info")
-        .args(["fly", "--realtime", "--mission", mission, "--kill"])
-        .arg(format!("{service}@{when}"))
-        .arg("--out")
-        .arg(&out)
-        .arg("--summary")
-        .arg(&summary)
-        .output()
-        .unwrap();
-    let log = std::fs::read_to_string(format!("{}.log", out.display())).unwrap_or_default();
+    let kill = format!("{service}@{when}");
+    let flight = fly_realtime(mission, &out, "info", &["--kill", &kill]);
+    let (run, log, s) = (flight.run, flight.log, flight.summary);
     let stderr = String::from_utf8_lossy(&run.stderr);
     // THEN fly succeeds (it exits 1 on a crash or a lost recording)
     assert!(run.status.success(), "{tag}: {stderr}\nservice log:\n{log}");
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     eprintln!(
         "{tag}: tracking max {:.3} m (rms {:.3} m), failsafe episodes {}, kill {}",
         s["tracking_max_m"].as_f64().unwrap(),
@@ -86,14 +68,14 @@ fn fly_with_kill(dir: &Path, mission: &str, service: &str, when: &str) -> SimTru
     let rec = aerobat_recording::open(&out).expect("recording opens");
     // AND the estimates never went back in time (a restarted estimator catching up
     // publishes only the newest estimate of its burst)
-    let est: Vec<StateEstimate> = messages(&rec);
+    let est: Vec<StateEstimate> = recorded(&rec);
     assert!(
         est.windows(2)
             .all(|w| w[1].header.stamp_ns > w[0].header.stamp_ns),
         "{tag}: estimate stamps went back"
     );
     let at_ns = (s["kills"][0]["at_s"].as_f64().unwrap() * 1e9).round() as u64;
-    let truth: Vec<SimTruth> = messages(&rec);
+    let truth: Vec<SimTruth> = recorded(&rec);
     *truth
         .iter()
         .find(|t| t.header.stamp_ns >= at_ns)

@@ -66,3 +66,48 @@ pub fn config_with(
     std::fs::write(&p, text).unwrap();
     p.display().to_string()
 }
+
+/// Every message of `T`'s topic in `rec`, in log order (messages of another size are
+/// skipped: a recording of another build).
+pub fn recorded<T: aerobat_messages::BusMessage + Copy>(rec: &aerobat_recording::Recording) -> Vec<T> {
+    rec.topic_messages(T::TOPIC.service)
+        .filter(|m| m.payload.len() == std::mem::size_of::<T>())
+        // SAFETY: the length is checked; the message types are plain old data (repr(C)).
+        .map(|m| unsafe { std::ptr::read_unaligned(m.payload.as_ptr() as *const T) })
+        .collect()
+}
+
+/// A finished real-time `aerobat fly` of `mission` from the checkout: its output, the
+/// services' log (`<out>.log`) and the flight summary (JSON, `Null` if none was written).
+pub struct RealtimeFlight {
+    /// The `fly` process's output.
+    pub run: std::process::Output,
+    /// The services' log.
+    pub log: String,
+    /// The flight summary.
+    pub summary: serde_json::Value,
+}
+
+/// Flies `mission` in real time with `RUST_LOG=rust_log` and the `extra` arguments,
+/// recording to `out` with the summary in `out` with the extension `.json`.
+pub fn fly_realtime(mission: &str, out: &std::path::Path, rust_log: &str, extra: &[&str]) -> RealtimeFlight {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let summary = out.with_extension("json");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_aerobat"))
+        .current_dir(&root)
+        .env("RUST_LOG", rust_log)
+        .args(["fly", "--realtime", "--mission", mission])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .unwrap();
+    let log = std::fs::read_to_string(format!("{}.log", out.display())).unwrap_or_default();
+    let summary = std::fs::read_to_string(&summary)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    RealtimeFlight { run, log, summary }
+}

@@ -725,8 +725,10 @@ pub fn checkpoint_path(prefix: &str, service: &str) -> std::path::PathBuf {
     dir.join(format!("{prefix}checkpoint_{service}"))
 }
 
-/// Removes every checkpoint file of `prefix` (none is in use: no node is left).
-fn remove_checkpoints(prefix: &str) {
+/// Removes every checkpoint file of `prefix` ([`checkpoint_path`]): call it when none is
+/// in use (the stack stopped, or no node is left). A file that cannot be removed is
+/// logged, not an error: the next first start of a service truncates it anyway.
+pub fn remove_checkpoints(prefix: &str) {
     let any = checkpoint_path(prefix, "");
     let (Some(dir), Some(stem)) = (any.parent(), any.file_name().and_then(|f| f.to_str())) else {
         return;
@@ -736,7 +738,11 @@ fn remove_checkpoints(prefix: &str) {
     };
     for e in entries.flatten() {
         if e.file_name().to_str().is_some_and(|n| n.starts_with(stem)) {
-            let _ = std::fs::remove_file(e.path());
+            if let Err(err) = std::fs::remove_file(e.path()) {
+                if err.kind() != std::io::ErrorKind::NotFound {
+                    tracing::warn!("cannot remove `{}`: {err}", e.path().display());
+                }
+            }
         }
     }
 }

@@ -94,8 +94,8 @@ mod ports;
 mod service;
 
 pub use bus::{
-    checkpoint_path, prefix_from_env_or, unique_prefix, Bus, BusConfig, PortOwners, PrivatePrefix,
-    DEFAULT_PREFIX, PREFIX_ENV,
+    checkpoint_path, prefix_from_env_or, remove_checkpoints, unique_prefix, Bus, BusConfig, PortOwners,
+    PrivatePrefix, DEFAULT_PREFIX, PREFIX_ENV,
 };
 pub use config::{load_iceoryx2_config, ICEORYX2_CONFIG_ENV, SHIPPED_ICEORYX2_CONFIG};
 pub use error::BusError;

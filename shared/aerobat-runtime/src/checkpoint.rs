@@ -16,7 +16,7 @@
 //! **Which start is warm.** The supervisor sets [`WARM_ENV`] when it restarts a service;
 //! only then does [`Warm::start`] resume from the file. A first start truncates it, so a
 //! file left by an earlier stack on the same prefix is never taken for this one. The
-//! supervisor removes the files when the stack stops ([`remove_all`]).
+//! supervisor removes the files when the stack stops (`aerobat_bus::remove_checkpoints`).
 
 use aerobat_nodes::Checkpointed;
 use serde::de::DeserializeOwned;
@@ -50,19 +50,6 @@ pub const FILE_LEN: usize = HEADER + 2 * SLOT;
 /// `checkpoint_path`: a private prefix's owner removes them too).
 pub fn path(prefix: &str, service: &str) -> PathBuf {
     aerobat_bus::checkpoint_path(prefix, service)
-}
-
-/// Removes the checkpoint files of `services` on `prefix` (the stack stopped); files that
-/// do not exist are fine.
-pub fn remove_all(prefix: &str, services: &[&str]) {
-    for s in services {
-        let p = path(prefix, s);
-        match std::fs::remove_file(&p) {
-            Ok(()) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => tracing::warn!("cannot remove `{}`: {e}", p.display()),
-        }
-    }
 }
 
 /// 64-bit hash of `bytes` (FNV-1a over 8-byte words, then a final mix): detects a slot

@@ -456,7 +456,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     loop {
         // every 10 ms, every 1 ms while a kill is due within 20 ms of stack time
         let near = kills.next_due().is_some_and(|d| d <= f.sim_ns + 20_000_000);
-        if !bus.wait(Duration::from_millis(if near { 1 } else { 10 })) {
+        if !sup.wait(&bus, Duration::from_millis(if near { 1 } else { 10 })) {
             outcome = Err(CliError::failure("interrupted"));
             break;
         }

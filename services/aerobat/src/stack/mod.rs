@@ -115,7 +115,7 @@ pub fn launch(config: &Path, prefix: Option<&str>) -> Result<(), CliError> {
     tracing::info!(prefix = %prefix, config = %config.display(), "launching the stack");
     sup.start_all(&bus, &health)?;
     tracing::info!("all services running; Ctrl-C stops the stack");
-    while bus.wait(std::time::Duration::from_millis(20)) {
+    while sup.wait(&bus, std::time::Duration::from_millis(20)) {
         let _ = health.drain(|h| sup.heard(h));
         let _ = truths.drain(|t| last_truth = Some(*t));
         sup.poll(&bus, &mut |name| {

@@ -7,8 +7,9 @@
 //! `supervisor.services` order, each after the previous one has published its first
 //! health message (its ports are open), so that in lock-step nothing the sim publishes is
 //! missed. A service that exits or is killed is restarted after the backoff of
-//! `supervisor.restart_backoff_s` while the others go on; the dead process's iceoryx2
-//! resources are cleaned first. Shutdown runs in reverse start order (the sim first, the
+//! `supervisor.restart_backoff_s` while the others go on: [`Supervisor::wait`] wakes on
+//! its exit (a pidfd per child), and the dead process's iceoryx2 resources are removed
+//! once its replacement runs. Shutdown runs in reverse start order (the sim first, the
 //! recorder last so that it records everything and finishes its file): SIGTERM, then
 //! SIGKILL after `supervisor.stop_timeout_s`.
 //!
@@ -32,6 +33,7 @@ use crate::error::CliError;
 use aerobat_bus::{Bus, Subscriber};
 use aerobat_messages::{ServiceHealth, SimTruth};
 use aerobat_nodes::config::{LockstepConfig, SupervisorConfig};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -41,10 +43,17 @@ use std::time::{Duration, Instant};
 const STABLE_AFTER: Duration = Duration::from_secs(10);
 /// A started service must report its first health within this (wall clock).
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
+/// The dead node's iceoryx2 resources are removed this long after its replacement was
+/// spawned: by then it runs, so the clean-up does not compete with its start-up for the
+/// CPUs (the stale ports cost nothing meanwhile: a notification to a dead listener drops
+/// the connection, and every topic has room for a stale port of each kind).
+const CLEANUP_DELAY: Duration = Duration::from_millis(100);
 
 struct Slot {
     name: String,
     child: Option<Child>,
+    /// The child's pidfd (readable once it exits: [`Supervisor::wait`] wakes at once).
+    pidfd: Option<OwnedFd>,
     started: Instant,
     consecutive_restarts: usize,
     restart_at: Option<Instant>,
@@ -66,6 +75,8 @@ pub struct Supervisor {
     slots: Vec<Slot>,
     log: Option<PathBuf>,
     env: Vec<(String, String)>,
+    /// When the resources of the services that died are to be removed.
+    cleanup_at: Option<Instant>,
 }
 
 impl Supervisor {
@@ -91,6 +102,7 @@ impl Supervisor {
                 .map(|n| Slot {
                     name: n.clone(),
                     child: None,
+                    pidfd: None,
                     started: Instant::now(),
                     consecutive_restarts: 0,
                     restart_at: None,
@@ -102,6 +114,7 @@ impl Supervisor {
                 .collect(),
             log,
             env: Vec::new(),
+            cleanup_at: None,
         })
     }
 
@@ -218,6 +231,7 @@ impl Supervisor {
             let name = self.slots[i].name.clone();
             let child = self.spawn(&name)?;
             let pid = child.id();
+            self.slots[i].pidfd = pidfd_of(&child);
             self.slots[i].child = Some(child);
             self.slots[i].started = Instant::now();
             let deadline = Instant::now() + READY_TIMEOUT;
@@ -233,6 +247,7 @@ impl Supervisor {
                 }
                 if let Some(Ok(Some(status))) = self.slots[i].child.as_mut().map(|c| c.try_wait()) {
                     self.slots[i].child = None;
+                    self.slots[i].pidfd = None;
                     return Err(CliError::failure(format!(
                         "service `{name}` exited during start-up ({status}){}",
                         self.log_hint()
@@ -277,6 +292,7 @@ impl Supervisor {
             let s = &mut self.slots[i];
             if let Some(why) = exited {
                 s.child = None;
+                s.pidfd = None;
                 if s.started.elapsed() >= STABLE_AFTER {
                     s.consecutive_restarts = 0;
                 }
@@ -285,9 +301,7 @@ impl Supervisor {
                 s.consecutive_restarts += 1;
                 s.restart_at = Some(now + Duration::from_secs_f64(wait));
                 tracing::warn!(service = %s.name, "exited ({why}); restarting in {wait} s");
-                // before the restart: cleaning while the replacement starts was measured
-                // no faster overall (the two contend; `cargo bench --bench restart`)
-                cleanup_dead(bus);
+                self.cleanup_at = Some(now + Duration::from_secs_f64(wait) + CLEANUP_DELAY);
             }
             if self.slots[i].child.is_none() && self.slots[i].restart_at.is_some_and(|t| now >= t) {
                 let name = self.slots[i].name.clone();
@@ -298,6 +312,7 @@ impl Supervisor {
                     Ok(c) => {
                         let s = &mut self.slots[i];
                         tracing::info!(service = %name, pid = c.id(), "restarted");
+                        s.pidfd = pidfd_of(&c);
                         s.child = Some(c);
                         s.started = now;
                         s.restart_at = None;
@@ -312,7 +327,40 @@ impl Supervisor {
                 }
             }
         }
+        if self.cleanup_at.is_some_and(|t| now >= t) {
+            self.cleanup_at = None;
+            cleanup_dead(bus);
+        }
         restarted
+    }
+
+    /// Sleeps up to `timeout`, waking as soon as a service exits (its pidfd becomes
+    /// readable), so that [`Supervisor::poll`] restarts it without a polling delay;
+    /// `false` on SIGINT or SIGTERM, as [`Bus::wait`].
+    pub fn wait(&self, bus: &Bus, timeout: Duration) -> bool {
+        if bus.termination_requested() {
+            return false;
+        }
+        let mut fds: Vec<libc::pollfd> = self
+            .slots
+            .iter()
+            .filter_map(|s| s.pidfd.as_ref())
+            .map(|fd| libc::pollfd {
+                fd: fd.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            })
+            .collect();
+        if fds.is_empty() {
+            return bus.wait(timeout);
+        }
+        let ms = timeout.as_millis().min(i32::MAX as u128) as libc::c_int;
+        // SAFETY: poll reads and writes `fds.len()` valid pollfd entries; a signal ends
+        // it early (EINTR), which the check below reports.
+        unsafe {
+            libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, ms);
+        }
+        !bus.termination_requested()
     }
 
     /// Reaps the services that exited, without restarting them (a replay, where a dead
@@ -326,6 +374,7 @@ impl Supervisor {
                 _ => continue,
             };
             s.child = None;
+            s.pidfd = None;
             s.restart_at = None;
             gone.push((s.name.clone(), why));
         }
@@ -359,6 +408,7 @@ impl Supervisor {
         let timeout = Duration::from_secs_f64(self.cfg.stop_timeout_s);
         for s in self.slots.iter_mut().rev() {
             s.restart_at = None;
+            s.pidfd = None;
             let Some(mut c) = s.child.take() else { continue };
             // SAFETY: kill(2) on our own child's pid.
             unsafe {
@@ -379,8 +429,7 @@ impl Supervisor {
                 }
             }
         }
-        let names: Vec<&str> = self.slots.iter().map(|s| s.name.as_str()).collect();
-        aerobat_runtime::checkpoint::remove_all(&self.prefix, &names);
+        aerobat_bus::remove_checkpoints(&self.prefix);
         killed
     }
 }
@@ -431,6 +480,14 @@ pub fn sim_resume_env(name: &str, last: Option<&SimTruth>, path: &Path) -> Vec<(
             Vec::new()
         }
     }
+}
+
+/// A pidfd for `child` (`None` on a kernel before 5.3: [`Supervisor::wait`] then sleeps).
+fn pidfd_of(child: &Child) -> Option<OwnedFd> {
+    // SAFETY: pidfd_open takes a pid and flags and returns a new descriptor or -1.
+    let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, child.id() as libc::pid_t, 0) };
+    // SAFETY: a non-negative result is a descriptor that this process now owns alone.
+    (fd >= 0).then(|| unsafe { OwnedFd::from_raw_fd(fd as RawFd) })
 }
 
 /// Removes the iceoryx2 resources of the stack's dead nodes, logging how many and how long
