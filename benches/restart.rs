@@ -39,7 +39,7 @@ fn now_s() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
-/// The pid of the flight's `service`, by its command line.
+/// The pid of the flight's running `service` (not its standby), by its command line.
 fn pid_of(service: &str, prefix: &str) -> Option<u32> {
     let out = Command::new("pgrep")
         .args(["-f", &format!("service {service} --config .* --prefix {prefix}")])
@@ -47,10 +47,11 @@ fn pid_of(service: &str, prefix: &str) -> Option<u32> {
         .ok()?;
     String::from_utf8_lossy(&out.stdout)
         .lines()
-        .next()?
-        .trim()
-        .parse()
-        .ok()
+        .filter_map(|l| l.trim().parse().ok())
+        .find(|pid: &u32| {
+            std::fs::read_to_string(format!("/proc/{pid}/comm"))
+                .map_or(true, |c| c.trim() != aerobat_runtime::STANDBY_COMM)
+        })
 }
 
 /// Whether a message came on `sub` (drains it).
@@ -240,39 +241,64 @@ fn main() {
     ready_parts(&log);
 }
 
-/// Prints the median parts of the services' `ready` log lines (restarts and first start).
+/// Prints the median parts of the services' `ready` log lines: first starts (config,
+/// bus open, ports) and standby take-overs (ports and restore only: the rest was done
+/// before the go), with the checkpoint restore on its own.
 fn ready_parts(log: &str) {
-    println!("in the service, start() to ready() (median ms): config, bus open, ports, total");
+    let field = |line: &str, k: &str| -> Option<f64> {
+        let v = line.split(&format!("{k}=")).nth(1)?;
+        v.split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .next()?
+            .parse()
+            .ok()
+    };
+    let med = |lines: &[&str], k: &str| {
+        let mut v: Vec<f64> = lines.iter().filter_map(|l| field(l, k)).collect();
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            median(&mut v)
+        }
+    };
+    println!("in the service, start() (a standby: the go) to ready() (median ms): config, bus open, ports and restore, total");
     for service in aerobat_nodes::SERVICES {
-        let field = |line: &str, k: &str| -> Option<f64> {
-            let v = line.split(&format!("{k}=")).nth(1)?;
-            v.split(|c: char| !(c.is_ascii_digit() || c == '.'))
-                .next()?
-                .parse()
-                .ok()
-        };
-        let lines: Vec<&str> = log
+        let ready: Vec<&str> = log
             .lines()
             .filter(|l| l.contains(" ready ") && l.contains(&format!("service=\"{service}\"")))
             .collect();
-        if lines.is_empty() {
+        // a standby's ready line has no config or bus part (both before the go)
+        let (taken, first): (Vec<&str>, Vec<&str>) =
+            ready.iter().partition(|l| field(l, "config_ms") == Some(0.0));
+        for (kind, lines) in [("first start", &first), ("standby", &taken)] {
+            if lines.is_empty() {
+                continue;
+            }
+            println!(
+                "{service:<11} {kind:<12} {:>6.1} {:>6.1} {:>6.1} {:>6.1}   ({} starts)",
+                med(lines, "config_ms"),
+                med(lines, "bus_ms"),
+                med(lines, "ports_ms"),
+                med(lines, "total_ms"),
+                lines.len()
+            );
+        }
+    }
+    println!("of which the checkpoint restore (median / max ms):");
+    for service in aerobat_nodes::SERVICES {
+        let mut v: Vec<f64> = log
+            .lines()
+            .filter(|l| l.contains("warm restart: resumed from the checkpoint"))
+            .filter(|l| l.contains(&format!("service=\"{service}\"")))
+            .filter_map(|l| field(l, "restore_ms"))
+            .collect();
+        if v.is_empty() {
             continue;
         }
-        let col = |k: &str| {
-            let mut v: Vec<f64> = lines.iter().filter_map(|l| field(l, k)).collect();
-            if v.is_empty() {
-                f64::NAN
-            } else {
-                median(&mut v)
-            }
-        };
+        let max = v.iter().copied().fold(f64::MIN, f64::max);
         println!(
-            "{service:<11} {:>6.1} {:>6.1} {:>6.1} {:>6.1}   ({} starts)",
-            col("config_ms"),
-            col("bus_ms"),
-            col("ports_ms"),
-            col("total_ms"),
-            lines.len()
+            "{service:<11} {:>6.2} / {max:.2}   ({} restores)",
+            median(&mut v),
+            v.len()
         );
     }
 }

@@ -1,5 +1,6 @@
 //! Restart alone: in a real-time flight every service is killed with SIGKILL in turn; the
-//! supervisor restarts it while the others fly on. Oracle: the planned reference (the
+//! supervisor restarts it while the others fly on, each as a new process (the stack runs
+//! without hot standbys here: `tests/warm.rs` flies with them). Oracle: the planned reference (the
 //! vehicle stays within 0.3 m of it throughout), the supervisor's restart count, and the
 //! recordings (readable after their recorder was killed).
 //!
@@ -8,7 +9,7 @@
 
 use std::path::PathBuf;
 mod common;
-use common::pid_of;
+use common::{config_with, pid_of};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -19,17 +20,21 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
     let out = dir.path().join("restart.mcap");
     let summary = dir.path().join("restart.json");
     let resolved = format!("{}.stack.toml", out.display());
-    // GIVEN a real-time flight of a long hover
+    // GIVEN a real-time flight of a long hover, with no hot standby
+    let config = config_with(
+        &root,
+        dir.path(),
+        "stack.toml",
+        &[(
+            "standby = [\"planner\", \"estimator\", \"controller\", \"bridge\"]",
+            "standby = []",
+        )],
+    );
     let mut fly = Command::new(env!("CARGO_BIN_EXE_aerobat"))
         .current_dir(&root)
         .env("RUST_LOG", "warn")
-        .args([
-            "fly",
-            "--realtime",
-            "--mission",
-            "tests/missions/hover-long.toml",
-            "--out",
-        ])
+        .args(["fly", "--realtime", "--config", &config])
+        .args(["--mission", "tests/missions/hover-long.toml", "--out"])
         .arg(&out)
         .arg("--summary")
         .arg(&summary)

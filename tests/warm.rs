@@ -7,7 +7,8 @@
 //! newest command. Oracles: the planned reference (the vehicle stays within 0.3 m of it,
 //! issue 15's target), the sim truth (no crash, landed; the kill came at the intended
 //! moment: inverted at the apex, no thrust at the flip's node), the supervisor (one
-//! restart, warm) and the recording (the estimates' stamps never go back).
+//! restart, warm, by the service's hot standby) and the recording (the estimates' stamps
+//! never go back).
 //!
 //! Its own test binary: real-time flights, one at a time.
 
@@ -65,6 +66,22 @@ fn fly_with_kill(dir: &Path, mission: &str, service: &str, when: &str) -> SimTru
         .filter(|l| l.contains("warm restart: resumed from the checkpoint"))
         .count();
     assert_eq!(warm, 1, "{tag}: no warm restart in the log:\n{log}");
+    // AND its hot standby took over (`supervisor.standby`), and no process of the flight
+    // (service or standby) outlived it
+    assert!(
+        stderr.contains("restarted (the standby took over)"),
+        "{tag}: no standby took over:\n{stderr}"
+    );
+    let resolved = format!("{}.stack.toml", out.display());
+    let left = std::process::Command::new("pgrep")
+        .args(["-f", &resolved])
+        .output()
+        .unwrap();
+    assert!(
+        left.stdout.is_empty(),
+        "{tag}: processes left: {}",
+        String::from_utf8_lossy(&left.stdout)
+    );
     let rec = aerobat_recording::open(&out).expect("recording opens");
     // AND the estimates never went back in time (a restarted estimator catching up
     // publishes only the newest estimate of its burst)

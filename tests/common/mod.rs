@@ -32,7 +32,8 @@ pub fn hot_path_report(log: &str, service: &str) -> Option<(u64, u64)> {
 }
 
 /// The process id of the flight's `service` (`sim`, `controller`, ...) started with
-/// `--config CONFIG` (the flight's resolved config, which names the flight), if running.
+/// `--config CONFIG` (the flight's resolved config, which names the flight), if running:
+/// the running one, not its standby (`aerobat_runtime::STANDBY_COMM`).
 pub fn pid_of(service: &str, config: &str) -> Option<u32> {
     let out = std::process::Command::new("pgrep")
         .args(["-f", &format!("service {service} --config {config}")])
@@ -40,8 +41,14 @@ pub fn pid_of(service: &str, config: &str) -> Option<u32> {
         .ok()?;
     String::from_utf8_lossy(&out.stdout)
         .lines()
-        .next()
-        .and_then(|l| l.trim().parse().ok())
+        .filter_map(|l| l.trim().parse().ok())
+        .find(|pid: &u32| !is_standby(*pid))
+}
+
+/// Whether process `pid` is a standby that has not taken over (its process name).
+pub fn is_standby(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/comm"))
+        .is_ok_and(|c| c.trim() == aerobat_runtime::STANDBY_COMM)
 }
 
 /// `config/stack.toml` of the checkout at `root` with each `(from, to)` replaced (every

@@ -12,7 +12,7 @@ struct Cli {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     match aerobat_service_controller::run(&cli.service) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) | Err(aerobat_runtime::RuntimeError::Released) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("aerobat-controller: {e}");
             std::process::ExitCode::FAILURE

@@ -550,9 +550,16 @@ fn the_shipped_iceoryx2_config_is_complete_and_known() {
     b.sort();
     assert_eq!(a, b, "keys of config/iceoryx2.toml vs iceoryx2 0.10's Config");
     assert_eq!(file, back, "values survive the round trip");
-    // The file is iceoryx2's defaults apart from the prefix.
+    // The file is iceoryx2's defaults apart from the choices its header gives: the
+    // prefix, the records in /dev/shm and no dead-node scan at creation or open.
     let mut defaults = iceoryx2::config::Config::default();
     defaults.global.prefix = cfg.global.prefix;
+    defaults.global.set_root_path(
+        &<iceoryx2::prelude::Path as iceoryx2::prelude::SemanticString<_>>::new(b"/dev/shm/iceoryx2/")
+            .unwrap(),
+    );
+    defaults.global.service.cleanup_dead_nodes_on_open = false;
+    defaults.global.node.cleanup_dead_nodes_on_creation = false;
     assert_eq!(cfg, defaults);
 }
 

@@ -281,7 +281,17 @@ pub struct SupervisorConfig {
     /// The same for the planner and the recorder (which may be busy planning or writing a
     /// chunk for longer), ms (default 5000). 0: off.
     pub heartbeat_deadline_slow_ms: u64,
+    /// Services kept with a hot standby: a second process started, its config loaded and
+    /// its bus open, that takes over warm when the running one dies (any of
+    /// [`STANDBY_SERVICES`]; default all four, empty: none; one not in `services` is not
+    /// started, so has none).
+    pub standby: Vec<String>,
 }
+
+/// The services that can have a hot standby: those that resume from a checkpoint (the
+/// sim resumes the world from its truth and the recorder starts a new file, both at
+/// their restart).
+pub const STANDBY_SERVICES: [&str; 4] = ["planner", "estimator", "controller", "bridge"];
 
 impl Default for SupervisorConfig {
     fn default() -> Self {
@@ -294,6 +304,7 @@ impl Default for SupervisorConfig {
             stop_timeout_s: 3.0,
             heartbeat_deadline_ms: 50,
             heartbeat_deadline_slow_ms: 5000,
+            standby: STANDBY_SERVICES.iter().map(|s| s.to_string()).collect(),
         }
     }
 }
@@ -434,6 +445,14 @@ impl StackConfig {
                 return Err((
                     format!("supervisor.services[{i}]"),
                     format!("`{name}` is not a service (one of {:?})", crate::SERVICES),
+                ));
+            }
+        }
+        for (i, name) in sv.standby.iter().enumerate() {
+            if !STANDBY_SERVICES.contains(&name.as_str()) {
+                return Err((
+                    format!("supervisor.standby[{i}]"),
+                    format!("`{name}` cannot have a standby: one of {STANDBY_SERVICES:?}"),
                 ));
             }
         }

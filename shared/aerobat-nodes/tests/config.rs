@@ -44,6 +44,11 @@ fn bad_stack_configs_name_the_file_and_the_field() {
             "[supervisor]\nservices = [\"sim\", \"autopilot\"]\n",
             "supervisor.services[1]",
         ),
+        ("[supervisor]\nstandby = [\"sim\"]\n", "supervisor.standby[0]"),
+        (
+            "[supervisor]\nstandby = [\"estimator\", \"gateway\"]\n",
+            "supervisor.standby[1]",
+        ),
         (
             "[recorder]\nflush_interval_s = 5.0\n",
             "recorder.flush_interval_s",

@@ -224,35 +224,48 @@ pub fn format_of<T>() -> String {
 
 /// The newest whole state of `format` in the checkpoint file at `path`.
 pub fn load<T: DeserializeOwned>(path: &Path, format: &str) -> Result<Loaded<T>, CheckpointError> {
-    let bytes = std::fs::read(path).map_err(|e| CheckpointError::File {
+    use std::os::unix::fs::FileExt;
+    let unreadable = |e: std::io::Error| CheckpointError::File {
         path: path.to_path_buf(),
         why: format!("cannot read it: {e}"),
-    })?;
+    };
     let invalid = |why: String| CheckpointError::Invalid {
         path: path.to_path_buf(),
         why,
     };
-    if bytes.len() != FILE_LEN || u64_at(&bytes, 0) != MAGIC {
+    // only the headers and the saved bytes are read, not the whole 1 MB: a restart
+    // waits for this
+    let f = std::fs::File::open(path).map_err(unreadable)?;
+    let file_len = f.metadata().map_err(unreadable)?.len();
+    let read = |at: usize, n: usize| -> Option<Vec<u8>> {
+        let mut b = vec![0; n];
+        f.read_exact_at(&mut b, at as u64).ok().map(|()| b)
+    };
+    let head = read(0, HEADER).unwrap_or_default();
+    if file_len != FILE_LEN as u64 || head.len() != HEADER || u64_at(&head, 0) != MAGIC {
         return Err(invalid(format!(
-            "not a checkpoint file ({} bytes, want {FILE_LEN} starting with the magic)",
-            bytes.len()
+            "not a checkpoint file ({file_len} bytes, want {FILE_LEN} starting with the magic)"
         )));
     }
-    if u64_at(&bytes, 8) != hash(format.as_bytes()) {
+    if u64_at(&head, 8) != hash(format.as_bytes()) {
         return Err(invalid(format!(
             "it holds states of another type or build, not `{format}`"
         )));
     }
     let whole = |slot: usize| {
         let at = HEADER + slot * SLOT;
-        let (seq, stamp, len, h) = (
-            u64_at(&bytes, at),
-            u64_at(&bytes, at + 8),
-            u64_at(&bytes, at + 16) as usize,
-            u64_at(&bytes, at + 24),
+        let h = read(at, SLOT_HEADER)?;
+        let (seq, stamp, len, sum) = (
+            u64_at(&h, 0),
+            u64_at(&h, 8),
+            u64_at(&h, 16) as usize,
+            u64_at(&h, 24),
         );
-        let data = bytes.get(at + SLOT_HEADER..at + SLOT_HEADER + len.min(CAPACITY))?;
-        (seq > 0 && len <= CAPACITY && hash(data) == h).then_some((seq, stamp, data))
+        if seq == 0 || len > CAPACITY {
+            return None;
+        }
+        let data = read(at + SLOT_HEADER, len)?;
+        (hash(&data) == sum).then_some((seq, stamp, data))
     };
     let newest = [whole(0), whole(1)]
         .into_iter()
@@ -260,7 +273,7 @@ pub fn load<T: DeserializeOwned>(path: &Path, format: &str) -> Result<Loaded<T>,
         .max_by_key(|(seq, ..)| *seq)
         .ok_or_else(|| invalid("no slot holds a whole state (none saved yet)".into()))?;
     let (seq, stamp_ns, data) = newest;
-    let state = postcard::from_bytes(data)
+    let state = postcard::from_bytes(&data)
         .map_err(|e| invalid(format!("save {seq} is not a state of this node: {e}")))?;
     Ok(Loaded { seq, stamp_ns, state })
 }
@@ -289,6 +302,7 @@ impl Warm {
             match load::<N::State>(&p, &format).map(|l| (l.seq, l.stamp_ns, node.resume(l.state))) {
                 Ok((seq, stamp, Ok(()))) => {
                     tracing::info!(
+                        service,
                         seq,
                         stamp_ns = stamp,
                         restore_ms = t0.elapsed().as_secs_f64() * 1e3,

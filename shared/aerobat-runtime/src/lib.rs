@@ -35,7 +35,18 @@ pub struct ServiceArgs {
     /// iceoryx2 prefix of the stack (default: `AEROBAT_PREFIX`, else `stack.prefix`).
     #[arg(long)]
     pub prefix: Option<String>,
+    /// Start as a hot standby (the supervisor's, `supervisor.standby`): load the config
+    /// and open the bus, then wait for the go (one byte on stdin) before opening any
+    /// port, and take over warm from the checkpoint of the process it replaces. End of
+    /// stdin, SIGINT or SIGTERM before the go ends it cleanly. Its process name is
+    /// [`STANDBY_COMM`] until the go.
+    #[arg(long)]
+    pub standby: bool,
 }
+
+/// The process name (`/proc/PID/comm`) of a standby until it takes over: `pgrep -f` on
+/// a service's command line finds its standby too, this tells them apart.
+pub const STANDBY_COMM: &str = "aerobat-standby";
 
 /// Why a service could not start or had to stop.
 #[derive(Debug, thiserror::Error)]
@@ -57,6 +68,9 @@ pub enum RuntimeError {
     /// Anything else, said in words.
     #[error("{0}")]
     Other(String),
+    /// A standby was released before the go (the stack stopped): not a failure.
+    #[error("released as a standby before taking over")]
+    Released,
 }
 
 /// A started service: its stack config, bus node and health publisher.
@@ -130,6 +144,13 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
     // iceoryx2 installs its SIGINT/SIGTERM handler on the first check for a termination
     // request: do it now, so that a SIGTERM during start-up ends the service cleanly.
     let _ = bus.termination_requested();
+    // a standby's start-up is done before the go: its parts are timed from the go
+    let (t0, config, bus_open) = if args.standby {
+        standby_wait(&bus, name)?;
+        (Instant::now(), Duration::ZERO, Duration::ZERO)
+    } else {
+        (t0, config, bus_open)
+    };
     let health = Health::new(&bus, name)?;
     let priority = stack.config.stack.realtime_priority;
     if stack.config.stack.clock == ClockMode::Realtime && priority > 0 && REALTIME_SERVICES.contains(&name) {
@@ -172,6 +193,51 @@ pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Service, RuntimeE
         _wakeup_latency: wakeup_latency,
         started: (t0, config, bus_open),
     })
+}
+
+/// A standby's wait for the supervisor's go: one byte on stdin (module docs of the
+/// supervisor, `ServiceArgs::standby`). `Err(Released)` on end of input, SIGINT or SIGTERM.
+fn standby_wait(bus: &Bus, name: &str) -> Result<(), RuntimeError> {
+    set_comm(STANDBY_COMM);
+    tracing::info!(
+        service = name,
+        "standby: config loaded, bus open; waiting for the go"
+    );
+    let mut byte = [0u8; 1];
+    loop {
+        if bus.termination_requested() {
+            return Err(RuntimeError::Released);
+        }
+        let mut fd = libc::pollfd {
+            fd: 0,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: poll on one valid pollfd; a signal ends it early (EINTR), checked above.
+        if unsafe { libc::poll(&mut fd, 1, 100) } <= 0 {
+            continue;
+        }
+        // SAFETY: read of at most 1 byte into a 1-byte buffer that outlives the call.
+        match unsafe { libc::read(0, byte.as_mut_ptr().cast(), 1) } {
+            1 => break,
+            0 => return Err(RuntimeError::Released),
+            _ if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted => {}
+            _ => return Err(RuntimeError::Released),
+        }
+    }
+    set_comm("aerobat");
+    tracing::info!(service = name, "standby: taking over");
+    Ok(())
+}
+
+/// Sets this process's name (`/proc/self/comm`, at most 15 bytes).
+fn set_comm(name: &str) {
+    if let Ok(c) = std::ffi::CString::new(name) {
+        // SAFETY: PR_SET_NAME reads a NUL-terminated string that outlives the call.
+        unsafe {
+            libc::prctl(libc::PR_SET_NAME, c.as_ptr());
+        }
+    }
 }
 
 /// The services that take `stack.realtime_priority` (their loops run at 1 kHz or on its

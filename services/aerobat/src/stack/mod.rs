@@ -170,5 +170,9 @@ pub fn service(name: &str, args: &aerobat_runtime::ServiceArgs) -> Result<(), Cl
             )))
         }
     };
-    r.map_err(|e| CliError::failure(format!("{name}: {e}")))
+    match r {
+        // a standby released before the go: the stack stopped, nothing failed
+        Ok(()) | Err(aerobat_runtime::RuntimeError::Released) => Ok(()),
+        Err(e) => Err(CliError::failure(format!("{name}: {e}"))),
+    }
 }

@@ -24,6 +24,14 @@
 //! may block in (`lockstep.step_timeout_ms`, the controller's `lockstep.plan_timeout_ms`).
 //! A service is watched from its first heartbeat on (start-up is the ready timeout's).
 //!
+//! **Hot standbys.** For each service of `supervisor.standby` a second process waits
+//! beside the running one, its executable loaded, config read and bus node open
+//! (`aerobat service NAME ... --standby`, process name `aerobat-standby`). When the
+//! running one dies, the supervisor (woken by its pidfd) writes the go to the standby's
+//! stdin, and the standby opens its ports and resumes from the checkpoint: the
+//! replacement skips process start, config and bus open. The next standby starts
+//! [`STANDBY_AGAIN`] later; without a standby a restart starts a new process as before.
+//!
 //! **Warm restarts.** A restarted service gets `AEROBAT_WARM_RESTART=1` and resumes its
 //! node from the checkpoint its previous process saved after every step
 //! (`aerobat_runtime::checkpoint`); a first start does not. The checkpoint files are
@@ -36,7 +44,7 @@ use aerobat_nodes::config::{LockstepConfig, SupervisorConfig};
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, ChildStdin, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// A service runs this long without exiting: its backoff starts again from the first entry.
@@ -48,6 +56,16 @@ const READY_TIMEOUT: Duration = Duration::from_secs(20);
 /// CPUs (the stale ports cost nothing meanwhile: a notification to a dead listener drops
 /// the connection, and every topic has room for a stale port of each kind).
 const CLEANUP_DELAY: Duration = Duration::from_millis(100);
+/// The next standby starts this long after one took over (after the dead node's
+/// clean-up, clear of the new process's first steps), or after one died on its own.
+const STANDBY_AGAIN: Duration = Duration::from_millis(300);
+
+/// A hot standby (`supervisor.standby`): a started process of a service, config loaded
+/// and bus open, that opens its ports and resumes warm when it reads the go on its stdin.
+struct Standby {
+    child: Child,
+    go: ChildStdin,
+}
 
 struct Slot {
     name: String,
@@ -64,6 +82,10 @@ struct Slot {
     deadline: Option<Duration>,
     /// Kills by the watchdog so far.
     watchdog_kills: u64,
+    /// The standby waiting to take over, if any.
+    standby: Option<Standby>,
+    /// When to start the next standby (`None`: none is due).
+    standby_at: Option<Instant>,
 }
 
 /// The services of one stack instance.
@@ -110,6 +132,8 @@ impl Supervisor {
                     heard: None,
                     deadline: None,
                     watchdog_kills: 0,
+                    standby: None,
+                    standby_at: None,
                 })
                 .collect(),
             log,
@@ -187,10 +211,26 @@ impl Supervisor {
     }
 
     fn spawn(&self, name: &str) -> Result<Child, CliError> {
-        self.spawn_with(name, &[])
+        self.spawn_with(name, &[], false)
     }
 
-    fn spawn_with(&self, name: &str, env: &[(String, String)]) -> Result<Child, CliError> {
+    /// Starts a standby of `name` (it resumes warm when it takes over).
+    fn spawn_standby(&self, name: &str) -> Result<Standby, CliError> {
+        let warm = [(aerobat_runtime::checkpoint::WARM_ENV.to_string(), "1".to_string())];
+        let mut child = self.spawn_with(name, &warm, true)?;
+        match child.stdin.take() {
+            Some(go) => Ok(Standby { child, go }),
+            None => {
+                let _ = child.kill();
+                let _ = child.wait();
+                Err(CliError::failure(format!(
+                    "standby of `{name}`: no pipe to its stdin"
+                )))
+            }
+        }
+    }
+
+    fn spawn_with(&self, name: &str, env: &[(String, String)], standby: bool) -> Result<Child, CliError> {
         let mut cmd = Command::new(&self.exe);
         cmd.envs(self.env.iter().chain(env).map(|(k, v)| (k, v)));
         cmd.arg("service")
@@ -200,8 +240,11 @@ impl Supervisor {
             .arg("--prefix")
             .arg(&self.prefix)
             .env(aerobat_bus::PREFIX_ENV, &self.prefix)
-            .stdin(Stdio::null())
+            .stdin(if standby { Stdio::piped() } else { Stdio::null() })
             .process_group(0);
+        if standby {
+            cmd.arg("--standby");
+        }
         if let Some(log) = &self.log {
             let f = std::fs::OpenOptions::new()
                 .create(true)
@@ -266,6 +309,13 @@ impl Supervisor {
             }
             tracing::debug!(service = %name, pid, "ready");
         }
+        // the standbys start from the first poll on, once the stack is up
+        let now = Instant::now();
+        for s in &mut self.slots {
+            if self.cfg.standby.contains(&s.name) {
+                s.standby_at = Some(now);
+            }
+        }
         Ok(())
     }
 
@@ -308,7 +358,11 @@ impl Supervisor {
                 // warm: it resumes from the checkpoint of the process it replaces
                 let mut env = env_for(&name);
                 env.push((aerobat_runtime::checkpoint::WARM_ENV.to_string(), "1".to_string()));
-                match self.spawn_with(&name, &env) {
+                if self.take_over(i, now) {
+                    restarted.push(name);
+                    continue;
+                }
+                match self.spawn_with(&name, &env, false) {
                     Ok(c) => {
                         let s = &mut self.slots[i];
                         tracing::info!(service = %name, pid = c.id(), "restarted");
@@ -331,7 +385,69 @@ impl Supervisor {
             self.cleanup_at = None;
             cleanup_dead(bus);
         }
+        for i in 0..self.slots.len() {
+            self.tend_standby(i, now);
+        }
         restarted
+    }
+
+    /// Hands slot `i` to its standby (the go on its stdin): false when it has none or
+    /// the standby is gone (then a new process is started as without one).
+    fn take_over(&mut self, i: usize, now: Instant) -> bool {
+        use std::io::Write;
+        let s = &mut self.slots[i];
+        let Some(mut sb) = s.standby.take() else {
+            return false;
+        };
+        s.standby_at = Some(now + STANDBY_AGAIN);
+        if let Err(e) = sb.go.write_all(b"\n") {
+            tracing::warn!(service = %s.name, pid = sb.child.id(), "the standby did not take the go ({e}): starting a new process");
+            let _ = sb.child.kill();
+            let _ = sb.child.wait();
+            return false;
+        }
+        tracing::info!(service = %s.name, pid = sb.child.id(), "restarted (the standby took over)");
+        s.pidfd = pidfd_of(&sb.child);
+        s.child = Some(sb.child);
+        s.started = now;
+        s.restart_at = None;
+        s.restarts += 1;
+        s.heard = None;
+        true
+    }
+
+    /// Reaps slot `i`'s standby if it exited, and starts one when due (only beside a
+    /// running service: a standby takes over from someone).
+    fn tend_standby(&mut self, i: usize, now: Instant) {
+        let s = &mut self.slots[i];
+        if let Some(sb) = s.standby.as_mut() {
+            let gone = match sb.child.try_wait() {
+                Ok(Some(status)) => Some(status.to_string()),
+                Ok(None) => None,
+                Err(e) => Some(format!("cannot be waited for: {e}")),
+            };
+            if let Some(why) = gone {
+                tracing::warn!(service = %s.name, "its standby exited ({why}); another in {STANDBY_AGAIN:?}");
+                s.standby = None;
+                s.standby_at = Some(now + STANDBY_AGAIN);
+            }
+            return;
+        }
+        if s.child.is_none() || s.standby_at.is_none_or(|t| now < t) {
+            return;
+        }
+        s.standby_at = None;
+        let name = s.name.clone();
+        match self.spawn_standby(&name) {
+            Ok(sb) => {
+                tracing::debug!(service = %name, pid = sb.child.id(), "standby started");
+                self.slots[i].standby = Some(sb);
+            }
+            Err(e) => {
+                tracing::warn!("{e}; trying again in {STANDBY_AGAIN:?}");
+                self.slots[i].standby_at = Some(now + STANDBY_AGAIN);
+            }
+        }
     }
 
     /// Sleeps up to `timeout`, waking as soon as a service exits (its pidfd becomes
@@ -406,27 +522,23 @@ impl Supervisor {
     pub fn stop_all(&mut self) -> Vec<String> {
         let mut killed = Vec::new();
         let timeout = Duration::from_secs_f64(self.cfg.stop_timeout_s);
+        // the standbys first: they hold no port, and end of stdin releases them
+        for s in &mut self.slots {
+            s.standby_at = None;
+            if let Some(Standby { mut child, go }) = s.standby.take() {
+                drop(go);
+                if stop_child(&mut child, timeout) {
+                    tracing::warn!(service = %s.name, "its standby did not stop within {timeout:?}: killed");
+                }
+            }
+        }
         for s in self.slots.iter_mut().rev() {
             s.restart_at = None;
             s.pidfd = None;
             let Some(mut c) = s.child.take() else { continue };
-            // SAFETY: kill(2) on our own child's pid.
-            unsafe {
-                libc::kill(c.id() as libc::pid_t, libc::SIGTERM);
-            }
-            let deadline = Instant::now() + timeout;
-            loop {
-                match c.try_wait() {
-                    Ok(Some(_)) => break,
-                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
-                    _ => {
-                        tracing::warn!(service = %s.name, "did not stop within {timeout:?}: killed");
-                        let _ = c.kill();
-                        let _ = c.wait();
-                        killed.push(s.name.clone());
-                        break;
-                    }
-                }
+            if stop_child(&mut c, timeout) {
+                tracing::warn!(service = %s.name, "did not stop within {timeout:?}: killed");
+                killed.push(s.name.clone());
             }
         }
         aerobat_bus::remove_checkpoints(&self.prefix);
@@ -478,6 +590,26 @@ pub fn sim_resume_env(name: &str, last: Option<&SimTruth>, path: &Path) -> Vec<(
                 path.display()
             );
             Vec::new()
+        }
+    }
+}
+
+/// Stops `c`: SIGTERM, then SIGKILL after `timeout`; true if it had to be killed.
+fn stop_child(c: &mut Child, timeout: Duration) -> bool {
+    // SAFETY: kill(2) on our own child's pid (not reaped yet: still ours).
+    unsafe {
+        libc::kill(c.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let deadline = Instant::now() + timeout;
+    loop {
+        match c.try_wait() {
+            Ok(Some(_)) => return false,
+            Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
+            _ => {
+                let _ = c.kill();
+                let _ = c.wait();
+                return true;
+            }
         }
     }
 }
