@@ -1,8 +1,7 @@
 //! Warm restarts mid-manoeuvre: kill -9 of the estimator, the controller, the bridge or the
-//! planner at the apex of the 360 deg backflip (Figs. 3-4, inverted), and of the
-//! controller, the bridge or the planner at the zero-thrust point of the 180 deg flip
-//! (Figs. 7-8), in real-time
-//! flights (`aerobat fly --kill`). The
+//! planner at the apex of the 360 deg backflip (Figs. 3-4, inverted) and at the
+//! zero-thrust point of the 180 deg flip (Figs. 7-8), in real-time flights
+//! (`aerobat fly --kill`). The
 //! restarted service resumes from its checkpoint; the bridge rides through the gap on the
 //! newest command. Oracles: the planned reference (the vehicle stays within 0.3 m of it,
 //! issue 15's target), the sim truth (no crash, landed; the kill came at the intended
@@ -125,14 +124,10 @@ fn flip_zero_thrust(service: &str) {
     );
 }
 
-// The estimator killed at the flip's zero-thrust point is not tested here: the bridge's
-// ride-through flies the newest command on the attitude reckoned from the IMU, and over
-// an 80-100 ms restart at that point it has ended 0.23-0.28 m off the plan (README "Warm
-// restarts"), too close to the 0.3 m target for a test that must not fail by chance.
-
 #[test]
-fn estimator_killed_at_the_backflip_apex_resumes_and_the_vehicle_flies_on() {
+fn estimator_killed_mid_manoeuvre_resumes_and_the_vehicle_flies_on() {
     backflip_apex("estimator");
+    flip_zero_thrust("estimator");
 }
 
 #[test]
