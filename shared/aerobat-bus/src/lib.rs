@@ -41,9 +41,10 @@
 //!   [`BusConfig::handle_signals`] to `false`, which disables iceoryx2's handling on the
 //!   node and on every `WaitSet` the bus builds (`SignalHandlingMode::Disabled`).
 //! * **Crash and restart.** A process killed with SIGKILL leaves its ports behind;
-//!   iceoryx2 removes them when nodes are created or dropped and when services are opened
-//!   (enabled in the shipped config), and [`Bus::cleanup_dead_nodes`] does it on demand
-//!   (the supervisor). Subscribers reconnect to a restarted publisher by themselves; its
+//!   [`Bus::cleanup_dead_nodes`] removes them (the supervisor, once a replacement runs),
+//!   as does a port creation that finds its topic's slots full, and iceoryx2 when a node
+//!   is dropped. The shipped config does not scan at every node creation and service
+//!   open: a scan reads every node's records and made each port about 1.5 ms slower. Subscribers reconnect to a restarted publisher by themselves; its
 //!   sequence numbers start again at 0.
 //!
 //! ## Example

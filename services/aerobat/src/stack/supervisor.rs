@@ -59,6 +59,10 @@ const CLEANUP_DELAY: Duration = Duration::from_millis(100);
 /// The next standby starts this long after one took over (after the dead node's
 /// clean-up, clear of the new process's first steps), or after one died on its own.
 const STANDBY_AGAIN: Duration = Duration::from_millis(300);
+/// A standby that died on its own (it cannot start: a config edited into an error, a
+/// full disk) is started again after `STANDBY_AGAIN` doubled per such death in a row, up
+/// to 2^5 times (9.6 s): no busy loop of failing starts beside a flight.
+const STANDBY_MAX_DOUBLINGS: u32 = 5;
 
 /// A hot standby (`supervisor.standby`): a started process of a service, config loaded
 /// and bus open, that opens its ports and resumes warm when it reads the go on its stdin.
@@ -86,6 +90,8 @@ struct Slot {
     standby: Option<Standby>,
     /// When to start the next standby (`None`: none is due).
     standby_at: Option<Instant>,
+    /// Standbys of this service that died on their own in a row.
+    standby_deaths: u32,
 }
 
 /// The services of one stack instance.
@@ -134,6 +140,7 @@ impl Supervisor {
                     watchdog_kills: 0,
                     standby: None,
                     standby_at: None,
+                    standby_deaths: 0,
                 })
                 .collect(),
             log,
@@ -400,6 +407,7 @@ impl Supervisor {
             return false;
         };
         s.standby_at = Some(now + STANDBY_AGAIN);
+        s.standby_deaths = 0;
         if let Err(e) = sb.go.write_all(b"\n") {
             tracing::warn!(service = %s.name, pid = sb.child.id(), "the standby did not take the go ({e}): starting a new process");
             let _ = sb.child.kill();
@@ -427,9 +435,11 @@ impl Supervisor {
                 Err(e) => Some(format!("cannot be waited for: {e}")),
             };
             if let Some(why) = gone {
-                tracing::warn!(service = %s.name, "its standby exited ({why}); another in {STANDBY_AGAIN:?}");
+                let wait = STANDBY_AGAIN * 2u32.pow(s.standby_deaths.min(STANDBY_MAX_DOUBLINGS));
+                s.standby_deaths += 1;
+                tracing::warn!(service = %s.name, "its standby exited ({why}); another in {wait:?}");
                 s.standby = None;
-                s.standby_at = Some(now + STANDBY_AGAIN);
+                s.standby_at = Some(now + wait);
             }
             return;
         }
