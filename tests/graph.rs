@@ -7,13 +7,15 @@
 
 mod common;
 
+use common::Launched;
+
 use aerobat_bus::{Bus, BusConfig, BusError, PortOwners};
 use aerobat_messages::*;
 use aerobat_nodes::dataflow::{edges, ports_of, DATAFLOW};
 use aerobat_nodes::{StackConfig, SERVICES};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn root() -> PathBuf {
@@ -102,26 +104,6 @@ fn declared_ports(cfg: &StackConfig) -> Vec<Ports> {
             (names(p.reads_under(cfg)), names(p.writes_under(cfg)))
         })
         .collect()
-}
-
-/// A launched stack, stopped (SIGTERM, then waited for) when dropped.
-struct Launched(Child);
-
-impl Drop for Launched {
-    fn drop(&mut self) {
-        let _ = Command::new("kill")
-            .args(["-TERM", &self.0.id().to_string()])
-            .status();
-        let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(20) {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }
 
 #[test]

@@ -101,15 +101,18 @@ fn a_lockstep_launch_pauses_once_landed_and_resumes_for_a_new_mission() {
     let bus = Bus::new(BusConfig::new("test").with_prefix(prefix.clone())).unwrap();
     let truths = bus.polled_subscriber::<SimTruth>().unwrap();
     let plans = bus.polled_subscriber::<Trajectory>().unwrap();
-    let mut launch = aerobat()
-        .arg("launch")
-        .arg("--config")
-        .arg(&cfg)
-        .args(["--prefix", &prefix])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    // (stopped if an assertion fails: no stack left running)
+    let mut launch = common::Launched(
+        aerobat()
+            .arg("launch")
+            .arg("--config")
+            .arg(&cfg)
+            .args(["--prefix", &prefix])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
     // WHEN the start mission has been flown and simulated time stands still
     let stopped = wait_still(&truths, Duration::from_secs(2), Duration::from_secs(120));
     let mut end_ns = None;
@@ -164,7 +167,7 @@ fn a_lockstep_launch_pauses_once_landed_and_resumes_for_a_new_mission() {
     assert!(landed2 && t2 + 2_000_000 >= end2 + (aerobat_service_sim::pause::SETTLE_S * 1e9) as u64);
     // AND the stack stops cleanly
     let _ = Command::new("kill")
-        .args(["-TERM", &launch.id().to_string()])
+        .args(["-TERM", &launch.0.id().to_string()])
         .status();
-    assert!(launch.wait().unwrap().success());
+    assert!(launch.0.wait().unwrap().success());
 }

@@ -118,3 +118,28 @@ pub fn fly_realtime(mission: &str, out: &std::path::Path, rust_log: &str, extra:
         .unwrap_or(serde_json::Value::Null);
     RealtimeFlight { run, log, summary }
 }
+
+/// A launched stack (`aerobat launch`, `fly`): stopped with SIGTERM, then waited for (20 s,
+/// then SIGKILL) when dropped, so that a failed assertion leaves no stack running. A child
+/// the test already waited for is left alone.
+pub struct Launched(pub std::process::Child);
+
+impl Drop for Launched {
+    fn drop(&mut self) {
+        if !matches!(self.0.try_wait(), Ok(None)) {
+            return;
+        }
+        let _ = std::process::Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status();
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < std::time::Duration::from_secs(20) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
