@@ -532,14 +532,15 @@ impl Supervisor {
     pub fn stop_all(&mut self) -> Vec<String> {
         let mut killed = Vec::new();
         let timeout = Duration::from_secs_f64(self.cfg.stop_timeout_s);
-        // the standbys first: they hold no port, and end of stdin releases them
+        // the standbys: end of stdin releases them all at once; they are waited for after
+        // the services, so that the sim still stops first (in lock-step every wall
+        // millisecond before it stops is 20 more of flight in the recording)
+        let mut standbys = Vec::new();
         for s in &mut self.slots {
             s.standby_at = None;
-            if let Some(Standby { mut child, go }) = s.standby.take() {
+            if let Some(Standby { child, go }) = s.standby.take() {
                 drop(go);
-                if stop_child(&mut child, timeout) {
-                    tracing::warn!(service = %s.name, "its standby did not stop within {timeout:?}: killed");
-                }
+                standbys.push((s.name.clone(), child));
             }
         }
         for s in self.slots.iter_mut().rev() {
@@ -549,6 +550,11 @@ impl Supervisor {
             if stop_child(&mut c, timeout) {
                 tracing::warn!(service = %s.name, "did not stop within {timeout:?}: killed");
                 killed.push(s.name.clone());
+            }
+        }
+        for (name, mut child) in standbys {
+            if stop_child(&mut child, timeout) {
+                tracing::warn!(service = %name, "its standby did not stop within {timeout:?}: killed");
             }
         }
         aerobat_bus::remove_checkpoints(&self.prefix);
