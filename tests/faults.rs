@@ -47,7 +47,13 @@ fn stopped_services_survive_sigcont_or_are_restarted_by_the_watchdog_and_the_veh
         &root,
         dir.path(),
         "no-ride-through.toml",
-        &[("ride_through_s = 0.15", "ride_through_s = 0.0")],
+        // and a 20 ms command timeout: a hot standby replaces a stopped controller within
+        // about 10-25 ms of the watchdog's kill, which at 50 ms left a stale-command
+        // failsafe of only a few milliseconds, or none
+        &[
+            ("ride_through_s = 0.15", "ride_through_s = 0.0"),
+            ("command_timeout_s = 0.05", "command_timeout_s = 0.02"),
+        ],
     );
     // GIVEN a real-time flight of a long hover (1 m, 14 s)
     let mut fly = Command::new(env!("CARGO_BIN_EXE_aerobat"))
