@@ -128,16 +128,16 @@ pub trait AutopilotBackend {
 /// the bridge node set it.
 pub struct SimBackend {
     publisher: Publisher<MotorCommand>,
-    negative: bool,
+    caps: Capabilities,
 }
 
 impl SimBackend {
-    /// Opens `aerobat/motor_command` on `bus`; `negative_collective` is the vehicle's
-    /// (`f_min < 0`: variable pitch).
-    pub fn new(bus: &Bus, negative_collective: bool) -> Result<Self, BusError> {
+    /// Opens `aerobat/motor_command` on `bus`; `caps` is what it reports
+    /// ([`Capabilities::of`]).
+    pub fn new(bus: &Bus, caps: Capabilities) -> Result<Self, BusError> {
         Ok(Self {
             publisher: bus.publisher::<MotorCommand>()?,
-            negative: negative_collective,
+            caps,
         })
     }
 }
@@ -148,11 +148,7 @@ impl AutopilotBackend for SimBackend {
     }
 
     fn capabilities(&self) -> Capabilities {
-        Capabilities {
-            attitude_level: false,
-            negative_collective: self.negative,
-            stream_rate_hz: 0.0,
-        }
+        self.caps
     }
 
     fn send(&mut self, cmd: &MotorCommand) -> Result<(), BackendError> {
@@ -166,19 +162,20 @@ impl AutopilotBackend for SimBackend {
     }
 }
 
-/// The backend `cfg.backend` names; `negative_collective` is the vehicle's (motor level),
-/// `vehicle` its parameters (the Betaflight backend's thrust and weight).
+/// The backend `cfg.backend` names, for `vehicle` (its motors' range; the Betaflight
+/// backend's thrust and weight), reporting [`Capabilities::of`] the two.
 pub fn open(
     cfg: &BridgeConfig,
     bus: &Bus,
-    negative_collective: bool,
     vehicle: &aerobat_model::VehicleParams,
 ) -> Result<Box<dyn AutopilotBackend>, BackendError> {
+    let caps = Capabilities::of(cfg, vehicle.actuator.f_min);
     Ok(match cfg.backend {
-        BackendKind::Sim => Box::new(SimBackend::new(bus, negative_collective)?),
-        BackendKind::Mavlink => Box::new(crate::mavlink::MavlinkBackend::open(&cfg.mavlink)?),
+        BackendKind::Sim => Box::new(SimBackend::new(bus, caps)?),
+        BackendKind::Mavlink => Box::new(crate::mavlink::MavlinkBackend::open(&cfg.mavlink, caps)?),
         BackendKind::Betaflight => Box::new(crate::betaflight::BetaflightBackend::open(
             &cfg.betaflight,
+            caps,
             cfg.betaflight.full_thrust_n.unwrap_or(vehicle.actuator.f_max),
             cfg.landed_height_m,
             vehicle.mass * vehicle.gravity,

@@ -62,14 +62,17 @@ struct Shared {
 pub struct BetaflightBackend {
     shared: Arc<Shared>,
     thread: Option<std::thread::JoinHandle<()>>,
+    caps: Capabilities,
 }
 
 impl BetaflightBackend {
     /// Starts the I/O thread for `cfg`; `full_thrust_n` is the per-motor thrust at full
     /// output (N), `landed_height_m` the touchdown height of a failsafe descent (m),
-    /// `weight_n` the vehicle's `m g` (N).
+    /// `weight_n` the vehicle's `m g` (N); `caps` is what it reports
+    /// ([`Capabilities::of`]).
     pub fn open(
         cfg: &BetaflightConfig,
+        caps: Capabilities,
         full_thrust_n: f64,
         landed_height_m: f64,
         weight_n: f64,
@@ -91,6 +94,7 @@ impl BetaflightBackend {
         Ok(Self {
             shared,
             thread: Some(thread),
+            caps,
         })
     }
 }
@@ -110,11 +114,7 @@ impl AutopilotBackend for BetaflightBackend {
     }
 
     fn capabilities(&self) -> Capabilities {
-        Capabilities {
-            attitude_level: true,
-            negative_collective: false,
-            stream_rate_hz: 100.0,
-        }
+        self.caps
     }
 
     fn send_attitude(&mut self, sp: &AttitudeSetpoint) -> Result<(), BackendError> {

@@ -216,8 +216,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     })?;
     aerobat_runtime::restore_saved_state("bridge", |snap| snap.bridge.as_ref().map(|st| node.restore(st)))?;
     let (warm, _) = aerobat_runtime::checkpoint::Warm::start("bridge", service.bus.prefix(), &mut node);
-    let negative = service.stack.vehicle.vehicle.actuator.f_min < 0.0;
-    let backend = backend::open(&cfg, &service.bus, negative, &service.stack.vehicle.vehicle)
+    let backend = backend::open(&cfg, &service.bus, &service.stack.vehicle.vehicle)
         .map_err(|e| RuntimeError::Other(e.to_string()))?;
     let caps = backend.capabilities();
     tracing::info!(backend = backend.name(), ?caps, "autopilot backend open");

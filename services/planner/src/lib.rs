@@ -23,13 +23,10 @@ const HEARTBEAT: Duration = Duration::from_millis(100);
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("planner", args)?;
     let stack = &service.stack;
-    let s = &stack.config.stack;
-    let mut node = PlannerNode::new(&stack.vehicle, &stack.config.planner, s.home, s.home_yaw_deg).map_err(
-        |source| RuntimeError::Node {
-            service: "planner",
-            source,
-        },
-    )?;
+    let mut node = PlannerNode::from_stack(stack).map_err(|source| RuntimeError::Node {
+        service: "planner",
+        source,
+    })?;
     // restored mid-flight: the start mission was answered before the saved state
     let restored = aerobat_runtime::restore_saved_state("planner", |snap| {
         snap.planner.clone().map(|st| node.restore(st))

@@ -23,7 +23,7 @@
 //! restarted mid-flight first sees fly commands and never engages by itself, nor after
 //! the autopilot took control back ([`AttitudeStream::release`]).
 
-use crate::bridge::{BridgeConfig, DESCENT_ACCEL_LIMIT, DESCENT_GAIN_PER_S};
+use crate::bridge::{BackendKind, BridgeConfig, DESCENT_ACCEL_LIMIT, DESCENT_GAIN_PER_S};
 use crate::error::NodeError;
 use aerobat_math::Quat;
 use aerobat_messages::{
@@ -81,14 +81,39 @@ pub struct Capabilities {
 }
 
 impl Capabilities {
+    /// What backend `cfg.backend` can fly, from the config alone (the backends report
+    /// this, and the planner checks missions against it before take-off). `f_min` is the
+    /// vehicle's lowest motor thrust, N: a negative collective needs motors that give
+    /// negative thrust as well as a backend that passes it on.
+    pub fn of(cfg: &BridgeConfig, f_min: f64) -> Self {
+        let motors_reverse = f_min < 0.0;
+        match cfg.backend {
+            BackendKind::Sim => Self {
+                attitude_level: false,
+                negative_collective: motors_reverse,
+                stream_rate_hz: 0.0,
+            },
+            BackendKind::Mavlink => Self {
+                attitude_level: true,
+                negative_collective: motors_reverse && cfg.mavlink.thrust_map.negative_collective(),
+                stream_rate_hz: cfg.mavlink.stream_rate_hz,
+            },
+            // sticks for ANGLE mode: Betaflight's mixer clips each motor at idle
+            BackendKind::Betaflight => Self {
+                attitude_level: true,
+                negative_collective: false,
+                stream_rate_hz: cfg.betaflight.rc_rate_hz,
+            },
+        }
+    }
+
     /// Refuses a mission that needs a negative collective (inverted or free-fall-flip
     /// segments: `sigma = -1`) on a backend that cannot give it; the error says why.
     pub fn check_mission(&self, backend: &str, needs_negative: bool) -> Result<(), String> {
         if needs_negative && !self.negative_collective {
+            // short: it must fit PlanStatus's reason after the segment's name
             return Err(format!(
-                "the mission needs a negative collective thrust (an inverted or free-fall flip \
-                 segment, sigma = -1) and backend `{backend}` cannot give it (thrust map not \
-                 reversible)"
+                "inverted (sigma -1) needs a negative collective, which backend `{backend}` cannot give"
             ));
         }
         Ok(())

@@ -28,6 +28,15 @@ pub enum BackendKind {
 }
 
 impl BackendKind {
+    /// Its name in `bridge.backend`.
+    pub fn name(self) -> &'static str {
+        match self {
+            BackendKind::Sim => "sim",
+            BackendKind::Mavlink => "mavlink",
+            BackendKind::Betaflight => "betaflight",
+        }
+    }
+
     /// True for a backend that takes attitude commands (the autopilot runs its own
     /// attitude loop; [`crate::autopilot::AttitudeStream`]), false for motor commands.
     pub fn attitude_level(&self) -> bool {

@@ -90,7 +90,7 @@ impl Lockstep {
         let v = &stack.vehicle;
         let sim = SimNode::new(v, &c.sim, c.stack.home, c.stack.home_yaw_deg, c.stack.seed)?;
         let estimator = EstimatorNode::new(&c.estimator)?;
-        let mut planner = PlannerNode::new(v, &c.planner, c.stack.home, c.stack.home_yaw_deg)?;
+        let mut planner = PlannerNode::from_stack(stack)?;
         let controller =
             ControllerNode::new(v, &c.controller, c.planner.plan_delay_s, stack.mission.is_some())?;
         let bridge = BridgeNode::new(v, &c.bridge, c.controller.period_ms)?;

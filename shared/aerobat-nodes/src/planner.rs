@@ -34,7 +34,12 @@
 //!    whose motor thrusts pass the bounds anywhere (the continuous check, Eq. 26 between
 //!    samples) is refused unless `planner.allow_over_bounds`, and then flown (as
 //!    `aerobat plan` plans it) with a note in the status reason; a note from the
-//!    configured `thrust_check` alone is kept as a note.
+//!    configured `thrust_check` alone is kept as a note. A minimum-time plan made within
+//!    the sampled bounds that passes them between samples is planned again within the
+//!    true extremes (a plan that passes is kept as it is). An inverted segment on a
+//!    backend that cannot give a negative collective is refused first, naming the segment
+//!    and the backend ([`PlannerNode::with_capabilities`]), and on such a backend every
+//!    plan keeps each motor at or above 0 N.
 //!
 //! Every flight is checked last against the geofence (`planner.geofence_min_m`,
 //! `geofence_max_m`) and the speed limit (`planner.max_speed_mps`) at
@@ -77,6 +82,9 @@
 //! turns to the one nearest the vehicle's heading (no 360 deg spin after a heading
 //! that wound up).
 
+use crate::autopilot::Capabilities;
+use crate::bridge::BridgeConfig;
+use crate::config::LoadedStack;
 use crate::NodeError;
 use aerobat_convert::prelude::*;
 use aerobat_messages::{
@@ -493,6 +501,16 @@ fn plan_error(e: &PlanError, margin_given: bool) -> Refusal {
     refuse(status, reason)
 }
 
+/// `v` with its motor bounds narrowed by [`GENERATED_RESERVE`] of the thrust window
+/// (what generated pieces are checked against).
+fn reserve_of(v: &VehicleParams) -> VehicleParams {
+    let mut reserve = v.clone();
+    let r = GENERATED_RESERVE * (v.actuator.f_max - v.actuator.f_min);
+    reserve.actuator.f_min += r;
+    reserve.actuator.f_max -= r;
+    reserve
+}
+
 /// The pure planner: mission requests in, plan status and trajectory out (module docs).
 #[derive(Clone, Debug)]
 pub struct PlannerNode {
@@ -501,6 +519,9 @@ pub struct PlannerNode {
     cfg: PlannerConfig,
     home: [f64; 2],
     home_yaw: f64,
+    /// `bridge.backend` and what it can fly ([`Self::with_capabilities`]).
+    backend: &'static str,
+    caps: Capabilities,
     state: PlannerState,
 }
 
@@ -523,13 +544,12 @@ impl PlannerNode {
             return Err(NodeError::config("stack.home", "must be finite"));
         }
         let v = vehicle.vehicle.clone();
-        let mut reserve = v.clone();
-        let r = GENERATED_RESERVE * (v.actuator.f_max - v.actuator.f_min);
-        reserve.actuator.f_min += r;
-        reserve.actuator.f_max -= r;
+        let sim = BridgeConfig::default();
         Ok(Self {
+            reserve: reserve_of(&v),
+            caps: Capabilities::of(&sim, v.actuator.f_min),
+            backend: sim.backend.name(),
             vehicle: v,
-            reserve,
             cfg: cfg.clone(),
             home,
             home_yaw: home_yaw_deg.to_radians(),
@@ -540,6 +560,32 @@ impl PlannerNode {
                 status_seq: 0,
             },
         })
+    }
+
+    /// The planner of a stack config: its vehicle, `[planner]`, home, and what its
+    /// `bridge.backend` can fly.
+    pub fn from_stack(stack: &LoadedStack) -> Result<Self, NodeError> {
+        let c = &stack.config;
+        let caps = Capabilities::of(&c.bridge, stack.vehicle.vehicle.actuator.f_min);
+        Ok(
+            Self::new(&stack.vehicle, &c.planner, c.stack.home, c.stack.home_yaw_deg)?
+                .with_capabilities(c.bridge.backend.name(), caps),
+        )
+    }
+
+    /// Plans for a backend (named `backend` in refusals) that flies `caps` (a planner
+    /// from [`Self::new`] plans for the simulator). Without a negative collective, an
+    /// inverted segment is refused before take-off with [`Capabilities::check_mission`]'s
+    /// reason, and every plan keeps each motor at or above 0 N (what a mixer that
+    /// clips at zero can give).
+    pub fn with_capabilities(mut self, backend: &'static str, caps: Capabilities) -> Self {
+        if !caps.negative_collective {
+            self.vehicle.actuator.f_min = self.vehicle.actuator.f_min.max(0.0);
+            self.reserve = reserve_of(&self.vehicle);
+        }
+        self.backend = backend;
+        self.caps = caps;
+        self
     }
 
     /// Request 0, stamped 0, for the stack config's start mission.
@@ -644,12 +690,22 @@ impl PlannerNode {
                 "MissionRequest.header.stamp_ns: too large to add the plan delay",
             )
         })?;
-        let mut mission_tr = self.plan_mission(&mission)?;
+        let mut mission_tr = self.plan_mission(&mission, None)?;
         let mut notes: Vec<String> = vec![];
         // refused on the true extremes (the sampled check can flag the removable
         // singularity next to a free-fall node); the note keeps the configured check
         if !self.cfg.allow_over_bounds {
-            if let Some(n) = self.bounds_note(&mission_tr, ThrustCheck::Continuous) {
+            let mut over = self.bounds_note(&mission_tr, ThrustCheck::Continuous);
+            // minimum time within the sampled bounds can pass them between samples:
+            // planned again within the true extremes (flights that pass keep their plan)
+            if over.is_some()
+                && mission.timing.fixed_times().is_none()
+                && mission.timing.thrust_check.is_none()
+            {
+                mission_tr = self.plan_mission(&mission, Some(ThrustCheck::Continuous))?;
+                over = self.bounds_note(&mission_tr, ThrustCheck::Continuous);
+            }
+            if let Some(n) = over {
                 return Err(refuse(
                     PLAN_INFEASIBLE,
                     format!("{n} (planner.allow_over_bounds = true flies it anyway)"),
@@ -868,8 +924,9 @@ impl PlannerNode {
         })
     }
 
-    /// The mission alone, as `aerobat plan` plans it.
-    fn plan_mission(&self, m: &Mission) -> Result<Trajectory, Refusal> {
+    /// The mission alone, as `aerobat plan` plans it (closed form or minimum time, Sec. IV); minimum time checks the
+    /// bounds with `check`, else the mission's `thrust_check`, else the config's.
+    fn plan_mission(&self, m: &Mission, check: Option<ThrustCheck>) -> Result<Trajectory, Refusal> {
         let nseg = m.waypoints.len().saturating_sub(1);
         m.timing
             .check(nseg)
@@ -884,7 +941,7 @@ impl PlannerNode {
             None => {
                 let planning = m.timing.planning_vehicle(&self.vehicle);
                 let mut opts = m.timing.min_time_options();
-                opts.thrust_check = m.timing.thrust_check.unwrap_or(self.cfg.thrust_check);
+                opts.thrust_check = check.or(m.timing.thrust_check).unwrap_or(self.cfg.thrust_check);
                 minimum_time(&spec, &planning, &opts)
                     .map_err(|e| plan_error(&e, margin))?
                     .trajectory
@@ -921,7 +978,14 @@ impl PlannerNode {
                     }
                 }
             }
-            if spec.sigma.get(j).is_some_and(|s| *s < 0.0) && lo >= 0.0 {
+            let inverted = spec.sigma.get(j).is_some_and(|s| *s < 0.0);
+            if let (true, Err(why)) = (inverted, self.caps.check_mission(self.backend, inverted)) {
+                return Err(refuse(
+                    PLAN_INFEASIBLE,
+                    format!("segment {j} (waypoint {j} to {}): {why}", j + 1),
+                ));
+            }
+            if inverted && lo >= 0.0 {
                 return Err(refuse(PLAN_INFEASIBLE, format!(
                     "segment {j} (waypoint {j} to {}): inverted flight needs negative thrust but the {kind} vehicle has f_min = {lo} N", j + 1)));
             }

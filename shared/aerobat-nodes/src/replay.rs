@@ -611,7 +611,7 @@ pub fn replay(
             .transpose()
             .map_err(node("bridge"))?,
         pl: has(Service::Planner)
-            .then(|| PlannerNode::new(v, &c.planner, c.stack.home, c.stack.home_yaw_deg))
+            .then(|| PlannerNode::from_stack(stack))
             .transpose()
             .map_err(node("planner"))?,
         refused: [0; 4],

@@ -629,3 +629,128 @@ fn the_backflip_flagged_by_the_sampled_check_alone_is_flown_with_a_note() {
     assert_eq!(tr.used_segments().last().unwrap().sigma, 1.0);
     assert_c4(tr);
 }
+
+/// The stack config with `bridge.backend = backend` and `extra` appended, on the
+/// variable-pitch vehicle, loaded as the services load it.
+fn stack_with(backend: &str, extra: &str) -> aerobat_nodes::LoadedStack {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("stack.toml");
+    let vehicle = root().join("config/vehicles/acl-variable-pitch.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[stack]\nvehicle = {:?}\n[bridge]\nbackend = \"{backend}\"\n{extra}",
+            vehicle.display().to_string()
+        ),
+    )
+    .unwrap();
+    aerobat_nodes::StackConfig::load(&path).unwrap()
+}
+
+const REVERSIBLE_MAP: &str = "[bridge.mavlink.thrust_map]\nnewtons = [-12.0, 12.0]\n\
+                              normalised = [-1.0, 1.0]\nreversible = true\n";
+
+#[test]
+fn an_inverted_mission_on_a_backend_without_negative_thrust_is_refused_before_take_off() {
+    // GIVEN the variable-pitch vehicle (motors reach -3 N) behind backends that cannot
+    // pass a negative collective on: MAVLink with the default (clamped) thrust map, and
+    // Betaflight (sticks for ANGLE mode)
+    for backend in ["mavlink", "betaflight"] {
+        let mut n = PlannerNode::from_stack(&stack_with(backend, "")).unwrap();
+        // WHEN it is asked for missions with an inverted (sigma -1) segment
+        for name in ["fig2-free-fall-inversion", "flip-180", "backflip-360"] {
+            let out = n.on_request(&request(&mission(name), 1, 0));
+            // THEN refused before any trajectory, naming the segment, the need and the backend
+            assert_eq!(
+                out.status.status, PLAN_INFEASIBLE,
+                "{backend} {name}: {}",
+                out.reason
+            );
+            assert!(out.trajectory.is_none());
+            let r = &out.reason;
+            assert!(r.starts_with("segment "), "{r}");
+            assert!(
+                r.contains("negative collective") && r.contains(&format!("`{backend}`")),
+                "{r}"
+            );
+            // AND it fits the status message whole (what `aerobat fly` prints)
+            assert_eq!(out.status.reason(), r.as_str());
+        }
+    }
+    // AND with a reversible map (PX4 CA_R_REV, HeliQuad) the same Fig. 2 flight plans
+    let mut n = PlannerNode::from_stack(&stack_with("mavlink", REVERSIBLE_MAP)).unwrap();
+    let out = n.on_request(&request(&mission("fig2-free-fall-inversion"), 1, 0));
+    ok(&out);
+    // AND so it does on the simulator, which the planner of `new` plans for
+    let out = node("acl-variable-pitch").on_request(&request(&mission("fig2-free-fall-inversion"), 1, 0));
+    ok(&out);
+}
+
+#[test]
+fn without_negative_thrust_every_plan_keeps_the_motors_at_or_above_zero() {
+    // GIVEN a minimum-time half turn in yaw on the spot: the yaw moment is a thrust
+    // difference (Eq. 4), so on the simulator the variable-pitch vehicle's plan drives
+    // two motors below 0 N to turn fast
+    let dash = Mission::from_toml_str(
+        "name = \"turn\"\n[timing]\nmode = \"minimum-time\"\n\
+         [[waypoint]]\nposition = [0.0, 0.0, 1.0]\n\
+         [[waypoint]]\nposition = [0.0, 0.0, 1.0]\nyaw_deg = 180.0\n",
+    )
+    .unwrap();
+    let v = vehicle("acl-variable-pitch").vehicle;
+    let lowest = |n: &mut PlannerNode| {
+        let out = n.on_request(&request(&dash, 1, 0));
+        let tr = ok(&out).to_planner().unwrap();
+        let ex = aerobat_planner::thrust_extremes_with(&tr, &v, 64, aerobat_planner::ThrustCheck::Continuous)
+            .unwrap();
+        (ex.min.thrust, tr.duration())
+    };
+    let (sim_low, sim_t) = lowest(&mut node("acl-variable-pitch"));
+    assert!(
+        sim_low < -0.05,
+        "the oracle mission must need negative motor thrust: {sim_low}"
+    );
+    // WHEN the same turn is planned for Betaflight (motors clip at idle)
+    let (bf_low, bf_t) = lowest(&mut PlannerNode::from_stack(&stack_with("betaflight", "")).unwrap());
+    // THEN every motor stays at or above 0 N along the whole flight (continuous extremes),
+    // and the flight is slower for it
+    assert!(bf_low >= -1e-6, "{bf_low}");
+    assert!(bf_t > sim_t, "{bf_t} vs {sim_t}");
+}
+
+#[test]
+fn a_minimum_time_plan_that_passes_the_bounds_between_samples_is_planned_again_within_them() {
+    // GIVEN the stack's planner (default: minimum time within the sampled bounds) and a
+    // minimum-time 2 m dash, whose sampled optimum passes f_max between samples
+    let dash = Mission::from_toml_str(
+        "name = \"dash\"\n[timing]\nmode = \"minimum-time\"\n\
+         [[waypoint]]\nposition = [0.0, 0.0, 1.0]\n[[waypoint]]\nposition = [2.0, 0.0, 1.0]\n",
+    )
+    .unwrap();
+    let v = vehicle("acl-variable-pitch").vehicle;
+    let alone = MinTimeOptions {
+        thrust_check: aerobat_planner::ThrustCheck::Sampled,
+        ..MinTimeOptions::default()
+    };
+    let sampled = minimum_time(&dash.path_spec(v.gravity).unwrap(), &v, &alone)
+        .unwrap()
+        .trajectory;
+    let peak = |tr: &Trajectory, n: usize| {
+        aerobat_planner::predicted_motor_thrusts(tr, &v, n)
+            .unwrap()
+            .iter()
+            .flat_map(|(_, f)| *f)
+            .fold(f64::MIN, f64::max)
+    };
+    assert!(
+        peak(&sampled, 20_000) > v.actuator.f_max + 1e-6,
+        "the oracle mission must pass f_max"
+    );
+    // WHEN the node plans it
+    let out = node("acl-variable-pitch").on_request(&request(&dash, 1, 0));
+    // THEN it is flown, and a dense evaluation (20 000 points per segment) of the whole
+    // flight's motor thrusts stays within f_max to 1e-6 N
+    let tr = ok(&out).to_planner().unwrap();
+    let top = peak(&tr, 20_000);
+    assert!(top <= v.actuator.f_max + 1e-6, "{top}");
+}

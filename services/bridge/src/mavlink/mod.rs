@@ -109,16 +109,16 @@ struct Shared {
 pub struct MavlinkBackend {
     shared: Arc<(Mutex<Shared>, Condvar)>,
     link_timeout: Duration,
-    negative: bool,
-    rate_hz: f64,
+    caps: Capabilities,
     last_status: Option<Instant>,
     alarm: bool,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
 
 impl MavlinkBackend {
-    /// Opens the link of `cfg` (validated) and starts the I/O threads.
-    pub fn open(cfg: &MavlinkConfig) -> Result<Self, BackendError> {
+    /// Opens the link of `cfg` (validated) and starts the I/O threads; `caps` is what it
+    /// reports ([`Capabilities::of`]).
+    pub fn open(cfg: &MavlinkConfig, caps: Capabilities) -> Result<Self, BackendError> {
         cfg.validate().map_err(|(f, why)| BackendError::Link {
             backend: "mavlink",
             why: format!("{f}: {why}"),
@@ -168,8 +168,7 @@ impl MavlinkBackend {
         Ok(Self {
             shared,
             link_timeout: Duration::from_secs_f64(cfg.link_timeout_s),
-            negative: cfg.thrust_map.negative_collective(),
-            rate_hz: cfg.stream_rate_hz,
+            caps,
             last_status: None,
             alarm: false,
             threads,
@@ -198,11 +197,7 @@ impl AutopilotBackend for MavlinkBackend {
     }
 
     fn capabilities(&self) -> Capabilities {
-        Capabilities {
-            attitude_level: true,
-            negative_collective: self.negative,
-            stream_rate_hz: self.rate_hz,
-        }
+        self.caps
     }
 
     fn send_attitude(&mut self, sp: &AttitudeSetpoint) -> Result<(), BackendError> {
