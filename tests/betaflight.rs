@@ -57,6 +57,54 @@ fn fly(root: &Path, out: &Path, summary: &Path) -> std::process::Output {
     fly_command(root, out, summary).output().unwrap()
 }
 
+/// The flight's assertions (the summary's tracking, landing, crashes and failsafes; the
+/// sim's truth at both waypoints and on the ground; the firmware's own armed and
+/// failsafe state from MSP in the recording), on `fly`'s output.
+fn assert_flown(run: &std::process::Output, out: &Path, summary: &Path) {
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "fly failed:\n{stdout}\n{stderr}");
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(summary).unwrap()).unwrap();
+
+    // the plan was tracked within 0.3 m, the vehicle landed without a crash and no
+    // failsafe was entered
+    let max = s["tracking_max_m"].as_f64().unwrap();
+    let rms = s["tracking_rms_m"].as_f64().unwrap();
+    assert!(
+        max <= 0.3,
+        "tracking max {max} m (RMS {rms} m) > 0.3 m:\n{stdout}"
+    );
+    eprintln!("tracking max {max:.3} m, RMS {rms:.3} m");
+    assert_eq!(s["landed"], true, "{stdout}");
+    assert_eq!(s["crashes"].as_u64(), Some(0), "{stdout}");
+    assert_eq!(s["failsafe_episodes"].as_u64(), Some(0), "{stdout}");
+
+    // the sim's truth reached the mission's waypoints: 1.5 m up, then 1 m sideways
+    let rec = aerobat_recording::open(out).expect("recording opens");
+    let truth = decoded::<SimTruth>(&rec);
+    let at_top = truth
+        .iter()
+        .any(|t| (t.pos[2] - 1.5).abs() < 0.1 && t.pos[1].abs() < 0.1);
+    let stepped = truth
+        .iter()
+        .any(|t| (t.pos[2] - 1.5).abs() < 0.1 && (t.pos[1] - 1.0).abs() < 0.1);
+    assert!(
+        at_top && stepped,
+        "the flight did not reach (0, 0, 1.5) and (0, 1, 1.5)"
+    );
+    let last = truth.last().unwrap();
+    assert!(last.pos[2] < 0.05, "ended at height {} m", last.pos[2]);
+
+    // the firmware itself (read over MSP) was armed by the bridge and never in
+    // failsafe: its status is on the bus and in the recording
+    let status = decoded::<AutopilotStatus>(&rec);
+    assert!(!status.is_empty(), "no aerobat/autopilot/status in the recording");
+    assert!(status.iter().any(|a| a.armed == 1), "Betaflight never armed");
+    assert!(status
+        .iter()
+        .all(|a| a.autopilot_failsafe == 0 && a.failsafe == 0));
+}
+
 /// `aerobat fly --autopilot betaflight` of the step mission, in a network namespace of
 /// its own when allowed (`unshare` and `sh` exec: the child is `aerobat` itself).
 fn fly_command(root: &Path, out: &Path, summary: &Path) -> Command {
@@ -103,47 +151,10 @@ fn betaflight_sitl_flies_the_climb_and_sideways_step_within_0_3_m_and_lands() {
     // GIVEN the Betaflight SITL firmware as the attitude loop and mixer, our sim as its
     // physics; WHEN the take-off, 1 m climb, 1 m sideways step and hover are flown
     let run = fly(&root, &out, &summary);
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(run.status.success(), "fly failed:\n{stdout}\n{stderr}");
-    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-
     // THEN the plan was tracked within 0.3 m, the vehicle landed without a crash and no
-    // failsafe was entered
-    let max = s["tracking_max_m"].as_f64().unwrap();
-    let rms = s["tracking_rms_m"].as_f64().unwrap();
-    assert!(
-        max <= 0.3,
-        "tracking max {max} m (RMS {rms} m) > 0.3 m:\n{stdout}"
-    );
-    assert_eq!(s["landed"], true, "{stdout}");
-    assert_eq!(s["crashes"].as_u64(), Some(0), "{stdout}");
-    assert_eq!(s["failsafe_episodes"].as_u64(), Some(0), "{stdout}");
-
-    // AND the sim's truth reached the mission's waypoints: 1.5 m up, then 1 m sideways
-    let rec = aerobat_recording::open(&out).expect("recording opens");
-    let truth = decoded::<SimTruth>(&rec);
-    let at_top = truth
-        .iter()
-        .any(|t| (t.pos[2] - 1.5).abs() < 0.1 && t.pos[1].abs() < 0.1);
-    let stepped = truth
-        .iter()
-        .any(|t| (t.pos[2] - 1.5).abs() < 0.1 && (t.pos[1] - 1.0).abs() < 0.1);
-    assert!(
-        at_top && stepped,
-        "the flight did not reach (0, 0, 1.5) and (0, 1, 1.5)"
-    );
-    let last = truth.last().unwrap();
-    assert!(last.pos[2] < 0.05, "ended at height {} m", last.pos[2]);
-
-    // AND the firmware itself (read over MSP) was armed by the bridge and never in
-    // failsafe: its status is on the bus and in the recording
-    let status = decoded::<AutopilotStatus>(&rec);
-    assert!(!status.is_empty(), "no aerobat/autopilot/status in the recording");
-    assert!(status.iter().any(|a| a.armed == 1), "Betaflight never armed");
-    assert!(status
-        .iter()
-        .all(|a| a.autopilot_failsafe == 0 && a.failsafe == 0));
+    // failsafe was entered, the sim's truth reached both waypoints, and the firmware
+    // itself (read over MSP) was armed by the bridge and never in failsafe
+    assert_flown(&run, &out, &summary);
 }
 
 #[test]
@@ -219,4 +230,170 @@ fn betaflight_sitl_killed_mid_flight_stops_the_flight_with_its_exit_status_and_k
     // AND the firmware was not started again after the kill
     let after = stderr.split("mission sent").nth(1).unwrap_or("");
     assert!(!after.contains(": restarted"), "{stderr}");
+}
+
+/// A pseudo-terminal whose far end is a TCP port: what a flight controller's USB serial
+/// port is to the bridge, with SITL's MSP port behind it. The bytes go through the
+/// kernel's tty layer untouched only when the bridge opens its end raw.
+struct SerialRelay {
+    /// The path the bridge opens (`/dev/pts/N`).
+    device: String,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// Bytes carried (serial to TCP, TCP to serial).
+    counts: std::sync::Arc<[std::sync::atomic::AtomicU64; 2]>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl SerialRelay {
+    fn start(tcp: &'static str) -> Self {
+        use std::sync::atomic::{AtomicBool, AtomicU64};
+        // SAFETY: plain libc calls on a descriptor this function owns; ptsname_r writes
+        // into the buffer it is given.
+        let (master, device) = unsafe {
+            let fd = libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY);
+            assert!(fd >= 0, "posix_openpt: {}", std::io::Error::last_os_error());
+            assert_eq!(libc::grantpt(fd), 0);
+            assert_eq!(libc::unlockpt(fd), 0);
+            let mut name = [0 as libc::c_char; 128];
+            assert_eq!(libc::ptsname_r(fd, name.as_mut_ptr(), name.len()), 0);
+            let flags = libc::fcntl(fd, libc::F_GETFL);
+            libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK);
+            let device = std::ffi::CStr::from_ptr(name.as_ptr())
+                .to_string_lossy()
+                .into_owned();
+            (std::fs::File::from(std::os::fd::OwnedFd::from_raw_fd(fd)), device)
+        };
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let counts = std::sync::Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+        let (s, c) = (stop.clone(), counts.clone());
+        let thread = std::thread::spawn(move || relay(master, tcp, &s, &c));
+        Self {
+            device,
+            stop,
+            counts,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for SerialRelay {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+use std::os::fd::FromRawFd;
+
+/// Carries bytes both ways until `stop`, connecting (again) to `tcp` whenever it is down
+/// (SITL not started yet, or rebooting after the settings' `save`). While no one holds
+/// the terminal's other end, reading the master fails (EIO): nothing to carry.
+fn relay(
+    mut master: std::fs::File,
+    tcp: &str,
+    stop: &std::sync::atomic::AtomicBool,
+    counts: &[std::sync::atomic::AtomicU64; 2],
+) {
+    use std::io::{Read, Write};
+    use std::sync::atomic::Ordering::Relaxed;
+    let mut sock: Option<std::net::TcpStream> = None;
+    let mut buf = [0u8; 4096];
+    while !stop.load(Relaxed) {
+        if sock.is_none() {
+            sock = std::net::TcpStream::connect(tcp)
+                .ok()
+                .filter(|s| s.set_nonblocking(true).is_ok());
+            if sock.is_none() {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                continue;
+            }
+        }
+        let s = sock.as_mut().unwrap();
+        if let Ok(n @ 1..) = master.read(&mut buf) {
+            if s.write_all(&buf[..n]).is_err() {
+                sock = None;
+                continue;
+            }
+            counts[0].fetch_add(n as u64, Relaxed);
+        }
+        match s.read(&mut buf) {
+            Ok(0) => sock = None,
+            Ok(n) => {
+                let _ = master.write_all(&buf[..n]);
+                counts[1].fetch_add(n as u64, Relaxed);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            Err(_) => sock = None,
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+}
+
+/// Puts this thread (and what it starts from now on: the relay, `fly`, the firmware) in
+/// a network namespace of its own with loopback up; false when not allowed.
+fn own_network_namespace() -> bool {
+    // SAFETY: unshare affects only the calling thread's namespaces.
+    let ok = unsafe { libc::unshare(libc::CLONE_NEWNET) } == 0;
+    ok && Command::new("ip")
+        .args(["link", "set", "lo", "up"])
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+#[test]
+fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
+    if !have_betaflight() {
+        return;
+    }
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // the thread's own namespace: the firmware's fixed ports cannot clash
+    let _ = own_network_namespace();
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let (out, summary, cfg) = (
+        dir.path().join("serial.mcap"),
+        dir.path().join("summary.json"),
+        dir.path().join("stack.toml"),
+    );
+    // GIVEN the bridge's MSP on a serial device (a pseudo-terminal, as a flight
+    // controller's USB port is) whose far end is SITL's MSP port
+    let relay = SerialRelay::start("127.0.0.1:5761");
+    std::fs::write(
+        &cfg,
+        format!("[bridge.betaflight]\nmsp = \"serial:{}:115200\"\n", relay.device),
+    )
+    .unwrap();
+    // WHEN the step mission is flown
+    let run = Command::new(env!("CARGO_BIN_EXE_aerobat"))
+        .args([
+            "fly",
+            "--autopilot",
+            "betaflight",
+            "--mission",
+            "tests/missions/betaflight-step.toml",
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .arg("--summary")
+        .arg(&summary)
+        .current_dir(&root)
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    let carried = [0, 1].map(|i| relay.counts[i].load(std::sync::atomic::Ordering::Relaxed));
+    drop(relay);
+    // THEN it flies as over TCP: tracked within 0.3 m, landed, no failsafe, the firmware
+    // armed and never in failsafe by its own MSP status
+    assert_flown(&run, &out, &summary);
+    // AND the MSP traffic went over the serial device (the bridge has no other MSP
+    // link): requests and the CLI settings one way, the replies (status, attitude) the
+    // other
+    assert!(
+        carried[0] > 1000 && carried[1] > 1000,
+        "bytes carried: {carried:?}"
+    );
 }

@@ -3,7 +3,8 @@
 //!
 //! One I/O thread per backend, on its own 100 Hz deadline (`bridge.betaflight.rc_rate_hz`):
 //!
-//! 1. **MSP link** (`bridge.betaflight.msp`, TCP in SITL): connect (retried), wait for
+//! 1. **MSP link** (`bridge.betaflight.msp`: TCP in SITL, a serial device on a vehicle,
+//!    opened raw 8N1 with the `serialport` crate): connect (retried), wait for
 //!    `MSP_API_VERSION` to answer, check `MSP_FC_VARIANT` is `BTFL`, read the craft name
 //!    (`MSP_NAME`). When it does not carry the profile's marker the bridge writes the
 //!    profile with the CLI over the same port and `save`s, which reboots the flight
@@ -38,7 +39,7 @@ use aerobat_betaflight::sticks::{StickMap, Sticks};
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::*;
 use aerobat_nodes::autopilot::{AttitudeSetpoint, Capabilities, SetpointKind};
-use aerobat_nodes::betaflight::{address, BetaflightConfig};
+use aerobat_nodes::betaflight::{address, BetaflightConfig, MspLink};
 use aerobat_runtime::monotonic_ns;
 use std::io::{ErrorKind, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs, UdpSocket};
@@ -80,13 +81,13 @@ impl BetaflightBackend {
         let refused = |why: String| BackendError::Refused { backend: NAME, why };
         let map = StickMap::new(&cfg.profile, full_thrust_n).map_err(|e| refused(e.to_string()))?;
         let rc_addr = address(&cfg.rc, "udp").map_err(refused)?.to_string();
-        let msp_addr = address(&cfg.msp, "tcp").map_err(refused)?.to_string();
+        let msp = MspLink::parse(&cfg.msp).map_err(refused)?;
         let link = |why: String| BackendError::Link { backend: NAME, why };
         let rc = UdpSocket::bind("0.0.0.0:0").map_err(|e| link(format!("UDP socket for RC: {e}")))?;
         rc.connect(&rc_addr)
             .map_err(|e| link(format!("RC to {rc_addr}: {e}")))?;
         let shared = Arc::new(Shared::default());
-        let mut io = Io::new(cfg, map, rc, msp_addr, landed_height_m, weight_n, shared.clone());
+        let mut io = Io::new(cfg, map, rc, msp, landed_height_m, weight_n, shared.clone());
         let thread = std::thread::Builder::new()
             .name("betaflight-io".into())
             .spawn(move || io.run())
@@ -160,12 +161,12 @@ struct Io {
     cfg: BetaflightConfig,
     map: StickMap,
     rc: UdpSocket,
-    msp_addr: String,
+    msp: MspLink,
     landed_height_m: f64,
     /// The vehicle's weight `m g`, N.
     weight_n: f64,
     shared: Arc<Shared>,
-    tcp: Option<TcpStream>,
+    port: Option<Port>,
     decoder: Decoder,
     link: Link,
     reason: String,
@@ -196,7 +197,7 @@ impl Io {
         cfg: &BetaflightConfig,
         map: StickMap,
         rc: UdpSocket,
-        msp_addr: String,
+        msp: MspLink,
         landed_height_m: f64,
         weight_n: f64,
         shared: Arc<Shared>,
@@ -205,11 +206,11 @@ impl Io {
             cfg: cfg.clone(),
             map,
             rc,
-            msp_addr,
+            msp,
             landed_height_m,
             weight_n,
             shared,
-            tcp: None,
+            port: None,
             decoder: Decoder::default(),
             link: Link::Disconnected,
             reason: "connecting".into(),
@@ -252,7 +253,7 @@ impl Io {
 
     /// Connects, reads, and moves the handshake on.
     fn service_link(&mut self, now: u64) {
-        if self.tcp.is_none() {
+        if self.port.is_none() {
             if now.saturating_sub(self.last_try_ns) < 200_000_000 {
                 return;
             }
@@ -288,32 +289,25 @@ impl Io {
     }
 
     fn connect(&mut self) {
-        let addr = match self.msp_addr.to_socket_addrs().map(|mut a| a.next()) {
-            Ok(Some(a)) => a,
-            _ => {
-                self.reason = format!("MSP address `{}` does not resolve", self.msp_addr);
-                return;
-            }
-        };
-        match TcpStream::connect_timeout(&addr, Duration::from_millis(100)) {
-            Ok(s) => {
-                let _ = s.set_nodelay(true);
-                if s.set_nonblocking(true).is_err() {
-                    return;
-                }
-                tracing::info!("MSP link to {addr} open: waiting for the flight controller");
-                self.tcp = Some(s);
+        match Port::open(&self.msp) {
+            Ok(p) => {
+                tracing::info!("MSP link to {} open: waiting for the flight controller", p.name);
+                self.port = Some(p);
                 self.decoder = Decoder::default();
                 self.link = Link::Handshake;
                 self.reason = "waiting for MSP_API_VERSION".into();
             }
-            Err(e) => self.reason = format!("MSP link to {addr}: {e}"),
+            Err(why) => self.reason = why,
         }
     }
 
     fn disconnect(&mut self, why: &str) {
-        tracing::warn!("{why}: MSP link to {} down, reconnecting", self.msp_addr);
-        self.tcp = None;
+        let name = self
+            .port
+            .as_ref()
+            .map_or("the flight controller", |p| p.name.as_str());
+        tracing::warn!("{why}: MSP link to {name} down, reconnecting");
+        self.port = None;
         self.link = Link::Disconnected;
         self.reason = why.into();
         self.status = None;
@@ -323,9 +317,9 @@ impl Io {
         let Ok(frame) = msp::request(cmd, &[]) else {
             return;
         };
-        if let Some(s) = self.tcp.as_mut() {
+        if let Some(s) = self.port.as_mut() {
             if let Err(e) = s.write_all(&frame) {
-                if e.kind() != ErrorKind::WouldBlock {
+                if !would_block(&e) {
                     self.disconnect(&format!("MSP write: {e}"));
                 }
             }
@@ -337,13 +331,13 @@ impl Io {
         let mut buf = [0u8; 512];
         let mut frames = Vec::new();
         loop {
-            let Some(s) = self.tcp.as_mut() else {
+            let Some(s) = self.port.as_mut() else {
                 return false;
             };
             match s.read(&mut buf) {
                 Ok(0) => return false,
                 Ok(n) => self.decoder.push(&buf[..n], |f| frames.push(f)),
-                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(e) if would_block(&e) => break,
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(_) => return false,
             }
@@ -426,7 +420,7 @@ impl Io {
             "writing the Betaflight settings over the CLI (then save: the flight controller reboots)"
         );
         let lines = self.cfg.profile.cli_script();
-        let s = self.tcp.as_mut().ok_or("no link")?;
+        let s = self.port.as_mut().ok_or("no link")?;
         let mut talk = |text: &str, wait_ms: u64| -> Result<String, String> {
             s.write_all(text.as_bytes())
                 .map_err(|e| format!("CLI write: {e}"))?;
@@ -655,5 +649,76 @@ impl Io {
         if let Ok(mut t) = self.shared.out.lock() {
             t.status = Some(s);
         }
+    }
+}
+
+/// True for the errors of a read or write that found nothing to do (a TCP socket in
+/// non-blocking mode says `WouldBlock`, a serial port with a zero timeout `TimedOut`).
+fn would_block(e: &std::io::Error) -> bool {
+    matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut)
+}
+
+/// The MSP byte stream: a TCP connection or a serial device, both never blocking.
+struct Port {
+    /// What it is connected to, for the log.
+    name: String,
+    stream: Box<dyn ReadWrite + Send>,
+}
+
+trait ReadWrite: Read + Write {}
+impl<T: Read + Write> ReadWrite for T {}
+
+impl Port {
+    /// Opens `link`; the error names it and says why.
+    fn open(link: &MspLink) -> Result<Self, String> {
+        match link {
+            MspLink::Tcp(addr) => {
+                let a = match addr.to_socket_addrs().map(|mut a| a.next()) {
+                    Ok(Some(a)) => a,
+                    _ => return Err(format!("MSP address `{addr}` does not resolve")),
+                };
+                let s = TcpStream::connect_timeout(&a, Duration::from_millis(100))
+                    .map_err(|e| format!("MSP link to {a}: {e}"))?;
+                let _ = s.set_nodelay(true);
+                s.set_nonblocking(true)
+                    .map_err(|e| format!("MSP link to {a}: {e}"))?;
+                Ok(Self {
+                    name: a.to_string(),
+                    stream: Box::new(s),
+                })
+            }
+            // raw 8N1 without flow control, as Betaflight's MSP ports are; a zero
+            // timeout makes every read and write return at once
+            MspLink::Serial { device, baud } => {
+                let p = serialport::new(device, *baud)
+                    .data_bits(serialport::DataBits::Eight)
+                    .parity(serialport::Parity::None)
+                    .stop_bits(serialport::StopBits::One)
+                    .flow_control(serialport::FlowControl::None)
+                    .timeout(Duration::ZERO)
+                    .open_native()
+                    .map_err(|e| format!("MSP serial port {device} at {baud} baud: {e}"))?;
+                Ok(Self {
+                    name: format!("{device} ({baud} baud)"),
+                    stream: Box::new(p),
+                })
+            }
+        }
+    }
+}
+
+impl Read for Port {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.stream.read(buf)
+    }
+}
+
+impl Write for Port {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.stream.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.stream.flush()
     }
 }

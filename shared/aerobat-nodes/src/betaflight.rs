@@ -9,7 +9,9 @@ pub use aerobat_betaflight::sticks::FirmwareProfile;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BetaflightConfig {
-    /// The MSP port: `tcp:HOST:PORT` (SITL: `tcp:127.0.0.1:5761`).
+    /// The MSP port: `tcp:HOST:PORT` (SITL: `tcp:127.0.0.1:5761`) or
+    /// `serial:DEVICE:BAUD` (a flight controller's USB or UART port, for example
+    /// `serial:/dev/ttyACM0:115200`; [`MspLink`]).
     pub msp: String,
     /// Where the RC sticks go: `udp:HOST:PORT` (SITL's RC input, `udp:127.0.0.1:9004`;
     /// the firmware takes it as its receiver by itself at the first packet).
@@ -43,6 +45,41 @@ impl Default for BetaflightConfig {
     }
 }
 
+/// Where the MSP link goes (`bridge.betaflight.msp`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum MspLink {
+    /// `tcp:HOST:PORT`: SITL, or a TCP-to-serial bridge; the `HOST:PORT`.
+    Tcp(String),
+    /// `serial:DEVICE:BAUD`: a serial device, opened raw (8N1, no flow control).
+    Serial {
+        /// The device path.
+        device: String,
+        /// Bits per second.
+        baud: u32,
+    },
+}
+
+impl MspLink {
+    /// Parses `tcp:HOST:PORT` or `serial:DEVICE:BAUD`; the error says what was expected.
+    pub fn parse(url: &str) -> Result<Self, String> {
+        if let Some(rest) = url.strip_prefix("serial:") {
+            let bad = || format!("`{url}`: expected `serial:DEVICE:BAUD` with BAUD a number > 0");
+            let (device, baud) = rest.rsplit_once(':').ok_or_else(bad)?;
+            let baud = baud.parse::<u32>().ok().filter(|b| *b > 0).ok_or_else(bad)?;
+            if device.is_empty() {
+                return Err(bad());
+            }
+            return Ok(Self::Serial {
+                device: device.into(),
+                baud,
+            });
+        }
+        address(url, "tcp")
+            .map(|a| Self::Tcp(a.into()))
+            .map_err(|_| format!("`{url}`: expected `tcp:HOST:PORT` or `serial:DEVICE:BAUD`"))
+    }
+}
+
 /// `HOST:PORT` of `scheme:HOST:PORT`, checked.
 pub fn address<'a>(url: &'a str, scheme: &str) -> Result<&'a str, String> {
     let rest = url
@@ -61,7 +98,7 @@ impl BetaflightConfig {
     /// Checks every field; the error names the dotted field.
     pub fn validate(&self) -> Result<(), (String, String)> {
         let f = |name: &str| format!("bridge.betaflight.{name}");
-        address(&self.msp, "tcp").map_err(|why| (f("msp"), why))?;
+        MspLink::parse(&self.msp).map_err(|why| (f("msp"), why))?;
         address(&self.rc, "udp").map_err(|why| (f("rc"), why))?;
         if !(self.rc_rate_hz >= 50.0 && self.rc_rate_hz <= 1000.0) {
             return Err((f("rc_rate_hz"), format!("{}: 50..=1000 Hz", self.rc_rate_hz)));

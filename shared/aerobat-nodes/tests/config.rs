@@ -58,6 +58,22 @@ fn bad_stack_configs_name_the_file_and_the_field() {
         ("[sim]\nmocap_dropouts = [[1.0, -2.0]]\n", "sim.mocap_dropouts[0]"),
         ("[lockstep]\nstep_timeout_ms = 0\n", "lockstep.step_timeout_ms"),
         ("[sim]\nhil = \"betaflight\"\n", "sim.hil"),
+        (
+            "[bridge]\nbackend = \"betaflight\"\n[bridge.betaflight]\nmsp = \"serial:/dev/ttyACM0\"\n",
+            "bridge.betaflight.msp",
+        ),
+        (
+            "[bridge]\nbackend = \"betaflight\"\n[bridge.betaflight]\nmsp = \"serial:/dev/ttyACM0:0\"\n",
+            "bridge.betaflight.msp",
+        ),
+        (
+            "[bridge]\nbackend = \"betaflight\"\n[bridge.betaflight]\nmsp = \"serial::115200\"\n",
+            "bridge.betaflight.msp",
+        ),
+        (
+            "[bridge]\nbackend = \"betaflight\"\n[bridge.betaflight]\nmsp = \"udp:127.0.0.1:5761\"\n",
+            "bridge.betaflight.msp",
+        ),
         ("[sim]\nhil = \"px5\"\n", "hil"),
         ("[stack]\nrealtime_priority = 120\n", "stack.realtime_priority"),
         (
@@ -213,4 +229,24 @@ fn the_estimator_noise_model_is_its_own_section_and_old_files_keep_theirs() {
         c.estimator.params().mocap_position_sigma,
         built.sim.mocap.position_sigma
     );
+}
+
+#[test]
+fn the_betaflight_msp_link_is_a_tcp_address_or_a_serial_device_with_its_baud() {
+    use aerobat_nodes::betaflight::MspLink;
+    // GIVEN the two forms, WHEN parsed, THEN each gives its parts
+    assert_eq!(
+        MspLink::parse("tcp:127.0.0.1:5761"),
+        Ok(MspLink::Tcp("127.0.0.1:5761".into()))
+    );
+    assert_eq!(
+        MspLink::parse("serial:/dev/serial/by-id/usb-Betaflight_STM32F405:921600"),
+        Ok(MspLink::Serial {
+            device: "/dev/serial/by-id/usb-Betaflight_STM32F405".into(),
+            baud: 921_600
+        })
+    );
+    // AND a wrong one says what was expected
+    let e = MspLink::parse("serial:/dev/ttyUSB0:fast").unwrap_err();
+    assert!(e.contains("serial:DEVICE:BAUD") && e.contains("fast"), "{e}");
 }
