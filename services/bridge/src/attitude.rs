@@ -11,7 +11,7 @@
 //! ahead of it would move the recording's log time away from every other topic).
 
 use crate::backend::AutopilotBackend;
-use aerobat_bus::{Bus, Control, EventLoop, Exit, Publisher, Subscriber, Wake};
+use aerobat_bus::{Bus, EventLoop, Publisher, Subscriber, Wake};
 use aerobat_messages::{
     AttitudeCommand, AutopilotState, AutopilotStatus, MocapPose, StateEstimate, AP_VALID_VELOCITY,
     FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK,
@@ -186,16 +186,15 @@ pub fn run(
         ap_v_z: None,
         stack_ns: 0,
     };
-    loop {
-        let exit = lp.run(|wake| {
-            shell.turn(wake);
-            Control::Continue
-        })?;
-        match exit {
-            Exit::Interrupted | Exit::Handled => continue,
-            Exit::Terminated | Exit::Stopped => break,
-        }
-    }
+    let result = aerobat_runtime::serve(
+        &lp,
+        &mut shell,
+        |s| &mut *s.health,
+        |s, wake| {
+            s.turn(wake);
+            Ok(())
+        },
+    );
     tracing::info!(rejected = shell.stream.rejected_count(), "stopping");
-    Ok(())
+    result
 }

@@ -189,10 +189,7 @@ fn run_attitude_level(
         })?;
     let ports = attitude::Ports::open(&service.bus)?;
     service.ready();
-    attitude::run(stream, backend, &ports, &mut service.health, &service.bus)?;
-    service.health.set_status(HEALTH_STOPPING);
-    service.health.publish_now();
-    Ok(())
+    attitude::run(stream, backend, &ports, &mut service.health, &service.bus)
 }
 
 /// Runs the service until SIGINT or SIGTERM (mid-flight with `AEROBAT_RESTORE`; a

@@ -14,10 +14,10 @@
 //! happens at the same simulated time on every run. The trajectory and plan-status topics
 //! keep a history of 1, delivered by their publisher: a restarted controller gets the
 //! current plan on its first drains.
-use aerobat_bus::{Control, EventLoop, Exit, Subscriber, Wake};
+use aerobat_bus::{EventLoop, Subscriber, Wake};
 use aerobat_messages::{
-    AttitudeCommand, MissionRequest, PlanStatus, StateEstimate, Trajectory, HEALTH_DEGRADED, HEALTH_ERROR,
-    HEALTH_OK, HEALTH_STOPPING, PLAN_PLANNING,
+    AttitudeCommand, MissionRequest, PlanStatus, StateEstimate, Trajectory, HEALTH_DEGRADED, HEALTH_OK,
+    PLAN_PLANNING,
 };
 use aerobat_nodes::controller::{ControllerNode, PlanResolution, PlanWait};
 use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
@@ -207,37 +207,17 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         result
     };
 
-    let mut result = Ok(());
-    loop {
-        let exit = lp.run(|wake| {
-            if let Wake::Message(t) = wake {
-                if t == on_estimate {
-                    if let Err(e) = step(&mut sh) {
-                        result = Err(e);
-                        return Control::Stop;
-                    }
-                }
-            } else if wake == Wake::Tick(tick) {
-                // plans may arrive while no estimate flows (the sim is not running yet)
-                if let Err(e) = drain_plans(&mut sh).and_then(|()| step(&mut sh)) {
-                    result = Err(e);
-                    return Control::Stop;
-                }
-            }
-            sh.health.maybe_publish();
-            Control::Continue
-        })?;
-        match exit {
-            Exit::Interrupted | Exit::Handled => continue,
-            Exit::Terminated | Exit::Stopped => break,
-        }
-    }
-    sh.health.set_status(if result.is_ok() {
-        HEALTH_STOPPING
-    } else {
-        HEALTH_ERROR
-    });
-    sh.health.publish_now();
+    let result = aerobat_runtime::serve(
+        &lp,
+        &mut sh,
+        |sh| &mut sh.health,
+        |sh, wake| match wake {
+            Wake::Message(t) if t == on_estimate => step(sh),
+            // plans may arrive while no estimate flows (the sim is not running yet)
+            Wake::Tick(t) if t == tick => drain_plans(sh).and_then(|()| step(sh)),
+            _ => Ok(()),
+        },
+    );
     tracing::info!(stats = ?sh.node.stats(), "controller stopped");
     result
 }

@@ -10,10 +10,10 @@
 //! Health: `HEALTH_STARTING` until the filter is initialised, `HEALTH_OK` while fusing,
 //! `HEALTH_DEGRADED` while coasting, `HEALTH_ERROR` when diverged. Both clocks behave the
 //! same (time comes from the IMU stamps).
-use aerobat_bus::{Control, EventLoop, Exit, Wake};
+use aerobat_bus::{EventLoop, Wake};
 use aerobat_messages::{
     Imu, MocapPose, StateEstimate, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK, HEALTH_DEGRADED,
-    HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING, HEALTH_STOPPING,
+    HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING,
 };
 use aerobat_nodes::estimator::EstimatorNode;
 /// The node's checkpoint is saved with the first IMU sample of every such period of
@@ -151,33 +151,16 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         Ok(())
     };
 
-    let mut result = Ok(());
     let mut hot = HotPath::one_khz("estimator");
-    loop {
-        let exit = lp.run(|wake| {
-            match wake {
-                Wake::Message(t) if t == on_imu => {
-                    if let Err(e) = hot.step(|| step(health)) {
-                        result = Err(e);
-                        return Control::Stop;
-                    }
-                }
-                _ => {}
-            }
-            health.maybe_publish();
-            Control::Continue
-        })?;
-        match exit {
-            Exit::Interrupted | Exit::Handled => continue,
-            Exit::Terminated | Exit::Stopped => break,
-        }
-    }
-    health.set_status(if result.is_ok() {
-        HEALTH_STOPPING
-    } else {
-        HEALTH_ERROR
-    });
-    health.publish_now();
+    let result = aerobat_runtime::serve(
+        &lp,
+        health,
+        |h| h,
+        |health, wake| match wake {
+            Wake::Message(t) if t == on_imu => hot.step(|| step(health)),
+            _ => Ok(()),
+        },
+    );
     hot.report();
     tracing::info!(stats = ?node.stats(), "estimator stopped");
     result

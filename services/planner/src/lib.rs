@@ -7,8 +7,8 @@
 //! starts late or restarts gets the newest plan. Planning takes milliseconds to tens of
 //! milliseconds, well within `planner.plan_delay_s`.
 
-use aerobat_bus::{Control, EventLoop, Publisher, Wake};
-use aerobat_messages::{MissionRequest, PlanStatus, Trajectory, HEALTH_OK, HEALTH_STOPPING, PLAN_OK};
+use aerobat_bus::{EventLoop, Publisher, Wake};
+use aerobat_messages::{MissionRequest, PlanStatus, Trajectory, HEALTH_OK, PLAN_OK};
 use aerobat_nodes::planner::{PlanOutput, PlannerNode};
 use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
 use std::time::{Duration, Instant};
@@ -81,32 +81,34 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut lp = EventLoop::new(&waitset);
     let on_request = lp.on_message(&requests)?;
     let tick = lp.every(HEARTBEAT)?;
-    let exit = lp.run(|wake| {
-        match wake {
-            Wake::Message(t) if t == on_request => {
-                let mut batch = Vec::new();
-                if requests.drain(|r| batch.push(*r)).is_err() {
-                    health.error();
-                }
-                for req in &batch {
-                    answer(&mut node, &mut warm, req, &trajectories, &statuses, health);
-                }
-            }
-            Wake::Tick(t) if t == tick => {
-                for r in [trajectories.update_connections(), statuses.update_connections()] {
-                    if r.is_err() {
+    aerobat_runtime::serve(
+        &lp,
+        health,
+        |h| h,
+        |health, wake| {
+            match wake {
+                Wake::Message(t) if t == on_request => {
+                    let mut batch = Vec::new();
+                    if requests.drain(|r| batch.push(*r)).is_err() {
                         health.error();
                     }
+                    for req in &batch {
+                        answer(&mut node, &mut warm, req, &trajectories, &statuses, health);
+                    }
                 }
+                Wake::Tick(t) if t == tick => {
+                    for r in [trajectories.update_connections(), statuses.update_connections()] {
+                        if r.is_err() {
+                            health.error();
+                        }
+                    }
+                }
+                _ => {}
             }
-            _ => {}
-        }
-        health.maybe_publish();
-        Control::Continue
-    })?;
-    health.set_status(HEALTH_STOPPING);
-    health.publish_now();
-    tracing::info!("stopping ({exit:?})");
+            Ok(())
+        },
+    )?;
+    tracing::info!("stopping");
     Ok(())
 }
 

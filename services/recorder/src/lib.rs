@@ -52,10 +52,8 @@ pub mod summary;
 pub mod taps;
 pub mod view;
 
-use aerobat_bus::{Control, EventLoop, Exit, Wake};
-use aerobat_messages::{
-    s_to_ns, BusMessage, MotorCommand, ServiceHealth, HEALTH_ERROR, HEALTH_STOPPING, TOPICS,
-};
+use aerobat_bus::{EventLoop, Wake};
+use aerobat_messages::{s_to_ns, BusMessage, MotorCommand, ServiceHealth, HEALTH_ERROR, TOPICS};
 use aerobat_recording::{Recorder, RecorderOptions, RecorderStats, TopicId};
 use aerobat_runtime::{monotonic_ns, Health, RuntimeError, ServiceArgs};
 use std::path::{Path, PathBuf};
@@ -548,8 +546,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         health.set_status(HEALTH_ERROR);
     }
     let mut batch = Batches::default();
-    loop {
-        let exit = lp.run(|wake| {
+    // what the taps hold is written even after a failed wait: nothing received is lost
+    let served = aerobat_runtime::serve(
+        &lp,
+        health,
+        |h| h,
+        |health, wake| {
             if wake == Wake::Tick(drain_tick) {
                 match sink.as_mut() {
                     Some(s) => s.drain(&mut taps, &mut batch, health, false),
@@ -559,23 +561,16 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                     }),
                 }
             }
-            health.maybe_publish();
-            Control::Continue
-        })?;
-        match exit {
-            Exit::Interrupted | Exit::Handled => continue,
-            Exit::Terminated | Exit::Stopped => break,
-        }
-    }
-    health.set_status(HEALTH_STOPPING);
-    health.publish_now();
+            Ok(())
+        },
+    );
     if let Some(mut s) = sink {
         s.drain(&mut taps, &mut batch, health, true);
         if cfg.enabled {
             s.end_part(&taps, parts::Ended::Stopped, None);
         }
     }
-    Ok(())
+    served
 }
 
 /// The live server of `[viewer]`, `None` when off. A bad address was refused when the

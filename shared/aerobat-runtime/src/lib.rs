@@ -416,6 +416,39 @@ impl<T: BusMessage> Stamped<T> {
     }
 }
 
+/// The loop of every event-driven service shell: waits in `lp` until SIGINT or SIGTERM
+/// (other signals are waited through: [`aerobat_bus::EventLoop::run`] retries on EINTR) or until
+/// `turn` fails, hands each wake-up to `turn` with the shell's state, and publishes the
+/// health of `health(shell)` when due after each. At the end the health goes out once
+/// more, `HEALTH_STOPPING`, or `HEALTH_ERROR` with the error returned (a failed wait
+/// included): the supervisor and `aerobat status` see why the service ended.
+pub fn serve<S: ?Sized>(
+    lp: &aerobat_bus::EventLoop,
+    shell: &mut S,
+    health: fn(&mut S) -> &mut Health,
+    mut turn: impl FnMut(&mut S, aerobat_bus::Wake) -> Result<(), RuntimeError>,
+) -> Result<(), RuntimeError> {
+    use aerobat_bus::Control;
+    let mut result = Ok(());
+    let waited = lp.run(|wake| {
+        if let Err(e) = turn(shell, wake) {
+            result = Err(e);
+            return Control::Stop;
+        }
+        health(shell).maybe_publish();
+        Control::Continue
+    });
+    let result = waited.map_err(RuntimeError::from).and(result);
+    let h = health(shell);
+    h.set_status(if result.is_ok() {
+        aerobat_messages::HEALTH_STOPPING
+    } else {
+        aerobat_messages::HEALTH_ERROR
+    });
+    h.publish_now();
+    result
+}
+
 /// Health of one service on `aerobat/health`: counters, the newest input stamp and a
 /// status, published every [`HEALTH_PERIOD`] of wall time from the service's loop (it is
 /// about the process, not the flight: `aerobat status` reads it, and it is the heartbeat

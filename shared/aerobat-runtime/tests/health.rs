@@ -29,3 +29,36 @@ fn a_refused_input_is_counted_but_its_stamp_is_not_the_newest_input() {
     assert_eq!(h.header.stamp_ns, 2_000_000);
     assert!(h.last_input_age >= 0.0);
 }
+
+#[test]
+fn the_service_loop_ends_on_a_failed_turn_with_the_error_and_an_error_health() {
+    use aerobat_bus::{EventLoop, Wake};
+    use aerobat_messages::{HEALTH_ERROR, HEALTH_OK};
+    use aerobat_runtime::RuntimeError;
+    // GIVEN a shell with a 1 ms timer whose third tick fails
+    let bus = Bus::new(BusConfig::isolated("serve-error")).unwrap();
+    let sub = bus.subscriber::<ServiceHealth>().unwrap();
+    let mut health = Health::new(&bus, "planner").unwrap();
+    health.set_status(HEALTH_OK);
+    let waitset = bus.waitset().unwrap();
+    let mut lp = EventLoop::new(&waitset);
+    let tick = lp.every(std::time::Duration::from_millis(1)).unwrap();
+    let mut ticks = 0;
+    // WHEN it is served
+    let result = aerobat_runtime::serve(&lp, &mut health, |h| h, |_, wake| {
+        if wake == Wake::Tick(tick) {
+            ticks += 1;
+            if ticks == 3 {
+                return Err(RuntimeError::Other("the third tick".into()));
+            }
+        }
+        Ok(())
+    });
+    // THEN the loop stopped at that tick, returned its error, and the last health
+    // published says the service ended in error
+    assert_eq!(ticks, 3);
+    assert!(matches!(&result, Err(RuntimeError::Other(w)) if w == "the third tick"), "{result:?}");
+    let mut last = None;
+    sub.drain(|h| last = Some(*h)).unwrap();
+    assert_eq!(last.expect("a health message").status, HEALTH_ERROR);
+}
