@@ -23,6 +23,8 @@
 //! `cargo bench --bench restart`
 
 mod common;
+#[path = "../tests/common/mod.rs"]
+mod test_common;
 use aerobat_bus::{Bus, BusConfig, Subscriber};
 use aerobat_messages::{AttitudeCommand, BusMessage, Imu, MotorCommand, ServiceHealth, StateEstimate};
 use std::io::{BufRead, BufReader};
@@ -41,17 +43,7 @@ fn now_s() -> f64 {
 
 /// The pid of the flight's running `service` (not its standby), by its command line.
 fn pid_of(service: &str, prefix: &str) -> Option<u32> {
-    let out = Command::new("pgrep")
-        .args(["-f", &format!("service {service} --config .* --prefix {prefix}")])
-        .output()
-        .ok()?;
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter_map(|l| l.trim().parse().ok())
-        .find(|pid: &u32| {
-            std::fs::read_to_string(format!("/proc/{pid}/comm"))
-                .map_or(true, |c| c.trim() != aerobat_runtime::STANDBY_COMM)
-        })
+    test_common::running(&format!("service {service} --config .* --prefix {prefix}"))
 }
 
 /// Whether a message came on `sub` (drains it).

@@ -7,7 +7,6 @@
 
 mod common;
 
-use common::Launched;
 
 use aerobat_bus::{Bus, BusConfig, BusError, PortOwners};
 use aerobat_messages::*;
@@ -15,7 +14,7 @@ use aerobat_nodes::dataflow::{edges, ports_of, DATAFLOW};
 use aerobat_nodes::{StackConfig, SERVICES};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn root() -> PathBuf {
@@ -127,17 +126,7 @@ fn every_service_holds_on_the_live_bus_exactly_the_ports_it_declares() {
         let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
         let bus = Bus::new(BusConfig::new("graph-check").with_prefix(prefix.clone())).unwrap();
         let health = bus.polled_subscriber::<ServiceHealth>().unwrap();
-        let _stack = Launched(
-            aerobat()
-                .arg("launch")
-                .arg("--config")
-                .arg(&path)
-                .args(["--prefix", &prefix])
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap(),
-        );
+        let _stack = common::launch(&path, &prefix);
         // WHEN every service has said it is up (a health message from each)
         let mut up = BTreeSet::new();
         let t0 = Instant::now();

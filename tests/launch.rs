@@ -7,7 +7,7 @@
 use aerobat_bus::{Bus, BusConfig};
 use aerobat_messages::{SimTruth, Trajectory};
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 mod common;
 
@@ -102,17 +102,7 @@ fn a_lockstep_launch_pauses_once_landed_and_resumes_for_a_new_mission() {
     let truths = bus.polled_subscriber::<SimTruth>().unwrap();
     let plans = bus.polled_subscriber::<Trajectory>().unwrap();
     // (stopped if an assertion fails: no stack left running)
-    let mut launch = common::Launched(
-        aerobat()
-            .arg("launch")
-            .arg("--config")
-            .arg(&cfg)
-            .args(["--prefix", &prefix])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let mut launch = common::launch(&cfg, &prefix);
     // WHEN the start mission has been flown and simulated time stands still
     let stopped = wait_still(&truths, Duration::from_secs(2), Duration::from_secs(120));
     let mut end_ns = None;

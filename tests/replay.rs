@@ -7,6 +7,7 @@
 //! print the same lines (counts included) and the same first divergence. Every process
 //! replay must leave nothing behind (processes, iceoryx2 files, its temporary folder).
 
+mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
@@ -73,15 +74,8 @@ fn replay(rec: &Path, args: &[&str]) -> Replay {
     let prefix = format!("aerobat_replay_{}_", child.id());
     let out = child.wait_with_output().unwrap();
     let wall = t0.elapsed();
-    let pgrep = Command::new("pgrep")
-        .args(["-f", &format!("service .*--prefix {prefix}")])
-        .output()
-        .unwrap();
-    assert!(
-        pgrep.stdout.is_empty(),
-        "service processes left behind: {}",
-        String::from_utf8_lossy(&pgrep.stdout)
-    );
+    let left = common::processes_matching(&format!("service .*--prefix {prefix}"));
+    assert!(left.is_empty(), "service processes left behind: {left:?}");
     let leftovers = |dir: &Path| -> Vec<String> {
         std::fs::read_dir(dir)
             .map(|d| {

@@ -72,15 +72,8 @@ fn fly_with_kill(dir: &Path, mission: &str, service: &str, when: &str) -> SimTru
         "{tag}: no standby took over:\n{stderr}"
     );
     let resolved = format!("{}.stack.toml", out.display());
-    let left = std::process::Command::new("pgrep")
-        .args(["-f", &resolved])
-        .output()
-        .unwrap();
-    assert!(
-        left.stdout.is_empty(),
-        "{tag}: processes left: {}",
-        String::from_utf8_lossy(&left.stdout)
-    );
+    let left = common::processes_matching(&resolved);
+    assert!(left.is_empty(), "{tag}: processes left: {left:?}");
     let rec = aerobat_recording::open(&out).expect("recording opens");
     // AND the estimates never went back in time (a restarted estimator catching up
     // publishes only the newest estimate of its burst)

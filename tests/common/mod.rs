@@ -35,14 +35,30 @@ pub fn hot_path_report(log: &str, service: &str) -> Option<(u64, u64)> {
 /// `--config CONFIG` (the flight's resolved config, which names the flight), if running:
 /// the running one, not its standby (`aerobat_runtime::STANDBY_COMM`).
 pub fn pid_of(service: &str, config: &str) -> Option<u32> {
-    let out = std::process::Command::new("pgrep")
-        .args(["-f", &format!("service {service} --config {config}")])
+    running(&format!("service {service} --config {config}"))
+}
+
+/// The first process whose command line matches `pattern` (`pgrep -f`) and is not a
+/// standby.
+pub fn running(pattern: &str) -> Option<u32> {
+    processes_matching(pattern)
+        .into_iter()
+        .find(|pid| !is_standby(*pid))
+}
+
+/// Every process whose command line matches the regular expression `pattern`
+/// (`pgrep -f`; none when pgrep cannot run).
+pub fn processes_matching(pattern: &str) -> Vec<u32> {
+    std::process::Command::new("pgrep")
+        .args(["-f", pattern])
         .output()
-        .ok()?;
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter_map(|l| l.trim().parse().ok())
-        .find(|pid: &u32| !is_standby(*pid))
+        .map(|out| {
+            String::from_utf8_lossy(&out.stdout)
+                .lines()
+                .filter_map(|l| l.trim().parse().ok())
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// Whether process `pid` is a standby that has not taken over (its process name).
@@ -123,6 +139,24 @@ pub fn fly_realtime(mission: &str, out: &std::path::Path, rust_log: &str, extra:
 /// then SIGKILL) when dropped, so that a failed assertion leaves no stack running. A child
 /// the test already waited for is left alone.
 pub struct Launched(pub std::process::Child);
+
+/// `aerobat launch --config CONFIG --prefix PREFIX` started in the background (output
+/// dropped), stopped when the guard is dropped.
+pub fn launch(config: &std::path::Path, prefix: &str) -> Launched {
+    Launched(
+        std::process::Command::new(env!("CARGO_BIN_EXE_aerobat"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .env("RUST_LOG", "warn")
+            .arg("launch")
+            .arg("--config")
+            .arg(config)
+            .args(["--prefix", prefix])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("aerobat launch starts"),
+    )
+}
 
 impl Drop for Launched {
     fn drop(&mut self) {

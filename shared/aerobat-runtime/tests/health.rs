@@ -45,19 +45,27 @@ fn the_service_loop_ends_on_a_failed_turn_with_the_error_and_an_error_health() {
     let tick = lp.every(std::time::Duration::from_millis(1)).unwrap();
     let mut ticks = 0;
     // WHEN it is served
-    let result = aerobat_runtime::serve(&lp, &mut health, |h| h, |_, wake| {
-        if wake == Wake::Tick(tick) {
-            ticks += 1;
-            if ticks == 3 {
-                return Err(RuntimeError::Other("the third tick".into()));
+    let result = aerobat_runtime::serve(
+        &lp,
+        &mut health,
+        |h| h,
+        |_, wake| {
+            if wake == Wake::Tick(tick) {
+                ticks += 1;
+                if ticks == 3 {
+                    return Err(RuntimeError::Other("the third tick".into()));
+                }
             }
-        }
-        Ok(())
-    });
+            Ok(())
+        },
+    );
     // THEN the loop stopped at that tick, returned its error, and the last health
     // published says the service ended in error
     assert_eq!(ticks, 3);
-    assert!(matches!(&result, Err(RuntimeError::Other(w)) if w == "the third tick"), "{result:?}");
+    assert!(
+        matches!(&result, Err(RuntimeError::Other(w)) if w == "the third tick"),
+        "{result:?}"
+    );
     let mut last = None;
     sub.drain(|h| last = Some(*h)).unwrap();
     assert_eq!(last.expect("a health message").status, HEALTH_ERROR);

@@ -362,13 +362,13 @@ impl Supervisor {
             }
             if self.slots[i].child.is_none() && self.slots[i].restart_at.is_some_and(|t| now >= t) {
                 let name = self.slots[i].name.clone();
-                // warm: it resumes from the checkpoint of the process it replaces
-                let mut env = env_for(&name);
-                env.push((aerobat_runtime::checkpoint::WARM_ENV.to_string(), "1".to_string()));
                 if self.take_over(i, now) {
                     restarted.push(name);
                     continue;
                 }
+                // warm: it resumes from the checkpoint of the process it replaces
+                let mut env = env_for(&name);
+                env.push((aerobat_runtime::checkpoint::WARM_ENV.to_string(), "1".to_string()));
                 match self.spawn_with(&name, &env, false) {
                     Ok(c) => {
                         let s = &mut self.slots[i];
