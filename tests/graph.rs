@@ -7,7 +7,6 @@
 
 mod common;
 
-
 use aerobat_bus::{Bus, BusConfig, BusError, PortOwners};
 use aerobat_messages::*;
 use aerobat_nodes::dataflow::{edges, ports_of, DATAFLOW};

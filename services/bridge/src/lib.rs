@@ -32,6 +32,7 @@ use aerobat_messages::{
     AttitudeCommand, Imu, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK, HEALTH_STOPPING,
 };
 use aerobat_nodes::bridge::BridgeNode;
+use aerobat_nodes::Node;
 use aerobat_runtime::{wait_for, Health, HotPath, RuntimeError, ServiceArgs, HEALTH_PERIOD};
 use backend::AutopilotBackend;
 use std::time::Duration;
@@ -202,12 +203,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         return Ok(());
     }
     let cfg = service.config().bridge.clone();
-    let mut node = BridgeNode::new(
-        &service.stack.vehicle,
-        &cfg,
-        service.config().controller.period_ms,
-    )
-    .map_err(|source| RuntimeError::Node {
+    let mut node = BridgeNode::from_stack(&service.stack).map_err(|source| RuntimeError::Node {
         service: "bridge",
         source,
     })?;

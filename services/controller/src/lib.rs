@@ -20,6 +20,7 @@ use aerobat_messages::{
     PLAN_PLANNING,
 };
 use aerobat_nodes::controller::{ControllerNode, PlanResolution, PlanWait};
+use aerobat_nodes::Node;
 use aerobat_runtime::{wait_for, Health, RuntimeError, ServiceArgs};
 use std::time::Duration;
 
@@ -88,17 +89,10 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let lockstep = service.lockstep();
     let cfg = service.config().clone();
     let plan_timeout = Duration::from_millis(cfg.lockstep.plan_timeout_ms);
-    let mut node = ControllerNode::new(
-        &service.stack.vehicle,
-        &cfg.controller,
-        cfg.planner.plan_delay_s,
-        cfg.stack.mission.is_some(),
-    )
-    .map_err(|source| RuntimeError::Node {
+    let mut node = ControllerNode::from_stack(&service.stack).map_err(|source| RuntimeError::Node {
         service: "controller",
         source,
-    })?
-    .with_realtime(!lockstep);
+    })?;
     aerobat_runtime::restore_saved_state("controller", |snap| {
         snap.controller.as_ref().map(|st| node.restore(st))
     })?;

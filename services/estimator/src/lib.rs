@@ -16,6 +16,7 @@ use aerobat_messages::{
     HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING,
 };
 use aerobat_nodes::estimator::EstimatorNode;
+use aerobat_nodes::Node;
 /// The node's checkpoint is saved with the first IMU sample of every such period of
 /// stamps, ns: its IMU history makes it about 100 kB, and a restart catches up from it
 /// through the samples since, which the sensor topics keep (256 ms of IMU, 160 ms of
@@ -66,7 +67,7 @@ fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose, hand
 pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut service = aerobat_runtime::start("estimator", args)?;
     let cfg = service.config().clone();
-    let mut node = EstimatorNode::new(&cfg.estimator).map_err(|source| RuntimeError::Node {
+    let mut node = EstimatorNode::from_stack(&service.stack).map_err(|source| RuntimeError::Node {
         service: "estimator",
         source,
     })?;

@@ -10,6 +10,7 @@
 use aerobat_bus::{EventLoop, Publisher, Wake};
 use aerobat_messages::{MissionRequest, PlanStatus, Trajectory, HEALTH_OK, PLAN_OK};
 use aerobat_nodes::planner::{PlanOutput, PlannerNode};
+use aerobat_nodes::Node;
 use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
 use std::time::{Duration, Instant};
 

@@ -40,7 +40,7 @@ use aerobat_bus::{Bus, BusError, Publisher, Subscriber};
 use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth, Trajectory};
 use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK, HEALTH_STOPPING};
 use aerobat_nodes::sim::SimNode;
-use aerobat_nodes::STEP_NS;
+use aerobat_nodes::{Node, STEP_NS};
 use aerobat_runtime::{wait_for, Health, HotPath, RuntimeError, ServiceArgs};
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -360,13 +360,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         mut health,
         ..
     } = service;
-    let s = &stack.config.stack;
     let node_err = |source| RuntimeError::Node {
         service: "sim",
         source,
     };
-    let mut node =
-        SimNode::new(&stack.vehicle, &stack.config.sim, s.home, s.home_yaw_deg, s.seed).map_err(node_err)?;
+    let mut node = SimNode::from_stack(&stack).map_err(node_err)?;
     if let Some(truth) = resume_truth()? {
         node.resume_from(&truth).map_err(node_err)?;
         tracing::info!(

@@ -10,7 +10,7 @@ use crate::controller::ControllerNode;
 use crate::estimator::EstimatorNode;
 use crate::planner::PlannerNode;
 use crate::sim::SimNode;
-use crate::NodeError;
+use crate::{Node, NodeError};
 use aerobat_messages::*;
 
 /// One message the stack published, in publish order.
@@ -86,14 +86,11 @@ pub struct Lockstep {
 impl Lockstep {
     /// Builds every node from a loaded stack config.
     pub fn new(stack: &LoadedStack) -> Result<Self, NodeError> {
-        let c = &stack.config;
-        let v = &stack.vehicle;
-        let sim = SimNode::new(v, &c.sim, c.stack.home, c.stack.home_yaw_deg, c.stack.seed)?;
-        let estimator = EstimatorNode::new(&c.estimator)?;
+        let sim = SimNode::from_stack(stack)?;
+        let estimator = EstimatorNode::from_stack(stack)?;
         let mut planner = PlannerNode::from_stack(stack)?;
-        let controller =
-            ControllerNode::new(v, &c.controller, c.planner.plan_delay_s, stack.mission.is_some())?;
-        let bridge = BridgeNode::new(v, &c.bridge, c.controller.period_ms)?;
+        let controller = ControllerNode::from_stack(stack)?;
+        let bridge = BridgeNode::from_stack(stack)?;
         let mut pending = None;
         if let Some(m) = &stack.mission {
             let req = PlannerNode::initial_request(m)?;
@@ -114,7 +111,7 @@ impl Lockstep {
             bridge,
             pending,
             motors: std::collections::VecDeque::with_capacity(8),
-            delay: c.sim.motor_delay_steps,
+            delay: stack.config.sim.motor_delay_steps,
         })
     }
 

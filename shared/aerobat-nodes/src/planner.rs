@@ -84,7 +84,6 @@
 
 use crate::autopilot::Capabilities;
 use crate::bridge::BridgeConfig;
-use crate::config::LoadedStack;
 use crate::NodeError;
 use aerobat_convert::prelude::*;
 use aerobat_messages::{
@@ -560,17 +559,6 @@ impl PlannerNode {
                 status_seq: 0,
             },
         })
-    }
-
-    /// The planner of a stack config: its vehicle, `[planner]`, home, and what its
-    /// `bridge.backend` can fly.
-    pub fn from_stack(stack: &LoadedStack) -> Result<Self, NodeError> {
-        let c = &stack.config;
-        let caps = Capabilities::of(&c.bridge, stack.vehicle.vehicle.actuator.f_min);
-        Ok(
-            Self::new(&stack.vehicle, &c.planner, c.stack.home, c.stack.home_yaw_deg)?
-                .with_capabilities(c.bridge.backend.name(), caps),
-        )
     }
 
     /// Plans for a backend (named `backend` in refusals) that flies `caps` (a planner

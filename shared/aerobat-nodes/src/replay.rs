@@ -27,7 +27,7 @@ use crate::controller::{ControllerNode, ControllerState};
 use crate::dataflow::{Port, ServicePorts, DATAFLOW, REPLAY};
 use crate::estimator::{EstimatorNode, EstimatorNodeState};
 use crate::planner::{PlannerNode, PlannerState};
-use crate::NodeError;
+use crate::{Node, NodeError};
 use aerobat_messages::fields::Field;
 use aerobat_messages::*;
 use serde::{Deserialize, Serialize};
@@ -589,25 +589,20 @@ pub fn replay(
     services: &[Service],
     options: &Options<'_>,
 ) -> Result<Outcome, ReplayError> {
-    let c = &stack.config;
-    let v = &stack.vehicle;
     let (set, added, derived) = replay_set(stack, services);
     let has = |s: Service| set.contains(&s);
     let node = |service: &'static str| move |source| ReplayError::Node { service, source };
     let mut nodes = Nodes {
         est: has(Service::Estimator)
-            .then(|| EstimatorNode::new(&c.estimator))
+            .then(|| EstimatorNode::from_stack(stack))
             .transpose()
             .map_err(node("estimator"))?,
         ctl: has(Service::Controller)
-            .then(|| {
-                ControllerNode::new(v, &c.controller, c.planner.plan_delay_s, stack.mission.is_some())
-                    .map(|n| n.with_realtime(c.stack.clock == crate::ClockMode::Realtime))
-            })
+            .then(|| ControllerNode::from_stack(stack))
             .transpose()
             .map_err(node("controller"))?,
         br: has(Service::Bridge)
-            .then(|| BridgeNode::new(v, &c.bridge, c.controller.period_ms))
+            .then(|| BridgeNode::from_stack(stack))
             .transpose()
             .map_err(node("bridge"))?,
         pl: has(Service::Planner)

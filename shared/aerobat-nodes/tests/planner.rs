@@ -13,6 +13,7 @@ use aerobat_messages::{
 use aerobat_nodes::planner::{
     join_pieces, Piece, PieceKind, PlanOutput, PlannerConfig, PlannerNode, SMOOTHSTEP_PEAK_SLOPE,
 };
+use aerobat_nodes::Node;
 use aerobat_planner::{minimum_time, MinTimeOptions, Mission, Segment, Trajectory};
 use aerobat_vehicle::VehicleConfig;
 use std::path::PathBuf;
