@@ -151,30 +151,29 @@ fn tap<T: BusMessage>(
 /// Opens one tap.
 type Opener = fn(&Bus, &RecorderConfig) -> Result<Box<dyn Tap>, BusError>;
 
-/// A tap for every topic, in the order of `aerobat_messages::TOPICS` (checked by a test):
-/// the topic and how to open its tap.
-fn openers() -> [(&'static Topic, Opener); 12] {
-    use aerobat_messages::*;
+/// A tap for every topic, in the order of `aerobat_messages::TOPICS` (the typed
+/// dispatch of the topic table, `aerobat_messages::for_each_type`): the topic and how to
+/// open its tap. Health has one publisher per service, told apart by its service id.
+fn openers() -> Vec<(&'static Topic, Opener)> {
+    struct Openers(Vec<(&'static Topic, Opener)>);
+    impl aerobat_messages::TypeVisitor for Openers {
+        fn visit<T: BusMessage + aerobat_messages::Fields>(&mut self) {
+            let is_health =
+                T::TOPIC.service == <aerobat_messages::ServiceHealth as BusMessage>::TOPIC.service;
+            self.0
+                .push((T::TOPIC, if is_health { health } else { plain::<T> }));
+        }
+    }
     fn plain<T: BusMessage>(bus: &Bus, cfg: &RecorderConfig) -> Result<Box<dyn Tap>, BusError> {
         tap::<T>(bus, cfg, |_| 0, false)
     }
     fn health(bus: &Bus, cfg: &RecorderConfig) -> Result<Box<dyn Tap>, BusError> {
+        use aerobat_messages::ServiceHealth;
         tap::<ServiceHealth>(bus, cfg, |h: &ServiceHealth| h.service_id, true)
     }
-    [
-        (Imu::TOPIC, plain::<Imu>),
-        (MocapPose::TOPIC, plain::<MocapPose>),
-        (SimTruth::TOPIC, plain::<SimTruth>),
-        (StateEstimate::TOPIC, plain::<StateEstimate>),
-        (Trajectory::TOPIC, plain::<Trajectory>),
-        (MissionRequest::TOPIC, plain::<MissionRequest>),
-        (PlanStatus::TOPIC, plain::<PlanStatus>),
-        (AttitudeCommand::TOPIC, plain::<AttitudeCommand>),
-        (MotorCommand::TOPIC, plain::<MotorCommand>),
-        (ServiceHealth::TOPIC, health),
-        (AutopilotStatus::TOPIC, plain::<AutopilotStatus>),
-        (AutopilotState::TOPIC, plain::<AutopilotState>),
-    ]
+    let mut all = Openers(Vec::new());
+    aerobat_messages::for_each_type(&mut all);
+    all.0
 }
 
 /// One tap per topic of `aerobat_messages::TOPICS`, in that order, thinned per

@@ -92,21 +92,13 @@ pub(crate) use impl_fields;
 /// The fields of the payload type of `topic` (an iceoryx2 service name of
 /// [`crate::TOPICS`]), or `None` for an unknown topic.
 pub fn of_topic(topic: &str) -> Option<Vec<Field>> {
-    use crate::*;
-    let f = match topic {
-        t if t == Imu::TOPIC.service => Imu::fields(),
-        t if t == MocapPose::TOPIC.service => MocapPose::fields(),
-        t if t == SimTruth::TOPIC.service => SimTruth::fields(),
-        t if t == StateEstimate::TOPIC.service => StateEstimate::fields(),
-        t if t == Trajectory::TOPIC.service => Trajectory::fields(),
-        t if t == MissionRequest::TOPIC.service => MissionRequest::fields(),
-        t if t == PlanStatus::TOPIC.service => PlanStatus::fields(),
-        t if t == AttitudeCommand::TOPIC.service => AttitudeCommand::fields(),
-        t if t == MotorCommand::TOPIC.service => MotorCommand::fields(),
-        t if t == ServiceHealth::TOPIC.service => ServiceHealth::fields(),
-        t if t == AutopilotStatus::TOPIC.service => AutopilotStatus::fields(),
-        t if t == AutopilotState::TOPIC.service => AutopilotState::fields(),
-        _ => return None,
-    };
-    Some(f)
+    struct Of(Option<Vec<Field>>);
+    impl crate::TypeVisitor for Of {
+        fn visit<T: crate::BusMessage + Fields>(&mut self) {
+            self.0 = Some(T::fields());
+        }
+    }
+    let mut of = Of(None);
+    crate::visit_topic(topic, &mut of);
+    of.0
 }

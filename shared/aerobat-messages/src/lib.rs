@@ -51,6 +51,14 @@
 //! `================` / `MSG: aerobat_msgs/Name` sections. [`schema`] parses the text and
 //! computes the CDR layout the tests compare against the Rust layout ([`Fields`]).
 //!
+//! **Typed dispatch.** Each message type is bound to its entry of [`TOPICS`] once (the
+//! `BusMessage` impls); tools that handle every topic go from a topic to its type through
+//! [`for_each_type`] (every type, in table order) or [`visit_topic`] (the type of one
+//! service name) with a [`TypeVisitor`], not through a match of their own: the recorder's
+//! taps and [`fields::of_topic`] do. Adding a topic is then its type, its `TOPICS` entry
+//! and its line (with its index) in that binding; every tool that records, decodes or lists all topics
+//! takes it up.
+//!
 //! The QoS numbers are sized so that the recorder (one more subscriber on every topic,
 //! waking at least every 10 ms) and a replay tool (one more publisher on every topic)
 //! fit next to the live stack, with room for a restarted process whose dead ports have not
@@ -73,8 +81,8 @@ pub use error::{MessageError, Problem};
 pub use fields::{Field, Fields, RosType};
 pub use msgs::*;
 pub use topics::{
-    topic_by_service, topic_by_type_name, Qos, Topic, CDR_HEADER, ESTIMATE_PERIOD_EVENT, MESSAGE_ENCODING,
-    SCHEMA_ENCODING, TOPICS,
+    for_each_type, topic_by_service, topic_by_type_name, visit_topic, Qos, Topic, TypeVisitor, CDR_HEADER,
+    ESTIMATE_PERIOD_EVENT, MESSAGE_ENCODING, SCHEMA_ENCODING, TOPICS,
 };
 pub use validate::{arr3, quat, read_text, vec3, write_text};
 

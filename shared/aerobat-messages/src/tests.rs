@@ -429,3 +429,35 @@ fn fields_of_every_topic_span_its_payload() {
     }
     assert!(crate::fields::of_topic("aerobat/nope").is_none());
 }
+
+#[test]
+fn the_typed_dispatch_visits_every_topic_once_in_table_order_with_its_type() {
+    // GIVEN a visitor that notes each type's topic, size and type name
+    #[derive(Default)]
+    struct Seen(Vec<(&'static str, usize, &'static str)>);
+    impl TypeVisitor for Seen {
+        fn visit<T: BusMessage + crate::Fields>(&mut self) {
+            self.0.push((
+                T::TOPIC.service,
+                core::mem::size_of::<T>(),
+                core::any::type_name::<T>(),
+            ));
+        }
+    }
+    // WHEN every type is visited
+    let mut all = Seen::default();
+    for_each_type(&mut all);
+    // THEN each topic of the table comes once, in its order, with a type of its size
+    // (the table's sizes are written independently, with size_of of each named type)
+    let table: Vec<(&str, usize)> = TOPICS.iter().map(|t| (t.service, t.size)).collect();
+    let seen: Vec<(&str, usize)> = all.0.iter().map(|(s, n, _)| (*s, *n)).collect();
+    assert_eq!(seen, table);
+    // AND a topic visited by name gets the same type; an unknown name none
+    for (service, _, type_name) in &all.0 {
+        let mut one = Seen::default();
+        assert!(visit_topic(service, &mut one));
+        assert_eq!(one.0.len(), 1);
+        assert_eq!(one.0[0].2, *type_name);
+    }
+    assert!(!visit_topic("aerobat/nope", &mut Seen::default()));
+}

@@ -561,8 +561,31 @@ pub fn topic_by_type_name(type_name: &str) -> Option<&'static Topic> {
     TOPICS.iter().find(|t| t.type_name == type_name)
 }
 
+/// Something done once per message type of the topic table, with the type known
+/// ([`for_each_type`], [`visit_topic`]): the one dispatch from topics to types that
+/// tools handling every topic share, instead of a match of their own per tool.
+pub trait TypeVisitor {
+    /// Called with the message type `T` (the payload of `T::TOPIC`).
+    fn visit<T: BusMessage + crate::Fields>(&mut self);
+}
+
 macro_rules! topic_of {
     ($($t:ty => $i:expr),* $(,)?) => {
+        /// Calls `v.visit::<T>()` for every message type, in the order of [`TOPICS`].
+        pub fn for_each_type(v: &mut impl TypeVisitor) {
+            $(v.visit::<$t>();)*
+        }
+
+        /// Calls `v.visit::<T>()` for the type of the topic whose iceoryx2 service name
+        /// is `service`; false (nothing called) for a name not in [`TOPICS`].
+        pub fn visit_topic(service: &str, v: &mut impl TypeVisitor) -> bool {
+            $(if service == TOPICS[$i].service {
+                v.visit::<$t>();
+                return true;
+            })*
+            false
+        }
+
         $(
             // SAFETY: every type of this crate is repr(C) plain data without implicit
             // padding, valid when all-zero, and its TOPIC entry names its type (tests).
