@@ -342,6 +342,17 @@ fn own_network_namespace() -> bool {
         .is_ok_and(|s| s.success())
 }
 
+/// `aerobat fly --autopilot betaflight --mission MISSION --out OUT`, run from the checkout
+/// (in this thread's network namespace).
+fn fly_betaflight(mission: &str, out: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_aerobat"));
+    c.args(["fly", "--autopilot", "betaflight", "--mission", mission])
+        .arg("--out")
+        .arg(out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
 #[test]
 fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
     if !have_betaflight() {
@@ -350,7 +361,6 @@ fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // the thread's own namespace: the firmware's fixed ports cannot clash
     let _ = own_network_namespace();
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let (out, summary, cfg) = (
         dir.path().join("serial.mcap"),
@@ -366,21 +376,11 @@ fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
     )
     .unwrap();
     // WHEN the step mission is flown
-    let run = Command::new(env!("CARGO_BIN_EXE_aerobat"))
-        .args([
-            "fly",
-            "--autopilot",
-            "betaflight",
-            "--mission",
-            "tests/missions/betaflight-step.toml",
-        ])
+    let run = fly_betaflight("tests/missions/betaflight-step.toml", &out)
         .arg("--config")
         .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
         .arg("--summary")
         .arg(&summary)
-        .current_dir(&root)
         .env("RUST_LOG", "info")
         .output()
         .unwrap();
@@ -396,4 +396,33 @@ fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
         carried[0] > 1000 && carried[1] > 1000,
         "bytes carried: {carried:?}"
     );
+}
+
+#[test]
+fn an_inverted_mission_for_betaflight_is_refused_before_the_firmware_starts() {
+    if !have_betaflight() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("flip.mcap");
+    // GIVEN Betaflight as the backend (ANGLE mode: no negative collective) and the
+    // 180 deg flip, whose second segment is flown inverted
+    // WHEN it is flown
+    let run = fly_betaflight("config/missions/flip-180.toml", &out)
+        .output()
+        .unwrap();
+    // THEN exit 2 with the planner's reason naming the segment and the backend, and
+    // nothing was started: no firmware log, no recording
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("segment 1") && err.contains("negative collective") && err.contains("`betaflight`"),
+        "{err}"
+    );
+    let started: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert!(started.is_empty(), "files of a started flight: {started:?}");
 }

@@ -250,12 +250,13 @@ fn an_infeasible_start_mission_is_reported_with_the_planners_reason() {
             "config/vehicles/acl-fixed-pitch.toml",
         ],
     );
-    // THEN fly fails with the planner's reason and the vehicle never left the ground
+    // THEN fly fails with the planner's reason, before anything started: no recording,
+    // no summary
     assert!(!f.ok);
     assert!(
-        f.stderr.contains("the planner refused the mission"),
+        f.stderr.contains("the planner refused the mission") && f.stderr.contains("nothing was started"),
         "{}",
         f.stderr
     );
-    assert_eq!(f.summary["landed"], true);
+    assert!(f.summary.is_null() && !f.recording.exists());
 }

@@ -365,6 +365,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             reversible: false,
         };
     }
+    preflight(&loaded, &mission, &mission_path)?;
     super::write_resolved(&loaded.config, &resolved)?;
     let log = with_suffix(&out, ".log");
     // --out names this flight's files: a previous flight's go
@@ -618,6 +619,31 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         )));
     }
     outcome.map(|()| s)
+}
+
+/// The start mission planned here once, as the planner service will plan it (the same
+/// node from the same config, deterministic): a mission the stack would refuse (the
+/// motor bounds, the geofence, a backend that cannot fly it) is refused before any
+/// process or firmware starts, with the planner's reason (exit 2). The previous
+/// flight's files are left as they were.
+fn preflight(
+    loaded: &aerobat_nodes::LoadedStack,
+    mission: &aerobat_planner::Mission,
+    mission_path: &Path,
+) -> Result<(), CliError> {
+    use aerobat_nodes::planner::PlannerNode;
+    use aerobat_nodes::Node;
+    let bad = |e: aerobat_nodes::NodeError| CliError::input(e.to_string());
+    let request = PlannerNode::initial_request(mission).map_err(bad)?;
+    let out = PlannerNode::from_stack(loaded).map_err(bad)?.on_request(&request);
+    if out.status.status == PLAN_OK {
+        return Ok(());
+    }
+    Err(CliError::input(format!(
+        "the planner refused the mission `{}` (nothing was started): {}",
+        mission_path.display(),
+        out.reason
+    )))
 }
 
 /// `path` with `suffix` appended to its file name.
