@@ -317,8 +317,8 @@ impl Io {
         let Ok(frame) = msp::request(cmd, &[]) else {
             return;
         };
-        if let Some(s) = self.port.as_mut() {
-            if let Err(e) = s.write_all(&frame) {
+        if let Some(p) = self.port.as_mut() {
+            if let Err(e) = p.stream.write_all(&frame) {
                 if !would_block(&e) {
                     self.disconnect(&format!("MSP write: {e}"));
                 }
@@ -331,10 +331,10 @@ impl Io {
         let mut buf = [0u8; 512];
         let mut frames = Vec::new();
         loop {
-            let Some(s) = self.port.as_mut() else {
+            let Some(p) = self.port.as_mut() else {
                 return false;
             };
-            match s.read(&mut buf) {
+            match p.stream.read(&mut buf) {
                 Ok(0) => return false,
                 Ok(n) => self.decoder.push(&buf[..n], |f| frames.push(f)),
                 Err(e) if would_block(&e) => break,
@@ -420,7 +420,7 @@ impl Io {
             "writing the Betaflight settings over the CLI (then save: the flight controller reboots)"
         );
         let lines = self.cfg.profile.cli_script();
-        let s = self.port.as_mut().ok_or("no link")?;
+        let s = &mut self.port.as_mut().ok_or("no link")?.stream;
         let mut talk = |text: &str, wait_ms: u64| -> Result<String, String> {
             s.write_all(text.as_bytes())
                 .map_err(|e| format!("CLI write: {e}"))?;
@@ -704,21 +704,5 @@ impl Port {
                 })
             }
         }
-    }
-}
-
-impl Read for Port {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        self.stream.read(buf)
-    }
-}
-
-impl Write for Port {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.stream.write(buf)
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        self.stream.flush()
     }
 }

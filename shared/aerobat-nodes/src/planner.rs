@@ -686,10 +686,9 @@ impl PlannerNode {
             let mut over = self.bounds_note(&mission_tr, ThrustCheck::Continuous);
             // minimum time within the sampled bounds can pass them between samples:
             // planned again within the true extremes (flights that pass keep their plan)
-            if over.is_some()
-                && mission.timing.fixed_times().is_none()
-                && mission.timing.thrust_check.is_none()
-            {
+            let sampled =
+                mission.timing.thrust_check.unwrap_or(self.cfg.thrust_check) == ThrustCheck::Sampled;
+            if over.is_some() && sampled && mission.timing.fixed_times().is_none() {
                 mission_tr = self.plan_mission(&mission, Some(ThrustCheck::Continuous))?;
                 over = self.bounds_note(&mission_tr, ThrustCheck::Continuous);
             }
@@ -912,8 +911,9 @@ impl PlannerNode {
         })
     }
 
-    /// The mission alone, as `aerobat plan` plans it (closed form or minimum time, Sec. IV); minimum time checks the
-    /// bounds with `check`, else the mission's `thrust_check`, else the config's.
+    /// The mission alone, as `aerobat plan` plans it (closed form or minimum time,
+    /// Sec. IV); minimum time checks the bounds with `check`, else the mission's
+    /// `thrust_check`, else the config's.
     fn plan_mission(&self, m: &Mission, check: Option<ThrustCheck>) -> Result<Trajectory, Refusal> {
         let nseg = m.waypoints.len().saturating_sub(1);
         m.timing
@@ -967,12 +967,12 @@ impl PlannerNode {
                 }
             }
             let inverted = spec.sigma.get(j).is_some_and(|s| *s < 0.0);
-            if let (true, Err(why)) = (inverted, self.caps.check_mission(self.backend, inverted)) {
-                return Err(refuse(
+            self.caps.check_mission(self.backend, inverted).map_err(|why| {
+                refuse(
                     PLAN_INFEASIBLE,
                     format!("segment {j} (waypoint {j} to {}): {why}", j + 1),
-                ));
-            }
+                )
+            })?;
             if inverted && lo >= 0.0 {
                 return Err(refuse(PLAN_INFEASIBLE, format!(
                     "segment {j} (waypoint {j} to {}): inverted flight needs negative thrust but the {kind} vehicle has f_min = {lo} N", j + 1)));

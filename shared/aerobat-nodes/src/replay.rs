@@ -372,19 +372,19 @@ impl Nodes {
         let node = |service: &'static str| move |source| ReplayError::Node { service, source };
         if let Some(n) = self.est.as_mut() {
             n.restore(s.estimator.as_ref().ok_or_else(|| missing("estimator"))?)
-                .map_err(node("estimator"))?;
+                .map_err(node(EstimatorNode::SERVICE))?;
         }
         if let Some(n) = self.ctl.as_mut() {
             n.restore(s.controller.as_ref().ok_or_else(|| missing("controller"))?)
-                .map_err(node("controller"))?;
+                .map_err(node(ControllerNode::SERVICE))?;
         }
         if let Some(n) = self.br.as_mut() {
             n.restore(s.bridge.as_ref().ok_or_else(|| missing("bridge"))?)
-                .map_err(node("bridge"))?;
+                .map_err(node(BridgeNode::SERVICE))?;
         }
         if let Some(n) = self.pl.as_mut() {
             n.restore(s.planner.clone().ok_or_else(|| missing("planner"))?)
-                .map_err(node("planner"))?;
+                .map_err(node(PlannerNode::SERVICE))?;
         }
         Ok(())
     }

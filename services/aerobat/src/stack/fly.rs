@@ -276,13 +276,13 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     let mission = aerobat_nodes::config::load_mission(&mission_path).map_err(CliError::input)?;
     // what the stack carries (a `MissionRequest`: at most MAX_WAYPOINTS waypoints), refused
     // here with the file's name instead of a planner that fails at start-up
-    aerobat_messages::MissionRequest::from_mission(aerobat_messages::Header::new(0, 0), 0, &mission)
-        .map_err(|e| {
-            CliError::input(format!(
-                "mission `{}`: the stack cannot carry it: {e}",
-                mission_path.display()
-            ))
-        })?;
+    // (request 0 stamped 0: what the planner answers first, planned by `preflight`)
+    let request = MissionRequest::from_mission(Header::new(0, 0), 0, &mission).map_err(|e| {
+        CliError::input(format!(
+            "mission `{}`: the stack cannot carry it: {e}",
+            mission_path.display()
+        ))
+    })?;
     if let Some(v) = &args.vehicle {
         cfg.stack.vehicle = std::fs::canonicalize(v)
             .map_err(|e| CliError::input(format!("vehicle file `{}`: {e}", v.display())))?;
@@ -365,7 +365,7 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             reversible: false,
         };
     }
-    preflight(&loaded, &mission, &mission_path)?;
+    preflight(&loaded, &request, &mission_path)?;
     super::write_resolved(&loaded.config, &resolved)?;
     let log = with_suffix(&out, ".log");
     // --out names this flight's files: a previous flight's go
@@ -628,14 +628,13 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
 /// flight's files are left as they were.
 fn preflight(
     loaded: &aerobat_nodes::LoadedStack,
-    mission: &aerobat_planner::Mission,
+    request: &MissionRequest,
     mission_path: &Path,
 ) -> Result<(), CliError> {
-    use aerobat_nodes::planner::PlannerNode;
     use aerobat_nodes::Node;
-    let bad = |e: aerobat_nodes::NodeError| CliError::input(e.to_string());
-    let request = PlannerNode::initial_request(mission).map_err(bad)?;
-    let out = PlannerNode::from_stack(loaded).map_err(bad)?.on_request(&request);
+    let out = aerobat_nodes::planner::PlannerNode::from_stack(loaded)
+        .map_err(|e| CliError::input(e.to_string()))?
+        .on_request(request);
     if out.status.status == PLAN_OK {
         return Ok(());
     }
