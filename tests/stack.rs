@@ -191,7 +191,7 @@ fn a_lockstep_flight_is_deterministic_and_equals_the_in_process_runner() {
     let mut mine: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
     for _ in 0..imu_a {
         let errors = run.step(|p| {
-            mine.entry(p.topic().to_string())
+            mine.entry(p.topic().service.to_string())
                 .or_default()
                 .push(p.bytes().to_vec())
         });

@@ -86,6 +86,7 @@
 
 #![warn(missing_docs)]
 
+mod any;
 mod bus;
 mod config;
 mod error;
@@ -94,6 +95,7 @@ mod pooled;
 mod ports;
 mod service;
 
+pub use any::{AnyPublisher, AnySubscriber};
 pub use bus::{
     checkpoint_path, prefix_from_env_or, remove_checkpoints, unique_prefix, Bus, BusConfig, PortOwners,
     PrivatePrefix, DEFAULT_PREFIX, PREFIX_ENV,

@@ -81,8 +81,8 @@ pub use error::{MessageError, Problem};
 pub use fields::{Field, Fields, RosType};
 pub use msgs::*;
 pub use topics::{
-    for_each_type, topic_by_service, topic_by_type_name, visit_topic, Qos, Topic, TypeVisitor, CDR_HEADER,
-    ESTIMATE_PERIOD_EVENT, MESSAGE_ENCODING, SCHEMA_ENCODING, TOPICS,
+    for_each_type, topic_by_service, topic_by_type_name, visit_topic, with_message, Message, Qos, Topic,
+    TypeVisitor, CDR_HEADER, ESTIMATE_PERIOD_EVENT, MESSAGE_ENCODING, SCHEMA_ENCODING, TOPICS,
 };
 pub use validate::{arr3, quat, read_text, vec3, write_text};
 
@@ -121,6 +121,16 @@ pub unsafe trait BusMessage: ZeroCopySend + Copy + core::fmt::Debug + Send + 'st
 pub fn as_bytes<T: BusMessage>(m: &T) -> &[u8] {
     // SAFETY: T is repr(C) plain data without padding (BusMessage contract).
     unsafe { core::slice::from_raw_parts((m as *const T).cast::<u8>(), core::mem::size_of::<T>()) }
+}
+
+/// Decodes a payload of exactly `size_of::<T>()` bytes (as [`as_bytes`] gives them);
+/// `None` for any other length.
+pub fn decode<T: BusMessage>(b: &[u8]) -> Option<T> {
+    (b.len() == core::mem::size_of::<T>()).then(|| {
+        // SAFETY: the length matches, every bit pattern of these plain-data types is a
+        // value (BusMessage contract), and read_unaligned copes with any alignment.
+        unsafe { core::ptr::read_unaligned(b.as_ptr().cast::<T>()) }
+    })
 }
 
 /// Nanoseconds per second.

@@ -570,7 +570,82 @@ pub trait TypeVisitor {
 }
 
 macro_rules! topic_of {
-    ($($t:ty => $i:expr),* $(,)?) => {
+    ($($t:ident => $i:expr),* $(,)?) => {
+        /// A message of any topic of the table, borrowed: what nodes take in and hand
+        /// out (`aerobat_nodes::Node`), one variant per message type, named after it.
+        #[derive(Clone, Copy, Debug)]
+        pub enum Message<'a> {
+            $(
+                #[doc = concat!("A [`", stringify!($t), "`].")]
+                $t(&'a $t),
+            )*
+        }
+
+        impl<'a> Message<'a> {
+            /// The topic it is published on (its entry of [`TOPICS`]).
+            pub fn topic(&self) -> &'static Topic {
+                match self {
+                    $(Message::$t(_) => &TOPICS[$i],)*
+                }
+            }
+
+            /// The payload bytes (what the bus carries and the recorder writes after
+            /// the CDR header).
+            pub fn bytes(&self) -> &'a [u8] {
+                match self {
+                    $(Message::$t(m) => crate::as_bytes(*m),)*
+                }
+            }
+
+            /// The common header (stamp, sequence number).
+            pub fn header(&self) -> &'a Header {
+                match self {
+                    $(Message::$t(m) => &m.header,)*
+                }
+            }
+
+            /// Whether the payload holds only valid values (the type's `validate`).
+            pub fn validate(&self) -> Result<(), crate::MessageError> {
+                match self {
+                    $(Message::$t(m) => m.validate(),)*
+                }
+            }
+
+            /// Whether it is published on `topic` (by service name).
+            pub fn is_on(&self, topic: &Topic) -> bool {
+                self.topic().service == topic.service
+            }
+        }
+
+        $(
+            impl<'a> From<&'a $t> for Message<'a> {
+                fn from(m: &'a $t) -> Self {
+                    Message::$t(m)
+                }
+            }
+
+            /// The message when it is of this type, else itself back.
+            impl<'a> TryFrom<Message<'a>> for &'a $t {
+                type Error = Message<'a>;
+                fn try_from(m: Message<'a>) -> Result<Self, Message<'a>> {
+                    match m {
+                        Message::$t(t) => Ok(t),
+                        other => Err(other),
+                    }
+                }
+            }
+        )*
+
+        /// Decodes a payload of the topic whose iceoryx2 service name is `service` and
+        /// hands it to `f`; `None` (nothing called) for a name not in [`TOPICS`] or a
+        /// payload whose length is not its type's.
+        pub fn with_message<R>(service: &str, bytes: &[u8], f: impl FnOnce(Message<'_>) -> R) -> Option<R> {
+            $(if service == TOPICS[$i].service {
+                return crate::decode::<$t>(bytes).map(|m| f(Message::$t(&m)));
+            })*
+            None
+        }
+
         /// Calls `v.visit::<T>()` for every message type, in the order of [`TOPICS`].
         pub fn for_each_type(v: &mut impl TypeVisitor) {
             $(v.visit::<$t>();)*

@@ -857,8 +857,6 @@ impl BridgeNode {
 }
 
 impl crate::Checkpointed for BridgeNode {
-    type State = BridgeState;
-
     /// The state itself: a [`BridgeState`] holds nothing on the heap, so the copy
     /// allocates nothing.
     fn checkpoint(&self) -> impl Serialize + '_ {

@@ -5,7 +5,7 @@
 //! within tens of milliseconds; a cold node would then start from nothing (an estimator
 //! with no velocity, a planner that forgot the flight it planned). A [`Checkpointed`] node
 //! writes its memory after each step through [`Checkpointed::checkpoint`], a borrowed
-//! view that serialises exactly as its [`Checkpointed::State`] would but builds nothing on
+//! view that serialises exactly as its [`crate::Node::State`] would but builds nothing on
 //! the heap, so a service can afford it at 1 kHz; the restarted node deserialises the
 //! newest one into its `State` and continues with [`Checkpointed::resume`], which
 //! validates it like any input (the node's `restore`). Where the bytes live (a
@@ -17,16 +17,12 @@
 //! saved state ([`crate::replay::Snapshot`]) would hold.
 
 use crate::NodeError;
-use serde::de::DeserializeOwned;
 use serde::{Serialize, Serializer};
 
 /// A node whose memory a restarted process can resume from (module docs).
-pub trait Checkpointed {
-    /// Everything the node remembers, as one value (its `state()`).
-    type State: Serialize + DeserializeOwned;
-
-    /// The node's memory as a view that serialises like [`Checkpointed::State`] without
-    /// allocating.
+pub trait Checkpointed: crate::Node {
+    /// The node's memory as a view that serialises like its [`crate::Node::State`]
+    /// without allocating.
     fn checkpoint(&self) -> impl Serialize + '_;
 
     /// Continues from a saved state (of a node built from the same config): refused,

@@ -706,8 +706,6 @@ struct ControllerView<'a> {
 }
 
 impl crate::Checkpointed for ControllerNode {
-    type State = ControllerState;
-
     fn checkpoint(&self) -> impl Serialize + '_ {
         ControllerView {
             outer: self.outer.state(),

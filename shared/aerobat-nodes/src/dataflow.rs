@@ -84,6 +84,26 @@ const _: fn(BackendKind, HilMode) = |b, h| {
 /// nodes in lock-step, the bridge at motor level, the sim's own motor commands.
 pub const REPLAY: &[Cond] = &[Cond::Lockstep, Cond::MotorLevelBridge, Cond::NoHil];
 
+/// The order in which the inputs of one stamp reach the nodes (the step protocol of the
+/// crate docs): the planner's messages, then the motion-capture frames, the attitude
+/// commands, and last every other topic (IMU samples, estimates). What a replay feeds in
+/// this order, each node meets at the point of its stream where the service did.
+pub const STEP_ORDER: [&[&Topic]; 3] = [
+    &[Trajectory::TOPIC, PlanStatus::TOPIC, MissionRequest::TOPIC],
+    &[MocapPose::TOPIC],
+    &[AttitudeCommand::TOPIC],
+];
+
+/// The rank of `topic` (a service name) in [`STEP_ORDER`]: lower first; every topic
+/// not listed ranks last.
+pub fn step_rank(topic: &str) -> u8 {
+    let rank = STEP_ORDER
+        .iter()
+        .position(|group| group.iter().any(|t| t.service == topic))
+        .unwrap_or(STEP_ORDER.len());
+    rank as u8
+}
+
 /// How long a port stays open.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Lifetime {

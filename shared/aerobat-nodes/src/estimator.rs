@@ -438,8 +438,6 @@ struct EstimatorView<'a, F: Serialize, Q: Iterator<Item = &'a QueuedFrame> + Clo
 }
 
 impl crate::Checkpointed for EstimatorNode {
-    type State = EstimatorNodeState;
-
     fn checkpoint(&self) -> impl Serialize + '_ {
         EstimatorView {
             filter: self.filter.state_view(),

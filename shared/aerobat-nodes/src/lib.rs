@@ -70,6 +70,7 @@ pub mod error;
 pub mod estimator;
 pub mod lockstep;
 pub mod mavlink;
+mod node;
 pub mod planner;
 pub mod replay;
 pub mod sim;
@@ -77,73 +78,7 @@ pub mod sim;
 pub use checkpoint::Checkpointed;
 pub use config::{ClockMode, LoadedStack, StackConfig};
 pub use error::{ConfigError, NodeError};
-
-/// A node of the stack, built from the stack config by one constructor (crate docs).
-pub trait Node: Sized {
-    /// The service that runs it (one of [`SERVICES`]).
-    const SERVICE: &'static str;
-
-    /// The node of a loaded stack config; an invalid section is refused naming the field.
-    fn from_stack(stack: &LoadedStack) -> Result<Self, NodeError>;
-}
-
-impl Node for sim::SimNode {
-    const SERVICE: &'static str = "sim";
-    fn from_stack(stack: &LoadedStack) -> Result<Self, NodeError> {
-        let s = &stack.config.stack;
-        Self::new(&stack.vehicle, &stack.config.sim, s.home, s.home_yaw_deg, s.seed)
-    }
-}
-
-impl Node for estimator::EstimatorNode {
-    const SERVICE: &'static str = "estimator";
-    fn from_stack(stack: &LoadedStack) -> Result<Self, NodeError> {
-        Self::new(&stack.config.estimator)
-    }
-}
-
-/// With the planner's delay (the controller waits that long for a plan) and whether the
-/// stack flies a start mission; stepping on stamps exactly in lock-step, on the first
-/// estimate of each period in real time.
-impl Node for controller::ControllerNode {
-    const SERVICE: &'static str = "controller";
-    fn from_stack(stack: &LoadedStack) -> Result<Self, NodeError> {
-        let c = &stack.config;
-        let n = Self::new(
-            &stack.vehicle,
-            &c.controller,
-            c.planner.plan_delay_s,
-            stack.mission.is_some(),
-        )?;
-        Ok(n.with_realtime(c.stack.clock == ClockMode::Realtime))
-    }
-}
-
-/// With the controller's period (a command older than one period is flown on).
-impl Node for bridge::BridgeNode {
-    const SERVICE: &'static str = "bridge";
-    fn from_stack(stack: &LoadedStack) -> Result<Self, NodeError> {
-        Self::new(
-            &stack.vehicle,
-            &stack.config.bridge,
-            stack.config.controller.period_ms,
-        )
-    }
-}
-
-/// With the home pose and what `bridge.backend` can fly
-/// ([`planner::PlannerNode::with_capabilities`]).
-impl Node for planner::PlannerNode {
-    const SERVICE: &'static str = "planner";
-    fn from_stack(stack: &LoadedStack) -> Result<Self, NodeError> {
-        let c = &stack.config;
-        let caps = autopilot::Capabilities::of(&c.bridge, stack.vehicle.vehicle.actuator.f_min);
-        Ok(
-            Self::new(&stack.vehicle, &c.planner, c.stack.home, c.stack.home_yaw_deg)?
-                .with_capabilities(c.bridge.backend.name(), caps),
-        )
-    }
-}
+pub use node::{answer, Node};
 
 /// The services of a stack, by the names `config/stack.toml` and the command line use
 /// (what each reads and writes: [`dataflow::DATAFLOW`], in this order).

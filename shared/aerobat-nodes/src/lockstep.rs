@@ -10,60 +10,8 @@ use crate::controller::ControllerNode;
 use crate::estimator::EstimatorNode;
 use crate::planner::PlannerNode;
 use crate::sim::SimNode;
-use crate::{Node, NodeError};
+use crate::{answer, Node, NodeError};
 use aerobat_messages::*;
-
-/// One message the stack published, in publish order.
-#[derive(Clone, Copy, Debug)]
-pub enum Published<'a> {
-    /// `aerobat/sim/truth`.
-    Truth(&'a SimTruth),
-    /// `aerobat/mocap`.
-    Mocap(&'a MocapPose),
-    /// `aerobat/imu`.
-    Imu(&'a Imu),
-    /// `aerobat/estimate`.
-    Estimate(&'a StateEstimate),
-    /// `aerobat/trajectory`.
-    Trajectory(&'a Trajectory),
-    /// `aerobat/plan/status`.
-    PlanStatus(&'a PlanStatus),
-    /// `aerobat/attitude_command`.
-    Attitude(&'a AttitudeCommand),
-    /// `aerobat/motor_command`.
-    Motor(&'a MotorCommand),
-}
-
-impl Published<'_> {
-    /// The topic's service name.
-    pub fn topic(&self) -> &'static str {
-        match self {
-            Published::Truth(_) => SimTruth::TOPIC.service,
-            Published::Mocap(_) => MocapPose::TOPIC.service,
-            Published::Imu(_) => Imu::TOPIC.service,
-            Published::Estimate(_) => StateEstimate::TOPIC.service,
-            Published::Trajectory(_) => Trajectory::TOPIC.service,
-            Published::PlanStatus(_) => PlanStatus::TOPIC.service,
-            Published::Attitude(_) => AttitudeCommand::TOPIC.service,
-            Published::Motor(_) => MotorCommand::TOPIC.service,
-        }
-    }
-
-    /// The payload bytes (what the recorder writes after the CDR header).
-    pub fn bytes(&self) -> &[u8] {
-        use aerobat_messages::as_bytes as b;
-        match self {
-            Published::Truth(m) => b(*m),
-            Published::Mocap(m) => b(*m),
-            Published::Imu(m) => b(*m),
-            Published::Estimate(m) => b(*m),
-            Published::Trajectory(m) => b(*m),
-            Published::PlanStatus(m) => b(*m),
-            Published::Attitude(m) => b(*m),
-            Published::Motor(m) => b(*m),
-        }
-    }
-}
 
 /// The whole stack in one thread.
 pub struct Lockstep {
@@ -77,7 +25,9 @@ pub struct Lockstep {
     pub controller: ControllerNode,
     /// The bridge.
     pub bridge: BridgeNode,
-    pending: Option<(Box<Trajectory>, PlanStatus)>,
+    /// The planner's answer to the start mission (topic, payload), published at the
+    /// first step.
+    pending: Vec<(&'static str, Vec<u8>)>,
     /// Motor commands not applied yet (`sim.motor_delay_steps` of them).
     motors: std::collections::VecDeque<MotorCommand>,
     delay: u64,
@@ -91,17 +41,12 @@ impl Lockstep {
         let mut planner = PlannerNode::from_stack(stack)?;
         let controller = ControllerNode::from_stack(stack)?;
         let bridge = BridgeNode::from_stack(stack)?;
-        let mut pending = None;
+        let mut pending = Vec::new();
         if let Some(m) = &stack.mission {
             let req = PlannerNode::initial_request(m)?;
-            let out = planner.on_request(&req);
-            pending = Some((
-                out.trajectory.unwrap_or_else(|| Box::new(Trajectory::default())),
-                out.status,
-            ));
-            if pending.as_ref().is_some_and(|(_, s)| s.status != PLAN_OK) {
-                pending = pending.map(|(_, s)| (Box::new(Trajectory::default()), s));
-            }
+            planner.on_message((&req).into(), &mut |o| {
+                pending.push((o.topic().service, o.bytes().to_vec()));
+            })?;
         }
         Ok(Self {
             sim,
@@ -123,59 +68,71 @@ impl Lockstep {
     /// Runs one 1 ms step of the protocol, handing every published message to `out` in
     /// publish order. Errors of single inputs are what the services would log and count:
     /// they are returned after the step completed.
-    pub fn step(&mut self, mut out: impl FnMut(Published<'_>)) -> Vec<NodeError> {
+    pub fn step(&mut self, mut out: impl FnMut(Message<'_>)) -> Vec<NodeError> {
         let mut errors = Vec::new();
-        if let Some((traj, status)) = self.pending.take() {
-            // the planner's answer to the start mission: trajectory first, then status
-            if status.status == PLAN_OK {
-                out(Published::Trajectory(&traj));
-                if let Err(e) = self.controller.on_trajectory(&traj) {
-                    errors.push(e);
-                }
-            }
-            out(Published::PlanStatus(&status));
-            if let Err(e) = self.controller.on_plan_status(&status) {
+        let mut fed = |r: Result<(), NodeError>| {
+            if let Err(e) = r {
                 errors.push(e);
-            }
-        }
-        let o = self.sim.outputs();
-        out(Published::Truth(&o.truth));
-        for m in o.mocap.iter() {
-            out(Published::Mocap(m));
-            if let Err(e) = self.estimator.on_mocap(m) {
-                errors.push(e);
-            }
-        }
-        out(Published::Imu(&o.imu));
-        let est = match self.estimator.on_imu(&o.imu) {
-            Ok(e) => e,
-            Err(e) => {
-                errors.push(e);
-                let cmd = self.delayed(None);
-                if let Err(e) = self.sim.step(cmd.as_ref()) {
-                    errors.push(e);
-                }
-                return errors;
             }
         };
-        out(Published::Estimate(&est));
-        match self.controller.on_estimate(&est) {
-            Ok(Some(cmd)) => {
-                out(Published::Attitude(&cmd));
-                if let Err(e) = self.bridge.on_attitude_command(&cmd) {
-                    errors.push(e);
-                }
+        for (topic, bytes) in std::mem::take(&mut self.pending) {
+            // the planner's answer to the start mission: trajectory first, then status
+            with_message(topic, &bytes, |m| {
+                out(m);
+                fed(self.controller.on_message(m, &mut |_| {}));
+            });
+        }
+        let mut imu = None;
+        self.sim.poll(&mut |m| {
+            out(m);
+            match m {
+                Message::MocapPose(_) => fed(self.estimator.on_message(m, &mut |_| {})),
+                Message::Imu(i) => imu = Some(*i),
+                _ => {}
             }
-            Ok(None) => {}
-            Err(e) => errors.push(e),
-        }
-        let motors = self.bridge.on_estimate(&est);
-        out(Published::Motor(&motors));
-        let cmd = self.delayed(Some(motors));
-        if let Err(e) = self.sim.step(cmd.as_ref()) {
-            errors.push(e);
-        }
+        });
+        let motors = imu.and_then(
+            |i| match answer::<_, StateEstimate>(&mut self.estimator, (&i).into()) {
+                Ok(e) => e.and_then(|e| self.on_estimate(&e, &mut out, &mut fed)),
+                Err(e) => {
+                    fed(Err(e));
+                    None
+                }
+            },
+        );
+        let cmd = self.delayed(motors);
+        let stepped = match &cmd {
+            Some(c) => self.sim.on_message(c.into(), &mut |_| {}),
+            None => self.sim.step(None),
+        };
+        fed(stepped);
         errors
+    }
+
+    /// The estimate published, then the controller's and the bridge's answers to it: the
+    /// motor command.
+    fn on_estimate(
+        &mut self,
+        e: &StateEstimate,
+        out: &mut impl FnMut(Message<'_>),
+        fed: &mut impl FnMut(Result<(), NodeError>),
+    ) -> Option<MotorCommand> {
+        out(e.into());
+        let bridge = &mut self.bridge;
+        let r = self.controller.on_message(e.into(), &mut |a| {
+            out(a);
+            fed(bridge.on_message(a, &mut |_| {}));
+        });
+        fed(r);
+        let mut motors = None;
+        let r = self.bridge.on_message(e.into(), &mut |m| {
+            out(m);
+            if let Ok(c) = <&MotorCommand>::try_from(m) {
+                motors = Some(*c);
+            }
+        });
+        fed(r);
+        motors
     }
 
     /// The command the sim applies at this step: the one computed `motor_delay_steps`

@@ -1206,8 +1206,6 @@ fn shift_yaw(tr: &mut Trajectory, shift: f64) {
 }
 
 impl crate::Checkpointed for PlannerNode {
-    type State = PlannerState;
-
     fn checkpoint(&self) -> impl Serialize + '_ {
         &self.state
     }

@@ -24,7 +24,7 @@
 use crate::bridge::{BridgeNode, BridgeState};
 use crate::config::LoadedStack;
 use crate::controller::{ControllerNode, ControllerState};
-use crate::dataflow::{Port, ServicePorts, DATAFLOW, REPLAY};
+use crate::dataflow::{step_rank, Port, ServicePorts, DATAFLOW, REPLAY};
 use crate::estimator::{EstimatorNode, EstimatorNodeState};
 use crate::planner::{PlannerNode, PlannerState};
 use crate::{Node, NodeError};
@@ -156,14 +156,7 @@ pub struct Recorded<'a> {
     pub bytes: &'a [u8],
 }
 
-/// Decodes a payload of exactly `size_of::<T>()` bytes.
-pub fn decode<T: BusMessage>(b: &[u8]) -> Option<T> {
-    (b.len() == size_of::<T>()).then(|| {
-        // SAFETY: the length matches, every bit pattern of these plain-data types is a
-        // value (BusMessage contract), and read_unaligned copes with any alignment.
-        unsafe { core::ptr::read_unaligned(b.as_ptr().cast::<T>()) }
-    })
-}
+pub use aerobat_messages::decode;
 
 /// `header.stamp_ns` of a payload (every message starts with its header), ns.
 pub fn stamp_of(b: &[u8]) -> u64 {
@@ -175,22 +168,6 @@ pub fn stamp_of(b: &[u8]) -> u64 {
 pub fn seq_of(b: &[u8]) -> u64 {
     b.get(8..16)
         .map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
-}
-
-/// Feeding priority within one stamp (see the module docs): lower first.
-pub fn priority(topic: &str) -> u8 {
-    if topic == Trajectory::TOPIC.service
-        || topic == PlanStatus::TOPIC.service
-        || topic == MissionRequest::TOPIC.service
-    {
-        0
-    } else if topic == MocapPose::TOPIC.service {
-        1
-    } else if topic == AttitudeCommand::TOPIC.service {
-        2
-    } else {
-        3
-    }
 }
 
 /// The field (of `fields`) holding byte `off`, with the decoded values of both messages.
@@ -340,20 +317,70 @@ struct Nodes {
     ctl: Option<ControllerNode>,
     br: Option<BridgeNode>,
     pl: Option<PlannerNode>,
+    /// The topics each service reads ([`Service::inputs`]), in [`Service::ALL`] order.
+    inputs: [Vec<&'static str>; 4],
     /// Refused inputs per service, in [`Service::ALL`] order.
     refused: [usize; 4],
     out: Vec<(&'static str, Vec<u8>)>,
 }
 
+/// Feeds `m` to `node` (the replayed node of service `k` of [`Service::ALL`], if any)
+/// when the service reads its topic; what it publishes goes to `out`, a refusal to
+/// `refused`.
+fn give_to<N: Node>(node: &mut Option<N>, k: usize, m: Message<'_>, nodes: &mut Tally<'_>) {
+    let Some(n) = node.as_mut() else { return };
+    if !nodes.inputs[k].contains(&m.topic().service) {
+        return;
+    }
+    let out = &mut *nodes.out;
+    if n.on_message(m, &mut |o| out.push((o.topic().service, o.bytes().to_vec())))
+        .is_err()
+    {
+        nodes.refused[k] += 1;
+    }
+}
+
+/// The parts of [`Nodes`] that feeding a node writes to.
+struct Tally<'a> {
+    inputs: &'a [Vec<&'static str>; 4],
+    refused: &'a mut [usize; 4],
+    out: &'a mut Vec<(&'static str, Vec<u8>)>,
+}
+
 impl Nodes {
+    fn new(stack: &LoadedStack, set: &[Service]) -> Result<Self, ReplayError> {
+        fn build<N: Node>(
+            stack: &LoadedStack,
+            set: &[Service],
+            s: Service,
+        ) -> Result<Option<N>, ReplayError> {
+            set.contains(&s)
+                .then(|| N::from_stack(stack))
+                .transpose()
+                .map_err(|source| ReplayError::Node {
+                    service: N::SERVICE,
+                    source,
+                })
+        }
+        Ok(Nodes {
+            est: build(stack, set, Service::Estimator)?,
+            ctl: build(stack, set, Service::Controller)?,
+            br: build(stack, set, Service::Bridge)?,
+            pl: build(stack, set, Service::Planner)?,
+            inputs: Service::ALL.map(Service::inputs),
+            refused: [0; 4],
+            out: Vec::new(),
+        })
+    }
+
     fn snapshot(&self, stamp_ns: u64) -> Snapshot {
         Snapshot {
             format: SNAPSHOT_FORMAT.into(),
             stamp_ns,
-            estimator: self.est.as_ref().map(EstimatorNode::state),
-            controller: self.ctl.as_ref().map(ControllerNode::state),
-            bridge: self.br.as_ref().map(BridgeNode::state),
-            planner: self.pl.as_ref().map(PlannerNode::state),
+            estimator: self.est.as_ref().map(Node::state),
+            controller: self.ctl.as_ref().map(Node::state),
+            bridge: self.br.as_ref().map(Node::state),
+            planner: self.pl.as_ref().map(Node::state),
         }
     }
 
@@ -364,128 +391,80 @@ impl Nodes {
                 s.format
             )));
         }
-        let missing = |name: &str| {
-            ReplayError::Snapshot(format!(
-                "it holds no {name} state (save it with the {name} among the replayed services)"
-            ))
+        fn back<N: Node>(n: &mut Option<N>, state: &Option<N::State>) -> Result<(), ReplayError> {
+            let Some(n) = n.as_mut() else { return Ok(()) };
+            let name = N::SERVICE;
+            let state = state.as_ref().ok_or_else(|| {
+                ReplayError::Snapshot(format!(
+                    "it holds no {name} state (save it with the {name} among the replayed services)"
+                ))
+            })?;
+            n.restore(state).map_err(|source| ReplayError::Node {
+                service: name,
+                source,
+            })
+        }
+        back(&mut self.est, &s.estimator)?;
+        back(&mut self.ctl, &s.controller)?;
+        back(&mut self.br, &s.bridge)?;
+        back(&mut self.pl, &s.planner)
+    }
+
+    /// Feeds `m` to every replayed node that reads it, in [`Service::ALL`] order; with
+    /// `derived_estimates`, the estimates the estimator makes go on to their readers.
+    fn give(&mut self, m: Message<'_>, derived_estimates: bool) {
+        let start = self.out.len();
+        let mut t = Tally {
+            inputs: &self.inputs,
+            refused: &mut self.refused,
+            out: &mut self.out,
         };
-        let node = |service: &'static str| move |source| ReplayError::Node { service, source };
-        if let Some(n) = self.est.as_mut() {
-            n.restore(s.estimator.as_ref().ok_or_else(|| missing("estimator"))?)
-                .map_err(node(EstimatorNode::SERVICE))?;
+        give_to(&mut self.est, 0, m, &mut t);
+        give_to(&mut self.ctl, 1, m, &mut t);
+        give_to(&mut self.br, 2, m, &mut t);
+        give_to(&mut self.pl, 3, m, &mut t);
+        if !derived_estimates {
+            return;
         }
-        if let Some(n) = self.ctl.as_mut() {
-            n.restore(s.controller.as_ref().ok_or_else(|| missing("controller"))?)
-                .map_err(node(ControllerNode::SERVICE))?;
-        }
-        if let Some(n) = self.br.as_mut() {
-            n.restore(s.bridge.as_ref().ok_or_else(|| missing("bridge"))?)
-                .map_err(node(BridgeNode::SERVICE))?;
-        }
-        if let Some(n) = self.pl.as_mut() {
-            n.restore(s.planner.clone().ok_or_else(|| missing("planner"))?)
-                .map_err(node(PlannerNode::SERVICE))?;
-        }
-        Ok(())
-    }
-
-    fn on_estimate(&mut self, e: &StateEstimate) {
-        if let Some(n) = self.ctl.as_mut() {
-            match n.on_estimate(e) {
-                Ok(Some(a)) => self
-                    .out
-                    .push((AttitudeCommand::TOPIC.service, as_bytes(&a).to_vec())),
-                Ok(None) => {}
-                Err(_) => self.refused[1] += 1,
+        for i in start..self.out.len() {
+            if self.out[i].0 == StateEstimate::TOPIC.service {
+                let bytes = self.out[i].1.clone();
+                with_message(StateEstimate::TOPIC.service, &bytes, |e| self.give(e, false));
             }
         }
-        if let Some(n) = self.br.as_mut() {
-            let m = n.on_estimate(e);
-            self.out
-                .push((MotorCommand::TOPIC.service, as_bytes(&m).to_vec()));
-        }
     }
 
+    /// The planner's answer to the start mission of the config.
     fn answer(&mut self, req: &MissionRequest) {
-        if let Some(n) = self.pl.as_mut() {
-            let o = n.on_request(req);
-            if let Some(t) = &o.trajectory {
-                self.out
-                    .push((Trajectory::TOPIC.service, as_bytes(&**t).to_vec()));
-            }
-            self.out
-                .push((PlanStatus::TOPIC.service, as_bytes(&o.status).to_vec()));
-        }
+        let mut t = Tally {
+            inputs: &self.inputs,
+            refused: &mut self.refused,
+            out: &mut self.out,
+        };
+        give_to(&mut self.pl, 3, req.into(), &mut t);
     }
 
-    /// Feeds one recorded input to every node that reads it; `derived_estimates`: the
-    /// estimator's outputs go on to the controller and bridge.
+    /// Feeds one recorded input to every node that reads it (a payload that does not
+    /// decode is refused by each of them).
     fn feed(&mut self, r: &Recorded<'_>, derived_estimates: bool) {
-        let t = r.topic;
-        if t == MocapPose::TOPIC.service {
-            if let Some(n) = self.est.as_mut() {
-                match decode::<MocapPose>(r.bytes) {
-                    Some(m) if n.on_mocap(&m).is_ok() => {}
-                    _ => self.refused[0] += 1,
+        if with_message(r.topic, r.bytes, |m| self.give(m, derived_estimates)).is_none() {
+            let present = [
+                self.est.is_some(),
+                self.ctl.is_some(),
+                self.br.is_some(),
+                self.pl.is_some(),
+            ];
+            for k in 0..4 {
+                if present[k] && self.inputs[k].contains(&r.topic) {
+                    self.refused[k] += 1;
                 }
             }
-        } else if t == Imu::TOPIC.service {
-            let Some(n) = self.est.as_mut() else { return };
-            match decode::<Imu>(r.bytes).map(|m| n.on_imu(&m)) {
-                Some(Ok(e)) => {
-                    self.out
-                        .push((StateEstimate::TOPIC.service, as_bytes(&e).to_vec()));
-                    if derived_estimates {
-                        self.on_estimate(&e);
-                    }
-                }
-                _ => self.refused[0] += 1,
-            }
-        } else if t == StateEstimate::TOPIC.service {
-            match decode::<StateEstimate>(r.bytes) {
-                Some(e) => self.on_estimate(&e),
-                None => {
-                    self.refused[1] += usize::from(self.ctl.is_some());
-                    self.refused[2] += usize::from(self.br.is_some());
-                }
-            }
-        } else if t == AttitudeCommand::TOPIC.service {
-            if let Some(n) = self.br.as_mut() {
-                match decode::<AttitudeCommand>(r.bytes) {
-                    Some(m) if n.on_attitude_command(&m).is_ok() => {}
-                    _ => self.refused[2] += 1,
-                }
-            }
-        } else if t == Trajectory::TOPIC.service {
-            if let Some(n) = self.ctl.as_mut() {
-                if decode::<Trajectory>(r.bytes).map(|m| n.on_trajectory(&m).is_ok()) != Some(true) {
-                    self.refused[1] += 1;
-                }
-            }
-        } else if t == PlanStatus::TOPIC.service {
-            if let Some(n) = self.ctl.as_mut() {
-                if decode::<PlanStatus>(r.bytes).map(|m| n.on_plan_status(&m).is_ok()) != Some(true) {
-                    self.refused[1] += 1;
-                }
-            }
-        } else if t == MissionRequest::TOPIC.service {
-            let Some(m) = decode::<MissionRequest>(r.bytes) else {
-                self.refused[1] += usize::from(self.ctl.is_some());
-                self.refused[3] += usize::from(self.pl.is_some());
-                return;
-            };
-            if let Some(n) = self.ctl.as_mut() {
-                if n.on_mission_request(&m).is_err() {
-                    self.refused[1] += 1;
-                }
-            }
-            self.answer(&m);
         }
     }
 }
 
 /// The recorded inputs of `services` (without the topics in `skip`) stamped after
-/// `after_ns`, in feeding order (by stamp, then [`priority`], then recorded order):
+/// `after_ns`, in feeding order (by stamp, then [`step_rank`], then recorded order):
 /// indices into `recorded`.
 pub fn feed_order(
     recorded: &[Recorded<'_>],
@@ -502,7 +481,7 @@ pub fn feed_order(
         .iter()
         .enumerate()
         .filter(|(_, r)| inputs.contains(&r.topic))
-        .map(|(i, r)| (stamp_of(r.bytes), priority(r.topic), i))
+        .map(|(i, r)| (stamp_of(r.bytes), step_rank(r.topic), i))
         .filter(|(s, _, _)| after_ns.is_none_or(|a| *s > a))
         .collect();
     feed.sort_unstable();
@@ -590,28 +569,8 @@ pub fn replay(
     options: &Options<'_>,
 ) -> Result<Outcome, ReplayError> {
     let (set, added, derived) = replay_set(stack, services);
-    let has = |s: Service| set.contains(&s);
     let node = |service: &'static str| move |source| ReplayError::Node { service, source };
-    let mut nodes = Nodes {
-        est: has(Service::Estimator)
-            .then(|| EstimatorNode::from_stack(stack))
-            .transpose()
-            .map_err(node("estimator"))?,
-        ctl: has(Service::Controller)
-            .then(|| ControllerNode::from_stack(stack))
-            .transpose()
-            .map_err(node("controller"))?,
-        br: has(Service::Bridge)
-            .then(|| BridgeNode::from_stack(stack))
-            .transpose()
-            .map_err(node("bridge"))?,
-        pl: has(Service::Planner)
-            .then(|| PlannerNode::from_stack(stack))
-            .transpose()
-            .map_err(node("planner"))?,
-        refused: [0; 4],
-        out: Vec::new(),
-    };
+    let mut nodes = Nodes::new(stack, &set)?;
     let from = options.from.map(|s| s.stamp_ns);
     match options.from {
         Some(s) => nodes.restore(s)?,

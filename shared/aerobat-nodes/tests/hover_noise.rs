@@ -5,7 +5,7 @@
 
 use aerobat_convert::prelude::*;
 use aerobat_messages::*;
-use aerobat_nodes::lockstep::{Lockstep, Published};
+use aerobat_nodes::lockstep::Lockstep;
 use aerobat_nodes::StackConfig;
 use std::path::Path;
 
@@ -51,12 +51,12 @@ fn hover(observer: bool) -> HoverNoise {
         let errors = run.step(|p| {
             let inside = |t: u64| window.is_some_and(|(a, b)| (a..=b).contains(&t));
             match p {
-                Published::Trajectory(t) => {
+                Message::Trajectory(t) => {
                     let end = t.start_ns + s_to_ns(t.to_planner().unwrap().duration());
                     window = Some((end + s_to_ns(1.5), end + s_to_ns(5.0)));
                 }
-                Published::Truth(t) if inside(t.header.stamp_ns) => rates.push(t.omega),
-                Published::Motor(m) if inside(m.header.stamp_ns) => thrust.push(m.thrust),
+                Message::SimTruth(t) if inside(t.header.stamp_ns) => rates.push(t.omega),
+                Message::MotorCommand(m) if inside(m.header.stamp_ns) => thrust.push(m.thrust),
                 _ => {}
             }
         });

@@ -5,7 +5,7 @@
 
 use aerobat_convert::prelude::*;
 use aerobat_messages::*;
-use aerobat_nodes::lockstep::{Lockstep, Published};
+use aerobat_nodes::lockstep::Lockstep;
 use aerobat_nodes::StackConfig;
 use std::path::Path;
 
@@ -43,11 +43,11 @@ fn fly(mission: &str, vehicle: Option<&str>, extra_s: f64) -> Outcome {
     while run.time_ns() < end_ns && k < 60_000 {
         k += 1;
         let errors = run.step(|p| match p {
-            Published::Trajectory(t) => {
+            Message::Trajectory(t) => {
                 traj = Some((t.to_planner().unwrap(), t.start_ns));
                 end_ns = t.start_ns + s_to_ns(t.to_planner().unwrap().duration() + extra_s);
             }
-            Published::Truth(t) => {
+            Message::SimTruth(t) => {
                 truth = *t;
                 if t.landed == 0 {
                     flew = true;
@@ -68,13 +68,13 @@ fn fly(mission: &str, vehicle: Option<&str>, extra_s: f64) -> Outcome {
                     }
                 }
             }
-            Published::Estimate(e) if e.status == ESTIMATE_OK => {
+            Message::StateEstimate(e) if e.status == ESTIMATE_OK => {
                 let d = (0..3).map(|i| (e.pos[i] - truth.pos[i]).powi(2)).sum::<f64>();
                 esq += d;
                 en += 1;
             }
-            Published::Motor(m) if m.failsafe != FAILSAFE_NONE => failsafes += 1,
-            Published::PlanStatus(s) => assert_eq!(s.status, PLAN_OK, "{}", s.reason()),
+            Message::MotorCommand(m) if m.failsafe != FAILSAFE_NONE => failsafes += 1,
+            Message::PlanStatus(s) => assert_eq!(s.status, PLAN_OK, "{}", s.reason()),
             _ => {}
         });
         assert!(errors.is_empty(), "step {k}: {errors:?}");

@@ -23,7 +23,7 @@ fn flight(stack: &LoadedStack) -> Vec<(&'static str, Vec<u8>)> {
     let mut run = Lockstep::new(stack).unwrap();
     let mut out = Vec::new();
     while run.time_ns() < 3_000_000_000 {
-        let errors = run.step(|p| out.push((p.topic(), p.bytes().to_vec())));
+        let errors = run.step(|p| out.push((p.topic().service, p.bytes().to_vec())));
         assert!(errors.is_empty(), "{errors:?}");
     }
     out

@@ -29,7 +29,7 @@ fn backflip() -> Lockstep {
 /// Steps `run` `n` times, appending every published message (topic and bytes).
 fn fly(run: &mut Lockstep, n: usize, out: &mut Vec<(&'static str, Vec<u8>)>) {
     for _ in 0..n {
-        let errors = run.step(|p| out.push((p.topic(), p.bytes().to_vec())));
+        let errors = run.step(|p| out.push((p.topic().service, p.bytes().to_vec())));
         assert!(errors.is_empty(), "{errors:?}");
     }
 }

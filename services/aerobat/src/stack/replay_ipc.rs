@@ -55,14 +55,13 @@
 
 use super::supervisor::Supervisor;
 use crate::error::CliError;
-use aerobat_bus::{Bus, BusConfig, BusError, Control, EventLoop, Exit, Publisher, Subscriber};
-use aerobat_messages::{
-    as_bytes, AttitudeCommand, BusMessage, Imu, MissionRequest, MocapPose, MotorCommand, PlanStatus,
-    ServiceHealth, StateEstimate, Trajectory,
+use aerobat_bus::{
+    AnyPublisher, AnySubscriber, Bus, BusConfig, BusError, Control, EventLoop, Exit, Subscriber,
 };
+use aerobat_messages::{topic_by_service, BusMessage, ServiceHealth, StateEstimate, Topic};
 use aerobat_nodes::config::SupervisorConfig;
 use aerobat_nodes::replay::{
-    compare, decode, feed_order, replay_set, seq_of, stamp_of, Outcome, Recorded, Service, Snapshot,
+    compare, feed_order, replay_set, seq_of, stamp_of, Outcome, Recorded, Service, Snapshot,
 };
 use aerobat_nodes::{ClockMode, LoadedStack};
 use aerobat_runtime::RESTORE_ENV;
@@ -426,122 +425,59 @@ impl Pacer {
     }
 }
 
-fn sub<T: BusMessage>(bus: &Bus, topics: &[&str]) -> Result<Option<Subscriber<T>>, CliError> {
-    topics
-        .contains(&T::TOPIC.service)
-        .then(|| bus.subscriber::<T>())
-        .transpose()
-        .map_err(bus_err)
-}
-
-fn drain_into<T: BusMessage>(s: &Option<Subscriber<T>>, p: &mut Pacer) -> Result<usize, BusError> {
-    match s {
-        Some(s) => s.drain(|m| p.take(T::TOPIC.service, as_bytes(m))),
-        None => Ok(0),
-    }
+fn topic(service: &str) -> Result<&'static Topic, CliError> {
+    topic_by_service(service).ok_or_else(|| CliError::failure(format!("replay: `{service}` is not a topic")))
 }
 
 /// The replayer's subscribers to the set's outputs.
-struct Outputs {
-    estimate: Option<Subscriber<StateEstimate>>,
-    attitude: Option<Subscriber<AttitudeCommand>>,
-    motor: Option<Subscriber<MotorCommand>>,
-    trajectory: Option<Subscriber<Trajectory>>,
-    status: Option<Subscriber<PlanStatus>>,
-}
+struct Outputs(Vec<AnySubscriber>);
 
 impl Outputs {
     fn open(bus: &Bus, topics: &[&str]) -> Result<Self, CliError> {
-        Ok(Self {
-            estimate: sub(bus, topics)?,
-            attitude: sub(bus, topics)?,
-            motor: sub(bus, topics)?,
-            trajectory: sub(bus, topics)?,
-            status: sub(bus, topics)?,
-        })
+        let open = |t: &&str| AnySubscriber::open(bus, topic(t)?).map_err(bus_err);
+        Ok(Self(topics.iter().map(open).collect::<Result<_, _>>()?))
     }
 
     fn attach<'a>(&'a self, lp: &mut EventLoop<'_, 'a>) -> Result<(), CliError> {
-        macro_rules! on {
-            ($($f:ident),*) => {$(
-                if let Some(s) = &self.$f {
-                    lp.on_message(s).map_err(bus_err)?;
-                }
-            )*};
+        for s in &self.0 {
+            s.attach(lp).map_err(bus_err)?;
         }
-        on!(estimate, attitude, motor, trajectory, status);
         Ok(())
     }
 
     /// Takes every queued output into `p`; how many.
     fn drain(&self, p: &mut Pacer) -> Result<usize, BusError> {
-        Ok(drain_into(&self.estimate, p)?
-            + drain_into(&self.attitude, p)?
-            + drain_into(&self.motor, p)?
-            + drain_into(&self.trajectory, p)?
-            + drain_into(&self.status, p)?)
-    }
-}
-
-fn publisher<T: BusMessage>(bus: &Bus, topics: &[&str]) -> Result<Option<Publisher<T>>, CliError> {
-    topics
-        .contains(&T::TOPIC.service)
-        .then(|| bus.publisher::<T>())
-        .transpose()
-        .map_err(bus_err)
-}
-
-/// Decodes and publishes; `Ok(false)` when the payload does not decode (or nobody of the
-/// set reads the topic).
-fn send<T: BusMessage>(p: &Option<Publisher<T>>, bytes: &[u8]) -> Result<bool, BusError> {
-    match (p, decode::<T>(bytes)) {
-        (Some(p), Some(m)) => p.publish(&m).map(|_| true),
-        _ => Ok(false),
+        let mut n = 0;
+        for s in &self.0 {
+            let t = s.topic().service;
+            n += s.drain_bytes(|b| p.take(t, b))?;
+        }
+        Ok(n)
     }
 }
 
 /// The replayer's publishers of the fed inputs.
-struct Inputs {
-    imu: Option<Publisher<Imu>>,
-    mocap: Option<Publisher<MocapPose>>,
-    estimate: Option<Publisher<StateEstimate>>,
-    attitude: Option<Publisher<AttitudeCommand>>,
-    trajectory: Option<Publisher<Trajectory>>,
-    status: Option<Publisher<PlanStatus>>,
-    request: Option<Publisher<MissionRequest>>,
-}
+struct Inputs(Vec<AnyPublisher>);
 
 impl Inputs {
     /// The publishers of `topics`; the estimates' also wakes the controller once per
     /// outer period of `outer_period_ns` (ns), as the estimator's does.
     fn open(bus: &Bus, topics: &[&str], outer_period_ns: u64) -> Result<Self, CliError> {
-        let estimate = publisher::<StateEstimate>(bus, topics)?
-            .map(|p| p.with_period_event(bus, aerobat_messages::ESTIMATE_PERIOD_EVENT, outer_period_ns))
-            .transpose()
-            .map_err(bus_err)?;
-        Ok(Self {
-            imu: publisher(bus, topics)?,
-            mocap: publisher(bus, topics)?,
-            estimate,
-            attitude: publisher(bus, topics)?,
-            trajectory: publisher(bus, topics)?,
-            status: publisher(bus, topics)?,
-            request: publisher(bus, topics)?,
-        })
+        let open = |t: &&str| {
+            let topic = topic(t)?;
+            let event = (topic.service == StateEstimate::TOPIC.service)
+                .then_some((aerobat_messages::ESTIMATE_PERIOD_EVENT, outer_period_ns));
+            AnyPublisher::open(bus, topic, event).map_err(bus_err)
+        };
+        Ok(Self(topics.iter().map(open).collect::<Result<_, _>>()?))
     }
 
-    /// Publishes one recorded input; `Ok(false)` when it does not decode.
+    /// Publishes one recorded input; `Ok(false)` when it does not decode (or nobody of
+    /// the set reads the topic).
     fn publish(&self, r: &Recorded<'_>) -> Result<bool, BusError> {
-        let b = r.bytes;
-        match r.topic {
-            t if t == Imu::TOPIC.service => send(&self.imu, b),
-            t if t == MocapPose::TOPIC.service => send(&self.mocap, b),
-            t if t == StateEstimate::TOPIC.service => send(&self.estimate, b),
-            t if t == AttitudeCommand::TOPIC.service => send(&self.attitude, b),
-            t if t == Trajectory::TOPIC.service => send(&self.trajectory, b),
-            t if t == PlanStatus::TOPIC.service => send(&self.status, b),
-            t if t == MissionRequest::TOPIC.service => send(&self.request, b),
-            _ => Ok(false),
+        match self.0.iter().find(|p| p.topic().service == r.topic) {
+            Some(p) => p.publish_bytes(r.bytes),
+            None => Ok(false),
         }
     }
 }
