@@ -64,7 +64,7 @@ impl Shell<'_> {
     }
 
     fn take_command(&mut self, c: &AttitudeCommand) {
-        match self.node.on_attitude_command(c) {
+        match self.node.on_message(c.into(), &mut |_| {}) {
             Ok(()) => self.health.received(c.header.stamp_ns),
             Err(e) => {
                 self.health.received_refused();
@@ -88,7 +88,8 @@ impl Shell<'_> {
         let mut out = None;
         let node = &mut self.node;
         let got = match imu.drain(|s| {
-            if let Some(m) = node.on_imu(s) {
+            // the IMU path refuses nothing: it flies on what it has
+            if let Ok(Some(m)) = aerobat_nodes::answer::<_, aerobat_messages::MotorCommand>(node, s.into()) {
                 out = Some(m);
             }
         }) {
@@ -143,12 +144,17 @@ impl Shell<'_> {
             }
         }
         let rejected = self.node.rejected_count();
-        let out = self.node.on_estimate(e);
+        let out = aerobat_nodes::answer::<_, aerobat_messages::MotorCommand>(&mut self.node, e.into());
         self.drain_imu();
         if self.node.rejected_count() > rejected {
             self.health.rejected();
         }
-        self.send(&out);
+        match out {
+            Ok(Some(out)) => self.send(&out),
+            // the bridge answers every estimate; kept for a node that one day would not
+            Ok(None) => {}
+            Err(e) => self.warn(format_args!("estimate refused: {e}")),
+        }
     }
 
     fn send(&mut self, out: &aerobat_messages::MotorCommand) {

@@ -35,7 +35,7 @@ struct Shell {
 impl Shell {
     fn request(&mut self, r: &MissionRequest) {
         self.health.received(r.header.stamp_ns);
-        let r0 = self.node.on_mission_request(r);
+        let r0 = self.node.on_message(r.into(), &mut |_| {});
         self.warm.save(r.header.stamp_ns, &self.node);
         match r0 {
             Ok(()) => tracing::info!(request = r.request_id, "mission request"),
@@ -48,7 +48,7 @@ impl Shell {
 
     fn trajectory(&mut self, t: &Trajectory) {
         self.health.received(t.header.stamp_ns);
-        let r = self.node.on_trajectory(t);
+        let r = self.node.on_message(t.into(), &mut |_| {});
         self.warm.save(t.header.stamp_ns, &self.node);
         match r {
             Ok(()) => tracing::debug!(trajectory = t.trajectory_id, start_ns = t.start_ns, "trajectory"),
@@ -167,7 +167,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 result = wait_plan(sh, stamp);
             }
             let before = sh.node.stats();
-            let stepped = sh.node.on_estimate(e);
+            let stepped = aerobat_nodes::answer::<_, AttitudeCommand>(&mut sh.node, e.into());
             match &stepped {
                 Ok(_) => sh.health.received(stamp),
                 Err(_) => sh.health.received_refused(),

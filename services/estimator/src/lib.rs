@@ -53,7 +53,7 @@ fn take_mocap(node: &mut EstimatorNode, health: &mut Health, m: &MocapPose, hand
     if handled(m.header.stamp_ns) {
         return;
     }
-    match node.on_mocap(m) {
+    match node.on_message(m.into(), &mut |_| {}) {
         Ok(_) => health.received(m.header.stamp_ns),
         Err(e) => {
             health.received_refused();
@@ -123,8 +123,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
             if handled(s.header.stamp_ns) {
                 continue;
             }
-            match node.on_imu(&s) {
-                Ok(estimate) => {
+            match aerobat_nodes::answer::<_, StateEstimate>(&mut node, (&s).into()) {
+                Ok(Some(estimate)) => {
                     let stamp = s.header.stamp_ns;
                     if stamp / CHECKPOINT_PERIOD_NS != saved / CHECKPOINT_PERIOD_NS {
                         warm.save(stamp, &node);
@@ -138,6 +138,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                         publish(&out, health, &estimate);
                     }
                 }
+                Ok(None) => {}
                 Err(e) => {
                     health.received_refused();
                     aerobat_runtime::log_sparse(node.stats().imu_refused, "IMU sample refused", &e);
