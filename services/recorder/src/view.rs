@@ -13,9 +13,8 @@
 use aerobat_convert::prelude::*;
 use aerobat_math::Quat;
 use aerobat_messages::{
-    AttitudeCommand, BusMessage, MissionRequest, MocapPose, MotorCommand, SimTruth, StateEstimate, Trajectory,
+    with_message, AttitudeCommand, Message, MocapPose, MotorCommand, SimTruth, StateEstimate, Trajectory,
 };
-use aerobat_nodes::replay::decode;
 use foxglove::messages::{
     line_primitive, Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, LinePrimitive,
     Point3, Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
@@ -159,42 +158,42 @@ impl View {
     /// hands `out` the Foxglove messages now due. A payload that does not decode is ignored
     /// (the raw topic records it as it came).
     pub fn feed(&mut self, service: &str, stamp_ns: u64, bytes: &[u8], out: &mut impl FnMut(Out<'_>)) {
-        let mut new_paths = false;
-        if service == SimTruth::TOPIC.service {
-            let Some(t) = decode::<SimTruth>(bytes) else {
-                return;
-            };
-            self.truth = Some(t);
-        } else if service == StateEstimate::TOPIC.service {
-            let Some(e) = decode::<StateEstimate>(bytes) else {
-                return;
-            };
-            self.estimate = Some(e);
-        } else if service == MocapPose::TOPIC.service {
-            self.mocap = decode::<MocapPose>(bytes).or(self.mocap);
+        let new_paths = with_message(service, bytes, |m| match m {
+            Message::SimTruth(t) => {
+                self.truth = Some(*t);
+                Some(false)
+            }
+            Message::StateEstimate(e) => {
+                self.estimate = Some(*e);
+                Some(false)
+            }
+            Message::MocapPose(p) => {
+                self.mocap = Some(*p);
+                None
+            }
+            Message::MotorCommand(c) => {
+                self.motors = Some(*c);
+                None
+            }
+            Message::AttitudeCommand(c) => {
+                self.command = Some(*c);
+                None
+            }
+            Message::Trajectory(t) => {
+                self.set_plan(t);
+                Some(true)
+            }
+            Message::MissionRequest(r) => {
+                let n = (r.waypoint_count as usize).min(r.waypoints.len());
+                self.waypoints = r.waypoints[..n].iter().map(|w| w.position).collect();
+                Some(true)
+            }
+            _ => None,
+        });
+        // what did not decode, and topics that change no pose or path, end here
+        let Some(Some(new_paths)) = new_paths else {
             return;
-        } else if service == MotorCommand::TOPIC.service {
-            self.motors = decode::<MotorCommand>(bytes).or(self.motors);
-            return;
-        } else if service == AttitudeCommand::TOPIC.service {
-            self.command = decode::<AttitudeCommand>(bytes).or(self.command);
-            return;
-        } else if service == Trajectory::TOPIC.service {
-            let Some(t) = decode::<Trajectory>(bytes) else {
-                return;
-            };
-            self.set_plan(&t);
-            new_paths = true;
-        } else if service == MissionRequest::TOPIC.service {
-            let Some(m) = decode::<MissionRequest>(bytes) else {
-                return;
-            };
-            let n = (m.waypoint_count as usize).min(m.waypoints.len());
-            self.waypoints = m.waypoints[..n].iter().map(|w| w.position).collect();
-            new_paths = true;
-        } else {
-            return;
-        }
+        };
         if let Some(p) = self.body_position() {
             if stamp_ns >= self.next_flown_ns {
                 self.push_flown(p);
@@ -517,7 +516,7 @@ pub fn thrust_color(f: f64, f_min: f64, f_max: f64) -> Color {
 mod tests {
     use super::*;
     use aerobat_math::Vec3;
-    use aerobat_messages::{as_bytes, Header};
+    use aerobat_messages::{as_bytes, BusMessage, Header};
     use foxglove::Decode;
 
     fn truth(ns: u64, pos: [f64; 3], q: [f64; 4]) -> SimTruth {

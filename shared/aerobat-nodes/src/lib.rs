@@ -15,10 +15,12 @@
 //! | [`controller::ControllerNode`] | estimate, trajectory, plan status | attitude command (100 Hz) |
 //! | [`bridge::BridgeNode`] | estimate, attitude command | motor command (1 kHz) |
 //!
-//! **One constructor.** Every node is built from the loaded stack config by
+//! **One shape.** Every node implements [`Node`]: built from the loaded stack config by
 //! [`Node::from_stack`] (its vehicle, its own section and what it shares with other
-//! sections): the services, the lock-step runner and both replays build them the same
-//! way, so a config key reaches a node along one path.
+//! sections), one input at a time through [`Node::on_message`] with its outputs handed
+//! back in publish order, and its memory as one value ([`Node::State`]). The services,
+//! the lock-step runner and both replays wire nodes the same way, so a config key reaches
+//! a node along one path and a message reaches it through one door.
 //!
 //! **Which service reads and writes which topic** is declared once, in [`dataflow`]
 //! ([`dataflow::DATAFLOW`], one entry per name of [`SERVICES`], typed by the topic table

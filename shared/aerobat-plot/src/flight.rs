@@ -9,7 +9,10 @@
 
 use aerobat_convert::prelude::*;
 use aerobat_math::{FlatOutput, Quat, Vec3};
-use aerobat_messages::{AttitudeCommand, BusMessage, MotorCommand, SimTruth, StateEstimate, Trajectory};
+use aerobat_messages::{
+    topic_by_service, with_message, AttitudeCommand, BusMessage, Message, MotorCommand, SimTruth,
+    StateEstimate, Trajectory,
+};
 use std::collections::BTreeMap;
 
 /// Most reference samples per flown span ([`Flight::reference_samples`]).
@@ -106,15 +109,6 @@ pub struct Flight {
     pub window_ns: Option<(u64, u64)>,
 }
 
-/// Decodes one payload of type `T`: `None` unless the length is exactly `size_of::<T>()`.
-pub fn decode<T: BusMessage>(bytes: &[u8]) -> Option<T> {
-    (bytes.len() == size_of::<T>()).then(|| {
-        // SAFETY: the length matches, every bit pattern of these plain-data types is a
-        // value (BusMessage contract), and read_unaligned copes with any alignment.
-        unsafe { core::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) }
-    })
-}
-
 fn norm_q(q: [f64; 4]) -> Quat {
     Quat::from_array(q).normalized()
 }
@@ -122,8 +116,8 @@ fn norm_q(q: [f64; 4]) -> Quat {
 impl Flight {
     /// Decodes `(topic, payload)` pairs (payload without the CDR header, as
     /// `aerobat_recording::RecordedMessage::payload`). Topics the figures do not use are
-    /// ignored; payloads of the wrong size and invalid trajectories are counted in
-    /// [`Flight::problems`].
+    /// ignored; payloads of the wrong size (on any topic of the table) and invalid
+    /// trajectories are counted in [`Flight::problems`].
     pub fn from_messages<'a, I>(messages: I) -> Flight
     where
         I: IntoIterator<Item = (&'a str, &'a [u8])>,
@@ -134,25 +128,18 @@ impl Flight {
             let e = bad_size.entry(topic).or_insert((0, got, want));
             e.0 += 1;
         };
-        fn take<T: BusMessage>(
-            bytes: &[u8],
-            out: &mut Vec<T>,
-            bad: &mut impl FnMut(&'static str, usize, usize),
-        ) {
-            match decode::<T>(bytes) {
-                Some(m) => out.push(m),
-                None => bad(T::TOPIC.service, bytes.len(), size_of::<T>()),
-            }
-        }
         let mut trajectories: Vec<Trajectory> = Vec::new();
         for (topic, bytes) in messages {
-            match topic {
-                t if t == SimTruth::TOPIC.service => take(bytes, &mut f.truth, &mut bad),
-                t if t == StateEstimate::TOPIC.service => take(bytes, &mut f.estimates, &mut bad),
-                t if t == AttitudeCommand::TOPIC.service => take(bytes, &mut f.attitude_commands, &mut bad),
-                t if t == MotorCommand::TOPIC.service => take(bytes, &mut f.motor_commands, &mut bad),
-                t if t == Trajectory::TOPIC.service => take(bytes, &mut trajectories, &mut bad),
+            let taken = with_message(topic, bytes, |m| match m {
+                Message::SimTruth(t) => f.truth.push(*t),
+                Message::StateEstimate(e) => f.estimates.push(*e),
+                Message::AttitudeCommand(c) => f.attitude_commands.push(*c),
+                Message::MotorCommand(c) => f.motor_commands.push(*c),
+                Message::Trajectory(t) => trajectories.push(*t),
                 _ => {}
+            });
+            if let (None, Some(t)) = (taken, topic_by_service(topic)) {
+                bad(t.service, bytes.len(), t.size);
             }
         }
         for (topic, (n, got, want)) in bad_size {
