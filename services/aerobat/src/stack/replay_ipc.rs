@@ -469,7 +469,10 @@ impl Inputs {
                 .then_some((aerobat_messages::ESTIMATE_PERIOD_EVENT, outer_period_ns));
             AnyPublisher::open(bus, topic, event).map_err(bus_err)
         };
-        Ok(Self(topics.iter().map(open).collect::<Result<_, _>>()?))
+        let mut unique = topics.to_vec();
+        unique.sort_unstable();
+        unique.dedup(); // a topic several services read is published once
+        Ok(Self(unique.iter().map(open).collect::<Result<_, _>>()?))
     }
 
     /// Publishes one recorded input; `Ok(false)` when it does not decode (or nobody of
