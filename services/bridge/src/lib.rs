@@ -27,10 +27,8 @@ pub mod betaflight;
 pub use aerobat_math::frames;
 pub mod mavlink;
 
-use aerobat_bus::{BusError, Control, EventLoop, Exit, Subscriber, Wake};
-use aerobat_messages::{
-    AttitudeCommand, Imu, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK, HEALTH_STOPPING,
-};
+use aerobat_bus::{BusError, Control, EventLoop, Subscriber, Wake};
+use aerobat_messages::{AttitudeCommand, Imu, StateEstimate, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK};
 use aerobat_nodes::bridge::BridgeNode;
 use aerobat_nodes::Node;
 use aerobat_runtime::{wait_for, Health, HotPath, RuntimeError, ServiceArgs, HEALTH_PERIOD};
@@ -54,6 +52,8 @@ struct Shell<'a> {
     on_imu: bool,
     /// When the newest IMU sample was drained (wall clock): the IMU is alive.
     imu_seen: Option<std::time::Instant>,
+    /// `bridge.estimate_timeout_s`.
+    estimate_timeout: Duration,
     /// The node's checkpoint, saved with every motor command sent.
     warm: aerobat_runtime::checkpoint::Warm,
 }
@@ -157,6 +157,49 @@ impl Shell<'_> {
         }
     }
 
+    /// No estimate within `bridge.estimate_timeout_s`: first whatever is queued (a
+    /// wake-up can be late or, rarely, lost); only with no estimate at all is it a stale
+    /// estimate, flown on the IMU ([`Control::Stop`]: the loop polls it every
+    /// millisecond) or, without one either, open loop.
+    fn estimate_missed(
+        &mut self,
+        estimates: &Subscriber<StateEstimate>,
+        lockstep: bool,
+        step_timeout: Duration,
+    ) -> Control {
+        let r = estimates.drain(|e| self.on_estimate(e, lockstep, step_timeout));
+        match r {
+            Ok(0) if !lockstep => {
+                self.drain_commands();
+                // (the samples drained may all be short of the estimate timeout by their
+                // stamps, or the millisecond loop on the IMU drained them already: the
+                // IMU is alive either way)
+                if self.imu_alive(self.estimate_timeout) {
+                    self.on_imu = true;
+                    return Control::Stop;
+                }
+                // No IMU either: open loop on the stack's clock (the sim's, with the sim
+                // backend): the newest estimate's stamp plus the wall time since, rounded
+                // down to the sim's 1 ms step grid (the sim applies a command at the first
+                // step at or after its stamp). Before the first estimate there is no stack
+                // clock to stamp with and nothing was ever commanded: the motors stay idle
+                // (disarmed), and nothing is sent (a wall-clock stamp would not be the
+                // stack's time).
+                if let Some((t, at)) = self.last_estimate {
+                    let now = t + at.elapsed().as_nanos() as u64;
+                    let out = self.node.on_estimate_timeout(now - now % aerobat_nodes::STEP_NS);
+                    self.send(&out);
+                }
+            }
+            Ok(_) => {}
+            Err(e) => {
+                self.health.error();
+                self.warn(format_args!("estimates: {e}"));
+            }
+        }
+        Control::Continue
+    }
+
     fn send(&mut self, out: &aerobat_messages::MotorCommand) {
         self.warm.save(out.header.stamp_ns, &self.node);
         match self.backend.send(out) {
@@ -249,85 +292,48 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         imu: imu.as_ref(),
         on_imu: false,
         imu_seen: None,
+        estimate_timeout,
         warm,
     };
     let mut hot = HotPath::one_khz("bridge");
-    loop {
-        let on_imu = shell.on_imu;
-        let callback = |wake| {
-            match wake {
+    // on the IMU every millisecond while the estimates are missing (Shell::on_imu)
+    let polling = aerobat_runtime::Polling {
+        period: |sh: &Shell| sh.on_imu.then_some(Duration::from_millis(1)),
+        idle: |sh: &mut Shell| {
+            if sh.on_imu {
+                sh.drain_commands();
+                sh.drain_imu();
+            }
+        },
+    };
+    let result = aerobat_runtime::serve_polling(
+        &lp,
+        &mut shell,
+        |sh| &mut *sh.health,
+        polling,
+        |sh, wake| {
+            Ok(match wake {
                 Wake::Message(t) if t == on_estimate => {
-                    let r = hot.step(|| estimates.drain(|e| shell.on_estimate(e, lockstep, step_timeout)));
+                    let r = hot.step(|| estimates.drain(|e| sh.on_estimate(e, lockstep, step_timeout)));
                     if let Err(e) = r {
-                        shell.health.error();
-                        shell.warn(format_args!("estimates: {e}"));
+                        sh.health.error();
+                        sh.warn(format_args!("estimates: {e}"));
                     }
+                    Control::Continue
                 }
                 Wake::DeadlineMissed(t) if t == on_estimate => {
-                    // First whatever is queued (a wake-up can be late or, rarely, lost):
-                    // only with no estimate at all is it a stale estimate.
-                    let r = estimates.drain(|e| shell.on_estimate(e, lockstep, step_timeout));
-                    match r {
-                        Ok(0) if !lockstep => {
-                            shell.drain_commands();
-                            // (the samples drained may all be short of the estimate
-                            // timeout by their stamps, or the millisecond loop on the IMU
-                            // drained them already: the IMU is alive either way)
-                            if shell.imu_alive(estimate_timeout) {
-                                // on the IMU every millisecond until the estimates are back
-                                shell.on_imu = true;
-                                shell.health.maybe_publish();
-                                return Control::Stop;
-                            }
-                            // No IMU either: open loop on the stack's clock (the sim's, with
-                            // the sim backend): the newest estimate's stamp plus the wall time
-                            // since, rounded down to the sim's 1 ms step grid (the sim applies
-                            // a command at the first step at or after its stamp). Before the
-                            // first estimate there is no stack clock to stamp with and nothing
-                            // was ever commanded: the motors stay idle (disarmed), and nothing
-                            // is sent (a wall-clock stamp would not be the stack's time).
-                            if let Some((t, at)) = shell.last_estimate {
-                                let now = t + at.elapsed().as_nanos() as u64;
-                                let out = shell.node.on_estimate_timeout(now - now % aerobat_nodes::STEP_NS);
-                                shell.send(&out);
-                            }
-                        }
-                        Ok(_) => {}
-                        Err(e) => {
-                            shell.health.error();
-                            shell.warn(format_args!("estimates: {e}"));
-                        }
-                    }
+                    sh.estimate_missed(&estimates, lockstep, step_timeout)
                 }
                 // Lock-step without estimates: the sim holds; nothing to do.
-                _ => {}
-            }
-            shell.health.maybe_publish();
-            Control::Continue
-        };
-        let exit = if on_imu {
-            let exit = lp.run_once(Duration::from_millis(1), callback)?;
-            if shell.on_imu {
-                shell.drain_commands();
-                shell.drain_imu();
-            }
-            exit
-        } else {
-            lp.run(callback)?
-        };
-        match exit {
-            Exit::Interrupted | Exit::Handled => continue,
-            Exit::Stopped if shell.on_imu => continue,
-            Exit::Terminated | Exit::Stopped => break,
-        }
-    }
+                _ => Control::Continue,
+            })
+        },
+    );
     hot.report();
     tracing::info!(
         failsafes = shell.node.failsafe_count(),
         rejected = shell.node.rejected_count(),
         "stopping"
     );
-    shell.health.set_status(HEALTH_STOPPING);
-    shell.health.publish_now();
-    Ok(())
+    result
 }

@@ -428,17 +428,69 @@ pub fn serve<S: ?Sized>(
     health: fn(&mut S) -> &mut Health,
     mut turn: impl FnMut(&mut S, aerobat_bus::Wake) -> Result<(), RuntimeError>,
 ) -> Result<(), RuntimeError> {
-    use aerobat_bus::Control;
+    let polling = Polling {
+        period: |_: &S| None,
+        idle: |_: &mut S| {},
+    };
+    serve_polling(lp, shell, health, polling, |s, wake| {
+        turn(s, wake).map(|()| aerobat_bus::Control::Continue)
+    })
+}
+
+/// When a shell served by [`serve_polling`] also runs on a period of its own.
+pub struct Polling<P, I> {
+    /// The period the shell wants to run on now, if any (the bridge: 1 ms while it flies
+    /// on the IMU because the estimates stopped).
+    pub period: P,
+    /// Called after every wake-up (or elapsed period) while `period` gives one.
+    pub idle: I,
+}
+
+/// [`serve`] for a shell that at times runs on a period of its own: while
+/// `polling.period(shell)` gives one, each wait lasts at most that long and
+/// `polling.idle(shell)` runs after it. `turn` returning [`aerobat_bus::Control::Stop`]
+/// ends the current wait (to start polling); it ends the loop when no polling is wanted
+/// then.
+pub fn serve_polling<S: ?Sized, P, I>(
+    lp: &aerobat_bus::EventLoop,
+    shell: &mut S,
+    health: fn(&mut S) -> &mut Health,
+    mut polling: Polling<P, I>,
+    mut turn: impl FnMut(&mut S, aerobat_bus::Wake) -> Result<aerobat_bus::Control, RuntimeError>,
+) -> Result<(), RuntimeError>
+where
+    P: Fn(&S) -> Option<std::time::Duration>,
+    I: FnMut(&mut S),
+{
+    use aerobat_bus::{Control, Exit};
     let mut result = Ok(());
-    let waited = lp.run(|wake| {
-        if let Err(e) = turn(shell, wake) {
-            result = Err(e);
-            return Control::Stop;
+    let waited = loop {
+        let period = (polling.period)(shell);
+        let mut callback = |wake| match turn(shell, wake) {
+            Ok(c) => {
+                health(shell).maybe_publish();
+                c
+            }
+            Err(e) => {
+                result = Err(e);
+                Control::Stop
+            }
+        };
+        let exit = match period {
+            Some(p) => lp.run_once(p, &mut callback),
+            None => lp.run(&mut callback),
+        };
+        if period.is_some() && matches!(exit, Ok(Exit::Handled | Exit::Stopped)) && result.is_ok() {
+            (polling.idle)(shell);
         }
-        health(shell).maybe_publish();
-        Control::Continue
-    });
-    let result = waited.map_err(RuntimeError::from).and(result);
+        match exit {
+            Ok(Exit::Interrupted | Exit::Handled) if result.is_ok() => continue,
+            // the shell stopped the wait to poll
+            Ok(Exit::Stopped) if result.is_ok() && (polling.period)(shell).is_some() => continue,
+            other => break other,
+        }
+    };
+    let result = waited.map(drop).map_err(RuntimeError::from).and(result);
     let h = health(shell);
     h.set_status(if result.is_ok() {
         aerobat_messages::HEALTH_STOPPING

@@ -70,3 +70,67 @@ fn the_service_loop_ends_on_a_failed_turn_with_the_error_and_an_error_health() {
     sub.drain(|h| last = Some(*h)).unwrap();
     assert_eq!(last.expect("a health message").status, HEALTH_ERROR);
 }
+
+#[test]
+fn a_polling_shell_runs_on_its_period_between_wake_ups_until_it_stops_polling() {
+    use aerobat_bus::{Control, EventLoop, Wake};
+    use aerobat_messages::HEALTH_STOPPING;
+    use aerobat_runtime::{Health, Polling, RuntimeError};
+    use std::time::Duration;
+    struct Shell {
+        health: Health,
+        polling: bool,
+        idle_calls: u32,
+        ticks: u32,
+    }
+    // GIVEN a shell woken by a 100 ms timer that asks to poll every 1 ms at its first
+    // tick, stops polling after 20 idle calls, and ends the loop at its third tick or
+    // the first one after (when it is not polling)
+    let bus = Bus::new(BusConfig::isolated("serve-polling")).unwrap();
+    let sub = bus.subscriber::<ServiceHealth>().unwrap();
+    let waitset = bus.waitset().unwrap();
+    let mut lp = EventLoop::new(&waitset);
+    let tick = lp.every(Duration::from_millis(100)).unwrap();
+    let mut shell = Shell {
+        health: Health::new(&bus, "bridge").unwrap(),
+        polling: false,
+        idle_calls: 0,
+        ticks: 0,
+    };
+    let polling = Polling {
+        period: |s: &Shell| s.polling.then_some(Duration::from_millis(1)),
+        idle: |s: &mut Shell| {
+            s.idle_calls += 1;
+            s.polling = s.idle_calls < 20;
+        },
+    };
+    // WHEN it is served
+    let result = aerobat_runtime::serve_polling(
+        &lp,
+        &mut shell,
+        |s| &mut s.health,
+        polling,
+        |s, wake| -> Result<Control, RuntimeError> {
+            if wake != Wake::Tick(tick) {
+                return Ok(Control::Continue);
+            }
+            s.ticks += 1;
+            Ok(match s.ticks {
+                1 => {
+                    s.polling = true;
+                    Control::Stop
+                }
+                n if n >= 3 && !s.polling => Control::Stop,
+                _ => Control::Continue,
+            })
+        },
+    );
+    // THEN idle ran exactly the 20 times it polled, the loop went on after polling and
+    // ended at a later tick with a clean stop
+    assert!(result.is_ok(), "{result:?}");
+    assert_eq!(shell.idle_calls, 20);
+    assert!(shell.ticks >= 3 && !shell.polling);
+    let mut last = None;
+    sub.drain(|h| last = Some(*h)).unwrap();
+    assert_eq!(last.expect("a health message").status, HEALTH_STOPPING);
+}
