@@ -5,22 +5,36 @@
 use aerobat_nodes::lockstep::Lockstep;
 use aerobat_nodes::StackConfig;
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 struct Counting;
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
 
+thread_local! {
+    // Only the thread that runs the stack is counted: the test harness's own thread
+    // allocates while it books the test it started, and on a loaded machine it may do so
+    // late, inside the counted steps.
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTED.try_with(Cell::get).unwrap_or(false) {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -44,12 +58,14 @@ fn a_lockstep_flight_allocates_nothing_per_step() {
         assert!(e.is_empty());
     }
     // WHEN 5000 more steps fly through take-off, the climb and the landing
+    COUNTED.set(true);
     let before = ALLOCS.load(Ordering::Relaxed);
     for _ in 0..5000 {
         let e = run.step(|p| sink += p.bytes().len() as u64);
         assert!(e.is_empty());
     }
     let n = ALLOCS.load(Ordering::Relaxed) - before;
+    COUNTED.set(false);
     // THEN not one allocation happened
     assert!(sink > 0);
     assert_eq!(n, 0, "{n} allocations in 5000 steps");
