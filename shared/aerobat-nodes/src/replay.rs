@@ -427,9 +427,12 @@ impl Nodes {
             return;
         }
         for i in start..self.out.len() {
-            if self.out[i].0 == StateEstimate::TOPIC.service {
-                let bytes = self.out[i].1.clone();
-                with_message(StateEstimate::TOPIC.service, &bytes, |e| self.give(e, false));
+            // a copy on the stack, not of the bytes: the nodes fed next push to `out`
+            let derived = (self.out[i].0 == StateEstimate::TOPIC.service)
+                .then(|| decode::<StateEstimate>(&self.out[i].1))
+                .flatten();
+            if let Some(e) = derived {
+                self.give((&e).into(), false);
             }
         }
     }
