@@ -47,21 +47,10 @@ impl Hover {
 
 impl Reference for Hover {
     fn sample(&self, t: f64) -> FlatOutput {
-        hover_sample(&self.at, t)
+        self.at.held_at(t)
     }
     fn duration(&self) -> f64 {
         self.duration
-    }
-}
-
-/// `s` with every derivative zeroed and the time set to `t`: hovering at its position,
-/// heading and sigma.
-fn hover_sample(s: &FlatOutput, t: f64) -> FlatOutput {
-    FlatOutput {
-        t,
-        yaw: s.yaw,
-        sigma: s.sigma,
-        ..FlatOutput::hover(s.pos, s.yaw)
     }
 }
 
@@ -232,13 +221,7 @@ pub fn simulate(
         if !s.is_finite() {
             return Err(SimError::Diverged(t));
         }
-        let sample_at = |t: f64| {
-            if t <= duration {
-                reference.sample(t)
-            } else {
-                hover_sample(&last, t)
-            }
-        };
+        let sample_at = |t: f64| FlatOutput::along(|t| reference.sample(t), duration, t);
         let r = sample_at(t);
         let est = StateEstimate {
             pos: s.pos,

@@ -46,6 +46,29 @@ impl FlatOutput {
         }
     }
 
+    /// This sample held as a hover at time `t` (s): its position, heading and sigma with
+    /// every derivative zero (what a path flies past its end).
+    pub fn held_at(&self, t: f64) -> Self {
+        Self {
+            t,
+            yaw: self.yaw,
+            sigma: self.sigma,
+            ..Self::hover(self.pos, self.yaw)
+        }
+    }
+
+    /// The sample at time `t` (s) of a path of `duration` s that `sample` evaluates on
+    /// `[0, duration]`: past the end, the end sample held as a hover ([`FlatOutput::held_at`]).
+    /// The one rule every flier of a planned path uses (the stack's controller and the
+    /// in-process simulator), so their references agree bit for bit.
+    pub fn along(sample: impl Fn(f64) -> Self, duration: f64, t: f64) -> Self {
+        if t <= duration {
+            sample(t)
+        } else {
+            sample(duration).held_at(t)
+        }
+    }
+
     /// A hover sample at `pos` (m) with heading `yaw` (rad), upright.
     pub fn hover(pos: Vec3, yaw: f64) -> Self {
         Self {

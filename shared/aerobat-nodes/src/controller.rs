@@ -140,20 +140,9 @@ impl Plan {
     }
 
     /// The sample at trajectory time `t` (s); past the end the final sample as a hover
-    /// (all derivatives zero), as `aerobat_flight::simulate`.
+    /// ([`FlatOutput::along`], as `aerobat_flight::simulate`).
     fn sample_at(&self, t: f64) -> FlatOutput {
-        let d = self.duration();
-        if t <= d {
-            self.trajectory.sample(t)
-        } else {
-            let s = self.trajectory.sample(d);
-            FlatOutput {
-                t,
-                yaw: s.yaw,
-                sigma: s.sigma,
-                ..FlatOutput::hover(s.pos, s.yaw)
-            }
-        }
+        FlatOutput::along(|t| self.trajectory.sample(t), self.duration(), t)
     }
 
     /// The reference the outer loop flies at trajectory time `t` (s): position, velocity
@@ -225,11 +214,20 @@ pub struct ControllerStats {
     pub plans_given_up: u64,
 }
 
-/// Everything the controller node remembers, for [`ControllerNode::restore`] (serde).
+/// Everything the controller node remembers, for [`ControllerNode::restore`] (serde):
+/// the outer loop's memory and the node's own, which the node holds as it is.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ControllerState {
     /// The outer loop's memory.
     pub outer: OuterState,
+    /// The node's memory beside the outer loop.
+    pub flight: FlightMemory,
+}
+
+/// What the controller node remembers beside its outer loop: plans, requests, the
+/// step clock and counters.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FlightMemory {
     /// The trajectory flown (or flown last, when landed).
     pub active: Option<Plan>,
     /// The trajectory received that has not started yet.
@@ -259,15 +257,7 @@ pub struct ControllerNode {
     plan_delay_ns: u64,
     realtime: bool,
     outer: OuterLoop,
-    active: Option<Plan>,
-    next: Option<Plan>,
-    pending: Vec<PendingPlan>,
-    landed: bool,
-    last_period: Option<u64>,
-    last_update_ns: Option<u64>,
-    last_fly: Option<aerobat_control::AttitudeCommand>,
-    seq: u64,
-    stats: ControllerStats,
+    mem: FlightMemory,
 }
 
 impl ControllerNode {
@@ -308,15 +298,10 @@ impl ControllerNode {
             plan_delay_ns,
             realtime: false,
             outer,
-            active: None,
-            next: None,
-            pending,
-            landed: false,
-            last_period: None,
-            last_update_ns: None,
-            last_fly: None,
-            seq: 0,
-            stats: ControllerStats::default(),
+            mem: FlightMemory {
+                pending,
+                ..FlightMemory::default()
+            },
         })
     }
 
@@ -334,27 +319,27 @@ impl ControllerNode {
 
     /// The counters.
     pub fn stats(&self) -> ControllerStats {
-        self.stats
+        self.mem.stats
     }
 
     /// The trajectory flown (or flown last, when landed).
     pub fn active(&self) -> Option<&Plan> {
-        self.active.as_ref()
+        self.mem.active.as_ref()
     }
 
     /// The trajectory waiting for its start.
     pub fn next(&self) -> Option<&Plan> {
-        self.next.as_ref()
+        self.mem.next.as_ref()
     }
 
     /// Requests waiting for the planner, oldest first.
     pub fn pending(&self) -> &[PendingPlan] {
-        &self.pending
+        &self.mem.pending
     }
 
     /// True while a trajectory is active and no landing was detected since.
     pub fn is_flying(&self) -> bool {
-        self.active.is_some() && !self.landed
+        self.mem.active.is_some() && !self.mem.landed
     }
 
     /// Remembers a mission request: its trajectory is expected at `stamp + plan_delay`.
@@ -367,17 +352,17 @@ impl ControllerNode {
             start_ns: r.header.stamp_ns.saturating_add(self.plan_delay_ns),
             status_ok: false,
         };
-        if let Some(old) = self.pending.iter_mut().find(|q| q.request_id == p.request_id) {
+        if let Some(old) = self.mem.pending.iter_mut().find(|q| q.request_id == p.request_id) {
             *old = p;
             return Ok(());
         }
-        if self.pending.len() == MAX_PENDING {
+        if self.mem.pending.len() == MAX_PENDING {
             return Err(NodeError::Input(format!(
                 "MissionRequest {}: {MAX_PENDING} requests already wait for the planner",
                 r.request_id
             )));
         }
-        self.pending.push(p);
+        self.mem.pending.push(p);
         Ok(())
     }
 
@@ -393,21 +378,21 @@ impl ControllerNode {
             return Ok(PlanResolution::Planning);
         }
         let ok = s.status == aerobat_messages::PLAN_OK;
-        let tracked = self.pending.iter().any(|p| p.request_id == s.request_id);
+        let tracked = self.mem.pending.iter().any(|p| p.request_id == s.request_id);
         self.resolve_earlier(s.request_id, None);
         if !tracked {
             return Ok(PlanResolution::Unknown);
         }
-        let arrived = [&self.next, &self.active]
+        let arrived = [&self.mem.next, &self.mem.active]
             .into_iter()
             .flatten()
             .any(|p| p.request_id == s.request_id && p.trajectory_id == s.trajectory_id);
         if ok && !arrived {
-            if let Some(p) = self.pending.iter_mut().find(|p| p.request_id == s.request_id) {
+            if let Some(p) = self.mem.pending.iter_mut().find(|p| p.request_id == s.request_id) {
                 p.status_ok = true;
             }
         } else {
-            self.pending.retain(|p| p.request_id != s.request_id);
+            self.mem.pending.retain(|p| p.request_id != s.request_id);
         }
         Ok(if ok {
             PlanResolution::Ok
@@ -422,12 +407,13 @@ impl ControllerNode {
     /// start, and the start mission (request 0) for any other request.
     fn resolve_earlier(&mut self, id: u64, start_ns: Option<u64>) {
         let start = self
+            .mem
             .pending
             .iter()
             .find(|p| p.request_id == id)
             .map(|p| p.start_ns)
             .or(start_ns);
-        self.pending.retain(|p| {
+        self.mem.pending.retain(|p| {
             p.request_id == id || (start.is_none_or(|s| p.start_ns > s) && !(p.request_id == 0 && id != 0))
         });
     }
@@ -439,15 +425,16 @@ impl ControllerNode {
     pub fn on_trajectory(&mut self, t: &Trajectory) -> Result<(), NodeError> {
         let trajectory = t.to_planner()?;
         self.resolve_earlier(t.request_id, Some(t.start_ns));
-        self.pending.retain(|p| p.request_id != t.request_id);
+        self.mem.pending.retain(|p| p.request_id != t.request_id);
         if self
+            .mem
             .active
             .as_ref()
             .is_some_and(|a| a.trajectory_id == t.trajectory_id && a.start_ns == t.start_ns)
         {
             return Ok(());
         }
-        self.next = Some(Plan {
+        self.mem.next = Some(Plan {
             stamp_ns: t.header.stamp_ns,
             seq: t.header.seq,
             trajectory_id: t.trajectory_id,
@@ -462,7 +449,8 @@ impl ControllerNode {
     /// status, or the trajectory, of the earliest pending request whose trajectory is to
     /// start at or before the stamp. `None`: step.
     pub fn plan_wait(&self, stamp_ns: u64) -> Option<PlanWait> {
-        self.pending
+        self.mem
+            .pending
             .iter()
             .filter(|p| p.start_ns <= stamp_ns)
             .min_by_key(|p| p.start_ns)
@@ -486,11 +474,11 @@ impl ControllerNode {
     /// controller flies on with what it has; a trajectory that still comes is taken.
     /// Returns whether it was pending.
     pub fn give_up_plan(&mut self, request_id: u64) -> bool {
-        let n = self.pending.len();
-        self.pending.retain(|p| p.request_id != request_id);
-        let given_up = self.pending.len() != n;
+        let n = self.mem.pending.len();
+        self.mem.pending.retain(|p| p.request_id != request_id);
+        let given_up = self.mem.pending.len() != n;
         if given_up {
-            self.stats.plans_given_up += 1;
+            self.mem.stats.plans_given_up += 1;
         }
         given_up
     }
@@ -500,16 +488,16 @@ impl ControllerNode {
     /// last step. Never twice in one period.
     pub fn is_outer_step(&self, stamp_ns: u64) -> bool {
         let idx = stamp_ns / self.period_ns;
-        let new_period = self.last_period.is_none_or(|l| idx > l);
+        let new_period = self.mem.last_period.is_none_or(|l| idx > l);
         new_period && (self.realtime || stamp_ns.is_multiple_of(self.period_ns))
     }
 
     /// The plan flown at `stamp_ns`: the next one once its start is reached, else the
     /// active one.
     fn plan_at(&self, stamp_ns: u64) -> Option<&Plan> {
-        match &self.next {
+        match &self.mem.next {
             Some(n) if n.start_ns <= stamp_ns => Some(n),
-            _ => self.active.as_ref().filter(|a| a.start_ns <= stamp_ns),
+            _ => self.mem.active.as_ref().filter(|a| a.start_ns <= stamp_ns),
         }
     }
 
@@ -529,7 +517,7 @@ impl ControllerNode {
         } else {
             Quat::IDENTITY
         };
-        self.last_fly = None;
+        self.mem.last_fly = None;
         self.command(AttitudeCommand {
             header: Header::new(stamp_ns, 0),
             q_d: q.to_array(),
@@ -544,16 +532,16 @@ impl ControllerNode {
 
     /// Sets the sequence number and counts the step.
     fn command(&mut self, mut c: AttitudeCommand) -> AttitudeCommand {
-        c.header.seq = self.seq;
-        self.seq += 1;
-        self.stats.steps += 1;
+        c.header.seq = self.mem.seq;
+        self.mem.seq += 1;
+        self.mem.stats.steps += 1;
         c
     }
 
     /// The last command flown again, stamped `stamp_ns`, `held = 1`; idle when there is
     /// none.
     fn repeat(&mut self, stamp_ns: u64, e: &StateEstimate) -> AttitudeCommand {
-        match self.last_fly {
+        match self.mem.last_fly {
             Some(c) => {
                 let mut m = AttitudeCommand::from_control(Header::new(stamp_ns, 0), &c);
                 m.held = 1;
@@ -575,26 +563,26 @@ impl ControllerNode {
         if !self.is_outer_step(stamp) {
             return Ok(None);
         }
-        self.last_period = Some(stamp / self.period_ns);
+        self.mem.last_period = Some(stamp / self.period_ns);
         // a trajectory due now becomes active
-        if self.next.as_ref().is_some_and(|n| n.start_ns <= stamp) {
+        if self.mem.next.as_ref().is_some_and(|n| n.start_ns <= stamp) {
             if !self.is_flying() {
                 self.outer.reset();
-                self.last_update_ns = None;
-                self.last_fly = None;
+                self.mem.last_update_ns = None;
+                self.mem.last_fly = None;
             }
-            self.active = self.next.take();
-            self.landed = false;
-            self.stats.activations += 1;
+            self.mem.active = self.mem.next.take();
+            self.mem.landed = false;
+            self.mem.stats.activations += 1;
         }
-        let Some(plan) = self.active.as_ref().filter(|_| !self.landed) else {
+        let Some(plan) = self.mem.active.as_ref().filter(|_| !self.mem.landed) else {
             return Ok(Some(self.idle(stamp, e)));
         };
         if !e.is_usable() {
-            if self.last_fly.is_none() {
+            if self.mem.last_fly.is_none() {
                 return Ok(Some(self.idle(stamp, e)));
             }
-            self.stats.unusable_estimates += 1;
+            self.mem.stats.unusable_estimates += 1;
             return Ok(Some(self.repeat(stamp, e)));
         }
         let t = plan.time_at(stamp);
@@ -606,30 +594,30 @@ impl ControllerNode {
                 && e.pos[2].abs() <= self.cfg.landed_height_m
                 && speed < self.cfg.landed_speed_mps
             {
-                self.landed = true;
-                self.stats.landings += 1;
+                self.mem.landed = true;
+                self.mem.stats.landings += 1;
                 return Ok(Some(self.idle(stamp, e)));
             }
         }
         let r = plan.reference(t, self.cfg.feedforward_lead_s);
-        let dt = match self.last_update_ns {
+        let dt = match self.mem.last_update_ns {
             Some(prev) if stamp > prev => ((stamp - prev) as f64 * 1e-9).min(MAX_OUTER_DT_S),
             _ => self.period_ns as f64 * 1e-9,
         };
         match self.outer.update(&e.to_control_state(), &r, dt) {
             Ok(c) => {
-                self.last_update_ns = Some(stamp);
-                self.last_fly = Some(c);
+                self.mem.last_update_ns = Some(stamp);
+                self.mem.last_fly = Some(c);
                 let m = AttitudeCommand::from_control(Header::new(stamp, 0), &c);
                 if m.validate().is_err() {
                     // cannot happen (the loop checks its outputs); never publish it
-                    self.stats.failed_steps += 1;
+                    self.mem.stats.failed_steps += 1;
                     return Ok(Some(self.repeat(stamp, e)));
                 }
                 Ok(Some(self.command(m)))
             }
             Err(_) => {
-                self.stats.failed_steps += 1;
+                self.mem.stats.failed_steps += 1;
                 Ok(Some(self.repeat(stamp, e)))
             }
         }
@@ -639,15 +627,7 @@ impl ControllerNode {
     pub fn state(&self) -> ControllerState {
         ControllerState {
             outer: self.outer.state(),
-            active: self.active.clone(),
-            next: self.next.clone(),
-            pending: self.pending.clone(),
-            landed: self.landed,
-            last_period: self.last_period,
-            last_update_ns: self.last_update_ns,
-            last_fly: self.last_fly,
-            seq: self.seq,
-            stats: self.stats,
+            flight: self.mem.clone(),
         }
     }
 
@@ -658,66 +638,46 @@ impl ControllerNode {
     /// are pending.
     pub fn restore(&mut self, s: &ControllerState) -> Result<(), NodeError> {
         let bad = |why: String| NodeError::Input(format!("controller state: {why}"));
-        for (name, p) in [("active", &s.active), ("next", &s.next)] {
+        let m = &s.flight;
+        for (name, p) in [("active", &m.active), ("next", &m.next)] {
             if let Some(p) = p {
                 p.to_message()
                     .map_err(|e| bad(format!("{name} trajectory: {e}")))?;
             }
         }
-        if s.pending.len() > MAX_PENDING {
+        if m.pending.len() > MAX_PENDING {
             return Err(bad(format!(
                 "{} pending requests, at most {MAX_PENDING}",
-                s.pending.len()
+                m.pending.len()
             )));
         }
-        if let Some(c) = &s.last_fly {
+        if let Some(c) = &m.last_fly {
             AttitudeCommand::from_control(Header::default(), c)
                 .validate()
                 .map_err(|e| bad(format!("last command: {e}")))?;
         }
         self.outer.restore(&s.outer).map_err(|e| bad(e.to_string()))?;
-        self.active = s.active.clone();
-        self.next = s.next.clone();
-        self.pending.clear();
-        self.pending.extend_from_slice(&s.pending);
-        self.landed = s.landed;
-        self.last_period = s.last_period;
-        self.last_update_ns = s.last_update_ns;
-        self.last_fly = s.last_fly;
-        self.seq = s.seq;
-        self.stats = s.stats;
+        self.mem = m.clone();
+        // room for MAX_PENDING requests, as a new node has: none allocates on arrival
+        let room = MAX_PENDING.saturating_sub(self.mem.pending.len());
+        self.mem.pending.reserve_exact(room);
         Ok(())
     }
 }
 
-/// Serialises as [`ControllerState`] (same fields, same order), borrowing the node.
+/// Serialises as [`ControllerState`], borrowing the node's memory (no `serde(flatten)`
+/// anywhere here: checkpoints are postcard, which has no maps of unknown length).
 #[derive(Serialize)]
 struct ControllerView<'a> {
     outer: OuterState,
-    active: &'a Option<Plan>,
-    next: &'a Option<Plan>,
-    pending: &'a [PendingPlan],
-    landed: bool,
-    last_period: Option<u64>,
-    last_update_ns: Option<u64>,
-    last_fly: Option<aerobat_control::AttitudeCommand>,
-    seq: u64,
-    stats: ControllerStats,
+    flight: &'a FlightMemory,
 }
 
 impl crate::Checkpointed for ControllerNode {
     fn checkpoint(&self) -> impl Serialize + '_ {
         ControllerView {
             outer: self.outer.state(),
-            active: &self.active,
-            next: &self.next,
-            pending: &self.pending,
-            landed: self.landed,
-            last_period: self.last_period,
-            last_update_ns: self.last_update_ns,
-            last_fly: self.last_fly,
-            seq: self.seq,
-            stats: self.stats,
+            flight: &self.mem,
         }
     }
 

@@ -125,7 +125,7 @@ fn a_tampered_state_diverges_at_the_first_step_after_it() {
     )
     .unwrap();
     let mut snap = full.snapshot.unwrap();
-    snap.controller.as_mut().unwrap().seq += 1;
+    snap.controller.as_mut().unwrap().flight.seq += 1;
     // WHEN the controller is replayed from it
     let mid = replay(
         &stack,
