@@ -16,9 +16,10 @@
 
 use crate::ardupilot_json::{self as json, Frame, JsonState, PhysicsClock, PwmMap, Sequencer, ServoPacket};
 use crate::Shell;
+use aerobat_bus::Control;
 use aerobat_bus::{Bus, Publisher};
 use aerobat_messages::MotorCommand;
-use aerobat_runtime::RuntimeError;
+use aerobat_runtime::{serve_clocked, RuntimeError};
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
@@ -152,11 +153,11 @@ impl Shell<'_> {
         let mut buf = [0u8; 256];
         let mut last_packet = Instant::now();
         self.publish();
-        while !bus.termination_requested() {
+        let served = serve_clocked(bus, self, Shell::health, |s| {
             match link.sock.recv_from(&mut buf) {
                 Ok((n, from)) => {
                     last_packet = Instant::now();
-                    self.json_packet(link, motors, &buf[..n], from);
+                    s.json_packet(link, motors, &buf[..n], from);
                 }
                 Err(e)
                     if matches!(
@@ -166,18 +167,19 @@ impl Shell<'_> {
                 {
                     // the firmware pauses (boot, waiting for its MAVLink link): no step;
                     // the health heartbeat still goes
-                    self.health.maybe_publish();
-                    if link.seq.counts.stepped > 0 && last_packet.elapsed() >= self.timeout {
-                        self.commands_missing(true);
+                    s.health.maybe_publish();
+                    if link.seq.counts.stepped > 0 && last_packet.elapsed() >= s.timeout {
+                        s.commands_missing(true);
                     }
                 }
                 Err(e) => {
-                    self.health.error();
-                    self.warn(format_args!("UDP servo packets: {e}"));
+                    s.health.error();
+                    s.warn(format_args!("UDP servo packets: {e}"));
                     std::thread::sleep(POLL);
                 }
             }
-        }
+            Ok(Control::Continue)
+        });
         let c = link.seq.counts;
         tracing::info!(
             stepped = c.stepped,
@@ -187,6 +189,6 @@ impl Shell<'_> {
             malformed = c.malformed,
             "ArduPilot JSON link"
         );
-        Ok(())
+        served
     }
 }

@@ -19,10 +19,11 @@
 
 use crate::Shell;
 use aerobat_betaflight::sitl::{self, FdmPacket, ServoPacket};
+use aerobat_bus::Control;
 use aerobat_bus::{Bus, Publisher, Subscriber};
 use aerobat_math::Vec3;
 use aerobat_messages::{AutopilotStatus, MotorCommand, AP_STEP_CONNECTED, AP_STEP_DISCONNECTED};
-use aerobat_runtime::RuntimeError;
+use aerobat_runtime::{serve_clocked, RuntimeError};
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 
 /// The firmware's address (SITL sends to and listens on loopback).
@@ -150,7 +151,7 @@ impl Shell<'_> {
         let mut done = 1u64;
         let mut silent_steps = 0u64;
         self.publish();
-        while !bus.termination_requested() {
+        let served = serve_clocked(bus, self, Shell::health, |s| {
             aerobat_runtime::sleep_until_ns(t0 + done * aerobat_nodes::STEP_NS);
             periods.tick();
             let _ = status.drain(|s| {
@@ -169,35 +170,36 @@ impl Shell<'_> {
                 link.firmware_up = up;
             });
             if link.drain() {
-                self.health.received(self.node.time_ns());
+                s.health.received(s.node.time_ns());
                 silent_steps = 0;
-                self.commands_missing(false);
+                s.commands_missing(false);
             } else {
                 silent_steps += 1;
-                if silent_steps >= self.timeout.as_millis() as u64 {
-                    self.commands_missing(true);
+                if silent_steps >= s.timeout.as_millis() as u64 {
+                    s.commands_missing(true);
                 }
             }
             let due = (aerobat_runtime::monotonic_ns() - t0) / aerobat_nodes::STEP_NS + 1;
             let behind = due.saturating_sub(done);
             for _ in 0..behind.min(5) {
-                let cmd = self.firmware_command(link, reversible);
-                self.step(Some(&cmd));
+                let cmd = s.firmware_command(link, reversible);
+                s.step(Some(&cmd));
                 let r = motors.publish(&cmd);
-                self.sent(r);
-                self.publish();
+                s.sent(r);
+                s.publish();
                 if link.firmware_up {
-                    self.send_state(link);
+                    s.send_state(link);
                 }
             }
             done = if behind > 5 { due } else { done + behind.min(5) };
-        }
+            Ok(Control::Continue)
+        });
         tracing::info!(
             received = link.received,
             refused = link.refused,
             "1 kHz tick period: {}",
             periods.report()
         );
-        Ok(())
+        served
     }
 }

@@ -36,12 +36,13 @@ pub mod px4_hil;
 
 use pause::Pause;
 
+use aerobat_bus::Control;
 use aerobat_bus::{Bus, BusError, Publisher, Subscriber};
 use aerobat_messages::{Imu, MocapPose, MotorCommand, SimTruth, Trajectory};
-use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK, HEALTH_STOPPING};
+use aerobat_messages::{HEALTH_DEGRADED, HEALTH_OK};
 use aerobat_nodes::sim::SimNode;
 use aerobat_nodes::{Node, STEP_NS};
-use aerobat_runtime::{wait_for, Health, HotPath, RuntimeError, ServiceArgs};
+use aerobat_runtime::{serve_clocked, wait_for, Health, HotPath, RuntimeError, ServiceArgs};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -60,6 +61,11 @@ struct Shell<'a> {
 }
 
 impl Shell<'_> {
+    /// The shell's health, for [`serve_clocked`].
+    fn health(s: &mut Self) -> &mut Health {
+        s.health
+    }
+
     fn warn(&mut self, what: std::fmt::Arguments) {
         self.warnings.warn(what);
     }
@@ -162,22 +168,31 @@ impl Shell<'_> {
     /// Lock-step: publish step `k`, then wait for the command computed from step
     /// `k - motor_delay_steps` (newer ones that arrive meanwhile are queued). Simulated
     /// time pauses while the flight is over ([`pause`]).
-    fn lockstep(&mut self, bus: &Bus, commands: &Subscriber<MotorCommand>, plans: &Subscriber<Trajectory>) {
+    fn lockstep(
+        &mut self,
+        bus: &Bus,
+        commands: &Subscriber<MotorCommand>,
+        plans: &Subscriber<Trajectory>,
+    ) -> Result<(), RuntimeError> {
         let delay = self.node.config().motor_delay_steps;
         let mut queue: VecDeque<MotorCommand> = VecDeque::with_capacity(2 * delay as usize + 4);
         let mut hot = HotPath::one_khz("sim");
         let mut pause = Pause::default();
-        while !bus.termination_requested() {
+        let served = serve_clocked(bus, self, Shell::health, |s| {
             let _ = plans.drain(|t| pause.plan(t.start_ns, t.duration()));
-            if pause.over(self.node.time_ns(), self.node.landed(), self.armed) {
-                self.paused(bus, plans, &mut pause);
-                continue;
+            if pause.over(s.node.time_ns(), s.node.landed(), s.armed) {
+                s.paused(bus, plans, &mut pause);
+                return Ok(Control::Continue);
             }
-            if !hot.step(|| self.lockstep_step(bus, commands, &mut queue, delay)) {
-                break;
-            }
-        }
+            Ok(
+                match hot.step(|| s.lockstep_step(bus, commands, &mut queue, delay)) {
+                    true => Control::Continue,
+                    false => Control::Stop,
+                },
+            )
+        });
         hot.report();
+        served
     }
 
     /// Holds simulated time while the flight is over: heartbeats, waits for a plan.
@@ -266,42 +281,43 @@ impl Shell<'_> {
         // the newest command received, applied at the first step at or after its stamp
         let mut pending: Option<MotorCommand> = None;
         self.publish();
-        while !bus.termination_requested() {
+        let served = serve_clocked(bus, self, Shell::health, |s| {
             aerobat_runtime::sleep_until_ns(t0 + done * STEP_NS);
             periods.tick();
             hot.step(|| {
                 let mut newest = None;
-                let health = &mut *self.health;
+                let health = &mut *s.health;
                 if let Err(e) = commands.drain(|c| {
                     health.received(c.header.stamp_ns);
                     newest = Some(*c);
                 }) {
-                    self.health.error();
-                    self.warn(format_args!("motor commands: {e}"));
+                    s.health.error();
+                    s.warn(format_args!("motor commands: {e}"));
                 }
-                let k = self.node.step_index();
+                let k = s.node.step_index();
                 if newest.is_some() {
                     last_command_step = k;
-                    self.commands_missing(false);
+                    s.commands_missing(false);
                     pending = newest;
                 } else if k.saturating_sub(last_command_step) >= stale_steps {
-                    self.commands_missing(true);
+                    s.commands_missing(true);
                 }
                 let due = (aerobat_runtime::monotonic_ns() - t0) / STEP_NS + 1;
                 let behind = due.saturating_sub(done);
                 let n = behind.min(5);
                 for _ in 0..n {
-                    let now = self.node.time_ns();
+                    let now = s.node.time_ns();
                     let cmd = pending.take_if(|c| c.header.stamp_ns <= now);
-                    self.step(cmd.as_ref());
-                    self.publish();
+                    s.step(cmd.as_ref());
+                    s.publish();
                 }
                 done = if behind > 5 { due } else { done + n };
             });
-        }
+            Ok(Control::Continue)
+        });
         tracing::info!("1 kHz tick period: {}", periods.report());
         hot.report();
-        Ok(())
+        served
     }
 }
 
@@ -423,13 +439,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         }
         Some(commands) if lockstep => {
             let plans = bus.polled_subscriber::<Trajectory>()?;
-            shell.lockstep(&bus, commands, &plans)
+            shell.lockstep(&bus, commands, &plans)?
         }
         Some(commands) => shell.realtime(&bus, commands)?,
     }
     let (k, crashes) = (shell.node.step_index(), shell.node.crashes());
     tracing::info!(step = k, crashes, "stopping");
-    health.set_status(HEALTH_STOPPING);
-    health.publish_now();
     Ok(())
 }

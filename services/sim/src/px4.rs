@@ -16,9 +16,10 @@
 
 use crate::px4_hil::{self as hil, Actuators, Lockstep};
 use crate::Shell;
+use aerobat_bus::Control;
 use aerobat_bus::{Bus, Publisher};
 use aerobat_messages::MotorCommand;
-use aerobat_runtime::RuntimeError;
+use aerobat_runtime::{serve_clocked, RuntimeError};
 use mavlink::dialects::ardupilotmega::{
     GpsFixType, HilSensorUpdatedFlags, MavMessage, HIL_GPS_DATA, HIL_SENSOR_DATA,
 };
@@ -288,24 +289,25 @@ impl Shell<'_> {
         motors: &Publisher<MotorCommand>,
     ) -> Result<(), RuntimeError> {
         self.publish();
-        while !bus.termination_requested() {
+        let served = serve_clocked(bus, self, Shell::health, |s| {
             match link.listener.accept() {
                 Ok((stream, from)) => {
-                    tracing::info!(%from, step = self.node.step_index(), "PX4 connected");
-                    self.px4_session(bus, link, motors, stream);
-                    tracing::info!(step = self.node.step_index(), "PX4 disconnected: the world holds");
+                    tracing::info!(%from, step = s.node.step_index(), "PX4 connected");
+                    s.px4_session(bus, link, motors, stream);
+                    tracing::info!(step = s.node.step_index(), "PX4 disconnected: the world holds");
                 }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => {
                     std::thread::sleep(POLL);
-                    self.health.maybe_publish();
+                    s.health.maybe_publish();
                 }
                 Err(e) => {
-                    self.health.error();
-                    self.warn(format_args!("TCP accept: {e}"));
+                    s.health.error();
+                    s.warn(format_args!("TCP accept: {e}"));
                     std::thread::sleep(POLL);
                 }
             }
-        }
+            Ok(Control::Continue)
+        });
         let c = link.lockstep.counts;
         tracing::info!(
             sensors = c.sensors,
@@ -316,6 +318,6 @@ impl Shell<'_> {
             discarded_bytes = c.discarded_bytes,
             "PX4 simulator link"
         );
-        Ok(())
+        served
     }
 }

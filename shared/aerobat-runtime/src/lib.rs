@@ -437,6 +437,49 @@ pub fn serve<S: ?Sized>(
     })
 }
 
+/// The loop of a shell that keeps its own time instead of waking on the bus (the sim:
+/// lock-step waits, the 1 kHz wall clock, a firmware's packets): runs `turn` until
+/// SIGINT or SIGTERM is requested, `turn` returns [`aerobat_bus::Control::Stop`] or
+/// fails, and publishes the health of `health(shell)` when due after each turn. A turn
+/// that waits checks `bus.termination_requested()` itself. It ends as [`serve`] does:
+/// the health goes out once more, `HEALTH_STOPPING`, or `HEALTH_ERROR` with the error
+/// returned.
+pub fn serve_clocked<S: ?Sized>(
+    bus: &Bus,
+    shell: &mut S,
+    health: fn(&mut S) -> &mut Health,
+    mut turn: impl FnMut(&mut S) -> Result<aerobat_bus::Control, RuntimeError>,
+) -> Result<(), RuntimeError> {
+    let mut result = Ok(());
+    while !bus.termination_requested() {
+        match turn(shell) {
+            Ok(c) => {
+                health(shell).maybe_publish();
+                if c == aerobat_bus::Control::Stop {
+                    break;
+                }
+            }
+            Err(e) => {
+                result = Err(e);
+                break;
+            }
+        }
+    }
+    last_health(health(shell), result)
+}
+
+/// The end of a service loop: its health goes out once more, `HEALTH_STOPPING`, or
+/// `HEALTH_ERROR` when `result` is the error it ends with.
+fn last_health(h: &mut Health, result: Result<(), RuntimeError>) -> Result<(), RuntimeError> {
+    h.set_status(if result.is_ok() {
+        aerobat_messages::HEALTH_STOPPING
+    } else {
+        aerobat_messages::HEALTH_ERROR
+    });
+    h.publish_now();
+    result
+}
+
 /// When a shell served by [`serve_polling`] also runs on a period of its own.
 pub struct Polling<P, I> {
     /// The period the shell wants to run on now, if any (the bridge: 1 ms while it flies
@@ -491,14 +534,7 @@ where
         }
     };
     let result = waited.map(drop).map_err(RuntimeError::from).and(result);
-    let h = health(shell);
-    h.set_status(if result.is_ok() {
-        aerobat_messages::HEALTH_STOPPING
-    } else {
-        aerobat_messages::HEALTH_ERROR
-    });
-    h.publish_now();
-    result
+    last_health(health(shell), result)
 }
 
 /// Health of one service on `aerobat/health`: counters, the newest input stamp and a

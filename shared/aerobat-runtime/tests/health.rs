@@ -134,3 +134,43 @@ fn a_polling_shell_runs_on_its_period_between_wake_ups_until_it_stops_polling() 
     sub.drain(|h| last = Some(*h)).unwrap();
     assert_eq!(last.expect("a health message").status, HEALTH_STOPPING);
 }
+
+#[test]
+fn a_self_clocked_shell_runs_until_it_stops_or_fails_and_its_last_health_says_which() {
+    use aerobat_bus::Control;
+    use aerobat_messages::{HEALTH_ERROR, HEALTH_OK, HEALTH_STOPPING};
+    use aerobat_runtime::RuntimeError;
+    let bus = Bus::new(BusConfig::isolated("serve-clocked")).unwrap();
+    let sub = bus.subscriber::<ServiceHealth>().unwrap();
+    let last_status = || {
+        let mut last = None;
+        sub.drain(|h| last = Some(h.status)).unwrap();
+        last.expect("a health message")
+    };
+    for fail in [false, true] {
+        // GIVEN a shell that keeps its own time and ends at its fifth turn, by stopping or
+        // by failing
+        let mut health = Health::new(&bus, "sim").unwrap();
+        health.set_status(HEALTH_OK);
+        let mut turns = 0;
+        // WHEN it is served
+        let result = aerobat_runtime::serve_clocked(
+            &bus,
+            &mut health,
+            |h| h,
+            |_| {
+                turns += 1;
+                match turns {
+                    5 if fail => Err(RuntimeError::Other("the fifth turn".into())),
+                    5 => Ok(Control::Stop),
+                    _ => Ok(Control::Continue),
+                }
+            },
+        );
+        // THEN it took exactly five turns, returned how it ended, and the last health
+        // says so: stopping, or error
+        assert_eq!(turns, 5);
+        assert_eq!(result.is_err(), fail, "{result:?}");
+        assert_eq!(last_status(), if fail { HEALTH_ERROR } else { HEALTH_STOPPING });
+    }
+}
