@@ -22,7 +22,9 @@ pub const NAME_LEN: usize = 64;
 
 /// The header every topic payload starts with.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, ZeroCopySend)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[type_name("aerobat::HeaderV1")]
 pub struct Header {
     /// Stamp, ns on the stack's clock (simulated time in lock-step, monotonic wall time in
@@ -478,7 +480,7 @@ impl Default for PlanStatus {
 /// Output of the 100 Hz position loop, input of the 1 kHz attitude loop (as
 /// `aerobat_control::AttitudeCommand`). Topic `aerobat/attitude_command`.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("aerobat::AttitudeCommandV2")]
 pub struct AttitudeCommand {
     /// Stamp (ns): the state-estimate stamp the command was computed from; sequence

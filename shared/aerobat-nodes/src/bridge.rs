@@ -208,60 +208,13 @@ impl Phase {
     }
 }
 
-/// An accepted attitude command, as stored in [`BridgeState`] (the fields of
-/// `aerobat_messages::AttitudeCommand`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StoredCommand {
-    /// Stamp, ns.
-    pub stamp_ns: u64,
-    /// Desired attitude `[q0, q1, q2, q3]` (Eq. 1 convention).
-    pub q_d: [f64; 4],
-    /// Desired body rates, rad/s.
-    pub omega_d: [f64; 3],
-    /// Signed total thrust, N.
-    pub f_total: f64,
-    /// +1 upright, -1 inverted.
-    pub sigma: f64,
-    /// 1 when held (free fall).
-    pub held: u8,
-    /// `ATTITUDE_MODE_IDLE` or `ATTITUDE_MODE_FLY`.
-    pub mode: u8,
-}
-
-impl StoredCommand {
-    fn from_msg(c: &AttitudeCommand) -> Self {
-        Self {
-            stamp_ns: c.header.stamp_ns,
-            q_d: c.q_d,
-            omega_d: c.omega_d,
-            f_total: c.f_total,
-            sigma: c.sigma,
-            held: c.held,
-            mode: c.mode,
-        }
-    }
-
-    fn to_msg(self) -> AttitudeCommand {
-        AttitudeCommand {
-            header: Header::new(self.stamp_ns, 0),
-            q_d: self.q_d,
-            omega_d: self.omega_d,
-            f_total: self.f_total,
-            sigma: self.sigma,
-            held: self.held,
-            mode: self.mode,
-            pad: [0; 6],
-        }
-    }
-}
-
 /// Everything a [`BridgeNode`] remembers ([`BridgeNode::state`] / [`BridgeNode::restore`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BridgeState {
     /// The phase.
     pub phase: Phase,
     /// The newest accepted attitude command.
-    pub command: Option<StoredCommand>,
+    pub command: Option<AttitudeCommand>,
     /// Stamp of the newest attitude command seen (accepted or refused), ns.
     pub seen_command_ns: Option<u64>,
     /// Sequence number of the next motor command.
@@ -274,7 +227,7 @@ pub struct BridgeState {
     /// each becomes the flown command at the first estimate stamped at or after it, so
     /// which command an estimate meets never depends on the scheduling.
     #[serde(default)]
-    pub ahead: [Option<StoredCommand>; AHEAD_LEN],
+    pub ahead: [Option<AttitudeCommand>; AHEAD_LEN],
     /// Stamp of the newest estimate handled, ns.
     #[serde(default)]
     pub last_estimate_ns: Option<u64>,
@@ -292,7 +245,7 @@ pub struct BridgeState {
     /// The command flown before `command` (the rates of change a ride-through carries
     /// on, [`BridgeNode::command_at`]).
     #[serde(default)]
-    pub previous: Option<StoredCommand>,
+    pub previous: Option<AttitudeCommand>,
 }
 
 /// Dead reckoning from the newest usable estimate on the IMU alone ([`BridgeNode::on_imu`]):
@@ -441,32 +394,31 @@ impl BridgeNode {
             return Err(e.into());
         }
         if let Some(prev) = &self.st.command {
-            if stamp < prev.stamp_ns && prev.stamp_ns - stamp <= self.timeout_ns() {
+            if stamp < prev.header.stamp_ns && prev.header.stamp_ns - stamp <= self.timeout_ns() {
                 self.st.rejected += 1;
                 return Err(NodeError::Input(format!(
                     "AttitudeCommand stamped {stamp} ns is older than the stored one ({} ns)",
-                    prev.stamp_ns
+                    prev.header.stamp_ns
                 )));
             }
         }
-        let stored = StoredCommand::from_msg(c);
         if self.st.last_estimate_ns.is_some_and(|t| stamp > t) {
             // for a later estimate: keep it until then (the oldest makes room)
             if let Some(slot) = self.st.ahead.iter_mut().find(|s| s.is_none()) {
-                *slot = Some(stored);
+                *slot = Some(*c);
             } else {
                 self.st.ahead.rotate_left(1);
-                self.st.ahead[AHEAD_LEN - 1] = Some(stored);
+                self.st.ahead[AHEAD_LEN - 1] = Some(*c);
             }
             return Ok(());
         }
-        self.fly_next(stored);
+        self.fly_next(*c);
         Ok(())
     }
 
     /// `c` becomes the command flown, the one before it the previous one.
-    fn fly_next(&mut self, c: StoredCommand) {
-        if let Some(old) = self.st.command.filter(|o| o.stamp_ns < c.stamp_ns) {
+    fn fly_next(&mut self, c: AttitudeCommand) {
+        if let Some(old) = self.st.command.filter(|o| o.header.stamp_ns < c.header.stamp_ns) {
             self.st.previous = Some(old);
         }
         self.st.command = Some(c);
@@ -476,8 +428,12 @@ impl BridgeNode {
     fn promote(&mut self, stamp: u64) {
         for i in 0..AHEAD_LEN {
             if let Some(c) = self.st.ahead[i] {
-                if c.stamp_ns <= stamp {
-                    if self.st.command.is_none_or(|p| p.stamp_ns <= c.stamp_ns) {
+                if c.header.stamp_ns <= stamp {
+                    if self
+                        .st
+                        .command
+                        .is_none_or(|p| p.header.stamp_ns <= c.header.stamp_ns)
+                    {
                         self.fly_next(c);
                     }
                     self.st.ahead[i] = None;
@@ -633,16 +589,19 @@ impl BridgeNode {
     /// the previous command (one period before it): body rates `omega + alpha e`, the
     /// attitude turned through `omega e + alpha e^2 / 2` (a turn about a steady axis, as
     /// in a flip), collective thrust `f + f_dot e`.
-    fn command_at(&self, c: &StoredCommand, stamp: u64) -> aerobat_control::AttitudeCommand {
-        let mut m = c.to_msg();
-        if stamp <= c.stamp_ns + self.period_ns {
+    fn command_at(&self, c: &AttitudeCommand, stamp: u64) -> aerobat_control::AttitudeCommand {
+        let mut m = *c;
+        if stamp <= c.header.stamp_ns + self.period_ns {
             return m.to_control();
         }
-        let e = aerobat_messages::ns_to_s(stamp - c.stamp_ns);
+        let e = aerobat_messages::ns_to_s(stamp - c.header.stamp_ns);
         let omega = vec3(&c.omega_d);
         let (alpha, f_dot) = match self.st.previous {
-            Some(p) if p.stamp_ns < c.stamp_ns && c.stamp_ns - p.stamp_ns <= 2 * self.period_ns => {
-                let dt = aerobat_messages::ns_to_s(c.stamp_ns - p.stamp_ns);
+            Some(p)
+                if p.header.stamp_ns < c.header.stamp_ns
+                    && c.header.stamp_ns - p.header.stamp_ns <= 2 * self.period_ns =>
+            {
+                let dt = aerobat_messages::ns_to_s(c.header.stamp_ns - p.header.stamp_ns);
                 ((omega - vec3(&p.omega_d)) / dt, (c.f_total - p.f_total) / dt)
             }
             _ => (Vec3::zeros(), 0.0),
@@ -763,7 +722,7 @@ impl BridgeNode {
     /// `validate()`.
     pub fn restore(&mut self, s: &BridgeState) -> Result<(), NodeError> {
         if let Some(c) = &s.command {
-            c.to_msg().validate()?;
+            c.validate()?;
         }
         self.rate
             .restore(&s.rate_filter)
@@ -778,9 +737,9 @@ impl BridgeNode {
 
     /// The stored command when `|estimate stamp - command stamp|` is at most the larger
     /// of `command_timeout_s` and `ride_through_s`.
-    fn fresh_command(&self, stamp: u64) -> Option<StoredCommand> {
+    fn fresh_command(&self, stamp: u64) -> Option<AttitudeCommand> {
         let c = self.st.command?;
-        (stamp.abs_diff(c.stamp_ns) <= self.timeout_ns()).then_some(c)
+        (stamp.abs_diff(c.header.stamp_ns) <= self.timeout_ns()).then_some(c)
     }
 
     fn set_phase(&mut self, p: Phase) {

@@ -8,7 +8,7 @@ use aerobat_messages::*;
 use aerobat_model::PlantState;
 use aerobat_nodes::bridge::{BridgeConfig, BridgeNode, Phase};
 use aerobat_nodes::sim::{SimConfig, SimNode};
-use aerobat_nodes::STEP_NS;
+use aerobat_nodes::{answer, Node, STEP_NS};
 use aerobat_vehicle::VehicleConfig;
 use std::f64::consts::PI;
 
@@ -111,7 +111,7 @@ fn in_the_air(v: &VehicleConfig, z: f64, q: Quat, sigma: f64) -> (SimNode, Bridg
     sim.resume_from(&SimTruth::from_plant(Header::new(t0, 0), &state, false))
         .unwrap();
     let mut b = BridgeNode::new(v, &BridgeConfig::default(), 10).unwrap();
-    b.on_attitude_command(&AttitudeCommand {
+    let fly = AttitudeCommand {
         header: Header::new(t0, 0),
         q_d: q.to_array(),
         omega_d: [0.0; 3],
@@ -120,8 +120,8 @@ fn in_the_air(v: &VehicleConfig, z: f64, q: Quat, sigma: f64) -> (SimNode, Bridg
         held: 0,
         mode: ATTITUDE_MODE_FLY,
         pad: [0; 6],
-    })
-    .unwrap();
+    };
+    b.on_message((&fly).into(), &mut |_| {}).unwrap();
     let e = StateEstimate {
         header: Header::new(t0, 0),
         pos: [0.0, 0.0, z],
@@ -129,10 +129,10 @@ fn in_the_air(v: &VehicleConfig, z: f64, q: Quat, sigma: f64) -> (SimNode, Bridg
         status: ESTIMATE_OK,
         ..StateEstimate::default()
     };
-    let out = b.on_estimate(&e);
+    let out: MotorCommand = answer(&mut b, (&e).into()).unwrap().expect("a command");
     assert_eq!((out.armed, out.failsafe), (1, FAILSAFE_NONE));
-    let _ = sim.outputs();
-    sim.step(Some(&out)).unwrap();
+    sim.poll(&mut |_| {});
+    sim.on_message((&out).into(), &mut |_| {}).unwrap();
     (sim, b, t0)
 }
 
@@ -144,8 +144,9 @@ struct Outcome {
     landed_after_s: f64,
 }
 
-/// The estimator is gone: every IMU sample goes to `BridgeNode::on_imu` and each motor
-/// command it makes is applied at its own step (the sim's step grid). Up to 15 s.
+/// The estimator is gone: every IMU sample goes to the bridge (wired as the stack does,
+/// through `Node`) and each motor command it makes is applied at its own step (the sim's
+/// step grid); a step without one holds the last. Up to 15 s.
 fn estimator_lost(sim: &mut SimNode, b: &mut BridgeNode, t0: u64) -> Outcome {
     let mut o = Outcome {
         first_failsafe_ns: None,
@@ -163,7 +164,7 @@ fn estimator_lost(sim: &mut SimNode, b: &mut BridgeNode, t0: u64) -> Outcome {
         if o.upright_after_s.is_none() && s.q.body_z().z > 10f64.to_radians().cos() {
             o.upright_after_s = Some(ns_to_s(sim.time_ns() - t0));
         }
-        let m = b.on_imu(&out.imu);
+        let m: Option<MotorCommand> = answer(b, (&out.imu).into()).unwrap();
         if let Some(m) = &m {
             assert_eq!(m.header.stamp_ns, out.imu.header.stamp_ns, "on the step grid");
             assert!(m
@@ -174,8 +175,11 @@ fn estimator_lost(sim: &mut SimNode, b: &mut BridgeNode, t0: u64) -> Outcome {
                 o.first_failsafe_ns.get_or_insert(m.header.stamp_ns);
             }
         }
-        sim.step(m.as_ref())
-            .expect("the sim applies every failsafe command");
+        match &m {
+            Some(m) => sim.on_message(m.into(), &mut |_| {}),
+            None => sim.step(None),
+        }
+        .expect("the sim applies every failsafe command");
         if sim.landed() {
             o.landed_after_s = ns_to_s(sim.time_ns() - t0);
             break;
