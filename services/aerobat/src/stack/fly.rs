@@ -176,6 +176,31 @@ struct Follow {
 }
 
 impl Follow {
+    /// Nothing seen yet of the flight of request `request_id` on `loaded`'s stack.
+    fn new(loaded: &aerobat_nodes::LoadedStack, request_id: u64) -> Self {
+        Self {
+            last_truth: None,
+            traj: None,
+            start_ns: 0,
+            sq: 0.0,
+            n: 0,
+            max: 0.0,
+            sim_ns: 0,
+            landed: true,
+            idle: true,
+            last_failsafe: FAILSAFE_NONE,
+            fs_cmds: 0,
+            fs_episodes: 0,
+            plan: None,
+            crash_limits: (
+                loaded.config.sim.crash_speed_mps,
+                loaded.config.sim.crash_tilt_deg,
+            ),
+            touchdowns: Vec::new(),
+            request_id,
+        }
+    }
+
     fn truth(&mut self, t: &SimTruth) {
         if let Some(prev) = self.last_truth.filter(|p| p.landed == 0 && t.landed == 1) {
             let speed = prev.vel.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -232,35 +257,197 @@ impl Follow {
     }
 }
 
-/// Runs `aerobat fly`.
+/// Runs `aerobat fly`: checks the firmware, the config and the mission before anything
+/// starts (exit 2 naming what is wrong), starts the stack under the supervisor, follows
+/// the flight to its end and summarises it.
 pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
-    // the firmware is checked before anything starts (exit 2 naming it)
-    let firmware_bin = match args.autopilot {
-        Some(AutopilotArg::Betaflight) => {
-            Some(super::firmware::locate_betaflight(args.autopilot_bin.as_deref())?)
+    let fw = FirmwareArgs::of(args)?;
+    let Configured {
+        mut cfg,
+        mission,
+        mission_path,
+        request,
+    } = configure(args, &fw)?;
+    let name = mission.name.clone().unwrap_or_else(|| "mission".into());
+    let out = record_to(args, &mut cfg, &name)?;
+    let prefix = args
+        .prefix
+        .clone()
+        .unwrap_or_else(|| aerobat_bus::unique_prefix("fly"));
+    cfg.stack.prefix = prefix.clone();
+    let resolved = with_suffix(&out, ".stack.toml");
+    let mut loaded = super::check(cfg, &resolved)?;
+    if fw.ardupilot() {
+        ardupilot_thrust_map(&mut loaded);
+    }
+    preflight(&loaded, &request, &mission_path)?;
+    super::write_resolved(&loaded.config, &resolved)?;
+    let log = with_suffix(&out, ".log");
+    // --out names this flight's files: a previous flight's go
+    for f in [&out, &log, &with_suffix(&out, ".json")] {
+        let _ = std::fs::remove_file(f);
+    }
+
+    // a fresh prefix is this flight's own: its last file goes once the stack is down
+    // (declared before the bus: dropped after it)
+    let mut private = aerobat_bus::PrivatePrefix::default();
+    let bus = Bus::new(BusConfig::new("supervisor").with_prefix(prefix.clone()))
+        .map_err(|e| CliError::failure(e.to_string()))?;
+    if args.prefix.is_none() {
+        private.own(&bus);
+    }
+    let ports = Ports::open(&bus)?;
+    let requests = bus
+        .publisher::<MissionRequest>()
+        .map_err(|e| CliError::failure(e.to_string()))?;
+    let lockstep = (loaded.config.stack.clock == ClockMode::Lockstep).then_some(&loaded.config.lockstep);
+    let firmware = fw.start(args, &out)?;
+    let mut sup = Supervisor::new(&resolved, &prefix, &loaded.config.supervisor, Some(log.clone()))?
+        .with_watchdog(lockstep);
+    eprintln!(
+        "flying `{name}` ({}) on {}, recording to {}",
+        mission_path.display(),
+        loaded.vehicle.vehicle.name,
+        out.display()
+    );
+    sup.start_all(&bus, &ports.health)?;
+    let request_id = match &firmware {
+        Some(fw) => {
+            let id = super::firmware::send_when_ready(&bus, &ports.ap_status, &requests, &mission, &log, fw)?;
+            fw.mid_flight();
+            id
         }
-        Some(AutopilotArg::Ardupilot) => {
-            Some(super::firmware::locate_ardupilot(args.autopilot_bin.as_deref())?)
-        }
-        None => None,
+        None => 0,
     };
-    let ardupilot = args.autopilot == Some(AutopilotArg::Ardupilot);
-    let ap_params = if ardupilot {
+    let wall0 = Instant::now();
+    let mut f = Follow::new(&loaded, request_id);
+    let mut kills = super::faults::Kills::new(&args.kill);
+    let watch = Watch {
+        args,
+        bus: &bus,
+        ports: &ports,
+        firmware: firmware.as_ref(),
+        out: &out,
+        log: &log,
+    };
+    let outcome = watch.fly(&mut sup, &mut kills, &mut f, wall0);
+    let wall = wall0.elapsed().as_secs_f64();
+    let restarts = sup.restarts().iter().map(|(_, n)| n).sum();
+    let watchdog_kills = sup.watchdog_kills().iter().map(|(_, n)| n).sum();
+    sup.stop_all();
+    let autopilot = fw.stop(firmware, args);
+    let _ = bus.cleanup_dead_nodes();
+    let s = summarise(Flown {
+        name,
+        out: &out,
+        loaded: &loaded,
+        f,
+        wall,
+        restarts,
+        watchdog_kills,
+        autopilot,
+        kills,
+    });
+    if let Some(p) = &args.summary {
+        let text = serde_json::to_string_pretty(&s).unwrap_or_default();
+        std::fs::write(p, text)
+            .map_err(|e| CliError::failure(format!("cannot write `{}`: {e}", p.display())))?;
+    }
+    verdict(s, outcome)
+}
+
+/// The firmware `--autopilot` names, checked before anything starts (exit 2 naming it).
+struct FirmwareArgs {
+    /// The SITL binary (`None`: the built-in simulator and bridge).
+    bin: Option<PathBuf>,
+    /// ArduPilot's defaults file (`--autopilot-params`); `Some` exactly for ArduPilot.
+    ardupilot_params: Option<PathBuf>,
+}
+
+impl FirmwareArgs {
+    fn of(args: &FlyArgs) -> Result<Self, CliError> {
+        let bin = match args.autopilot {
+            Some(AutopilotArg::Betaflight) => {
+                Some(super::firmware::locate_betaflight(args.autopilot_bin.as_deref())?)
+            }
+            Some(AutopilotArg::Ardupilot) => {
+                Some(super::firmware::locate_ardupilot(args.autopilot_bin.as_deref())?)
+            }
+            None => None,
+        };
+        if args.autopilot != Some(AutopilotArg::Ardupilot) {
+            return Ok(Self {
+                bin,
+                ardupilot_params: None,
+            });
+        }
         if !(args.autopilot_speedup.is_finite() && args.autopilot_speedup > 0.0) {
             return Err(CliError::input(format!(
                 "--autopilot-speedup must be a finite factor > 0, got {}",
                 args.autopilot_speedup
             )));
         }
-        Some(std::fs::canonicalize(&args.autopilot_params).map_err(|e| {
+        let params = std::fs::canonicalize(&args.autopilot_params).map_err(|e| {
             CliError::input(format!(
                 "ArduPilot SITL defaults `{}` (--autopilot-params): {e}",
                 args.autopilot_params.display()
             ))
-        })?)
-    } else {
-        None
-    };
+        })?;
+        Ok(Self {
+            bin,
+            ardupilot_params: Some(params),
+        })
+    }
+
+    fn ardupilot(&self) -> bool {
+        self.ardupilot_params.is_some()
+    }
+
+    /// Starts the firmware beside the stack, its output in a log next to `out`.
+    fn start(&self, args: &FlyArgs, out: &Path) -> Result<Option<super::firmware::Firmware>, CliError> {
+        Ok(match (&self.bin, &self.ardupilot_params) {
+            (Some(b), Some(p)) => Some(super::firmware::Firmware::start_with(
+                "ArduPilot SITL",
+                b,
+                &super::firmware::ardupilot_args(p, args.autopilot_speedup),
+                &with_suffix(out, ".ardupilot.log"),
+                false,
+            )?),
+            (Some(b), None) => Some(super::firmware::Firmware::start(
+                b,
+                &with_suffix(out, ".betaflight.log"),
+            )?),
+            (None, _) => None,
+        })
+    }
+
+    /// Stops the firmware; what the summary says of it (empty: none ran).
+    fn stop(&self, firmware: Option<super::firmware::Firmware>, args: &FlyArgs) -> String {
+        let Some(fw) = firmware else {
+            return String::new();
+        };
+        let starts = fw.starts();
+        fw.stop();
+        if self.ardupilot() {
+            format!("ardupilot (SITL --speedup {})", args.autopilot_speedup)
+        } else {
+            format!("betaflight (SITL started {starts} time(s))")
+        }
+    }
+}
+
+/// The stack config of one flight and the mission it flies.
+struct Configured {
+    cfg: aerobat_nodes::StackConfig,
+    mission: aerobat_planner::Mission,
+    mission_path: PathBuf,
+    /// The mission as the stack carries it (request 0 stamped 0).
+    request: MissionRequest,
+}
+
+/// The config of `--config` with the command line's mission, vehicle, seed, viewer and
+/// clock, and, with `--autopilot`, the backend and hardware in the loop of that firmware.
+fn configure(args: &FlyArgs, fw: &FirmwareArgs) -> Result<Configured, CliError> {
     let mut cfg = super::read_config(&args.config)?;
     if let Some(m) = &args.mission {
         let abs = std::fs::canonicalize(m)
@@ -302,19 +489,31 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
             .address()
             .map_err(|e| CliError::input(format!("--viewer: {e}")))?;
     }
-    cfg.stack.clock = if args.realtime || firmware_bin.is_some() {
+    cfg.stack.clock = if args.realtime || fw.bin.is_some() {
         ClockMode::Realtime
     } else {
         ClockMode::Lockstep
     };
-    if ardupilot {
+    with_firmware(&mut cfg, fw);
+    Ok(Configured {
+        cfg,
+        mission,
+        mission_path,
+        request,
+    })
+}
+
+/// Wires `cfg` to the firmware of `--autopilot`: its backend, hardware in the loop, and
+/// the mission sent once the firmware is ready (not at start-up).
+fn with_firmware(cfg: &mut aerobat_nodes::StackConfig, fw: &FirmwareArgs) {
+    if fw.ardupilot() {
         use aerobat_nodes::mavlink::AutopilotKind;
         cfg.sim.hil = aerobat_nodes::sim::HilMode::Ardupilot;
         cfg.bridge.backend = aerobat_nodes::bridge::BackendKind::Mavlink;
         cfg.bridge.mavlink.autopilot = AutopilotKind::Ardupilot;
         cfg.bridge.mavlink.url = format!("udpin:127.0.0.1:{}", super::firmware::ARDUPILOT_MAVLINK_PORT);
         cfg.stack.mission = None;
-    } else if firmware_bin.is_some() {
+    } else if fw.bin.is_some() {
         cfg.sim.hil = aerobat_nodes::sim::HilMode::Betaflight;
         cfg.bridge.backend = aerobat_nodes::bridge::BackendKind::Betaflight;
         // the simulated IMU keeps its in-flight vibration (sim.imu) at rest, where a real
@@ -326,7 +525,11 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         // the mission goes once the firmware is ready to arm (configured, booted)
         cfg.stack.mission = None;
     }
-    let name = mission.name.clone().unwrap_or_else(|| "mission".into());
+}
+
+/// The recording of this flight (`--out`, or a stamped file in `stack.recordings`), set
+/// in `cfg`'s recorder as one whole file; returns its absolute path.
+fn record_to(args: &FlyArgs, cfg: &mut aerobat_nodes::StackConfig, name: &str) -> Result<PathBuf, CliError> {
     let out = match &args.out {
         Some(o) => std::path::absolute(o).map_err(|e| CliError::input(e.to_string()))?,
         None => cfg
@@ -347,133 +550,50 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
     cfg.recorder.max_file_mb = 0.0;
     cfg.recorder.max_file_s = 0.0;
     cfg.recorder.keep_files = 0;
-    let prefix = args
-        .prefix
-        .clone()
-        .unwrap_or_else(|| aerobat_bus::unique_prefix("fly"));
-    cfg.stack.prefix = prefix.clone();
-    let resolved = with_suffix(&out, ".stack.toml");
-    let mut loaded = super::check(cfg, &resolved)?;
-    if ardupilot {
-        // ardupilot-sitl.parm makes ArduCopter's throttle linear per motor (MOT_SPIN_MIN
-        // 0, MOT_SPIN_MAX 1, MOT_THST_EXPO 0) and the sim maps 1000-2000 us to
-        // 0..f_max: normalised thrust 0..1 is 0..4 f_max of collective
-        let f_max = loaded.vehicle.vehicle.actuator.f_max;
-        loaded.config.bridge.mavlink.thrust_map = aerobat_nodes::autopilot::ThrustMap {
-            newtons: vec![0.0, 4.0 * f_max],
-            normalised: vec![0.0, 1.0],
-            reversible: false,
-        };
-    }
-    preflight(&loaded, &request, &mission_path)?;
-    super::write_resolved(&loaded.config, &resolved)?;
-    let log = with_suffix(&out, ".log");
-    // --out names this flight's files: a previous flight's go
-    for f in [&out, &log, &with_suffix(&out, ".json")] {
-        let _ = std::fs::remove_file(f);
+    Ok(out)
+}
+
+/// ardupilot-sitl.parm makes ArduCopter's throttle linear per motor (MOT_SPIN_MIN 0,
+/// MOT_SPIN_MAX 1, MOT_THST_EXPO 0) and the sim maps 1000-2000 us to 0..f_max:
+/// normalised thrust 0..1 is 0..4 f_max of collective.
+fn ardupilot_thrust_map(loaded: &mut aerobat_nodes::LoadedStack) {
+    let f_max = loaded.vehicle.vehicle.actuator.f_max;
+    loaded.config.bridge.mavlink.thrust_map = aerobat_nodes::autopilot::ThrustMap {
+        newtons: vec![0.0, 4.0 * f_max],
+        normalised: vec![0.0, 1.0],
+        reversible: false,
+    };
+}
+
+/// The topics `fly` follows the flight on.
+struct Ports {
+    health: aerobat_bus::Subscriber<ServiceHealth>,
+    truth: aerobat_bus::Subscriber<SimTruth>,
+    motors: aerobat_bus::Subscriber<MotorCommand>,
+    att: aerobat_bus::Subscriber<AttitudeCommand>,
+    trajs: aerobat_bus::Subscriber<Trajectory>,
+    status: aerobat_bus::Subscriber<PlanStatus>,
+    ap_status: aerobat_bus::Subscriber<AutopilotStatus>,
+}
+
+impl Ports {
+    fn open(bus: &Bus) -> Result<Self, CliError> {
+        let sub = |e: aerobat_bus::BusError| CliError::failure(e.to_string());
+        Ok(Self {
+            health: bus.subscriber().map_err(sub)?,
+            truth: bus.polled_subscriber().map_err(sub)?,
+            motors: bus.polled_subscriber().map_err(sub)?,
+            att: bus.polled_subscriber().map_err(sub)?,
+            trajs: bus.polled_subscriber().map_err(sub)?,
+            status: bus.polled_subscriber().map_err(sub)?,
+            ap_status: bus.polled_subscriber().map_err(sub)?,
+        })
     }
 
-    // a fresh prefix is this flight's own: its last file goes once the stack is down
-    // (declared before the bus: dropped after it)
-    let mut private = aerobat_bus::PrivatePrefix::default();
-    let bus = Bus::new(BusConfig::new("supervisor").with_prefix(prefix.clone()))
-        .map_err(|e| CliError::failure(e.to_string()))?;
-    if args.prefix.is_none() {
-        private.own(&bus);
-    }
-    let sub = |e: aerobat_bus::BusError| CliError::failure(e.to_string());
-    let health = bus.subscriber::<ServiceHealth>().map_err(sub)?;
-    let truth = bus.polled_subscriber::<SimTruth>().map_err(sub)?;
-    let motors = bus.polled_subscriber::<MotorCommand>().map_err(sub)?;
-    let att = bus.polled_subscriber::<AttitudeCommand>().map_err(sub)?;
-    let trajs = bus.polled_subscriber::<Trajectory>().map_err(sub)?;
-    let status = bus.polled_subscriber::<PlanStatus>().map_err(sub)?;
-    let lockstep = (loaded.config.stack.clock == ClockMode::Lockstep).then_some(&loaded.config.lockstep);
-    let ap_status = bus.polled_subscriber::<AutopilotStatus>().map_err(sub)?;
-    let requests = bus.publisher::<MissionRequest>().map_err(sub)?;
-    let firmware = match (&firmware_bin, &ap_params) {
-        (Some(b), Some(p)) => Some(super::firmware::Firmware::start_with(
-            "ArduPilot SITL",
-            b,
-            &super::firmware::ardupilot_args(p, args.autopilot_speedup),
-            &with_suffix(&out, ".ardupilot.log"),
-            false,
-        )?),
-        (Some(b), None) => Some(super::firmware::Firmware::start(
-            b,
-            &with_suffix(&out, ".betaflight.log"),
-        )?),
-        (None, _) => None,
-    };
-    let mut sup = Supervisor::new(&resolved, &prefix, &loaded.config.supervisor, Some(log.clone()))?
-        .with_watchdog(lockstep);
-    eprintln!(
-        "flying `{name}` ({}) on {}, recording to {}",
-        mission_path.display(),
-        loaded.vehicle.vehicle.name,
-        out.display()
-    );
-    sup.start_all(&bus, &health)?;
-    let request_id = match &firmware {
-        Some(fw) => {
-            let id = super::firmware::send_when_ready(&bus, &ap_status, &requests, &mission, &log, fw)?;
-            fw.mid_flight();
-            id
-        }
-        None => 0,
-    };
-    let wall0 = Instant::now();
-    let mut f = Follow {
-        last_truth: None,
-        traj: None,
-        start_ns: 0,
-        sq: 0.0,
-        n: 0,
-        max: 0.0,
-        sim_ns: 0,
-        landed: true,
-        idle: true,
-        last_failsafe: FAILSAFE_NONE,
-        fs_cmds: 0,
-        fs_episodes: 0,
-        plan: None,
-        crash_limits: (
-            loaded.config.sim.crash_speed_mps,
-            loaded.config.sim.crash_tilt_deg,
-        ),
-        touchdowns: Vec::new(),
-        request_id,
-    };
-    let bar = indicatif::ProgressBar::new(1000);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} [{bar:40}] {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    let mut kills = super::faults::Kills::new(&args.kill);
-    let mut last_progress = (Instant::now(), 0u64);
-    let mut end_ns: Option<u64> = None;
-    let mut outcome: Result<(), CliError> = Ok(());
-    loop {
-        // every 10 ms, every 1 ms while a kill is due within 20 ms of stack time
-        let near = kills.next_due().is_some_and(|d| d <= f.sim_ns + 20_000_000);
-        if !sup.wait(&bus, Duration::from_millis(if near { 1 } else { 10 })) {
-            outcome = Err(CliError::failure("interrupted"));
-            break;
-        }
-        let _ = health.drain(|h| sup.heard(h));
-        // the firmware gone mid-flight: stop the flight (services stopped cleanly below,
-        // the recording kept) rather than fly the stack on without its autopilot
-        if let Some(why) = firmware.as_ref().and_then(|fw| fw.exited()) {
-            outcome = Err(CliError::failure(format!(
-                "{why}: the flight stopped at {:.3} s; the recording is kept in `{}`, logs in `{}`",
-                ns_to_s(f.sim_ns),
-                out.display(),
-                log.display()
-            )));
-            break;
-        }
-        let _ = trajs.drain(|t| {
+    /// The plan (trajectories, this flight's plan status) and the truth since the last
+    /// call.
+    fn take_flight(&self, f: &mut Follow) {
+        let _ = self.trajs.drain(|t| {
             if let Ok(tr) = t.to_planner() {
                 f.traj = Some(tr);
                 f.start_ns = t.start_ns;
@@ -481,92 +601,175 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         });
         // this flight's mission (the start mission is request 0): later requests are
         // answered to `aerobat mission`
-        let _ = status.drain(|s| {
+        let _ = self.status.drain(|s| {
             if s.request_id == f.request_id {
                 f.plan = Some(*s)
             }
         });
-        let _ = truth.drain(|t| f.truth(t));
-        if let Some(tr) = &f.traj {
-            if let Err(e) = kills.resolve(tr, f.start_ns) {
-                outcome = Err(e);
-                break;
-            }
-        }
-        kills.fire(f.sim_ns, &mut sup);
-        if firmware.is_some() {
+        let _ = self.truth.drain(|t| f.truth(t));
+    }
+
+    /// The commands since the last call: failsafes, and whether the controller idles.
+    fn take_commands(&self, f: &mut Follow, hil: bool) {
+        if hil {
             // HIL: the motor commands are the firmware's; failsafes are in the status
-            let _ = motors.drain(|_| {});
-            let _ = ap_status.drain(|s| f.autopilot(s));
+            let _ = self.motors.drain(|_| {});
+            let _ = self.ap_status.drain(|s| f.autopilot(s));
         } else {
-            let _ = motors.drain(|m| f.motors(m));
+            let _ = self.motors.drain(|m| f.motors(m));
         }
-        let _ = att.drain(|a| f.idle = a.mode == ATTITUDE_MODE_IDLE);
+        let _ = self.att.drain(|a| f.idle = a.mode == ATTITUDE_MODE_IDLE);
+    }
+}
+
+/// What following one flight needs besides the supervisor and the kills.
+struct Watch<'a> {
+    args: &'a FlyArgs,
+    bus: &'a Bus,
+    ports: &'a Ports,
+    firmware: Option<&'a super::firmware::Firmware>,
+    out: &'a Path,
+    log: &'a Path,
+}
+
+impl Watch<'_> {
+    /// Follows the flight until it is over (landed and idle 0.3 s after the plan's end,
+    /// or 3 s after it), with a progress bar; an error when it cannot go on (interrupted,
+    /// the firmware gone, the mission refused, simulated time stuck, `--max-wall-s`).
+    fn fly(
+        &self,
+        sup: &mut Supervisor,
+        kills: &mut super::faults::Kills,
+        f: &mut Follow,
+        wall0: Instant,
+    ) -> Result<(), CliError> {
+        let bar = indicatif::ProgressBar::new(1000);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{bar:40}] {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        let mut last_progress = (Instant::now(), 0u64);
+        let mut end_ns: Option<u64> = None;
+        let outcome = loop {
+            if let Err(e) = self.turn(sup, kills, f) {
+                break Err(e);
+            }
+            if let (Some(tr), None) = (&f.traj, end_ns) {
+                end_ns = Some(f.start_ns + s_to_ns(tr.duration()));
+            }
+            if let Some(end) = end_ns {
+                let total = end + 500_000_000;
+                bar.set_position((f.sim_ns as f64 / total as f64 * 1000.0).min(1000.0) as u64);
+                bar.set_message(format!("t = {:.2} s of {:.2} s", ns_to_s(f.sim_ns), ns_to_s(end)));
+                let settled = f.sim_ns >= end + 300_000_000 && f.landed && f.idle;
+                let hover_end = f.sim_ns >= end + 3_000_000_000;
+                if settled || hover_end {
+                    break Ok(());
+                }
+            }
+            if let Err(e) = self.progress(f, &mut last_progress, wall0) {
+                break Err(e);
+            }
+        };
+        bar.finish_and_clear();
+        outcome
+    }
+
+    /// One wait of the supervisor and what came in meanwhile: health, plan, truth,
+    /// kills due, commands, restarts.
+    fn turn(
+        &self,
+        sup: &mut Supervisor,
+        kills: &mut super::faults::Kills,
+        f: &mut Follow,
+    ) -> Result<(), CliError> {
+        // every 10 ms, every 1 ms while a kill is due within 20 ms of stack time
+        let near = kills.next_due().is_some_and(|d| d <= f.sim_ns + 20_000_000);
+        if !sup.wait(self.bus, Duration::from_millis(if near { 1 } else { 10 })) {
+            return Err(CliError::failure("interrupted"));
+        }
+        let _ = self.ports.health.drain(|h| sup.heard(h));
+        // the firmware gone mid-flight: stop the flight (services stopped cleanly after,
+        // the recording kept) rather than fly the stack on without its autopilot
+        if let Some(why) = self.firmware.and_then(|fw| fw.exited()) {
+            return Err(CliError::failure(format!(
+                "{why}: the flight stopped at {:.3} s; the recording is kept in `{}`, logs in `{}`",
+                ns_to_s(f.sim_ns),
+                self.out.display(),
+                self.log.display()
+            )));
+        }
+        self.ports.take_flight(f);
+        if let Some(tr) = &f.traj {
+            kills.resolve(tr, f.start_ns)?;
+        }
+        kills.fire(f.sim_ns, sup);
+        self.ports.take_commands(f, self.firmware.is_some());
         // A restarted sim continues the world from the newest truth (not from the ground).
-        let resume = with_suffix(&out, ".sim-resume.json");
-        sup.poll(&bus, &mut |name| {
+        let resume = with_suffix(self.out, ".sim-resume.json");
+        sup.poll(self.bus, &mut |name| {
             super::supervisor::sim_resume_env(name, f.last_truth.as_ref(), &resume)
         });
-        if let Some(p) = &f.plan {
-            if p.status != PLAN_OK && p.status != PLAN_PLANNING && f.traj.is_none() {
-                outcome = Err(CliError::input(format!(
-                    "the planner refused the mission: {}",
-                    p.reason()
-                )));
-                break;
-            }
-        }
-        if let (Some(tr), None) = (&f.traj, end_ns) {
-            end_ns = Some(f.start_ns + s_to_ns(tr.duration()));
-        }
-        if let Some(end) = end_ns {
-            let total = end + 500_000_000;
-            bar.set_position((f.sim_ns as f64 / total as f64 * 1000.0).min(1000.0) as u64);
-            bar.set_message(format!("t = {:.2} s of {:.2} s", ns_to_s(f.sim_ns), ns_to_s(end)));
-            let settled = f.sim_ns >= end + 300_000_000 && f.landed && f.idle;
-            let hover_end = f.sim_ns >= end + 3_000_000_000;
-            if settled || hover_end {
-                break;
-            }
-        }
-        if f.sim_ns != last_progress.1 {
-            last_progress = (Instant::now(), f.sim_ns);
-        } else if last_progress.0.elapsed() > Duration::from_secs(15) {
-            outcome = Err(CliError::failure(format!(
-                "simulated time stopped at {:.3} s for 15 s of wall time; logs in `{}`",
-                ns_to_s(f.sim_ns),
-                log.display()
-            )));
-            break;
-        }
-        if wall0.elapsed().as_secs_f64() > args.max_wall_s {
-            outcome = Err(CliError::failure(format!(
-                "gave up after {} s of wall time",
-                args.max_wall_s
-            )));
-            break;
+        match &f.plan {
+            Some(p) if p.status != PLAN_OK && p.status != PLAN_PLANNING && f.traj.is_none() => Err(
+                CliError::input(format!("the planner refused the mission: {}", p.reason())),
+            ),
+            _ => Ok(()),
         }
     }
-    let wall = wall0.elapsed().as_secs_f64();
-    bar.finish_and_clear();
-    let restarts = sup.restarts().iter().map(|(_, n)| n).sum();
-    let watchdog_kills = sup.watchdog_kills().iter().map(|(_, n)| n).sum();
-    sup.stop_all();
-    let autopilot = match firmware {
-        Some(fw) => {
-            let starts = fw.starts();
-            fw.stop();
-            if ardupilot {
-                format!("ardupilot (SITL --speedup {})", args.autopilot_speedup)
-            } else {
-                format!("betaflight (SITL started {starts} time(s))")
-            }
+
+    /// An error when simulated time has stood still for 15 s of wall time, or the
+    /// flight has taken `--max-wall-s`.
+    fn progress(&self, f: &Follow, last: &mut (Instant, u64), wall0: Instant) -> Result<(), CliError> {
+        if f.sim_ns != last.1 {
+            *last = (Instant::now(), f.sim_ns);
+        } else if last.0.elapsed() > Duration::from_secs(15) {
+            return Err(CliError::failure(format!(
+                "simulated time stopped at {:.3} s for 15 s of wall time; logs in `{}`",
+                ns_to_s(f.sim_ns),
+                self.log.display()
+            )));
         }
-        None => String::new(),
-    };
-    let _ = bus.cleanup_dead_nodes();
-    let kept = super::kept::check(&out, f.sim_ns);
-    let s = FlightSummary {
+        if wall0.elapsed().as_secs_f64() > self.args.max_wall_s {
+            return Err(CliError::failure(format!(
+                "gave up after {} s of wall time",
+                self.args.max_wall_s
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// What a flight left for its summary.
+struct Flown<'a> {
+    name: String,
+    out: &'a Path,
+    loaded: &'a aerobat_nodes::LoadedStack,
+    f: Follow,
+    /// Wall time of the flight, s.
+    wall: f64,
+    restarts: u64,
+    watchdog_kills: u64,
+    autopilot: String,
+    kills: super::faults::Kills,
+}
+
+/// The summary of a flight, with what its recording kept.
+fn summarise(flown: Flown<'_>) -> FlightSummary {
+    let Flown {
+        name,
+        out,
+        loaded,
+        f,
+        wall,
+        restarts,
+        watchdog_kills,
+        autopilot,
+        kills,
+    } = flown;
+    let kept = super::kept::check(out, f.sim_ns);
+    FlightSummary {
         mission: name,
         recording: out.display().to_string(),
         clock: format!("{:?}", loaded.config.stack.clock).to_lowercase(),
@@ -593,12 +796,12 @@ pub fn run(args: &FlyArgs) -> Result<FlightSummary, CliError> {
         touchdowns: f.touchdowns,
         autopilot,
         kills: kills.done(),
-    };
-    if let Some(p) = &args.summary {
-        let text = serde_json::to_string_pretty(&s).unwrap_or_default();
-        std::fs::write(p, text)
-            .map_err(|e| CliError::failure(format!("cannot write `{}`: {e}", p.display())))?;
     }
+}
+
+/// The flight's result: an error for a crash or a recording that lost part of the
+/// flight (with the summary printed), else `outcome` with the summary.
+fn verdict(s: FlightSummary, outcome: Result<(), CliError>) -> Result<FlightSummary, CliError> {
     if outcome.is_ok() && s.crashes > 0 {
         eprint!("{}", report(&s));
         let t = s.touchdowns.iter().find(|t| t.crash).copied();
