@@ -166,8 +166,7 @@ impl Shell<'_> {
                     ) =>
                 {
                     // the firmware pauses (boot, waiting for its MAVLink link): no step;
-                    // the health heartbeat still goes
-                    s.health.maybe_publish();
+                    // the health heartbeat still goes (serve_clocked, after the turn)
                     if link.seq.counts.stepped > 0 && last_packet.elapsed() >= s.timeout {
                         s.commands_missing(true);
                     }

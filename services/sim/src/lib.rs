@@ -118,7 +118,6 @@ impl Shell<'_> {
         }
         let r = self.imu.publish(&o.imu);
         self.sent(r);
-        self.health.maybe_publish();
     }
 
     /// Marks the start or the end of an outage of motor commands.

@@ -268,6 +268,8 @@ impl Shell<'_> {
                 self.sent(r);
                 self.publish();
             }
+            // a session is one turn of serve_clocked: its heartbeat goes from here
+            self.health.maybe_publish();
         }
         let _ = stream.shutdown(std::net::Shutdown::Both);
         let discarded = thread.join().unwrap_or(0);
@@ -298,7 +300,6 @@ impl Shell<'_> {
                 }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => {
                     std::thread::sleep(POLL);
-                    s.health.maybe_publish();
                 }
                 Err(e) => {
                     s.health.error();
