@@ -12,7 +12,9 @@
 //! Its own test binary: real time, and the firmware's ports are fixed (in a network
 //! namespace of its own when `unshare -n` is allowed, so a developer's SITL cannot clash).
 
-use aerobat_messages::{AutopilotStatus, BusMessage, SimTruth};
+mod common;
+
+use aerobat_messages::{AutopilotState, AutopilotStatus, Imu, SimTruth, StateEstimate, AP_VALID_IMU_NEW};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -39,14 +41,6 @@ fn can_unshare() -> bool {
         .status()
         .map(|s| s.success())
         .unwrap_or(false)
-}
-
-fn decoded<T: BusMessage>(rec: &aerobat_recording::Recording) -> Vec<T> {
-    rec.topic_messages(T::TOPIC.service)
-        .filter(|m| m.payload.len() == std::mem::size_of::<T>())
-        // SAFETY: the length is checked; bus messages are plain old data (repr(C)).
-        .map(|m| unsafe { std::ptr::read_unaligned(m.payload.as_ptr() as *const T) })
-        .collect()
 }
 
 /// One real-time firmware flight at a time: two at once share the 2 cores (and two
@@ -81,7 +75,7 @@ fn assert_flown(run: &std::process::Output, out: &Path, summary: &Path) {
 
     // the sim's truth reached the mission's waypoints: 1.5 m up, then 1 m sideways
     let rec = aerobat_recording::open(out).expect("recording opens");
-    let truth = decoded::<SimTruth>(&rec);
+    let truth = common::recorded::<SimTruth>(&rec);
     let at_top = truth
         .iter()
         .any(|t| (t.pos[2] - 1.5).abs() < 0.1 && t.pos[1].abs() < 0.1);
@@ -97,7 +91,7 @@ fn assert_flown(run: &std::process::Output, out: &Path, summary: &Path) {
 
     // the firmware itself (read over MSP) was armed by the bridge and never in
     // failsafe: its status is on the bus and in the recording
-    let status = decoded::<AutopilotStatus>(&rec);
+    let status = common::recorded::<AutopilotStatus>(&rec);
     assert!(!status.is_empty(), "no aerobat/autopilot/status in the recording");
     assert!(status.iter().any(|a| a.armed == 1), "Betaflight never armed");
     assert!(status
@@ -222,7 +216,7 @@ fn betaflight_sitl_killed_mid_flight_stops_the_flight_with_its_exit_status_and_k
     let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     assert_eq!(s["restarts"].as_u64(), Some(0), "{s}");
     let rec = aerobat_recording::open(&out).expect("the recording opens");
-    let truth = decoded::<SimTruth>(&rec);
+    let truth = common::recorded::<SimTruth>(&rec);
     assert!(
         truth.iter().any(|t| t.landed == 0),
         "the recording holds the flight up to the kill"
@@ -425,4 +419,133 @@ fn an_inverted_mission_for_betaflight_is_refused_before_the_firmware_starts() {
         .map(|e| e.file_name())
         .collect();
     assert!(started.is_empty(), "files of a started flight: {started:?}");
+}
+
+/// The least-squares slope of `y` on `x`.
+fn slope(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let sxx: f64 = x.iter().map(|a| (a - mx) * (a - mx)).sum();
+    sxy / sxx
+}
+
+/// The mean of the simulated IMU's samples within 5 ms of `t` (ns): what the firmware
+/// was fed about then, its 1 kHz noise averaged down.
+fn fed_around(imu: &[Imu], t: u64) -> ([f64; 3], [f64; 3]) {
+    let from = imu.partition_point(|s| s.header.stamp_ns + 5_000_000 < t);
+    let to = imu.partition_point(|s| s.header.stamp_ns <= t + 5_000_000);
+    let near = &imu[from..to.max(from + 1).min(imu.len())];
+    let mean = |f: fn(&Imu) -> [f64; 3]| {
+        let mut m = [0.0; 3];
+        for s in near {
+            for (k, v) in f(s).iter().enumerate() {
+                m[k] += v / near.len() as f64;
+            }
+        }
+        m
+    };
+    (mean(|s| s.gyro), mean(|s| s.accel))
+}
+
+#[test]
+fn betaflight_sitl_flies_the_step_on_the_estimator_fed_by_the_firmwares_own_imu() {
+    if !have_betaflight() {
+        return;
+    }
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _ = own_network_namespace();
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let (out, summary) = (dir.path().join("imu.mcap"), dir.path().join("imu.json"));
+    // GIVEN the shipped config with the estimator on the autopilot's IMU (Betaflight's
+    // MSP_RAW_IMU, read by the bridge) instead of aerobat/imu, the Betaflight backend and
+    // hardware in the loop (what `--autopilot betaflight` sets too)
+    let config = common::config_with(
+        &root,
+        dir.path(),
+        "autopilot-imu.toml",
+        &[
+            ("clock = \"lockstep\"", "clock = \"realtime\""),
+            ("[sim]\n", "[sim]\nhil = \"betaflight\"\n"),
+            ("backend = \"sim\"", "backend = \"betaflight\""),
+            // the autopilot's IMU as the filter should see it: read over MSP at 50-100 Hz
+            // (its 10 deg/s of vibration aliased at that rate), and motion capture
+            // trusted over it (gate_chi2, see its docs)
+            // the commands come at the IMU's rate, with the link's gaps of up to 120 ms
+            ("command_timeout_s = 0.05", "command_timeout_s = 0.15"),
+            (
+                "[estimator]\n",
+                "[estimator]\nimu_source = \"autopilot\"\ngate_chi2 = 1000.0\n",
+            ),
+            (
+                "\n[planner]\n",
+                "\n[estimator.noise.imu]\nrate_hz = 60.0\ngyro_vibration_rms = 0.1745\n\
+                 accel_noise_density = 0.015\n\n[planner]\n",
+            ),
+        ],
+    );
+    // WHEN the step mission is flown
+    let run = fly_betaflight("tests/missions/betaflight-step.toml", &out)
+        .arg("--config")
+        .arg(&config)
+        .arg("--summary")
+        .arg(&summary)
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    // THEN it flies as on the simulated IMU: within 0.3 m, landed, no failsafe
+    assert_flown(&run, &out, &summary);
+    let rec = aerobat_recording::open(&out).unwrap();
+    let states: Vec<AutopilotState> = common::recorded::<AutopilotState>(&rec)
+        .into_iter()
+        .filter(|s| s.valid & AP_VALID_IMU_NEW != 0)
+        .collect();
+    let estimates = common::recorded::<StateEstimate>(&rec);
+    // AND every estimate answers one of the firmware's IMU samples (the estimator
+    // integrates the autopilot's IMU, each sample once, not the sim's 1 kHz one)
+    let sampled: std::collections::HashSet<u64> = states.iter().map(|s| s.header.stamp_ns).collect();
+    assert!(estimates.len() > 500, "{} estimates", estimates.len());
+    let stray = estimates
+        .iter()
+        .filter(|e| !sampled.contains(&e.header.stamp_ns))
+        .count();
+    assert_eq!(
+        stray,
+        0,
+        "{stray} of {} estimates not at an autopilot IMU stamp",
+        estimates.len()
+    );
+    // AND the firmware's IMU, converted by the bridge, is what the simulator fed it
+    // (through Betaflight's own scaling, axes and filters): airborne, its slope against
+    // the fed IMU is about 1 on every gyro axis and on the thrust axis of the
+    // accelerometer (0.85-1.0 seen: the firmware's filters lag; a sign, axis or unit
+    // error gives -1, 0 or a factor of 8 or 57)
+    let truth = common::recorded::<SimTruth>(&rec);
+    let airborne: Vec<u64> = truth
+        .iter()
+        .filter(|t| t.pos[2] > 0.2)
+        .map(|t| t.header.stamp_ns)
+        .collect();
+    let (up, down) = (airborne[0], *airborne.last().unwrap());
+    let imu = common::recorded::<Imu>(&rec);
+    let mut fed = vec![Vec::new(); 4];
+    let mut read = vec![Vec::new(); 4];
+    for s in states.iter().filter(|s| (up..=down).contains(&s.header.stamp_ns)) {
+        let (g, a) = fed_around(&imu, s.header.stamp_ns);
+        for k in 0..3 {
+            fed[k].push(g[k]);
+            read[k].push(s.gyro[k]);
+        }
+        fed[3].push(a[2]);
+        read[3].push(s.accel[2]);
+    }
+    assert!(fed[0].len() > 200, "{} IMU samples airborne", fed[0].len());
+    for (k, name) in ["gyro x", "gyro y", "gyro z", "accel z"].iter().enumerate() {
+        let b = slope(&fed[k], &read[k]);
+        eprintln!("{name}: slope {b:.3} over {} samples", fed[k].len());
+        assert!((0.7..=1.3).contains(&b), "{name}: slope {b} against the fed IMU");
+    }
+    let bias = fed[3].iter().zip(&read[3]).map(|(f, r)| r - f).sum::<f64>() / fed[3].len() as f64;
+    assert!(bias.abs() < 0.3, "accel z reads {bias} m/s^2 off what was fed");
 }

@@ -6,17 +6,20 @@
 //!
 //! Runs on the wall clock (a real autopilot does): command freshness from the receive
 //! time on `CLOCK_MONOTONIC`; telemetry stamped on the stack's clock as this process
-//! sees it, the newest estimate's stamp (in real time too: the stack's clock is the
-//! sim's or the sensors', not this host's `CLOCK_MONOTONIC`, and a telemetry stamp far
-//! ahead of it would move the recording's log time away from every other topic).
+//! sees it (`aerobat_nodes::autopilot::StackClock`, from the stamps of the motion
+//! capture and estimates it receives), a state at the time it was received: the
+//! stack's clock is the sim's or the sensors', not this host's `CLOCK_MONOTONIC`; a
+//! telemetry stamp far from it would move the recording's log time away from every
+//! other topic, and an estimator on the autopilot's IMU fuses it with motion capture
+//! on that clock. Each state's stamp is after the previous one's.
 
 use crate::backend::AutopilotBackend;
 use aerobat_bus::{Bus, EventLoop, Publisher, Subscriber, Wake};
 use aerobat_messages::{
-    AttitudeCommand, AutopilotState, AutopilotStatus, MocapPose, StateEstimate, AP_VALID_VELOCITY,
-    FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK,
+    AttitudeCommand, AutopilotState, AutopilotStatus, MocapPose, StateEstimate, AP_VALID_IMU_NEW,
+    AP_VALID_VELOCITY, FAILSAFE_NONE, HEALTH_FAILSAFE, HEALTH_OK,
 };
-use aerobat_nodes::autopilot::{AttitudeSetpoint, AttitudeStream, SetpointKind};
+use aerobat_nodes::autopilot::{AttitudeSetpoint, AttitudeStream, SetpointKind, StackClock};
 use aerobat_runtime::{monotonic_ns, Health, RuntimeError, HEALTH_PERIOD};
 use std::time::Duration;
 
@@ -53,8 +56,12 @@ struct Shell<'a> {
     last_kind: SetpointKind,
     v_z: Option<f64>,
     ap_v_z: Option<f64>,
-    stack_ns: u64,
+    clock: StackClock,
+    last_state_ns: u64,
 }
+
+/// The stack clock's window (local ns): offsets older than two are forgotten.
+const CLOCK_WINDOW_NS: u64 = 500_000_000;
 
 impl Shell<'_> {
     fn drain_inputs(&mut self, now: u64) {
@@ -71,12 +78,17 @@ impl Shell<'_> {
             self.warnings.warn(format_args!("attitude commands: {e}"));
         }
         let _ = ports.estimates.drain(|e| {
-            if e.validate().is_ok() && e.is_usable() {
-                self.v_z = Some(e.vel[2]);
-                self.stack_ns = e.header.stamp_ns;
+            if e.validate().is_ok() {
+                self.clock.observe(e.header.stamp_ns, now);
+                if e.is_usable() {
+                    self.v_z = Some(e.vel[2]);
+                }
             }
         });
-        let _ = ports.mocap.drain(|m| self.backend.on_mocap(m));
+        let _ = ports.mocap.drain(|m| {
+            self.clock.observe(m.header.stamp_ns, now);
+            self.backend.on_mocap(m);
+        });
     }
 
     fn send(&mut self, now: u64) {
@@ -113,15 +125,14 @@ impl Shell<'_> {
         self.health.set_status(status);
     }
 
-    fn publish_telemetry(&mut self) {
+    fn publish_telemetry(&mut self, now: u64) {
         let t = self.backend.telemetry();
         if t.released {
             self.stream.release();
             tracing::warn!("the autopilot took control away: not taking it back until the next take-off");
         }
-        let stamp = self.stack_ns;
         if let Some(mut s) = t.status {
-            s.header.stamp_ns = stamp;
+            s.header.stamp_ns = self.clock.at(now).unwrap_or(0);
             if self.ports.status.publish(&s).is_err() {
                 self.health.error();
             }
@@ -130,7 +141,14 @@ impl Shell<'_> {
             if s.valid & AP_VALID_VELOCITY != 0 {
                 self.ap_v_z = Some(s.vel[2]);
             }
-            s.header.stamp_ns = stamp;
+            let at = self.clock.at(s.receive_ns.min(now));
+            if at.is_none() {
+                // no stamp on the stack's clock yet: not an estimator's input
+                s.valid &= !AP_VALID_IMU_NEW;
+            }
+            let at = at.unwrap_or(0);
+            s.header.stamp_ns = at.max(self.last_state_ns + 1);
+            self.last_state_ns = s.header.stamp_ns;
             if self.ports.state.publish(&s).is_err() {
                 self.health.error();
             }
@@ -152,7 +170,7 @@ impl Shell<'_> {
         if command || turned_stale || now.saturating_sub(self.last_sent_ns) >= self.period_ns {
             self.send(now);
         }
-        self.publish_telemetry();
+        self.publish_telemetry(now);
         self.health.maybe_publish();
     }
 }
@@ -184,7 +202,8 @@ pub fn run(
         last_kind: SetpointKind::Idle,
         v_z: None,
         ap_v_z: None,
-        stack_ns: 0,
+        clock: StackClock::new(CLOCK_WINDOW_NS),
+        last_state_ns: 0,
     };
     let result = aerobat_runtime::serve(
         &lp,

@@ -10,9 +10,18 @@
 //!    profile with the CLI over the same port and `save`s, which reboots the flight
 //!    controller (SITL exits; its launcher restarts it) and reconnects; with
 //!    `configure = false` it refuses to arm, naming the marker wanted.
-//! 2. **Status**: `MSP_STATUS_EX` every 50 ms (armed, arming-disable flags) and
-//!    `MSP_ATTITUDE` every 20 ms (the heading for the yaw loop; published as
-//!    `aerobat/autopilot/state`). No reply for `link_timeout_s`: link alarm.
+//! 2. **Status and IMU**: one `MSP_MULTIPLE_MSP` poll per cycle, at most two waiting
+//!    for their answers: `MSP_RAW_IMU`, `MSP_ATTITUDE` (the heading for the yaw loop)
+//!    and `MSP_STATUS_EX` (armed, arming-disable flags). The firmware's serial task
+//!    answers one command per run (the profile sets it to 1000 Hz, against 100 Hz by
+//!    default), so one poll for the three, and a bound on those in flight, read its
+//!    IMU as fast as it answers and never queue requests at it. Each answer is published as `aerobat/autopilot/state`
+//!    (attitude, and the IMU sample once, `AP_VALID_IMU_NEW`, for an estimator on it),
+//!    sampled half a cycle before the answer was read (the firmware samples as it
+//!    answers, and the answer waited up to a cycle for the read), not before the
+//!    request. A firmware that refuses
+//!    `MSP_MULTIPLE_MSP` is polled command by command (status every 50 ms, attitude every
+//!    20 ms, no IMU). No reply for `link_timeout_s`: link alarm.
 //! 3. **Sticks** (`bridge.betaflight.rc`, SITL's UDP RC input) every period, from the
 //!    newest setpoint of the attitude stream: arming through AUX1 only when the stream may
 //!    engage (a take-off this process saw) and Betaflight reports no arming-disable flag,
@@ -33,7 +42,7 @@
 //! it) flies it down level and disarms at touchdown instead of taking the mission back.
 
 use crate::backend::{AutopilotBackend, BackendError, Telemetry};
-use aerobat_betaflight::msp::{self, Decoder, Direction, StatusEx};
+use aerobat_betaflight::msp::{self, Decoder, Direction, RawImu, StatusEx};
 use aerobat_betaflight::sitl::RcPacket;
 use aerobat_betaflight::sticks::{StickMap, Sticks};
 use aerobat_math::{Quat, Vec3};
@@ -143,6 +152,15 @@ impl AutopilotBackend for BetaflightBackend {
 /// ns: five RC frames at 100 Hz.
 const ARM_SWITCH_OFF_NS: u64 = 50_000_000;
 
+/// What every poll asks, in this order (its answers come in it).
+const POLL: [u8; 3] = [msp::MSP_RAW_IMU, msp::MSP_ATTITUDE, msp::MSP_STATUS_EX];
+/// Polls that may wait for their answers at once: the firmware's round trip is about
+/// one 100 Hz cycle (observed in SITL), so two keep one answer per cycle, and the
+/// queue at the firmware stays bounded whatever its rate.
+const POLLS_IN_FLIGHT: usize = 2;
+/// A poll unanswered this long is lost, ns.
+const POLL_LOST_NS: u64 = 50_000_000;
+
 /// Where the MSP link is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Link {
@@ -175,6 +193,14 @@ struct Io {
     last_try_ns: u64,
     status: Option<StatusEx>,
     attitude: Option<Quat>,
+    /// The newest IMU sample (rad/s, m/s^2), not yet published.
+    imu: Option<(Vec3, Vec3)>,
+    /// When each poll waiting for its answer was sent (monotonic ns), oldest first.
+    polls: std::collections::VecDeque<u64>,
+    /// The firmware answers `MSP_MULTIPLE_MSP` (false once it refused it).
+    multiple: bool,
+    /// The at-rest check of `acc_1g` was done on this link.
+    acc_checked: bool,
     /// The bridge armed the flight controller (and has not disarmed it).
     armed_by_us: bool,
     /// Found armed without us: fly it down level.
@@ -219,6 +245,10 @@ impl Io {
             last_try_ns: 0,
             status: None,
             attitude: None,
+            imu: None,
+            polls: std::collections::VecDeque::with_capacity(POLLS_IN_FLIGHT),
+            multiple: true,
+            acc_checked: false,
             armed_by_us: false,
             orphan: false,
             ever_armed: false,
@@ -272,6 +302,7 @@ impl Io {
         let (status_due, attitude_due, handshake_due) = (every(50), every(20), every(100));
         match self.link {
             Link::Handshake if handshake_due => self.request(msp::MSP_API_VERSION),
+            Link::Ready if self.multiple => self.poll_multiple(now),
             Link::Ready | Link::Refused => {
                 if status_due {
                     self.request(msp::MSP_STATUS_EX);
@@ -285,6 +316,26 @@ impl Io {
         let age = self.last_reply_ns.map(|t| now.saturating_sub(t));
         if self.link == Link::Ready && age.is_some_and(|a| a as f64 * 1e-9 > 5.0 * self.cfg.link_timeout_s) {
             self.disconnect("no MSP reply");
+        }
+    }
+
+    /// Sends this cycle's `MSP_MULTIPLE_MSP` poll, unless [`POLLS_IN_FLIGHT`] wait for
+    /// their answers (then none for [`POLL_LOST_NS`]: the oldest is given up, and the
+    /// rest with it).
+    fn poll_multiple(&mut self, now: u64) {
+        if self.polls.len() >= POLLS_IN_FLIGHT {
+            if self
+                .polls
+                .front()
+                .is_some_and(|sent| now.saturating_sub(*sent) < POLL_LOST_NS)
+            {
+                return;
+            }
+            self.polls.clear();
+        }
+        if let Ok(frame) = msp::request(msp::MSP_MULTIPLE_MSP, &POLL) {
+            self.write(&frame);
+            self.polls.push_back(now);
         }
     }
 
@@ -311,14 +362,21 @@ impl Io {
         self.link = Link::Disconnected;
         self.reason = why.into();
         self.status = None;
+        self.polls.clear();
+        self.imu = None;
+        self.multiple = true;
+        self.acc_checked = false;
     }
 
     fn request(&mut self, cmd: u8) {
-        let Ok(frame) = msp::request(cmd, &[]) else {
-            return;
-        };
+        if let Ok(frame) = msp::request(cmd, &[]) {
+            self.write(&frame);
+        }
+    }
+
+    fn write(&mut self, frame: &[u8]) {
         if let Some(p) = self.port.as_mut() {
-            if let Err(e) = p.stream.write_all(&frame) {
+            if let Err(e) = p.stream.write_all(frame) {
                 if !would_block(&e) {
                     self.disconnect(&format!("MSP write: {e}"));
                 }
@@ -351,10 +409,18 @@ impl Io {
     fn on_frame(&mut self, f: msp::Frame, now: u64) {
         self.last_reply_ns = Some(now);
         self.packets += 1;
+        if f.direction == Direction::Error && f.cmd == msp::MSP_MULTIPLE_MSP {
+            tracing::warn!(
+                "the flight controller refuses MSP_MULTIPLE_MSP: polling command by command, without its IMU"
+            );
+            self.multiple = false;
+            self.polls.clear();
+        }
         if f.direction != Direction::Reply {
             return;
         }
         match f.cmd {
+            msp::MSP_MULTIPLE_MSP => self.on_poll_answer(&f.payload, now),
             msp::MSP_API_VERSION if self.link == Link::Handshake => {
                 self.link = Link::Audit;
                 self.reason = "reading the flight controller's variant and craft name".into();
@@ -370,18 +436,79 @@ impl Io {
             }
             msp::MSP_FC_VARIANT => self.request(msp::MSP_NAME),
             msp::MSP_NAME => self.audit(&String::from_utf8_lossy(&f.payload)),
-            msp::MSP_STATUS_EX => match StatusEx::parse(&f.payload) {
-                Ok(s) => self.on_status(s),
-                Err(e) => tracing::warn!("{e}"),
-            },
-            msp::MSP_ATTITUDE => {
-                if let Ok((roll, pitch, heading)) = msp::parse_attitude(&f.payload) {
-                    let q = Quat::from_euler(roll.to_radians(), pitch.to_radians(), -heading.to_radians());
-                    self.attitude = Some(q);
-                    self.publish_state(&q, now);
+            msp::MSP_STATUS_EX | msp::MSP_ATTITUDE => {
+                self.on_reply(f.cmd, &f.payload);
+                if f.cmd == msp::MSP_ATTITUDE {
+                    self.publish_state(now);
                 }
             }
             _ => {}
+        }
+    }
+
+    /// The answers of the poll in flight, each as its own reply; one state published,
+    /// sampled as it was answered: on average half a cycle before this read (not
+    /// before the request: an answer the firmware was late with is fresh, not old).
+    fn on_poll_answer(&mut self, payload: &[u8], now: u64) {
+        let Some(sent) = self.polls.pop_front() else {
+            return;
+        };
+        match msp::split_multiple(payload) {
+            Ok(parts) => {
+                for (cmd, p) in POLL.iter().zip(parts) {
+                    self.on_reply(*cmd, p);
+                }
+                let half_cycle = (5e8 / self.cfg.rc_rate_hz) as u64;
+                self.publish_state(now.saturating_sub(half_cycle).max(sent));
+            }
+            Err(e) => tracing::warn!("{e}"),
+        }
+    }
+
+    /// One reply of a status, attitude or IMU request.
+    fn on_reply(&mut self, cmd: u8, p: &[u8]) {
+        match cmd {
+            msp::MSP_STATUS_EX => match StatusEx::parse(p) {
+                Ok(s) => self.on_status(s),
+                Err(e) => tracing::warn!("{e}"),
+            },
+            msp::MSP_ATTITUDE => match msp::parse_attitude(p) {
+                Ok((roll, pitch, heading)) => {
+                    let q = Quat::from_euler(roll.to_radians(), pitch.to_radians(), -heading.to_radians());
+                    self.attitude = Some(q);
+                }
+                Err(e) => tracing::warn!("{e}"),
+            },
+            msp::MSP_RAW_IMU => match RawImu::parse(p) {
+                Ok(raw) => {
+                    let w = raw.gyro_rad_s(self.cfg.gyro_per_dps);
+                    let f = raw.specific_force(self.cfg.acc_1g);
+                    if w.iter().chain(f.iter()).all(|v| v.is_finite()) {
+                        self.check_acc_scale(&f);
+                        self.imu = Some((w, f));
+                    }
+                }
+                Err(e) => tracing::warn!("{e}"),
+            },
+            _ => {}
+        }
+    }
+
+    /// Once per link, disarmed: a specific force far from 1 g says `acc_1g` is not the
+    /// sensor's (the firmware's `acc_1G` is not on the wire).
+    fn check_acc_scale(&mut self, f: &Vec3) {
+        if self.acc_checked || self.status.is_none_or(|s| s.armed()) {
+            return;
+        }
+        self.acc_checked = true;
+        let n = f.norm() / 9.806_65;
+        if !(0.8..=1.2).contains(&n) {
+            tracing::warn!(
+                "the flight controller's accelerometer reads {n:.3} g disarmed: \
+                 bridge.betaflight.acc_1g = {} is probably not its sensor's (SITL 256, most flight \
+                 controllers 2048)",
+                self.cfg.acc_1g
+            );
         }
     }
 
@@ -478,18 +605,23 @@ impl Io {
         self.status = Some(s);
     }
 
-    fn publish_state(&self, q: &Quat, now: u64) {
+    /// The newest attitude, and the IMU sample received since the last state, as a
+    /// state received at `received_ns` (monotonic).
+    fn publish_state(&mut self, received_ns: u64) {
+        let Some(q) = self.attitude else { return };
+        let imu = self.imu.take();
+        let (gyro, accel) = imu.map_or(([0.0; 3], [0.0; 3]), |(w, f)| (w.into(), f.into()));
         let state = AutopilotState {
             header: Header::new(0, 0),
             autopilot_time_us: 0,
-            receive_ns: now,
+            receive_ns: received_ns,
             q: q.to_array(),
             omega: [0.0; 3],
             pos: [0.0; 3],
             vel: [0.0; 3],
-            gyro: [0.0; 3],
-            accel: [0.0; 3],
-            valid: AP_VALID_ATTITUDE,
+            gyro,
+            accel,
+            valid: AP_VALID_ATTITUDE | imu.map_or(0, |_| AP_VALID_IMU | AP_VALID_IMU_NEW),
             pad: [0; 7],
         };
         if let Ok(mut t) = self.shared.out.lock() {

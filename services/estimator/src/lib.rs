@@ -1,6 +1,8 @@
 //! The estimator service: IMU (1 kHz) and motion capture (100 Hz) in, one state estimate
 //! per IMU sample out (`aerobat_nodes::estimator::EstimatorNode`, step 2 of the step
-//! protocol in `aerobat_nodes`).
+//! protocol in `aerobat_nodes`). The IMU is `aerobat/imu`, or with
+//! `estimator.imu_source = "autopilot"` the autopilot's, each new sample of
+//! `aerobat/autopilot/state` (the same loop: one estimate per sample).
 //!
 //! On each IMU wake-up it takes every queued IMU sample, each after draining the
 //! motion-capture frames received by then (the sim publishes a step's frame before its
@@ -10,12 +12,12 @@
 //! Health: `HEALTH_STARTING` until the filter is initialised, `HEALTH_OK` while fusing,
 //! `HEALTH_DEGRADED` while coasting, `HEALTH_ERROR` when diverged. Both clocks behave the
 //! same (time comes from the IMU stamps).
-use aerobat_bus::{EventLoop, Wake};
+use aerobat_bus::{BusError, EventLoop, Subscriber, Token, Wake};
 use aerobat_messages::{
-    Imu, MocapPose, StateEstimate, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK, HEALTH_DEGRADED,
-    HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING,
+    AutopilotState, Imu, Message, MocapPose, StateEstimate, ESTIMATE_COASTING, ESTIMATE_DIVERGED,
+    ESTIMATE_OK, HEALTH_DEGRADED, HEALTH_ERROR, HEALTH_OK, HEALTH_STARTING,
 };
-use aerobat_nodes::estimator::EstimatorNode;
+use aerobat_nodes::estimator::{EstimatorNode, ImuSource};
 use aerobat_nodes::Node;
 /// The node's checkpoint is saved with the first IMU sample of every such period of
 /// stamps, ns: its IMU history makes it about 100 kB, and a restart catches up from it
@@ -36,6 +38,65 @@ fn health_status(estimate_status: u8) -> u8 {
         ESTIMATE_COASTING => HEALTH_DEGRADED,
         ESTIMATE_DIVERGED => HEALTH_ERROR,
         _ => HEALTH_STARTING,
+    }
+}
+
+/// The IMU stream (`estimator.imu_source`): `aerobat/imu`, or the autopilot's state,
+/// whose samples bring a new IMU sample or not (the node answers only the first).
+enum ImuFeed {
+    Sensor(Subscriber<Imu>),
+    Autopilot(Subscriber<AutopilotState>),
+}
+
+/// One input of the IMU stream.
+enum ImuInput {
+    Sensor(Imu),
+    Autopilot(AutopilotState),
+}
+
+impl ImuInput {
+    fn stamp_ns(&self) -> u64 {
+        match self {
+            ImuInput::Sensor(m) => m.header.stamp_ns,
+            ImuInput::Autopilot(m) => m.header.stamp_ns,
+        }
+    }
+
+    fn message(&self) -> Message<'_> {
+        match self {
+            ImuInput::Sensor(m) => m.into(),
+            ImuInput::Autopilot(m) => m.into(),
+        }
+    }
+}
+
+impl ImuFeed {
+    fn open(bus: &aerobat_bus::Bus, source: ImuSource) -> Result<Self, BusError> {
+        Ok(match source {
+            ImuSource::Sensor => ImuFeed::Sensor(bus.subscriber()?),
+            ImuSource::Autopilot => ImuFeed::Autopilot(bus.subscriber()?),
+        })
+    }
+
+    fn attach<'a>(&'a self, lp: &mut EventLoop<'_, 'a>) -> Result<Token, BusError> {
+        match self {
+            ImuFeed::Sensor(s) => lp.on_message(s),
+            ImuFeed::Autopilot(s) => lp.on_message(s),
+        }
+    }
+
+    fn clear_events(&self) -> Result<u64, BusError> {
+        match self {
+            ImuFeed::Sensor(s) => s.clear_events(),
+            ImuFeed::Autopilot(s) => s.clear_events(),
+        }
+    }
+
+    fn receive(&self) -> Result<Option<ImuInput>, BusError> {
+        Ok(match self {
+            ImuFeed::Sensor(s) => s.receive()?.map(ImuInput::Sensor),
+            ImuFeed::Autopilot(s) => s.receive()?.map(ImuInput::Autopilot),
+        })
     }
 }
 
@@ -80,7 +141,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         aerobat_runtime::checkpoint::Warm::start("estimator", service.bus.prefix(), &mut node);
     let handled = |stamp: u64| resumed.is_some_and(|r| stamp <= r);
     let bus = &service.bus;
-    let imu = bus.subscriber::<Imu>()?;
+    let imu = ImuFeed::open(bus, cfg.estimator.imu_source)?;
     let mocap = bus.subscriber::<MocapPose>()?;
     // the controller wakes once per outer period (ESTIMATE_PERIOD_EVENT), not per estimate
     let outer_period_ns = cfg.controller.period_ms * 1_000_000;
@@ -91,7 +152,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     )?;
     let waitset = bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
-    let on_imu = lp.on_message(&imu)?;
+    let on_imu = imu.attach(&mut lp)?;
     // also a fallback: samples whose wake-up came late (or, rarely, never) are handled
     // within 20 ms anyway (results depend only on stamps, so this changes no output),
     // and the health heartbeat goes on while no sample comes
@@ -120,17 +181,17 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 break;
             };
             mocap.drain(|m| take_mocap(&mut node, health, m, &handled))?;
-            if handled(s.header.stamp_ns) {
+            let stamp = s.stamp_ns();
+            if handled(stamp) {
                 continue;
             }
-            match aerobat_nodes::answer::<_, StateEstimate>(&mut node, (&s).into()) {
+            match aerobat_nodes::answer::<_, StateEstimate>(&mut node, s.message()) {
                 Ok(Some(estimate)) => {
-                    let stamp = s.header.stamp_ns;
                     if stamp / CHECKPOINT_PERIOD_NS != saved / CHECKPOINT_PERIOD_NS {
                         warm.save(stamp, &node);
                         saved = stamp;
                     }
-                    health.received(s.header.stamp_ns);
+                    health.received(stamp);
                     health.set_status(health_status(estimate.status));
                     if catching_up {
                         held = Some(estimate);

@@ -9,6 +9,7 @@
 //! controller; the SITL build exits instead (its supervisor restarts it).
 
 use crate::WireError;
+use aerobat_math::Vec3;
 
 /// `MSP_API_VERSION`: protocol version, API major, API minor.
 pub const MSP_API_VERSION: u8 = 1;
@@ -20,6 +21,13 @@ pub const MSP_NAME: u8 = 10;
 pub const MSP_MODE_RANGES: u8 = 34;
 /// `MSP_ATTITUDE`: roll, pitch (i16, 0.1 deg), heading (i16, deg).
 pub const MSP_ATTITUDE: u8 = 108;
+/// `MSP_RAW_IMU`: accelerometer, gyro and magnetometer, 3 `int16` each ([`RawImu`]).
+pub const MSP_RAW_IMU: u8 = 102;
+/// `MSP_MULTIPLE_MSP`: the payload lists commands (one byte each, no payload of their
+/// own); the reply holds each one's reply payload after a length byte, in order, as
+/// many as fit ([`split_multiple`]). One request for several answers matters: the
+/// firmware's serial task handles one MSP command per run, at 100 Hz.
+pub const MSP_MULTIPLE_MSP: u8 = 230;
 /// `MSP_STATUS_EX`: flight modes and arming-disable flags ([`StatusEx`]).
 pub const MSP_STATUS_EX: u8 = 150;
 /// `MSP_SET_RAW_RC`: RC channels (u16 each, us) for the MSP receiver.
@@ -271,10 +279,142 @@ pub fn parse_attitude(p: &[u8]) -> Result<(f64, f64, f64), WireError> {
     Ok((f64::from(i(0)) / 10.0, f64::from(i(2)) / 10.0, f64::from(i(4))))
 }
 
+/// The reply payloads of an `MSP_MULTIPLE_MSP` reply, in the order of the request
+/// (fewer when the firmware's buffer held fewer); an error when a length runs past the
+/// end.
+pub fn split_multiple(p: &[u8]) -> Result<Vec<&[u8]>, WireError> {
+    let mut out = Vec::with_capacity(4);
+    let mut at = 0;
+    while at < p.len() {
+        let n = p[at] as usize;
+        let body = p.get(at + 1..at + 1 + n).ok_or_else(|| {
+            WireError::Msp(format!(
+                "MSP_MULTIPLE_MSP: reply {} says {n} bytes, {} left",
+                out.len(),
+                p.len() - at - 1
+            ))
+        })?;
+        out.push(body);
+        at += 1 + n;
+    }
+    Ok(out)
+}
+
+/// `MSP_RAW_IMU` as the firmware sends it (`msp.c`): the accelerometer after board
+/// alignment, trims and its low-pass (`acc_lpf_hz`), in units of `acc_1G` per g; the
+/// gyro after its filters, in sensor units (`gyroRateDps`: deg/s divided by the gyro's
+/// scale, 2000 deg/s full scale: 16.384 per deg/s; SITL's virtual gyro is fed 16.4 per
+/// deg/s); axes those of the firmware's body frame (forward, left, up: the SITL mapping
+/// of `crate::sitl` puts Aerobat's body axes there unchanged).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RawImu {
+    /// Accelerometer, `acc_1G` per g.
+    pub acc: [i16; 3],
+    /// Gyro, sensor units.
+    pub gyro: [i16; 3],
+    /// Magnetometer, raw (zero without one).
+    pub mag: [i16; 3],
+}
+
+impl RawImu {
+    /// Parses the 18-byte payload.
+    pub fn parse(p: &[u8]) -> Result<Self, WireError> {
+        if p.len() < 18 {
+            return Err(WireError::Msp(format!(
+                "MSP_RAW_IMU: {} bytes, 18 wanted",
+                p.len()
+            )));
+        }
+        let i = |k: usize| i16::from_le_bytes([p[2 * k], p[2 * k + 1]]);
+        Ok(Self {
+            acc: [i(0), i(1), i(2)],
+            gyro: [i(3), i(4), i(5)],
+            mag: [i(6), i(7), i(8)],
+        })
+    }
+
+    /// Body rate, rad/s, with `gyro_per_dps` sensor units per deg/s.
+    pub fn gyro_rad_s(&self, gyro_per_dps: f64) -> Vec3 {
+        let r = |v: i16| f64::from(v) / gyro_per_dps * std::f64::consts::PI / 180.0;
+        Vec3::new(r(self.gyro[0]), r(self.gyro[1]), r(self.gyro[2]))
+    }
+
+    /// Specific force, m/s^2, with `acc_1g` units per g (`g` = 9.80665 m/s^2, what the
+    /// firmware's SITL scales by).
+    pub fn specific_force(&self, acc_1g: f64) -> Vec3 {
+        let a = |v: i16| f64::from(v) / acc_1g * 9.806_65;
+        Vec3::new(a(self.acc[0]), a(self.acc[1]), a(self.acc[2]))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn multiple_msp_reply_splits_in_request_order() {
+        // GIVEN a reply to [MSP_ATTITUDE, MSP_RAW_IMU] laid out as msp.c writes it: a
+        // length byte before each reply payload
+        let att = [1u8, 0, 2, 0, 3, 0];
+        let imu = [7u8; 18];
+        let mut p = vec![6u8];
+        p.extend_from_slice(&att);
+        p.push(18);
+        p.extend_from_slice(&imu);
+        // WHEN split; THEN both payloads, in order
+        let parts = split_multiple(&p).unwrap();
+        assert_eq!(parts, vec![&att[..], &imu[..]]);
+        // AND a length past the end is an error naming the reply, not a panic
+        p.truncate(p.len() - 1);
+        let e = split_multiple(&p).unwrap_err().to_string();
+        assert!(e.contains("reply 1 says 18 bytes, 17 left"), "{e}");
+        assert_eq!(split_multiple(&[]).unwrap().len(), 0);
+    }
+
+    #[test]
+    fn raw_imu_inverts_what_sitl_makes_of_the_state_packet() {
+        // GIVEN a body rate and specific force (Aerobat's forward-left-up body axes) and
+        // what SITL's updateState (sitl.c) makes of the state packet Aerobat sends:
+        // accADC = -accel * 256 / 9.80665, gyroADC = (+g0, -g1, -g2) * 16.4 * RAD2DEG
+        let w = [0.3, -1.2, 2.5];
+        let f = [0.4, -0.7, 9.9];
+        let pkt = crate::sitl::FdmPacket::from_state(
+            &aerobat_math::Quat::IDENTITY,
+            &Vec3::from(w),
+            &Vec3::from(f),
+            &Vec3::zeros(),
+            &Vec3::zeros(),
+        )
+        .unwrap();
+        let deg = 180.0 / std::f64::consts::PI;
+        let acc = pkt.accel.map(|a| (-a * 256.0 / 9.806_65).round() as i16);
+        let g = [pkt.gyro[0], -pkt.gyro[1], -pkt.gyro[2]].map(|v| (v * 16.4 * deg).round() as i16);
+        let mut payload = Vec::new();
+        for v in acc.iter().chain(g.iter()).chain([0i16; 3].iter()) {
+            payload.extend_from_slice(&v.to_le_bytes());
+        }
+        // WHEN parsed with SITL's scales
+        let raw = RawImu::parse(&payload).unwrap();
+        let (wg, fa) = (raw.gyro_rad_s(16.4), raw.specific_force(256.0));
+        // THEN the rate and force come back within the quantisation (1/16.4 deg/s,
+        // g/256)
+        for i in 0..3 {
+            assert!(
+                (wg[i] - w[i]).abs() <= 0.5 / 16.4 / deg + 1e-12,
+                "gyro {i}: {wg:?}"
+            );
+            assert!(
+                (fa[i] - f[i]).abs() <= 0.5 * 9.806_65 / 256.0 + 1e-12,
+                "accel {i}: {fa:?}"
+            );
+        }
+        // AND a short payload is an error naming the size
+        assert!(RawImu::parse(&payload[..17])
+            .unwrap_err()
+            .to_string()
+            .contains("17 bytes"));
+    }
 
     #[test]
     fn request_frame_is_the_documented_bytes() {

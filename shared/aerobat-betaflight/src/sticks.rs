@@ -222,6 +222,15 @@ impl FirmwareProfile {
             "set motor_output_limit = 100",
             "set deadband = 0",
             "set yaw_deadband = 0",
+            // MSP is answered one command per run of the serial task: at its default
+            // 100 Hz (about 20 Hz observed in SITL) the bridge's status, attitude and
+            // IMU polls would queue; 1000 Hz answers each within a millisecond
+            "set serial_update_rate_hz = 1000",
+            // the accelerometer read over MSP_RAW_IMU unfiltered: its low-pass is tuned
+            // at the nominal task rate, and where the task runs slower (SITL) it
+            // delays the reading by 60 ms, too late for an estimator on it; the
+            // firmware's own attitude fusion weighs the accelerometer over seconds
+            "set acc_lpf_hz = 0",
         ] {
             v.push(line.into());
         }

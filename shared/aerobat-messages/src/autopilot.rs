@@ -6,7 +6,7 @@
 
 use crate::error::Check;
 use crate::fields::impl_fields;
-use crate::msgs::{Header, REASON_LEN};
+use crate::msgs::{Header, Imu, REASON_LEN};
 use crate::validate::{read_text, write_text};
 use crate::MessageError;
 use iceoryx2::prelude::ZeroCopySend;
@@ -61,6 +61,10 @@ pub const AP_VALID_POSITION: u8 = 4;
 pub const AP_VALID_VELOCITY: u8 = 8;
 /// [`AutopilotState::valid`] bit: `gyro` and `accel` hold an IMU sample.
 pub const AP_VALID_IMU: u8 = 16;
+/// [`AutopilotState::valid`] bit: `gyro` and `accel` are a sample that no earlier
+/// state on the topic carried (set on the first state that carries it): what an
+/// estimator on the autopilot's IMU integrates, once per sample.
+pub const AP_VALID_IMU_NEW: u8 = 32;
 
 /// The link to an attitude-level autopilot and the bridge's connection/arming state
 /// machine (a few Hz, and at each change of step). Topic `aerobat/autopilot/status`.
@@ -226,6 +230,17 @@ impl_fields!(AutopilotState, "AutopilotState" {
 });
 
 impl AutopilotState {
+    /// The IMU sample this state brings first ([`AP_VALID_IMU_NEW`]), as an [`Imu`]
+    /// message stamped with this state's stamp (the stack's clock when the bridge
+    /// received it) and sequence number; None when the state brings no new sample.
+    pub fn new_imu_sample(&self) -> Option<Imu> {
+        (self.valid & AP_VALID_IMU_NEW != 0).then_some(Imu {
+            header: self.header,
+            gyro: self.gyro,
+            accel: self.accel,
+        })
+    }
+
     /// See [`crate::BusMessage::validate`] (a zero `q` passes while its valid bit is clear).
     pub fn validate(&self) -> Result<(), MessageError> {
         let c = Check("AutopilotState");
@@ -239,7 +254,15 @@ impl AutopilotState {
         c.finite_n("vel", &self.vel)?;
         c.finite_n("gyro", &self.gyro)?;
         c.finite_n("accel", &self.accel)?;
-        c.code("valid", self.valid.into(), 31, "0..=31 (AP_VALID_* bits)")?;
+        c.code("valid", self.valid.into(), 63, "0..=63 (AP_VALID_* bits)")?;
+        if self.valid & AP_VALID_IMU_NEW != 0 && self.valid & AP_VALID_IMU == 0 {
+            return Err(MessageError::out_of_range(
+                "AutopilotState",
+                "valid",
+                f64::from(self.valid),
+                "AP_VALID_IMU_NEW only with AP_VALID_IMU",
+            ));
+        }
         c.pad("pad", &self.pad)
     }
 }

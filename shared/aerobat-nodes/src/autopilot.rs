@@ -18,6 +18,11 @@
 //!   (sigma = -1 segments, free fall with a flip) on a backend without it is refused
 //!   before take-off ([`Capabilities::check_mission`]).
 //!
+//! * [`StackClock`]: the stack's clock (the sim's, or the sensors') as the bridge sees it
+//!   from the stamps it receives, for stamping what the autopilot sends: its IMU
+//!   samples are an estimator's input, so their stamps must sit on the same clock as
+//!   the motion-capture frames they are fused with.
+//!
 //! Engagement is explicit: the stream says [`AttitudeSetpoint::engage`] only after it saw
 //! an idle command and then a fly command (a take-off seen by this process). A bridge
 //! restarted mid-flight first sees fly commands and never engages by itself, nor after
@@ -421,5 +426,57 @@ impl AttitudeStream {
             failsafe,
             engage: self.engage,
         }
+    }
+}
+
+/// The stack's clock read through one process's monotonic clock: each stack stamp
+/// received (a motion-capture frame's delivery stamp, an estimate's) at a local time
+/// gives an offset `stamp - local`, short of the true one by the delivery delay; the
+/// largest offset over the last one to two windows is the least delayed, and follows a
+/// stack clock that runs faster or slower than the local one within a window (a
+/// lock-step sim, a sim that fell behind).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StackClock {
+    window_ns: u64,
+    window_start_ns: u64,
+    current: Option<i128>,
+    previous: Option<i128>,
+}
+
+impl StackClock {
+    /// A clock that forgets offsets older than two windows of `window_ns` (local ns).
+    pub fn new(window_ns: u64) -> Self {
+        Self {
+            window_ns: window_ns.max(1),
+            window_start_ns: 0,
+            current: None,
+            previous: None,
+        }
+    }
+
+    /// A stack stamp `stack_ns` received at local time `local_ns` (monotonic ns, not
+    /// decreasing from one call to the next).
+    pub fn observe(&mut self, stack_ns: u64, local_ns: u64) {
+        if local_ns.saturating_sub(self.window_start_ns) >= self.window_ns {
+            self.previous = self.current.take();
+            self.window_start_ns = local_ns;
+        }
+        let offset = i128::from(stack_ns) - i128::from(local_ns);
+        self.current = Some(self.current.map_or(offset, |o| o.max(offset)));
+    }
+
+    /// The offset in use, ns (stack minus local); None before the first stamp.
+    pub fn offset_ns(&self) -> Option<i128> {
+        match (self.current, self.previous) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// The stack's time at local time `local_ns`, ns (0 for a time before the stack's
+    /// clock began); None before the first stamp.
+    pub fn at(&self, local_ns: u64) -> Option<u64> {
+        self.offset_ns()
+            .map(|o| (i128::from(local_ns) + o).clamp(0, i128::from(u64::MAX)) as u64)
     }
 }

@@ -29,6 +29,13 @@ pub struct BetaflightConfig {
     pub full_thrust_n: Option<f64>,
     /// The firmware settings the stick and throttle maps assume.
     pub profile: FirmwareProfile,
+    /// `MSP_RAW_IMU`'s gyro units per deg/s: 16.4 in SITL (what its state input is
+    /// scaled by); 16.384 on a flight controller (every gyro driver at 2000 deg/s).
+    pub gyro_per_dps: f64,
+    /// `MSP_RAW_IMU`'s accelerometer units per g (the sensor's `acc_1G`): 256 in SITL;
+    /// 2048 on most flight controllers (MPU6000, ICM-426xx, BMI270 at 16 g). A value
+    /// that does not give 1 g at rest is logged when the link comes up.
+    pub acc_1g: f64,
 }
 
 impl Default for BetaflightConfig {
@@ -41,6 +48,8 @@ impl Default for BetaflightConfig {
             link_timeout_s: 0.3,
             full_thrust_n: None,
             profile: FirmwareProfile::default(),
+            gyro_per_dps: 16.4,
+            acc_1g: 256.0,
         }
     }
 }
@@ -109,6 +118,11 @@ impl BetaflightConfig {
         if let Some(t) = self.full_thrust_n {
             if !(t > 0.0 && t.is_finite()) {
                 return Err((f("full_thrust_n"), format!("{t}: must be finite and > 0 N")));
+            }
+        }
+        for (name, v) in [("gyro_per_dps", self.gyro_per_dps), ("acc_1g", self.acc_1g)] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err((f(name), format!("{v}: must be finite and > 0")));
             }
         }
         self.profile.validate()

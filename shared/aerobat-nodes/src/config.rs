@@ -484,6 +484,16 @@ impl StackConfig {
             .and_then(|()| self.sim.mocap.validate())
             .map_err(|e| (format!("sim.{}", e.field), e.reason))?;
         self.estimator.validate()?;
+        if self.estimator.imu_source == crate::estimator::ImuSource::Autopilot
+            && !self.bridge.backend.attitude_level()
+        {
+            return Err((
+                "estimator.imu_source".into(),
+                "\"autopilot\" reads the autopilot's IMU from aerobat/autopilot/state: needs \
+                 bridge.backend = \"mavlink\" or \"betaflight\""
+                    .into(),
+            ));
+        }
         self.planner.validate()?;
         self.controller.validate()?;
         self.bridge.validate()?;

@@ -16,6 +16,7 @@
 
 use crate::bridge::BackendKind;
 use crate::config::{ClockMode, StackConfig};
+use crate::estimator::ImuSource;
 use crate::sim::HilMode;
 use aerobat_messages::*;
 
@@ -38,6 +39,10 @@ pub enum Cond {
     Hil,
     /// `sim.hil = "betaflight"`.
     HilBetaflight,
+    /// `estimator.imu_source = "sensor"`: the estimator integrates `aerobat/imu`.
+    SensorImu,
+    /// `estimator.imu_source = "autopilot"`: it integrates the autopilot's IMU.
+    AutopilotImu,
 }
 
 impl Cond {
@@ -52,6 +57,8 @@ impl Cond {
             Cond::NoHil => cfg.sim.hil == HilMode::Off,
             Cond::Hil => cfg.sim.hil != HilMode::Off,
             Cond::HilBetaflight => cfg.sim.hil == HilMode::Betaflight,
+            Cond::SensorImu => cfg.estimator.imu_source == ImuSource::Sensor,
+            Cond::AutopilotImu => cfg.estimator.imu_source == ImuSource::Autopilot,
         }
     }
 
@@ -65,13 +72,18 @@ impl Cond {
             Cond::NoHil => "sim.hil = off",
             Cond::Hil => "sim.hil = betaflight|ardupilot|px4",
             Cond::HilBetaflight => "sim.hil = betaflight",
+            Cond::SensorImu => "estimator.imu_source = sensor",
+            Cond::AutopilotImu => "estimator.imu_source = autopilot",
         }
     }
 }
 
 // The config types the conditions read, named so that a new backend or HIL mode is a
 // compile error here (exhaustive matches) rather than a silently wrong graph.
-const _: fn(BackendKind, HilMode) = |b, h| {
+const _: fn(BackendKind, HilMode, ImuSource) = |b, h, i| {
+    match i {
+        ImuSource::Sensor | ImuSource::Autopilot => {}
+    }
     match b {
         BackendKind::Sim | BackendKind::Mavlink | BackendKind::Betaflight => {}
     }
@@ -82,7 +94,12 @@ const _: fn(BackendKind, HilMode) = |b, h| {
 
 /// What a replay runs (`aerobat replay`, in-process or through the processes): the
 /// nodes in lock-step, the bridge at motor level, the sim's own motor commands.
-pub const REPLAY: &[Cond] = &[Cond::Lockstep, Cond::MotorLevelBridge, Cond::NoHil];
+pub const REPLAY: &[Cond] = &[
+    Cond::Lockstep,
+    Cond::MotorLevelBridge,
+    Cond::NoHil,
+    Cond::SensorImu,
+];
 
 /// The order in which the inputs of one stamp reach the nodes (the step protocol of the
 /// crate docs): the planner's messages, then the motion-capture frames, the attitude
@@ -228,7 +245,11 @@ pub const DATAFLOW: [ServicePorts; 6] = [
     },
     ServicePorts {
         service: "estimator",
-        reads: &[Port::always(Imu::TOPIC), Port::always(MocapPose::TOPIC)],
+        reads: &[
+            Port::when(Imu::TOPIC, &[SensorImu]),
+            Port::when(AutopilotState::TOPIC, &[AutopilotImu]),
+            Port::always(MocapPose::TOPIC),
+        ],
         writes: &[Port::always(StateEstimate::TOPIC), HEALTH],
     },
     ServicePorts {

@@ -8,7 +8,7 @@
 //!   latency, or a frame before the first IMU sample) cannot be fused yet: it waits in a
 //!   small fixed queue ([`MOCAP_QUEUE_LEN`]) until an IMU sample reaches its time.
 //! * **IMU** ([`EstimatorNode::on_imu`]): the prediction over `dt` from the stamps (the
-//!   first sample nominal [`NOMINAL_DT_S`], gaps clamped to [`MAX_DT_S`]), then the queued
+//!   first sample nominal [`NOMINAL_DT_S`], gaps clamped to [`ImuSource::max_dt_s`]), then the queued
 //!   frames now due; one [`StateEstimate`] stamped with the IMU stamp.
 //! * **Divergence**: the estimate says `ESTIMATE_DIVERGED` (the bridge's estimate
 //!   failsafe takes over); with [`EstimatorConfig::reset_on_divergence`] the filter is
@@ -54,6 +54,20 @@ impl Default for NoiseModel {
     }
 }
 
+/// `[estimator] imu_source`: where the IMU samples the filter integrates come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImuSource {
+    /// `aerobat/imu` (default): the simulator's IMU, or an IMU driver's on a vehicle.
+    #[default]
+    Sensor,
+    /// The autopilot's own IMU, as the attitude-level bridge publishes it on
+    /// `aerobat/autopilot/state` (each sample once, `AP_VALID_IMU_NEW`, stamped on the
+    /// stack's clock at receipt): what a vehicle whose only IMU is the flight
+    /// controller's flies on. Its rate is the link's (Betaflight's MSP: up to 100 Hz).
+    Autopilot,
+}
+
 /// `[estimator]` of `config/stack.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -71,6 +85,15 @@ pub struct EstimatorConfig {
     /// motion-capture frame re-initialises the filter (default true). False: stay
     /// diverged until the service restarts.
     pub reset_on_divergence: bool,
+    /// Where the IMU samples come from (default `"sensor"`, `aerobat/imu`).
+    pub imu_source: ImuSource,
+    /// The outlier gate on the motion-capture innovation (squared Mahalanobis
+    /// distance), when the filter is matched to [`EstimatorConfig::noise`]; None: the
+    /// filter's default (the 99.99 % point of chi-square with 6 degrees of freedom).
+    /// A wide gate trusts motion capture over an IMU that misses impacts: a polled
+    /// autopilot IMU at 50-100 Hz aliases a touchdown's 1 ms gyro impulse into a jump
+    /// of several degrees, which the default gate then refuses the frames to correct.
+    pub gate_chi2: Option<f64>,
 }
 
 impl Default for EstimatorConfig {
@@ -79,6 +102,8 @@ impl Default for EstimatorConfig {
             filter: None,
             noise: None,
             reset_on_divergence: true,
+            imu_source: ImuSource::Sensor,
+            gate_chi2: None,
         }
     }
 }
@@ -95,12 +120,19 @@ impl EstimatorConfig {
                 .validate()
                 .map_err(|e| (format!("estimator.noise.{}", e.field), e.reason.clone()))?;
         }
-        match &self.filter {
-            None => Ok(()),
-            Some(p) => p
-                .validate()
-                .map_err(|e| ("estimator.filter".to_string(), e.to_string())),
+        if self.gate_chi2.is_some() && self.filter.is_some() {
+            return Err((
+                "estimator.gate_chi2".into(),
+                "applies to the matched filter only: with [estimator.filter], set its gate_chi2".into(),
+            ));
         }
+        self.params().validate().map_err(|e| match e {
+            // matched: the field the file can hold (`estimator.gate_chi2`)
+            aerobat_estimator::EstimatorError::InvalidParam { field, reason } if self.filter.is_none() => {
+                (field, reason)
+            }
+            e => ("estimator.filter".to_string(), e.to_string()),
+        })
     }
 
     /// The filter parameters in effect: [`EstimatorConfig::filter`], or matched to
@@ -108,7 +140,11 @@ impl EstimatorConfig {
     pub fn params(&self) -> EstimatorParams {
         self.filter.clone().unwrap_or_else(|| {
             let n = self.noise.clone().unwrap_or_default();
-            EstimatorParams::matched(&n.imu, &n.mocap)
+            let mut p = EstimatorParams::matched(&n.imu, &n.mocap);
+            if let Some(g) = self.gate_chi2 {
+                p.gate_chi2 = g;
+            }
+            p
         })
     }
 }
@@ -117,9 +153,24 @@ impl EstimatorConfig {
 pub const MOCAP_QUEUE_LEN: usize = 8;
 /// Integration interval of the first IMU sample, s (1 kHz).
 pub const NOMINAL_DT_S: f64 = 1e-3;
-/// Longest integration interval, s: a longer gap between two IMU stamps is integrated
-/// as this (the IMU stopped; the covariance then grows by no more than this step).
+/// Longest integration interval of `aerobat/imu` (a 1 kHz sensor), s: a longer gap
+/// between two IMU stamps is integrated as this (the IMU stopped; the covariance then
+/// grows by no more than this step).
 pub const MAX_DT_S: f64 = 0.05;
+/// Longest integration interval of the autopilot's IMU, s: a polled link (MSP) leaves
+/// gaps of 50-120 ms (observed with Betaflight SITL) that are motion all the same, so
+/// clamping them at [`MAX_DT_S`] would drop time from the prediction.
+pub const MAX_AUTOPILOT_DT_S: f64 = 0.25;
+
+impl ImuSource {
+    /// The longest interval one sample is integrated over, s.
+    pub fn max_dt_s(self) -> f64 {
+        match self {
+            ImuSource::Sensor => MAX_DT_S,
+            ImuSource::Autopilot => MAX_AUTOPILOT_DT_S,
+        }
+    }
+}
 
 /// A motion-capture frame waiting for the IMU to reach its time.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -173,6 +224,7 @@ pub struct EstimatorNodeState {
 pub struct EstimatorNode {
     filter: Estimator,
     reset_on_divergence: bool,
+    imu_source: ImuSource,
     last_imu_ns: Option<u64>,
     seq: u64,
     queue: [Option<QueuedFrame>; MOCAP_QUEUE_LEN],
@@ -195,12 +247,18 @@ impl EstimatorNode {
         Ok(Self {
             filter,
             reset_on_divergence: cfg.reset_on_divergence,
+            imu_source: cfg.imu_source,
             last_imu_ns: None,
             seq: 0,
             queue: [None; MOCAP_QUEUE_LEN],
             queued: 0,
             stats: EstimatorStats::default(),
         })
+    }
+
+    /// Where it takes its IMU samples from.
+    pub fn imu_source(&self) -> ImuSource {
+        self.imu_source
     }
 
     /// The filter (read only: its health, covariance, parameters).
@@ -304,7 +362,7 @@ impl EstimatorNode {
     }
 
     /// One IMU sample: the prediction to its stamp (dt from the stamps: the first sample
-    /// [`NOMINAL_DT_S`], gaps clamped to [`MAX_DT_S`]), then the queued frames now due.
+    /// [`NOMINAL_DT_S`], gaps clamped to [`ImuSource::max_dt_s`]), then the queued frames now due.
     /// Returns one estimate stamped with the IMU stamp and the node's next sequence
     /// number: status `ESTIMATE_UNINITIALISED` with zeros and an identity attitude until
     /// the first frame initialises the filter. Refused (the node keeps its state, no
@@ -327,7 +385,7 @@ impl EstimatorNode {
                     "Imu: stamp {now} ns is not after the previous sample ({prev} ns)"
                 )))
             }
-            Some(prev) => ns_to_s(now - prev).min(MAX_DT_S),
+            Some(prev) => ns_to_s(now - prev).min(self.imu_source.max_dt_s()),
         };
         self.filter
             .predict(&imu.to_sample(), dt)

@@ -9,7 +9,7 @@
 use crate::bridge::BridgeNode;
 use crate::config::LoadedStack;
 use crate::controller::ControllerNode;
-use crate::estimator::EstimatorNode;
+use crate::estimator::{EstimatorNode, ImuSource};
 use crate::planner::PlannerNode;
 use crate::sim::SimNode;
 use crate::{autopilot, ClockMode, NodeError};
@@ -124,7 +124,17 @@ impl Node for EstimatorNode {
     fn on_message(&mut self, input: Message<'_>, out: &mut dyn FnMut(Message<'_>)) -> Result<(), NodeError> {
         match input {
             Message::MocapPose(m) => self.on_mocap(m),
-            Message::Imu(m) => self.on_imu(m).map(|e| out(Message::StateEstimate(&e))),
+            Message::Imu(m) if self.imu_source() == ImuSource::Sensor => {
+                self.on_imu(m).map(|e| out(Message::StateEstimate(&e)))
+            }
+            Message::AutopilotState(s) if self.imu_source() == ImuSource::Autopilot => {
+                s.validate()?;
+                // a state that brings no new IMU sample (attitude only) changes nothing
+                match s.new_imu_sample() {
+                    Some(imu) => self.on_imu(&imu).map(|e| out(Message::StateEstimate(&e))),
+                    None => Ok(()),
+                }
+            }
             m => Err(unread(Self::SERVICE, m)),
         }
     }

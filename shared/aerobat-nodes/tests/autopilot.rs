@@ -5,7 +5,9 @@ use aerobat_math::Quat;
 use aerobat_messages::{
     AttitudeCommand, Header, ATTITUDE_MODE_FLY, ATTITUDE_MODE_IDLE, FAILSAFE_STALE_COMMAND,
 };
-use aerobat_nodes::autopilot::{AttitudeStream, Capabilities, SetpointKind, StreamParams, ThrustMap};
+use aerobat_nodes::autopilot::{
+    AttitudeStream, Capabilities, SetpointKind, StackClock, StreamParams, ThrustMap,
+};
 use proptest::prelude::*;
 
 const MS: u64 = 1_000_000;
@@ -223,4 +225,61 @@ fn the_stale_deadline_is_the_first_instant_the_command_is_no_longer_flown() {
     assert_eq!(d, t + 50 * MS);
     assert_eq!(s.update(d, None).kind, SetpointKind::Fly);
     assert_eq!(s.update(d + 1, None).kind, SetpointKind::LevelDescent);
+}
+
+proptest! {
+    #[test]
+    fn stack_clock_is_short_by_the_least_delay_of_its_windows(
+        offset_ms in -1_000_000i64..1_000_000,
+        delays_us in proptest::collection::vec(0u64..3_000, 50..400),
+    ) {
+        // GIVEN a stack clock a fixed offset from the local one, its stamps received
+        // every 1 ms after delays of up to 3 ms, every 10th one after at most 20 us
+        // (what the local process sees of a sim publishing to shared memory)
+        let mut clock = StackClock::new(100 * MS);
+        let truth = |local: u64| (local as i128 + offset_ms as i128 * MS as i128).max(0) as u64;
+        let start = 2_000_000 * MS;
+        let mut stamped = Vec::new();
+        for (i, d) in delays_us.iter().enumerate() {
+            let d = if i % 10 == 0 { d % 21 } else { *d } * 1000;
+            let sent = start + i as u64 * MS;
+            stamped.push((truth(sent), sent + d));
+        }
+        // receipt order is local-time order
+        stamped.sort_by_key(|&(_, local)| local);
+        for (i, &(stack, local)) in stamped.iter().enumerate() {
+            clock.observe(stack, local);
+            // WHEN read at the receipt time, once ten stamps are in
+            if i >= 10 {
+                let at = clock.at(local).unwrap() as i128;
+                let err = at - truth(local) as i128;
+                // THEN it is never ahead of the stack clock, and short by at most the
+                // least delay of a window (20 us)
+                prop_assert!(err <= 0, "{err} ns ahead");
+                prop_assert!(err >= -20_000, "{err} ns behind");
+            }
+        }
+    }
+}
+
+#[test]
+fn stack_clock_follows_a_slower_stack_within_two_windows() {
+    // GIVEN a stack clock that runs at half the local rate (a sim that fell behind),
+    // stamps received without delay every 1 ms
+    let mut clock = StackClock::new(100 * MS);
+    assert_eq!(clock.at(5), None);
+    let stack = |local: u64| local / 2;
+    for local in (0..1_000).map(|i| 1_000 * MS + i * MS) {
+        clock.observe(stack(local), local);
+        // WHEN read at the newest receipt, a window and more after a start
+        let at = clock.at(local).unwrap();
+        // THEN it is never behind (the offset only shrinks) and ahead by at most the
+        // drift over two windows (200 ms local: 100 ms of stack time)
+        assert!(at >= stack(local));
+        assert!(
+            at - stack(local) <= 100 * MS + MS,
+            "{} ms ahead",
+            (at - stack(local)) / MS
+        );
+    }
 }

@@ -101,6 +101,21 @@ fn bad_stack_configs_name_the_file_and_the_field() {
         ("[viewer]\nlisten = \"127.0.0.1\"\n", "viewer.listen"),
         ("[viewer]\nlisten = \"127.0.0.1:99999\"\n", "viewer.listen"),
         ("[viewer]\nlisen = \"127.0.0.1:8765\"\n", "lisen"),
+        // the autopilot's IMU needs an autopilot
+        (
+            "[estimator]\nimu_source = \"autopilot\"\n",
+            "estimator.imu_source",
+        ),
+        ("[estimator]\nimu_source = \"gps\"\n", "imu_source"),
+        ("[estimator]\ngate_chi2 = -1.0\n", "estimator.gate_chi2"),
+        (
+            "[bridge]\nbackend = \"betaflight\"\n[bridge.betaflight]\nacc_1g = 0.0\n",
+            "bridge.betaflight.acc_1g",
+        ),
+        (
+            "[bridge]\nbackend = \"betaflight\"\n[bridge.betaflight]\ngyro_per_dps = nan\n",
+            "bridge.betaflight.gyro_per_dps",
+        ),
     ];
     for (text, field) in cases {
         let e = parse_err(text);

@@ -4,10 +4,11 @@
 use aerobat_convert::prelude::*;
 use aerobat_math::{Quat, Vec3};
 use aerobat_messages::{
-    Header, Imu, MocapPose, StateEstimate, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK,
-    ESTIMATE_UNINITIALISED,
+    AutopilotState, Header, Imu, Message, MocapPose, StateEstimate, AP_VALID_ATTITUDE, AP_VALID_IMU,
+    AP_VALID_IMU_NEW, ESTIMATE_COASTING, ESTIMATE_DIVERGED, ESTIMATE_OK, ESTIMATE_UNINITIALISED,
 };
-use aerobat_nodes::estimator::{EstimatorConfig, EstimatorNode, EstimatorNodeState};
+use aerobat_nodes::estimator::{EstimatorConfig, EstimatorNode, EstimatorNodeState, ImuSource};
+use aerobat_nodes::Node;
 use aerobat_nodes::STEP_NS;
 
 const G: f64 = 9.81;
@@ -358,4 +359,92 @@ fn state_and_restore_continue_bit_for_bit() {
         assert_eq!(ea, eb, "k = {k}");
         assert_eq!(ea.header.seq, k);
     }
+}
+
+#[test]
+fn on_the_autopilots_imu_each_new_sample_is_integrated_once_and_the_sensor_topic_is_refused() {
+    // GIVEN an estimator on the autopilot's IMU, and one on aerobat/imu, both fed the
+    // same vehicle accelerating at 2 m/s^2 along x, its frames every 10 ms and its IMU
+    // every 20 ms (a polled link); the autopilot's states also come between samples
+    // (attitude only, or the same sample again without AP_VALID_IMU_NEW)
+    let cfg = EstimatorConfig {
+        imu_source: ImuSource::Autopilot,
+        ..EstimatorConfig::default()
+    };
+    let mut on_autopilot = EstimatorNode::new(&cfg).unwrap();
+    let mut on_sensor = node();
+    let m = Motion {
+        p0: Vec3::new(1.0, 2.0, 0.5),
+        a: Vec3::new(2.0, 0.0, 0.0),
+        t0: 0.1,
+        yaw: 0.0,
+    };
+    let mut seq = 0;
+    let mut estimates = 0;
+    for k in 0..=400u64 {
+        let now = k * STEP_NS;
+        let t = now as f64 * 1e-9;
+        if k % 10 == 0 {
+            let f = MocapPose::new(Header::new(now, seq), now, &m.pos(t), &m.q());
+            seq += 1;
+            on_autopilot.on_mocap(&f).unwrap();
+            on_sensor.on_mocap(&f).unwrap();
+        }
+        if k % 20 != 0 {
+            continue;
+        }
+        let imu = Imu::new(Header::new(now, k), &Vec3::zeros(), &m.accel(t));
+        let state = |valid: u8, stamp: u64| AutopilotState {
+            header: Header::new(stamp, k),
+            q: m.q().to_array(),
+            gyro: imu.gyro,
+            accel: imu.accel,
+            valid,
+            ..AutopilotState::default()
+        };
+        let mut out = Vec::new();
+        let fresh = state(AP_VALID_ATTITUDE | AP_VALID_IMU | AP_VALID_IMU_NEW, now);
+        on_autopilot
+            .on_message(Message::AutopilotState(&fresh), &mut |msg| {
+                if let Message::StateEstimate(e) = msg {
+                    out.push(*e)
+                }
+            })
+            .unwrap();
+        for again in [
+            state(AP_VALID_ATTITUDE, now + 1),
+            state(AP_VALID_ATTITUDE | AP_VALID_IMU, now + 2),
+        ] {
+            on_autopilot
+                .on_message(Message::AutopilotState(&again), &mut |_| {
+                    panic!("answered a state without a new sample")
+                })
+                .unwrap();
+        }
+        let from_sensor = on_sensor.on_imu(&imu).unwrap();
+        // THEN one estimate per new sample, at its stamp, and the same one the
+        // sensor-fed filter gives for the same sample
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].header.stamp_ns, now);
+        assert_eq!(out[0].pos, from_sensor.pos);
+        assert_eq!(out[0].vel, from_sensor.vel);
+        estimates += 1;
+    }
+    // AND it follows the motion (x = 1 + (0.4 - 0.1)^2 m at 0.4 s)
+    assert_eq!(estimates, 21);
+    let e = on_sensor
+        .on_imu(&Imu::new(
+            Header::new(401 * STEP_NS, 401),
+            &Vec3::zeros(),
+            &m.accel(0.401),
+        ))
+        .unwrap();
+    assert!((e.pos[0] - m.pos(0.401).x).abs() < 0.01, "{:?}", e.pos);
+    // AND aerobat/imu is refused by the autopilot-fed node, naming the topic
+    let imu = Imu::new(Header::new(500 * STEP_NS, 500), &Vec3::zeros(), &m.accel(0.5));
+    let err = on_autopilot
+        .on_message(Message::Imu(&imu), &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("aerobat/imu"), "{err}");
 }

@@ -232,6 +232,8 @@ impl AutopilotBackend for MavlinkBackend {
         }
         if std::mem::take(&mut sh.state_new) {
             t.state = Some(sh.state);
+            // each IMU sample is new on one state only
+            sh.state.valid &= !aerobat_messages::AP_VALID_IMU_NEW;
         }
         drop(sh);
         if status_now {

@@ -5,8 +5,8 @@
 
 use crate::frames;
 use aerobat_messages::{
-    AutopilotState, MocapPose, AP_VALID_ATTITUDE, AP_VALID_IMU, AP_VALID_POSITION, AP_VALID_RATES,
-    AP_VALID_VELOCITY, QUAT_NORM_TOLERANCE,
+    AutopilotState, MocapPose, AP_VALID_ATTITUDE, AP_VALID_IMU, AP_VALID_IMU_NEW, AP_VALID_POSITION,
+    AP_VALID_RATES, AP_VALID_VELOCITY, QUAT_NORM_TOLERANCE,
 };
 use aerobat_nodes::autopilot::{AttitudeSetpoint, ThrustMap};
 use aerobat_nodes::mavlink::AutopilotKind;
@@ -218,7 +218,8 @@ pub fn fold_state(st: &mut AutopilotState, msg: &MavMessage) -> bool {
             st.gyro = frames::frd_to_flu(g);
             st.accel = frames::frd_to_flu(a);
             st.autopilot_time_us = m.time_usec;
-            st.valid |= AP_VALID_IMU;
+            // new until the state carrying it is published (the backend clears it)
+            st.valid |= AP_VALID_IMU | AP_VALID_IMU_NEW;
         }
         MavMessage::LOCAL_POSITION_NED(m) => {
             let p = f3(m.x, m.y, m.z);
