@@ -292,6 +292,9 @@ impl Io {
             return;
         }
         if !self.read(now) {
+            // closed by the far end: a firmware that restarted (a power cycle, a crash)
+            // is a new process, and may take the settings that an earlier one did not
+            self.configure_tries = 0;
             self.disconnect("the MSP link closed");
             return;
         }
@@ -571,7 +574,10 @@ impl Io {
                 return Err(format!("`{l}`: {}", out.trim()));
             }
         }
-        talk("save\r\n", 200)?;
+        let out = talk("save\r\n", 200)?;
+        // what the firmware answered (`Saving`, then it reboots): the one trace of a save
+        // that did not take, when the craft name is still not the marker afterwards
+        tracing::info!("CLI `save`: {:?}", out.trim());
         Ok(())
     }
 

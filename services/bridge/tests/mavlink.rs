@@ -457,3 +457,78 @@ fn the_double_rejects_an_early_offboard_request_while_armed_as_px4_does() {
         Some("mode_rejected".into())
     );
 }
+
+#[test]
+fn the_autopilots_imu_goes_out_once_per_sample_in_aerobats_axes_on_the_stack_clock() {
+    if !have_pymavlink() {
+        return;
+    }
+    use aerobat_math::{Quat, Vec3};
+    // GIVEN a PX4 double streaming HIGHRES_IMU (gyro (0.01, -0.02, 0.03) rad/s, specific
+    // force (0.1, -0.2, -9.81) m/s^2, body FRD) beside its attitude and position, and
+    // motion capture on a stack clock 5 s ahead of this host's monotonic clock
+    let d = Double::start(&["--autopilot", "px4", "--duration", "60"]);
+    let rig = Rig::new("px4", d.port, "");
+    let states = rig.bus.subscriber::<AutopilotState>().unwrap();
+    let mocap = rig.bus.publisher::<MocapPose>().unwrap();
+    const AHEAD_NS: u64 = 5_000_000_000;
+    let stack_now = || aerobat_runtime::monotonic_ns() + AHEAD_NS;
+    // WHEN frames go every 10 ms for 3 s, the states read as they come
+    let mut got = Vec::new();
+    let t0 = Instant::now();
+    let mut seq = 0;
+    while t0.elapsed() < Duration::from_secs(3) {
+        let now = stack_now();
+        let pose = MocapPose::new(Header::new(now, seq), now, &Vec3::zeros(), &Quat::IDENTITY);
+        mocap.publish(&pose).unwrap();
+        seq += 1;
+        states.drain(|s| got.push((*s, stack_now()))).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let fresh: Vec<_> = got
+        .iter()
+        .filter(|(s, _)| s.valid & AP_VALID_IMU_NEW != 0)
+        .collect();
+    // THEN samples arrive in Aerobat's body axes (forward, left, up: y and z negated),
+    // the specific force reading +g up
+    assert!(
+        fresh.len() > 20,
+        "{} new IMU samples of {} states",
+        fresh.len(),
+        got.len()
+    );
+    for (s, _) in &fresh {
+        let near = |a: [f64; 3], b: [f64; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6);
+        assert!(near(s.gyro, [0.01, 0.02, -0.03]), "gyro {:?}", s.gyro);
+        assert!(near(s.accel, [0.1, 0.2, 9.81]), "accel {:?}", s.accel);
+    }
+    // AND each sample is new on one state only: the states that follow it (attitude,
+    // position) keep it as valid but not as new
+    assert!(
+        got.iter()
+            .any(|(s, _)| s.valid & AP_VALID_IMU != 0 && s.valid & AP_VALID_IMU_NEW == 0),
+        "every state says its IMU sample is new"
+    );
+    // AND the stamps are strictly increasing and on the stack's clock: never ahead of
+    // it, and not the host's clock 5 s behind it
+    for w in got.windows(2) {
+        assert!(
+            w[1].0.header.stamp_ns > w[0].0.header.stamp_ns,
+            "stamps went back"
+        );
+    }
+    for (s, read_at) in &fresh {
+        let stamp = s.header.stamp_ns;
+        assert!(
+            stamp <= *read_at,
+            "stamped {} ns ahead of the stack clock",
+            stamp - read_at
+        );
+        assert!(
+            read_at - stamp < 1_000_000_000,
+            "stamped {} ns behind",
+            read_at - stamp
+        );
+    }
+    no_violations(&d);
+}
