@@ -14,14 +14,14 @@
 //!    for their answers: `MSP_RAW_IMU`, `MSP_ATTITUDE` (the heading for the yaw loop)
 //!    and `MSP_STATUS_EX` (armed, arming-disable flags). The firmware's serial task
 //!    answers one command per run (the profile sets it to 1000 Hz, against 100 Hz by
-//!    default), so one poll for the three, and a bound on those in flight, read its
-//!    IMU as fast as it answers and never queue requests at it. Each answer is published as `aerobat/autopilot/state`
-//!    (attitude, and the IMU sample once, `AP_VALID_IMU_NEW`, for an estimator on it),
-//!    sampled half a cycle before the answer was read (the firmware samples as it
-//!    answers, and the answer waited up to a cycle for the read), not before the
-//!    request. A firmware that refuses
-//!    `MSP_MULTIPLE_MSP` is polled command by command (status every 50 ms, attitude every
-//!    20 ms, no IMU). No reply for `link_timeout_s`: link alarm.
+//!    default), so one poll for the three, and a bound on those in flight, read its IMU
+//!    as fast as it answers and never queue requests at it. Each answer is published as
+//!    `aerobat/autopilot/state` (attitude, and the IMU sample once, `AP_VALID_IMU_NEW`,
+//!    for an estimator on it), sampled half a cycle before the answer was read (the
+//!    firmware samples as it answers, and the answer waited up to a cycle for the read),
+//!    not before the request. A firmware that refuses `MSP_MULTIPLE_MSP` is polled
+//!    command by command (status every 50 ms, attitude every 20 ms, no IMU). No reply
+//!    for `link_timeout_s`: link alarm.
 //! 3. **Sticks** (`bridge.betaflight.rc`, SITL's UDP RC input) every period, from the
 //!    newest setpoint of the attitude stream: arming through AUX1 only when the stream may
 //!    engage (a take-off this process saw) and Betaflight reports no arming-disable flag,
