@@ -55,13 +55,6 @@ enum ImuInput {
 }
 
 impl ImuInput {
-    fn stamp_ns(&self) -> u64 {
-        match self {
-            ImuInput::Sensor(m) => m.header.stamp_ns,
-            ImuInput::Autopilot(m) => m.header.stamp_ns,
-        }
-    }
-
     fn message(&self) -> Message<'_> {
         match self {
             ImuInput::Sensor(m) => m.into(),
@@ -181,7 +174,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
                 break;
             };
             mocap.drain(|m| take_mocap(&mut node, health, m, &handled))?;
-            let stamp = s.stamp_ns();
+            let stamp = s.message().header().stamp_ns;
             if handled(stamp) {
                 continue;
             }

@@ -467,10 +467,8 @@ impl StackClock {
 
     /// The offset in use, ns (stack minus local); None before the first stamp.
     pub fn offset_ns(&self) -> Option<i128> {
-        match (self.current, self.previous) {
-            (Some(a), Some(b)) => Some(a.max(b)),
-            (a, b) => a.or(b),
-        }
+        // None orders below every Some: the larger of the windows that have one
+        self.current.max(self.previous)
     }
 
     /// The stack's time at local time `local_ns`, ns (0 for a time before the stack's
