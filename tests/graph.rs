@@ -27,14 +27,25 @@ fn aerobat() -> Command {
 }
 
 /// The shipped stack config with its paths made absolute, recording into `dir`, with
-/// `clock` as the stack's clock; written to `dir/stack.toml`.
+/// `clock` as the stack's clock and the gateway started too (taking commands and putting
+/// two topics, so that its conditional ports are opened and left closed both); written to
+/// `dir/stack.toml`.
 fn shipped_config(dir: &Path, clock: &str) -> (PathBuf, StackConfig) {
     let text = std::fs::read_to_string(root().join("config/stack.toml"))
         .unwrap()
         .replace("\"vehicles/", &format!("\"{}/config/vehicles/", root().display()))
         .replace("\"missions/", &format!("\"{}/config/missions/", root().display()))
         .replace("\"../recordings\"", &format!("\"{}\"", dir.display()))
-        .replace("clock = \"lockstep\"", &format!("clock = \"{clock}\""));
+        .replace("clock = \"lockstep\"", &format!("clock = \"{clock}\""))
+        .replace("commands = false", "commands = true")
+        .replace(
+            "# [gateway.publish]:",
+            "[gateway.publish]\n\"aerobat/imu\" = 1000.0\n\"aerobat/trajectory\" = 0.0\n# ",
+        )
+        .replace(
+            "services = [\"recorder\", ",
+            "services = [\"recorder\", \"gateway\", ",
+        );
     let path = dir.join("stack.toml");
     std::fs::write(&path, &text).unwrap();
     let cfg = StackConfig::parse(&text, &path).unwrap();

@@ -69,8 +69,14 @@ enum Command {
     /// Fly one mission on the whole stack with the simulator in lock-step (take-off,
     /// mission, landing), record it to MCAP and print a flight summary.
     Fly(stack::fly::FlyArgs),
-    /// The running services of a stack: status, rates, message ages, counters.
-    Status(stack::StackArgs),
+    /// The running services of a stack: status, rates, message ages, counters (of this
+    /// host, or `--connect` over Zenoh).
+    Status {
+        #[command(flatten)]
+        stack: stack::StackArgs,
+        #[command(flatten)]
+        remote: stack::remote::RemoteArgs,
+    },
     /// Feed a recording's inputs to services (their processes over iceoryx2, or
     /// in-process) and compare every output with the recorded one, bit for bit; exit 1 at
     /// the first divergence.
@@ -88,17 +94,20 @@ enum Command {
     /// Replay the reference flights of `recordings/` (`--remake`: fly them again, print
     /// what changed, replace the files).
     References(references::ReferencesArgs),
-    /// Send a mission to a running stack; prints the planner's answer.
+    /// Send a mission to a running stack (of this host, or `--connect` over Zenoh);
+    /// prints the planner's answer.
     Mission {
         /// The mission file (TOML).
         file: PathBuf,
         #[command(flatten)]
         stack: stack::StackArgs,
+        #[command(flatten)]
+        remote: stack::remote::RemoteArgs,
     },
     /// Run one service of the stack in this process (what `launch` starts).
     #[command(hide = true)]
     Service {
-        /// sim, estimator, planner, controller, bridge or recorder.
+        /// sim, estimator, planner, controller, bridge, recorder or gateway.
         name: String,
         #[command(flatten)]
         args: aerobat_runtime::ServiceArgs,
@@ -121,7 +130,8 @@ struct Files {
 fn init_logging() {
     use std::io::IsTerminal;
     use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // Zenoh's own session notes and connection retries repeat what `--connect`'s error says
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=error"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
@@ -146,9 +156,25 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Info(a) => return info::run(&a).map(|t| print!("{t}")),
         Command::Graph(a) => return graph::run(&a).map(|t| print!("{t}")),
         Command::References(a) => return references::run(&a).map(|_| ()),
-        Command::Status(a) => return stack::status::run(&a.prefix()).map(|t| print!("{t}")),
-        Command::Mission { file, stack: a } => {
-            return stack::mission::run(&file, &a.prefix()).map(|t| print!("{t}"))
+        Command::Status { stack: a, remote } => {
+            let t = match &remote.connect {
+                Some(c) => stack::remote::status(c, &remote)?,
+                None => stack::status::run(&a.prefix())?,
+            };
+            print!("{t}");
+            return Ok(());
+        }
+        Command::Mission {
+            file,
+            stack: a,
+            remote,
+        } => {
+            let t = match &remote.connect {
+                Some(c) => stack::remote::mission(&file, c, &remote)?,
+                None => stack::mission::run(&file, &a.prefix())?,
+            };
+            print!("{t}");
+            return Ok(());
         }
         Command::Service { name, args } => return stack::service(&name, &args),
     };
@@ -177,6 +203,10 @@ fn main() -> ExitCode {
             return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
+    if matches!(&cli.command, Command::Service { name, .. } if name == "gateway") {
+        // its log also counts the commands Zenoh's access control refuses
+        aerobat_service_gateway::refusals::init_tracing();
+    }
     init_logging();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

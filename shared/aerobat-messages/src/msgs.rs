@@ -565,8 +565,10 @@ pub const SERVICE_BRIDGE: u32 = 5;
 pub const SERVICE_RECORDER: u32 = 6;
 /// [`ServiceHealth::service_id`]: the supervisor.
 pub const SERVICE_SUPERVISOR: u32 = 7;
+/// [`ServiceHealth::service_id`]: the Zenoh gateway.
+pub const SERVICE_GATEWAY: u32 = 8;
 /// The service names by id (`SERVICE_NAMES[id]`; index 0 is unused).
-pub const SERVICE_NAMES: [&str; 8] = [
+pub const SERVICE_NAMES: [&str; 9] = [
     "",
     "sim",
     "estimator",
@@ -575,6 +577,7 @@ pub const SERVICE_NAMES: [&str; 8] = [
     "bridge",
     "recorder",
     "supervisor",
+    "gateway",
 ];
 
 /// [`ServiceHealth::status`]: starting (opening services, waiting for input).
@@ -613,7 +616,7 @@ pub struct ServiceHealth {
     pub errors: u64,
     /// Process id of the service.
     pub pid: u32,
-    /// Which service: `SERVICE_SIM` (1) .. `SERVICE_SUPERVISOR` (7).
+    /// Which service: `SERVICE_SIM` (1) .. `SERVICE_GATEWAY` (8).
     pub service_id: u32,
     /// `HEALTH_STARTING` (0) .. `HEALTH_ERROR` (5).
     pub status: u8,

@@ -3,7 +3,8 @@
 //! Paths inside it are relative to the file's own folder. The `[stack]` table names the
 //! vehicle file, the mission flown at start (optional), the clock, the seed and the
 //! recordings folder; each service has its own table (`[sim]`, `[estimator]`,
-//! `[planner]`, `[controller]`, `[bridge]`, `[recorder]`, `[lockstep]`, `[supervisor]`)
+//! `[planner]`, `[controller]`, `[bridge]`, `[recorder]`, `[lockstep]`, `[supervisor]`,
+//! `[viewer]`, `[gateway]`)
 //! whose every key has a default. Unknown keys are refused (a typo is an error, never
 //! silently ignored), and every error names the file and the dotted field.
 
@@ -261,6 +262,131 @@ impl ViewerConfig {
     }
 }
 
+/// `[gateway]`: the bus bridged to Zenoh for a ground station, remote commands and a
+/// lab's other hosts (the `gateway` service; it runs when `supervisor.services` lists it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GatewayConfig {
+    /// Vehicle name: Zenoh keys are `aerobat/<vehicle>/<topic>`; letters, digits, `_`
+    /// and `-` (empty, the default: `stack.prefix`).
+    pub vehicle: String,
+    /// Zenoh config file (JSON5, relative to this file): endpoints, authentication and
+    /// access control (`config/zenoh/*.json5`, README "Lab setup"); empty: Zenoh's
+    /// defaults with multicast scouting off.
+    pub zenoh_config: PathBuf,
+    /// Zenoh mode when `zenoh_config` is empty: `"peer"` (default), `"client"` or
+    /// `"router"`.
+    pub mode: String,
+    /// Zenoh endpoints to listen on (e.g. `"tcp/127.0.0.1:7447"`); when given, they
+    /// replace the file's.
+    pub listen: Vec<String>,
+    /// Zenoh endpoints to connect to (a router, e.g. `"tcp/10.0.0.1:7447"`); when given,
+    /// they replace the file's.
+    pub connect: Vec<String>,
+    /// The bus topics put on Zenoh (service names of the topic table), each with its
+    /// rate, Hz (thinned by message stamp; 0: every message). Empty (the default):
+    /// nothing leaves the host.
+    pub publish: std::collections::BTreeMap<String, f64>,
+    /// Whether remote commands (`aerobat/<vehicle>/cmd/...`: a mission) are taken
+    /// (default false). Who may send them is the Zenoh config's access control.
+    pub commands: bool,
+    /// Messages waiting for the network at most; more are dropped and counted (the bus
+    /// side never waits for the network).
+    pub queue: usize,
+}
+
+impl Default for GatewayConfig {
+    fn default() -> Self {
+        Self {
+            vehicle: String::new(),
+            zenoh_config: PathBuf::new(),
+            mode: "peer".into(),
+            listen: vec![],
+            connect: vec![],
+            publish: Default::default(),
+            commands: false,
+            queue: 256,
+        }
+    }
+}
+
+/// Topics `gateway.publish` may name at a rate above [`GATEWAY_FAST_LIMIT_HZ`] or at 0
+/// (every message): the sporadic and slow ones. A 1 kHz stream goes at a display rate
+/// unless it is asked for at its own rate explicitly (its nominal rate).
+pub const GATEWAY_FAST_LIMIT_HZ: f64 = 100.0;
+
+impl GatewayConfig {
+    /// The vehicle name: `vehicle`, else `prefix`.
+    pub fn vehicle_name<'a>(&'a self, prefix: &'a str) -> &'a str {
+        if self.vehicle.is_empty() {
+            prefix
+        } else {
+            &self.vehicle
+        }
+    }
+
+    /// Checks the section; the error is `(dotted field, reason)`.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        if !self
+            .vehicle
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return Err((
+                "gateway.vehicle".into(),
+                format!("`{}`: use letters, digits, `_` and `-` only", self.vehicle),
+            ));
+        }
+        if !["peer", "client", "router"].contains(&self.mode.as_str()) {
+            return Err((
+                "gateway.mode".into(),
+                format!("`{}`: one of \"peer\", \"client\", \"router\"", self.mode),
+            ));
+        }
+        for (key, list) in [("listen", &self.listen), ("connect", &self.connect)] {
+            for (i, e) in list.iter().enumerate() {
+                let ok = e.split_once('/').is_some_and(|(proto, addr)| {
+                    !proto.is_empty() && proto.chars().all(|c| c.is_ascii_alphanumeric()) && !addr.is_empty()
+                });
+                if !ok {
+                    return Err((
+                        format!("gateway.{key}[{i}]"),
+                        format!("`{e}`: a Zenoh endpoint such as \"tcp/127.0.0.1:7447\""),
+                    ));
+                }
+            }
+        }
+        for (topic, rate) in &self.publish {
+            let field = format!("gateway.publish.\"{topic}\"");
+            let Some(t) = aerobat_messages::TOPICS.iter().find(|t| t.service == topic) else {
+                let names: Vec<&str> = aerobat_messages::TOPICS.iter().map(|t| t.service).collect();
+                return Err((field, format!("not a topic of the bus (one of {names:?})")));
+            };
+            if !(rate.is_finite() && *rate >= 0.0) {
+                return Err((field, format!("{rate}: a rate in Hz >= 0 (0: every message)")));
+            }
+            let every = *rate == 0.0 || *rate >= t.rate_hz;
+            if t.rate_hz > GATEWAY_FAST_LIMIT_HZ && every && *rate != t.rate_hz {
+                return Err((
+                    field,
+                    format!(
+                        "a {} Hz stream: give a display rate below {GATEWAY_FAST_LIMIT_HZ} Hz, \
+                         or {} to send every message",
+                        t.rate_hz, t.rate_hz
+                    ),
+                ));
+            }
+        }
+        if self.queue == 0 || self.queue > 65536 {
+            return Err((
+                "gateway.queue".into(),
+                format!("{}: 1..=65536 messages", self.queue),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// `[supervisor]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -278,8 +404,9 @@ pub struct SupervisorConfig {
     /// lock-step `lockstep.step_timeout_ms` is added (and for the controller
     /// `lockstep.plan_timeout_ms`): the waits a lock-step loop may block in. 0: off.
     pub heartbeat_deadline_ms: u64,
-    /// The same for the planner and the recorder (which may be busy planning or writing a
-    /// chunk for longer), ms (default 5000). 0: off.
+    /// The same for the planner, the recorder and the gateway (which may be busy planning
+    /// or writing a chunk for longer, and are off the flight path), ms (default 5000).
+    /// 0: off.
     pub heartbeat_deadline_slow_ms: u64,
     /// Services kept with a hot standby: a second process started, its config loaded and
     /// its bus open, that takes over warm when the running one dies (any of
@@ -333,6 +460,8 @@ pub struct StackConfig {
     pub supervisor: SupervisorConfig,
     /// `[viewer]`.
     pub viewer: ViewerConfig,
+    /// `[gateway]`.
+    pub gateway: GatewayConfig,
 }
 
 /// A stack config with the files it names, loaded and checked.
@@ -439,6 +568,7 @@ impl StackConfig {
         if let Err(reason) = self.viewer.address() {
             return Err(("viewer.listen".into(), reason));
         }
+        self.gateway.validate()?;
         let sv = &self.supervisor;
         for (i, name) in sv.services.iter().enumerate() {
             if !crate::SERVICES.contains(&name.as_str()) {
@@ -512,6 +642,9 @@ impl StackConfig {
         self.stack.vehicle = abs(&self.stack.vehicle);
         self.stack.mission = self.stack.mission.as_deref().map(abs);
         self.stack.recordings = abs(&self.stack.recordings);
+        if !self.gateway.zenoh_config.as_os_str().is_empty() {
+            self.gateway.zenoh_config = abs(&self.gateway.zenoh_config);
+        }
     }
 
     /// Reads a stack config, resolves its paths, and loads the vehicle and mission files

@@ -43,6 +43,10 @@ pub enum Cond {
     SensorImu,
     /// `estimator.imu_source = "autopilot"`: it integrates the autopilot's IMU.
     AutopilotImu,
+    /// `gateway.publish` lists the topic (its service name): the gateway forwards it.
+    GatewayPublishes(&'static str),
+    /// `gateway.commands = true`: the gateway takes remote missions.
+    GatewayCommands,
 }
 
 impl Cond {
@@ -59,6 +63,8 @@ impl Cond {
             Cond::HilBetaflight => cfg.sim.hil == HilMode::Betaflight,
             Cond::SensorImu => cfg.estimator.imu_source == ImuSource::Sensor,
             Cond::AutopilotImu => cfg.estimator.imu_source == ImuSource::Autopilot,
+            Cond::GatewayPublishes(topic) => cfg.gateway.publish.contains_key(topic),
+            Cond::GatewayCommands => cfg.gateway.commands,
         }
     }
 
@@ -74,6 +80,8 @@ impl Cond {
             Cond::HilBetaflight => "sim.hil = betaflight",
             Cond::SensorImu => "estimator.imu_source = sensor",
             Cond::AutopilotImu => "estimator.imu_source = autopilot",
+            Cond::GatewayPublishes(_) => "gateway.publish lists it",
+            Cond::GatewayCommands => "gateway.commands = true",
         }
     }
 }
@@ -225,7 +233,7 @@ use Cond::*;
 const HEALTH: Port = Port::always(ServiceHealth::TOPIC);
 
 /// The dataflow of the stack: one entry per service, in [`crate::SERVICES`] order.
-pub const DATAFLOW: [ServicePorts; 6] = [
+pub const DATAFLOW: [ServicePorts; 7] = [
     ServicePorts {
         service: "sim",
         reads: &[
@@ -313,6 +321,42 @@ pub const DATAFLOW: [ServicePorts; 6] = [
         ],
         writes: &[HEALTH],
     },
+    ServicePorts {
+        service: "gateway",
+        // the newest stack time (a remote mission's stamp), the planner's answers and
+        // every service's health are read always; the rest as `gateway.publish` says
+        reads: &[
+            Port::when(&TOPICS[0], GW[0]),
+            Port::when(&TOPICS[1], GW[1]),
+            Port::when(&TOPICS[2], GW[2]),
+            Port::always(&TOPICS[3]),
+            Port::when(&TOPICS[4], GW[4]),
+            Port::when(&TOPICS[5], GW[5]),
+            Port::always(&TOPICS[6]),
+            Port::when(&TOPICS[7], GW[7]),
+            Port::when(&TOPICS[8], GW[8]),
+            Port::always(&TOPICS[9]),
+            Port::when(&TOPICS[10], GW[10]),
+            Port::when(&TOPICS[11], GW[11]),
+        ],
+        writes: &[Port::when(MissionRequest::TOPIC, &[GatewayCommands]), HEALTH],
+    },
+];
+
+/// The gateway's condition per topic of the table (index as in `TOPICS`).
+const GW: [&[Cond]; 12] = [
+    &[GatewayPublishes(TOPICS[0].service)],
+    &[GatewayPublishes(TOPICS[1].service)],
+    &[GatewayPublishes(TOPICS[2].service)],
+    &[GatewayPublishes(TOPICS[3].service)],
+    &[GatewayPublishes(TOPICS[4].service)],
+    &[GatewayPublishes(TOPICS[5].service)],
+    &[GatewayPublishes(TOPICS[6].service)],
+    &[GatewayPublishes(TOPICS[7].service)],
+    &[GatewayPublishes(TOPICS[8].service)],
+    &[GatewayPublishes(TOPICS[9].service)],
+    &[GatewayPublishes(TOPICS[10].service)],
+    &[GatewayPublishes(TOPICS[11].service)],
 ];
 
 /// The declaration of `service` (a name of [`crate::SERVICES`]).

@@ -84,7 +84,15 @@ pub use node::{answer, Node};
 
 /// The services of a stack, by the names `config/stack.toml` and the command line use
 /// (what each reads and writes: [`dataflow::DATAFLOW`], in this order).
-pub const SERVICES: [&str; 6] = ["sim", "estimator", "planner", "controller", "bridge", "recorder"];
+pub const SERVICES: [&str; 7] = [
+    "sim",
+    "estimator",
+    "planner",
+    "controller",
+    "bridge",
+    "recorder",
+    "gateway",
+];
 
 /// The simulator step, ns (1 kHz).
 pub const STEP_NS: u64 = 1_000_000;

@@ -101,6 +101,28 @@ fn bad_stack_configs_name_the_file_and_the_field() {
         ("[viewer]\nlisten = \"127.0.0.1\"\n", "viewer.listen"),
         ("[viewer]\nlisten = \"127.0.0.1:99999\"\n", "viewer.listen"),
         ("[viewer]\nlisen = \"127.0.0.1:8765\"\n", "lisen"),
+        ("[gateway]\nvehicle = \"a/b\"\n", "gateway.vehicle"),
+        ("[gateway]\nmode = \"server\"\n", "gateway.mode"),
+        ("[gateway]\nlisten = [\"127.0.0.1:7447\"]\n", "gateway.listen[0]"),
+        (
+            "[gateway]\nconnect = [\"tcp/1.2.3.4:1\", \"tcp/\"]\n",
+            "gateway.connect[1]",
+        ),
+        ("[gateway]\nqueue = 0\n", "gateway.queue"),
+        ("[gateway]\ncomands = true\n", "comands"),
+        (
+            "[gateway.publish]\n\"aerobat/estimat\" = 20.0\n",
+            "gateway.publish.\"aerobat/estimat\"",
+        ),
+        (
+            "[gateway.publish]\n\"aerobat/estimate\" = -1.0\n",
+            "gateway.publish.\"aerobat/estimate\"",
+        ),
+        // a 1 kHz stream at every message only when asked at its own rate
+        (
+            "[gateway.publish]\n\"aerobat/imu\" = 0.0\n",
+            "gateway.publish.\"aerobat/imu\"",
+        ),
         // the autopilot's IMU needs an autopilot
         (
             "[estimator]\nimu_source = \"autopilot\"\n",

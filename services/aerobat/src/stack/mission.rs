@@ -66,30 +66,36 @@ pub fn run(path: &Path, prefix: &str) -> Result<String, CliError> {
             }
         });
         if let Some(s) = answer {
-            return if s.status == PLAN_OK {
-                Ok(format!(
-                    "mission `{}` (request {id}) planned: {:.2} s, {} segments, flying from t = {:.3} s{}\n",
-                    req.name(),
-                    s.total_time,
-                    s.segment_count,
-                    ns_to_s(s.header.stamp_ns),
-                    if s.reason().is_empty() {
-                        String::new()
-                    } else {
-                        format!(" ({})", s.reason())
-                    }
-                ))
-            } else {
-                Err(CliError::failure(format!(
-                    "the planner refused mission `{}`: {}; the vehicle keeps flying its current plan",
-                    req.name(),
-                    s.reason()
-                )))
-            };
+            return answer_text(&req, &s);
         }
     }
     Err(CliError::failure(format!(
         "no answer from the planner within {} s",
         ANSWER_TIMEOUT.as_secs()
     )))
+}
+
+/// The planner's answer `s` to `req` as the command prints it, or its refusal as the error.
+pub fn answer_text(req: &MissionRequest, s: &PlanStatus) -> Result<String, CliError> {
+    let id = req.request_id;
+    if s.status == PLAN_OK {
+        Ok(format!(
+            "mission `{}` (request {id}) planned: {:.2} s, {} segments, flying from t = {:.3} s{}\n",
+            req.name(),
+            s.total_time,
+            s.segment_count,
+            ns_to_s(s.header.stamp_ns),
+            if s.reason().is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", s.reason())
+            }
+        ))
+    } else {
+        Err(CliError::failure(format!(
+            "the planner refused mission `{}`: {}; the vehicle keeps flying its current plan",
+            req.name(),
+            s.reason()
+        )))
+    }
 }

@@ -6,6 +6,7 @@ pub mod firmware;
 pub mod fly;
 pub mod kept;
 pub mod mission;
+pub mod remote;
 pub mod replay;
 pub mod replay_ipc;
 pub mod status;
@@ -163,6 +164,7 @@ pub fn service(name: &str, args: &aerobat_runtime::ServiceArgs) -> Result<(), Cl
         "controller" => aerobat_service_controller::run(args),
         "bridge" => aerobat_service_bridge::run(args),
         "recorder" => aerobat_service_recorder::run(args),
+        "gateway" => aerobat_service_gateway::run(args),
         _ => {
             return Err(CliError::input(format!(
                 "`{name}` is not a service: {:?}",

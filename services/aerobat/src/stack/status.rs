@@ -50,31 +50,48 @@ pub fn run(prefix: &str) -> Result<String, CliError> {
             LISTEN.as_secs_f64()
         )));
     }
+    let stamp = seen
+        .values()
+        .map(|(h, _)| h.header.stamp_ns)
+        .max()
+        .map_or(0.0, ns_to_s);
     let mut out = format!(
-        "stack `{prefix}`: {} service(s), stack time {:.3} s\n{:<11} {:>7} {:<9} {:>9} {:>10} {:>10} {:>10} {:>8} {:>7}\n",
-        seen.len(),
-        seen.values().map(|(h, _)| h.header.stamp_ns).max().map_or(0.0, ns_to_s),
-        "service", "pid", "status", "rate Hz", "input age", "published", "received", "rejected", "errors"
+        "stack `{prefix}`: {} service(s), stack time {stamp:.3} s\n",
+        seen.len()
     );
+    out.push_str(&table_head());
     for (h, _) in seen.values() {
-        let name = SERVICE_NAMES.get(h.service_id as usize).copied().unwrap_or("?");
-        let age = if h.last_input_age < 0.0 {
-            "-".to_string()
-        } else {
-            format!("{:.1} ms", h.last_input_age * 1e3)
-        };
-        out.push_str(&format!(
-            "{:<11} {:>7} {:<9} {:>9.1} {:>10} {:>10} {:>10} {:>8} {:>7}\n",
-            name,
-            h.pid,
-            status_name(h.status),
-            h.rate_hz,
-            age,
-            h.published,
-            h.received,
-            h.rejected,
-            h.errors
-        ));
+        out.push_str(&table_row(h));
     }
     Ok(out)
+}
+
+/// The column heads of the status table.
+pub fn table_head() -> String {
+    format!(
+        "{:<11} {:>7} {:<9} {:>9} {:>10} {:>10} {:>10} {:>8} {:>7}\n",
+        "service", "pid", "status", "rate Hz", "input age", "published", "received", "rejected", "errors"
+    )
+}
+
+/// One service's row of the status table.
+pub fn table_row(h: &ServiceHealth) -> String {
+    let name = SERVICE_NAMES.get(h.service_id as usize).copied().unwrap_or("?");
+    let age = if h.last_input_age < 0.0 {
+        "-".to_string()
+    } else {
+        format!("{:.1} ms", h.last_input_age * 1e3)
+    };
+    format!(
+        "{:<11} {:>7} {:<9} {:>9.1} {:>10} {:>10} {:>10} {:>8} {:>7}\n",
+        name,
+        h.pid,
+        status_name(h.status),
+        h.rate_hz,
+        age,
+        h.published,
+        h.received,
+        h.rejected,
+        h.errors
+    )
 }

@@ -20,7 +20,7 @@
 //! and then restarted like any service that died (a stopped or hung process is alive:
 //! only the heartbeat shows it). The deadline is `supervisor.heartbeat_deadline_ms` for
 //! the sim, estimator, controller and bridge and `supervisor.heartbeat_deadline_slow_ms`
-//! for the planner and recorder, plus in lock-step the longest wait the service's loop
+//! for the planner, recorder and gateway, plus in lock-step the longest wait the service's loop
 //! may block in (`lockstep.step_timeout_ms`, the controller's `lockstep.plan_timeout_ms`).
 //! A service is watched from its first heartbeat on (start-up is the ready timeout's).
 //!
@@ -153,7 +153,7 @@ impl Supervisor {
     /// (`lockstep`: the waits of `lock` are added). A deadline of 0 leaves it off.
     pub fn with_watchdog(mut self, lockstep: Option<&LockstepConfig>) -> Self {
         for s in &mut self.slots {
-            let slow = matches!(s.name.as_str(), "planner" | "recorder");
+            let slow = matches!(s.name.as_str(), "planner" | "recorder" | "gateway");
             let base = if slow {
                 self.cfg.heartbeat_deadline_slow_ms
             } else {

@@ -1,0 +1,90 @@
+//! The remote side, for the command line on another host: the health of the vehicles a
+//! Zenoh network carries, and a mission sent to one vehicle's gateway.
+
+use crate::keys;
+use aerobat_messages::{decode, BusMessage, MissionRequest, PlanStatus, ServiceHealth, CDR_HEADER};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// A Zenoh session of the command line, as a client of `connect` (e.g.
+/// `tcp/10.0.0.2:7447`), with the credentials and TLS of `zenoh_config` when given.
+pub fn open(connect: &str, zenoh_config: Option<&Path>) -> Result<zenoh::Session, String> {
+    let cfg = crate::zconfig::client_config(zenoh_config, connect)?;
+    zenoh::open(cfg).wait().map_err(|e| {
+        format!(
+            "cannot reach `{connect}` over Zenoh (nothing listens there, or it refused \
+                 this peer's credentials: see --zenoh-config): {e}"
+        )
+    })
+}
+
+/// The newest health of every service seen on `aerobat/<vehicle>/health` during
+/// `listen` (every vehicle when `vehicle` is `None`), keyed by (vehicle, service id,
+/// pid).
+pub fn health(
+    session: &zenoh::Session,
+    vehicle: Option<&str>,
+    listen: Duration,
+) -> Result<BTreeMap<(String, u32, u32), ServiceHealth>, String> {
+    let key = keys::topic_key(vehicle.unwrap_or("*"), ServiceHealth::TOPIC.service);
+    let sub = session
+        .declare_subscriber(key.clone())
+        .wait()
+        .map_err(|e| format!("Zenoh subscriber `{key}`: {e}"))?;
+    let mut seen = BTreeMap::new();
+    let t0 = Instant::now();
+    while let Some(left) = listen.checked_sub(t0.elapsed()) {
+        let Ok(Some(sample)) = sub.recv_timeout(left) else {
+            continue;
+        };
+        let Some((v, _)) = keys::parse_topic_key(sample.key_expr().as_str()) else {
+            continue;
+        };
+        let bytes = sample.payload().to_bytes();
+        if let Some(h) = bytes
+            .strip_prefix(&CDR_HEADER[..])
+            .and_then(decode::<ServiceHealth>)
+        {
+            seen.insert((v.to_string(), h.service_id, h.pid), h);
+        }
+    }
+    Ok(seen)
+}
+
+/// Sends `request` to the gateway of `vehicle` and waits up to `timeout` for the
+/// planner's status; the error says why there is none (no gateway answered, it refused
+/// the request, or the planner did not answer).
+pub fn mission(
+    session: &zenoh::Session,
+    vehicle: &str,
+    request: &MissionRequest,
+    timeout: Duration,
+) -> Result<PlanStatus, String> {
+    let key = keys::command_key(vehicle, keys::CMD_MISSION);
+    let mut payload = CDR_HEADER.to_vec();
+    payload.extend_from_slice(aerobat_messages::as_bytes(request));
+    let replies = session
+        .get(key.clone())
+        .payload(payload)
+        .timeout(timeout)
+        .wait()
+        .map_err(|e| format!("Zenoh query `{key}`: {e}"))?;
+    let Ok(reply) = replies.recv() else {
+        return Err(format!(
+            "no gateway answered on `{key}`: vehicle `{vehicle}` unknown, its gateway not \
+             running or without `gateway.commands`, or the query refused by access control"
+        ));
+    };
+    match reply.result() {
+        Ok(sample) => {
+            let bytes = sample.payload().to_bytes();
+            bytes
+                .strip_prefix(&CDR_HEADER[..])
+                .and_then(decode::<PlanStatus>)
+                .ok_or_else(|| format!("the gateway's answer on `{key}` is not a PlanStatus"))
+        }
+        Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+    }
+}
