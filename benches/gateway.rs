@@ -34,7 +34,14 @@ fn fly(dir: &std::path::Path, tag: &str, config: &str, prefix: &str) -> (Child, 
     let child = Command::new(env!("CARGO_BIN_EXE_aerobat"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .env("RUST_LOG", "info")
-        .args(["fly", "--realtime", "--mission", "config/missions/hover.toml", "--config", config])
+        .args([
+            "fly",
+            "--realtime",
+            "--mission",
+            "config/missions/hover.toml",
+            "--config",
+            config,
+        ])
         .args(["--prefix", prefix, "--out"])
         .arg(&out)
         .stdout(std::process::Stdio::null())
@@ -49,7 +56,9 @@ fn tick_line(out: &std::path::Path) -> String {
     let log = std::fs::read_to_string(format!("{}.log", out.display())).unwrap_or_default();
     log.lines()
         .find(|l| l.contains("1 kHz tick period"))
-        .map_or("no tick-period line in the sim's log".into(), |l| l.trim().to_string())
+        .map_or("no tick-period line in the sim's log".into(), |l| {
+            l.trim().to_string()
+        })
 }
 
 /// Arrival instants by sequence number: on the bus, at the Zenoh subscriber.
@@ -67,7 +76,10 @@ fn watch(mut child: Child, prefix: &str, endpoint: &str) -> Arrivals {
         if let (Ok(b), Ok(s)) = (bus, session) {
             break (b, s);
         }
-        assert!(t0.elapsed() < Duration::from_secs(30), "the gateway did not come up");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the gateway did not come up"
+        );
         std::thread::sleep(Duration::from_millis(100));
     };
     let estimates = bus.polled_subscriber::<StateEstimate>().unwrap();
@@ -78,7 +90,10 @@ fn watch(mut child: Child, prefix: &str, endpoint: &str) -> Arrivals {
         .callback(move |sample| {
             let at = Instant::now();
             let bytes = sample.payload().to_bytes();
-            if let Some(e) = bytes.strip_prefix(&CDR_HEADER[..]).and_then(decode::<StateEstimate>) {
+            if let Some(e) = bytes
+                .strip_prefix(&CDR_HEADER[..])
+                .and_then(decode::<StateEstimate>)
+            {
                 sink.lock().unwrap().insert(e.header.seq, at);
             }
         })
@@ -123,7 +138,11 @@ fn main() {
             }
         }
         remote_total += remote.len();
-        println!("with the gateway and a subscriber: {} ({} estimates remote)", tick_line(&out), remote.len());
+        println!(
+            "with the gateway and a subscriber: {} ({} estimates remote)",
+            tick_line(&out),
+            remote.len()
+        );
         let prefix = aerobat_bus::unique_prefix("gwbench");
         let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
         let (mut child, out) = fly(dir.path(), &format!("without{i}"), &without, &prefix);

@@ -44,8 +44,9 @@ use net::{Answer, Command, Net, Outgoing};
 use std::sync::mpsc::TrySendError;
 use std::time::{Duration, Instant};
 
-/// How often the bus side drains its subscribers (wall clock).
-pub const DRAIN_PERIOD: Duration = Duration::from_millis(10);
+/// How often the bus side drains its subscribers (wall clock): the longest a message
+/// waits before it goes to the network (README "Benchmarks": bus to remote).
+pub const DRAIN_PERIOD: Duration = Duration::from_millis(2);
 /// How long the status stays degraded after a dropped message (wall clock).
 pub const DEGRADED_FOR: Duration = Duration::from_secs(1);
 /// How long a remote mission waits for the planner's answer (wall clock).
