@@ -104,8 +104,10 @@ fn every_service_killed_in_turn_is_restarted_and_the_vehicle_stays_on_track() {
     );
     assert_eq!(from, *a.last().unwrap(), "{s}");
     assert_eq!(to, b[0], "{s}");
-    // (the kill came after a flush at most 1 s old, the restart within the backoff)
-    assert!(to - from > 0.05 && to - from < 2.0, "lost {from} .. {to}");
+    // (something was lost; the kill came after a flush at most 1 s old and the restart
+    // within the backoff. No lower bound beyond that: a kill just after a flush, with a
+    // warm restart of ~30 ms and the history a new subscriber receives, loses ~40 ms)
+    assert!(to > from && to - from < 2.0, "lost {from} .. {to}");
     let files = s["recording_kept"]["files"].as_array().unwrap();
     assert_eq!(files.len(), 2, "{s}");
 }
