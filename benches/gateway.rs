@@ -12,6 +12,8 @@
 //! `cargo bench --bench gateway`
 
 mod common;
+#[path = "../tests/common/mod.rs"]
+mod test_common;
 use aerobat_bus::{Bus, BusConfig};
 use aerobat_messages::{decode, BusMessage, StateEstimate, CDR_HEADER};
 use std::collections::HashMap;
@@ -22,11 +24,6 @@ use zenoh::Wait;
 
 /// Flights of each kind.
 const PAIRS: usize = 2;
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().port()
-}
 
 /// `aerobat fly --realtime` of the hover under `prefix`.
 fn fly(dir: &std::path::Path, tag: &str, config: &str, prefix: &str) -> (Child, std::path::PathBuf) {
@@ -116,7 +113,7 @@ fn percentile(v: &[f64], p: f64) -> f64 {
 
 fn main() {
     let dir = tempfile::tempdir().unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", test_common::free_port());
     let with = common::shipped_config_with(dir.path(), "with-gateway", |c| {
         c.supervisor.services.insert(1, "gateway".into());
         c.gateway.vehicle = "bench".into();

@@ -71,21 +71,12 @@ fn every_foxglove_message_of_a_recording_decodes_with_the_sdk_schemas() {
     );
 }
 
-/// A local TCP port free now (the viewer binds it a moment later).
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn a_live_client_sees_pose_and_path_equal_to_the_recording() {
     // GIVEN a real-time hover serving the live view on a loopback port
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("live.mcap");
-    let addr = format!("127.0.0.1:{}", free_port());
+    let addr = format!("127.0.0.1:{}", common::free_port());
     let fly = aerobat()
         .args(["fly", "--realtime", "--mission", "config/missions/hover.toml"])
         .args(["--viewer", &addr, "--out"])
@@ -129,7 +120,7 @@ fn a_stuck_viewer_does_not_hold_up_the_flight() {
     // every topic through a 4 KiB receive window and then reads nothing
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("stuck.mcap");
-    let addr = format!("127.0.0.1:{}", free_port());
+    let addr = format!("127.0.0.1:{}", common::free_port());
     let script = root().join("tests/python/live_view.py");
     let client = Command::new("python3")
         .arg(&script)

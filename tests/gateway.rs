@@ -25,11 +25,6 @@ fn aerobat() -> Command {
     c
 }
 
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().port()
-}
-
 /// The shipped config with no start mission and the gateway of vehicle `testv` listening
 /// on `endpoint`, taking commands and putting the estimate and motion capture at 20 Hz,
 /// the health at 2 Hz and every plan status.
@@ -157,7 +152,7 @@ fn a_ground_station_on_zenoh_sees_the_stack_and_flies_a_mission_on_it() {
     // GIVEN the shipped lock-step stack waiting on the ground, with its gateway on a
     // loopback Zenoh endpoint, launched under a fresh prefix
     let dir = tempfile::tempdir().unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", common::free_port());
     let cfg = gateway_config(dir.path(), &endpoint, None);
     let prefix = aerobat_bus::unique_prefix("gateway");
     let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
@@ -283,7 +278,7 @@ fn a_ground_station_on_zenoh_sees_the_stack_and_flies_a_mission_on_it() {
 #[test]
 fn a_remote_mission_without_a_vehicle_or_to_nobody_is_an_error_naming_why() {
     // GIVEN no stack at all on a loopback endpoint's port
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", common::free_port());
     // WHEN a mission is sent without --vehicle
     let out = aerobat()
         .args(["mission", "config/missions/hover.toml", "--connect", &endpoint])
@@ -354,7 +349,7 @@ fn commands_come_only_from_an_authenticated_operator_and_refusals_are_counted() 
         "vehicle",
         &[("/etc/aerobat/zenoh-users.txt", &users_path)],
     );
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", common::free_port());
     let cfg = gateway_config(dir.path(), &endpoint, Some(&server));
     let client = |user: &str, pw: &str| {
         let (user_line, pw_line) = (format!("user: \"{user}\""), format!("password: \"{pw}\""));

@@ -2,6 +2,12 @@
 // (each binary uses some of them: the others are dead code there)
 #![allow(dead_code)]
 
+/// A loopback TCP port free now (the process under test binds it a moment later).
+pub fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
 /// The stdout of a finished command; panics with its stdout and stderr unless it exited 0.
 pub fn ok(out: std::process::Output) -> String {
     let text = String::from_utf8_lossy(&out.stdout).to_string();
