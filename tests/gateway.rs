@@ -87,15 +87,14 @@ fn remote_status(endpoint: &str, client: Option<&Path>) -> String {
 /// `aerobat mission config/missions/hover.toml --connect ENDPOINT --vehicle testv`, with
 /// the Zenoh client config `client` when given.
 fn remote_hover(endpoint: &str, client: Option<&Path>) -> std::process::Output {
+    remote(&["mission", "config/missions/hover.toml"], endpoint, client)
+}
+
+/// `aerobat ARGS --connect ENDPOINT --vehicle testv`, with the Zenoh client config
+/// `client` when given.
+fn remote(args: &[&str], endpoint: &str, client: Option<&Path>) -> std::process::Output {
     let mut c = aerobat();
-    c.args([
-        "mission",
-        "config/missions/hover.toml",
-        "--connect",
-        endpoint,
-        "--vehicle",
-        "testv",
-    ]);
+    c.args(args).args(["--connect", endpoint, "--vehicle", "testv"]);
     if let Some(f) = client {
         c.arg("--zenoh-config").arg(f);
     }
@@ -394,6 +393,19 @@ fn commands_come_only_from_an_authenticated_operator_and_refusals_are_counted() 
         rejected = gateway_rejected(&remote_status(&endpoint, Some(&operator)));
     }
     assert!(rejected >= 1, "the refused mission is not counted");
+    // WHEN the viewer sends a disarm THEN it is refused and counted as well
+    let refused = remote(&["disarm"], &endpoint, Some(&viewer));
+    assert_eq!(refused.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("access control"));
+    let t0 = Instant::now();
+    let before = rejected;
+    while rejected == before && t0.elapsed() < Duration::from_secs(10) {
+        rejected = gateway_rejected(&remote_status(&endpoint, Some(&operator)));
+    }
+    assert!(rejected > before, "the refused disarm is not counted");
+    // WHEN the operator disarms the vehicle on the ground THEN the planner's answer comes
+    let text = common::ok(remote(&["disarm"], &endpoint, Some(&operator)));
+    assert!(text.contains("disarmed on the ground"), "{text}");
     // WHEN the operator sends the same mission
     let text = common::ok(remote_hover(&endpoint, Some(&operator)));
     // THEN the planner's answer comes back

@@ -57,7 +57,7 @@ type Owners = fn(&Bus) -> Result<PortOwners, BusError>;
 
 /// Every topic of the table with its typed port listing (a test below checks it is the
 /// whole table).
-fn listings() -> [(&'static Topic, Owners); 12] {
+fn listings() -> [(&'static Topic, Owners); 13] {
     [
         (Imu::TOPIC, Bus::port_owners::<Imu>),
         (MocapPose::TOPIC, Bus::port_owners::<MocapPose>),
@@ -71,6 +71,7 @@ fn listings() -> [(&'static Topic, Owners); 12] {
         (ServiceHealth::TOPIC, Bus::port_owners::<ServiceHealth>),
         (AutopilotStatus::TOPIC, Bus::port_owners::<AutopilotStatus>),
         (AutopilotState::TOPIC, Bus::port_owners::<AutopilotState>),
+        (VehicleCommand::TOPIC, Bus::port_owners::<VehicleCommand>),
     ]
 }
 

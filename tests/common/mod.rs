@@ -73,6 +73,21 @@ pub fn is_standby(pid: u32) -> bool {
         .is_ok_and(|c| c.trim() == aerobat_runtime::STANDBY_COMM)
 }
 
+/// A [`config_with`] edit: no start mission (the stack waits on the ground).
+pub const NO_START_MISSION: (&str, &str) = ("mission = \"missions/climb-1m.toml\"", "# no start mission");
+/// A [`config_with`] edit: the wall clock instead of lock-step.
+pub const REALTIME: (&str, &str) = ("clock = \"lockstep\"", "clock = \"realtime\"");
+/// A [`config_with`] edit: the gateway started, after the recorder.
+pub const WITH_GATEWAY: (&str, &str) = (
+    "services = [\"recorder\", \"planner\"",
+    "services = [\"recorder\", \"gateway\", \"planner\"",
+);
+/// A [`config_with`] edit: the gateway's vehicle named `testv`.
+pub const VEHICLE_TESTV: (&str, &str) = (
+    "vehicle = \"\"                                #",
+    "vehicle = \"testv\" #",
+);
+
 /// `config/stack.toml` of the checkout at `root` with each `(from, to)` replaced (every
 /// `from` must be there) and its relative paths made absolute, written into `dir` as
 /// `name`; its path.

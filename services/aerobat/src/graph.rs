@@ -123,7 +123,7 @@ fn text(scope: Scope<'_>, title: &str) -> String {
     }
     let _ = writeln!(
         out,
-        "\n-  no service (mission requests come from `aerobat fly` and `aerobat mission`)"
+        "\n-  no service (missions and commands come from the command line: `aerobat fly`,\n   `mission`, `land`, `hold`, `disarm`; the gateway's only with `gateway.commands`)"
     );
     let _ = writeln!(out, "^  only while the service starts");
     if matches!(scope, Scope::All) {

@@ -10,7 +10,8 @@
 //! * `aerobat launch` starts the flight stack of `config/stack.toml` (one process per
 //!   service, supervised and restarted), `aerobat fly` flies one mission on the built-in
 //!   simulator in lock-step and prints a flight summary, `aerobat status` lists the
-//!   running services, `aerobat mission FILE` sends a mission to a running stack.
+//!   running services, `aerobat mission FILE` sends a mission to a running stack, `aerobat land`, `hold`
+//!   and `disarm` an operator's command.
 //! * `aerobat replay FILE.mcap` replays a recording through the services (processes or
 //!   in-process) and compares every output; `aerobat references` does it for the
 //!   reference flights of `recordings/` (`--remake`: fly them again).
@@ -69,6 +70,9 @@ enum Command {
     /// Fly one mission on the whole stack with the simulator in lock-step (take-off,
     /// mission, landing), record it to MCAP and print a flight summary.
     Fly(stack::fly::FlyArgs),
+    /// Fly N whole stacks at once (vehicles v1 ... vN, each its own simulator and
+    /// recording) with a ground view over Zenoh that sees them all.
+    Fleet(stack::fleet::FleetArgs),
     /// The running services of a stack: status, rates, message ages, counters (of this
     /// host, or `--connect` over Zenoh).
     Status {
@@ -104,6 +108,20 @@ enum Command {
         #[command(flatten)]
         remote: stack::remote::RemoteArgs,
     },
+    /// Stop where the vehicle can and land straight down (rolling upright first when
+    /// inverted); prints the planner's answer.
+    Land(CommandArgs),
+    /// Stop where the vehicle can and hover there; prints the planner's answer.
+    Hold(CommandArgs),
+    /// Motors idle and disarmed: on the ground, or with `--force` in the air (an
+    /// emergency stop: the vehicle falls).
+    Disarm {
+        /// Disarm even in the air.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        args: CommandArgs,
+    },
     /// Run one service of the stack in this process (what `launch` starts).
     #[command(hide = true)]
     Service {
@@ -112,6 +130,25 @@ enum Command {
         #[command(flatten)]
         args: aerobat_runtime::ServiceArgs,
     },
+}
+
+/// Where an operator's command goes: a stack of this host, or over Zenoh.
+#[derive(Debug, clap::Args)]
+struct CommandArgs {
+    #[command(flatten)]
+    stack: stack::StackArgs,
+    #[command(flatten)]
+    remote: stack::remote::RemoteArgs,
+}
+
+impl CommandArgs {
+    /// Sends command `command` (`COMMAND_*`); the answer as text.
+    fn send(&self, command: u8, force: bool) -> Result<String, CliError> {
+        match &self.remote.connect {
+            Some(c) => stack::remote::command(command, force, c, &self.remote),
+            None => stack::mission::command(command, force, &self.stack.prefix()),
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -151,6 +188,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             print!("{}", stack::fly::report(&s));
             return Ok(());
         }
+        Command::Fleet(a) => return stack::fleet::run(&a).map(|t| print!("{t}")),
         Command::Replay(a) => return stack::replay::run(&a).map(|t| print!("{t}")),
         Command::Plot(a) => return plot::run(&a).map(|t| print!("{t}")),
         Command::Info(a) => return info::run(&a).map(|t| print!("{t}")),
@@ -175,6 +213,21 @@ fn run(cli: Cli) -> Result<(), CliError> {
             };
             print!("{t}");
             return Ok(());
+        }
+        Command::Land(a) => {
+            return a
+                .send(aerobat_messages::COMMAND_LAND, false)
+                .map(|t| print!("{t}"))
+        }
+        Command::Hold(a) => {
+            return a
+                .send(aerobat_messages::COMMAND_HOLD, false)
+                .map(|t| print!("{t}"))
+        }
+        Command::Disarm { force, args } => {
+            return args
+                .send(aerobat_messages::COMMAND_DISARM, force)
+                .map(|t| print!("{t}"))
         }
         Command::Service { name, args } => return stack::service(&name, &args),
     };

@@ -1,14 +1,14 @@
 //! The controller service: the 100 Hz position loop
 //! (`aerobat_nodes::controller::ControllerNode`, step 3 of the step protocol in
-//! `aerobat_nodes`). State estimates, trajectories, plan statuses and mission requests
-//! in; one attitude command per outer step out.
+//! `aerobat_nodes`). State estimates, trajectories, plan statuses, mission requests and
+//! operator commands in; one attitude command per outer step out.
 //!
 //! It wakes once per outer period: the estimator notifies
 //! [`aerobat_messages::ESTIMATE_PERIOD_EVENT`] with the first estimate of each period,
 //! and the controller's estimate subscriber listens on that event instead of the topic's
 //! own (1 kHz) one, so the nine estimates in ten that get no outer step cost it no
-//! wake-up. On each wake-up it drains mission requests, trajectories and plan statuses
-//! first, then the estimates queued since. In lock-step, before an outer step at or after a pending
+//! wake-up. On each wake-up it drains mission requests, operator commands, trajectories
+//! and plan statuses first, then the estimates queued since. In lock-step, before an outer step at or after a pending
 //! request's start, it waits (at most `lockstep.plan_timeout_ms` of wall time) for the
 //! planner's status for it (and, with `PLAN_OK`, its trajectory), so that the switch
 //! happens at the same simulated time on every run. The trajectory and plan-status topics
@@ -16,8 +16,8 @@
 //! current plan on its first drains.
 use aerobat_bus::{EventLoop, Subscriber, Wake};
 use aerobat_messages::{
-    AttitudeCommand, MissionRequest, PlanStatus, StateEstimate, Trajectory, HEALTH_DEGRADED, HEALTH_OK,
-    PLAN_PLANNING,
+    AttitudeCommand, MissionRequest, PlanStatus, StateEstimate, Trajectory, VehicleCommand, HEALTH_DEGRADED,
+    HEALTH_OK, PLAN_PLANNING,
 };
 use aerobat_nodes::controller::{ControllerNode, PlanResolution, PlanWait};
 use aerobat_nodes::Node;
@@ -34,14 +34,24 @@ struct Shell {
 
 impl Shell {
     fn request(&mut self, r: &MissionRequest) {
-        self.health.received(r.header.stamp_ns);
-        let r0 = self.node.on_message(r.into(), &mut |_| {});
-        self.warm.save(r.header.stamp_ns, &self.node);
+        self.remember(r.into(), r.request_id, "mission request");
+    }
+
+    fn command(&mut self, c: &VehicleCommand) {
+        self.remember(c.into(), c.request_id, c.name());
+    }
+
+    /// A request (mission or operator's command) the node tracks until it is answered.
+    fn remember(&mut self, m: aerobat_messages::Message<'_>, id: u64, what: &str) {
+        let stamp = m.header().stamp_ns;
+        self.health.received(stamp);
+        let r0 = self.node.on_message(m, &mut |_| {});
+        self.warm.save(stamp, &self.node);
         match r0 {
-            Ok(()) => tracing::info!(request = r.request_id, "mission request"),
+            Ok(()) => tracing::info!(request = id, "{what}"),
             Err(e) => {
                 self.health.rejected();
-                tracing::warn!("mission request refused: {e}");
+                tracing::warn!("{what} refused: {e}");
             }
         }
     }
@@ -104,6 +114,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let trajectories = bus.subscriber::<Trajectory>()?;
     let statuses = bus.subscriber::<PlanStatus>()?;
     let requests = bus.subscriber::<MissionRequest>()?;
+    let commands = bus.subscriber::<VehicleCommand>()?;
     let out = bus.publisher::<AttitudeCommand>()?;
     let waitset = bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
@@ -119,6 +130,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
 
     let drain_plans = |sh: &mut Shell| -> Result<(), RuntimeError> {
         requests.drain(|r| sh.request(r))?;
+        commands.drain(|c| sh.command(c))?;
         trajectories.drain(|t| sh.trajectory(t))?;
         statuses.drain(|s| sh.status(s))?;
         Ok(())

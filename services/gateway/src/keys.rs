@@ -9,6 +9,20 @@ pub const ROOT: &str = "aerobat";
 /// the planner's `PlanStatus`, or an error reply with the reason in UTF-8).
 pub const CMD_MISSION: &str = "mission";
 
+/// The operator's commands, each on its own key so that access control can tell them
+/// apart (query payload: CDR of a `VehicleCommand` whose `command` is the key's; reply as
+/// for [`CMD_MISSION`]), indexed by `COMMAND_*` code: `land`, `hold`, `disarm`.
+pub const CMD_VEHICLE: [(u8, &str); 3] = [
+    (aerobat_messages::COMMAND_LAND, "land"),
+    (aerobat_messages::COMMAND_HOLD, "hold"),
+    (aerobat_messages::COMMAND_DISARM, "disarm"),
+];
+
+/// The key name of command code `command` (`COMMAND_*`), if it is one.
+pub fn command_name(command: u8) -> Option<&'static str> {
+    CMD_VEHICLE.iter().find(|(c, _)| *c == command).map(|(_, n)| *n)
+}
+
 /// The key of bus topic `service` (e.g. `"aerobat/estimate"`) for `vehicle`:
 /// `aerobat/<vehicle>/estimate`.
 pub fn topic_key(vehicle: &str, service: &str) -> String {
@@ -57,5 +71,12 @@ mod tests {
         let key = command_key("v1", CMD_MISSION);
         assert_eq!(key, "aerobat/v1/cmd/mission");
         assert!(parse_topic_key(&key).is_none());
+        // AND each operator's command has a key of its own, named as the message names it
+        for (code, name) in CMD_VEHICLE {
+            let c = aerobat_messages::VehicleCommand::new(Default::default(), 1, code, false);
+            assert_eq!(c.name(), name);
+            assert!(parse_topic_key(&command_key("v1", name)).is_none());
+        }
+        assert_eq!(command_name(9), None);
     }
 }

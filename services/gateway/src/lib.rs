@@ -19,18 +19,26 @@
 //!   schema (`aerobat_messages::schema`), with encoding `application/cdr` and the ROS 2
 //!   type name as its schema: ROS 2 tools on Zenoh and any CDR decoder read it.
 //! * **Commands.** With `gateway.commands`, a Zenoh query on
-//!   `aerobat/<vehicle>/cmd/mission` carrying a `MissionRequest` is checked
+//!   `aerobat/<vehicle>/cmd/mission` carrying a `MissionRequest` (or on `cmd/land`,
+//!   `cmd/hold`, `cmd/disarm` carrying a `VehicleCommand` of that code) is checked
 //!   (`validate()`), stamped with the stack's newest time (the newest estimate, or the
 //!   estimator's heartbeat when a lock-step stack is paused), published on the bus, and
 //!   answered with the planner's `PlanStatus` (or an error reply with the reason). Who may
 //!   query is Zenoh's access control, in the Zenoh config file (`gateway.zenoh_config`);
 //!   each query it refuses is counted in the health's `rejected` and logged
 //!   ([`refusals`]).
+//! * **Motion capture from the network** (`gateway.mocap_in`, [`mocap`]): poses a lab's
+//!   mocap computer puts on `aerobat/<vehicle>/mocap`, stamped on its clock, are taken
+//!   with their arrival time (in Zenoh's thread), brought onto the stack's clock on the
+//!   bus side and published on `aerobat/mocap` for the estimator; poses too old or from
+//!   the future are refused and counted in the health's `rejected`; the clock offset is
+//!   logged every [`MOCAP_REPORT`].
 //! * **Off unless asked.** The gateway runs only when `supervisor.services` lists it,
 //!   puts only the topics `gateway.publish` lists, and takes commands only with
 //!   `gateway.commands = true`.
 
 pub mod keys;
+pub mod mocap;
 pub mod net;
 pub mod refusals;
 pub mod remote;
@@ -40,6 +48,7 @@ use aerobat_bus::{AnySubscriber, Bus, EventLoop, Publisher, Wake};
 use aerobat_messages::*;
 use aerobat_nodes::config::GatewayConfig;
 use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
+use mocap::NetMocap;
 use net::{Answer, Command, Net, Outgoing};
 use std::sync::mpsc::TrySendError;
 use std::time::{Duration, Instant};
@@ -51,6 +60,8 @@ pub const DRAIN_PERIOD: Duration = Duration::from_millis(2);
 pub const DEGRADED_FOR: Duration = Duration::from_secs(1);
 /// How long a remote mission waits for the planner's answer (wall clock).
 pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
+/// How often the network motion capture is reported in the log (wall clock).
+pub const MOCAP_REPORT: Duration = Duration::from_secs(5);
 
 /// Thins one topic to a rate by message stamp: a message goes when its stamp is at least
 /// one period (less 1 %, for stamps on a 1 ms grid) after the last one that went, per
@@ -128,7 +139,8 @@ struct Pending {
 /// The bus side.
 struct Gateway {
     taps: Vec<Tap>,
-    missions: Option<Publisher<MissionRequest>>,
+    /// With `gateway.commands`: the mission and operator-command publishers.
+    commands: Option<(Publisher<MissionRequest>, Publisher<VehicleCommand>)>,
     net: Net,
     /// Buffers back from the network side.
     pool: Vec<Vec<u8>>,
@@ -138,6 +150,8 @@ struct Gateway {
     mission_seq: u64,
     dropped: u64,
     last_drop: Option<Instant>,
+    /// With `gateway.mocap_in`: the clocks, the bus publisher and the last report.
+    mocap: Option<(NetMocap, Publisher<MocapPose>, Instant)>,
 }
 
 /// Runs the service until SIGINT or SIGTERM.
@@ -193,17 +207,26 @@ impl Gateway {
                 out,
             });
         }
-        let missions = if cfg.commands {
-            Some(bus.publisher::<MissionRequest>()?)
+        let commands = if cfg.commands {
+            Some((
+                bus.publisher::<MissionRequest>()?,
+                bus.publisher::<VehicleCommand>()?,
+            ))
         } else {
             None
         };
         let z = zconfig::zenoh_config(cfg).map_err(RuntimeError::Other)?;
-        let net =
-            Net::start(z, vehicle, &out_topics, cfg.commands, cfg.queue).map_err(RuntimeError::Other)?;
+        let net = Net::start(z, vehicle, &out_topics, cfg.commands, cfg.queue, cfg.mocap_in)
+            .map_err(RuntimeError::Other)?;
+        let mocap = if cfg.mocap_in {
+            let m = NetMocap::new(cfg.mocap_max_age_ms);
+            Some((m, bus.publisher::<MocapPose>()?, Instant::now()))
+        } else {
+            None
+        };
         Ok(Self {
             taps,
-            missions,
+            commands,
             net,
             pool: Vec::new(),
             now_ns: (None, None),
@@ -211,6 +234,7 @@ impl Gateway {
             mission_seq: 0,
             dropped: 0,
             last_drop: None,
+            mocap,
         })
     }
 
@@ -266,6 +290,7 @@ impl Gateway {
         for a in answers {
             let _ = self.net.answers.send(a);
         }
+        self.mocap_in(health);
         while let Ok(c) = self.net.commands.try_recv() {
             self.command(c, health);
         }
@@ -281,49 +306,119 @@ impl Gateway {
         health.set_status(if degraded { HEALTH_DEGRADED } else { HEALTH_OK });
     }
 
+    /// One remote command: checked, stamped with the stack's newest time, published;
+    /// its answer is the planner's status for its request id (or why there is none).
     fn command(&mut self, c: Command, health: &mut Health) {
-        let Command::Mission { token, mut request } = c;
-        let answer = |result| Answer { token, result };
-        let Some(publisher) = self.missions.as_ref() else {
-            let _ = self
-                .net
-                .answers
-                .send(answer(Err("this gateway takes no commands".into())));
-            return;
+        let token = match &c {
+            Command::Mission { token, .. } | Command::Vehicle { token, .. } => *token,
         };
-        if let Err(e) = request.validate() {
+        let refuse = |net: &Net, why: String| {
+            let _ = net.answers.send(Answer {
+                token,
+                result: Err(why),
+            });
+        };
+        let Some((missions, vehicle)) = self.commands.as_ref() else {
+            return refuse(&self.net, "this gateway takes no commands".into());
+        };
+        let checked = match &c {
+            Command::Mission { request, .. } => request.validate(),
+            Command::Vehicle { command, .. } => command.validate(),
+        };
+        if let Err(e) = checked {
             health.rejected();
-            tracing::warn!("refused a remote mission: {e}");
-            let _ = self
-                .net
-                .answers
-                .send(answer(Err(format!("invalid mission request: {e}"))));
-            return;
+            tracing::warn!("refused a remote command: {e}");
+            return refuse(&self.net, format!("invalid command: {e}"));
         }
         let Some(now_ns) = self.now_ns.0.max(self.now_ns.1) else {
-            let _ = self.net.answers.send(answer(Err(
+            return refuse(
+                &self.net,
                 "no state estimate on the stack's bus yet: is it running?".into(),
-            )));
-            return;
+            );
         };
-        if request.request_id == 0 {
-            request.request_id = u64::from(std::process::id()) << 32 | (self.mission_seq + 1);
-        }
-        request.header = Header::new(now_ns, self.mission_seq);
+        let header = Header::new(now_ns, self.mission_seq);
         self.mission_seq += 1;
-        match publisher.publish(&request) {
+        let (request_id, published) = match c {
+            Command::Mission { mut request, .. } => {
+                if request.request_id == 0 {
+                    request.request_id = u64::from(std::process::id()) << 32 | self.mission_seq;
+                }
+                request.header = header;
+                (request.request_id, missions.publish(&request))
+            }
+            Command::Vehicle { mut command, .. } => {
+                command.header = header;
+                (command.request_id, vehicle.publish(&command))
+            }
+        };
+        match published {
             Ok(_) => {
                 health.published();
                 self.pending.push(Pending {
                     token,
-                    request_id: request.request_id,
+                    request_id,
                     since: Instant::now(),
                 });
             }
             Err(e) => {
                 health.error();
-                let _ = self.net.answers.send(answer(Err(format!("bus: {e}"))));
+                refuse(&self.net, format!("bus: {e}"));
             }
+        }
+    }
+
+    /// The poses from the network: each brought onto the stack's clock and published,
+    /// or refused and counted (`mocap` module docs); a report now and then.
+    fn mocap_in(&mut self, health: &mut Health) {
+        let (Some((m, publisher, reported)), Some(rx)) = (self.mocap.as_mut(), self.net.mocap.as_ref())
+        else {
+            return;
+        };
+        // after the drain: the estimate read was delivered before this instant
+        if let Some(t) = self.now_ns.0 {
+            m.observe_stack(t, self.net.base.elapsed().as_nanos() as u64);
+        }
+        while let Ok(p) = rx.try_recv() {
+            let out = p
+                .pose
+                .map_err(mocap::Refusal::Invalid)
+                .and_then(|pose| m.on_pose(&pose, p.local_ns));
+            match out {
+                Ok(pose) => match publisher.publish(&pose) {
+                    Ok(_) => health.published(),
+                    Err(e) => {
+                        health.error();
+                        aerobat_runtime::log_sparse(
+                            m.stats().published,
+                            "publishing a network pose failed",
+                            &e,
+                        );
+                    }
+                },
+                Err(why) => {
+                    health.rejected();
+                    let st = m.stats();
+                    aerobat_runtime::log_sparse(
+                        st.old + st.future + st.other,
+                        "refused a network pose",
+                        &why,
+                    );
+                }
+            }
+        }
+        if reported.elapsed() >= MOCAP_REPORT {
+            *reported = Instant::now();
+            let st = m.stats();
+            let offset = m
+                .clock_offset_ns()
+                .map_or("unknown".to_string(), |o| format!("{:+.2} ms", o as f64 * 1e-6));
+            tracing::info!(
+                poses = st.published,
+                old = st.old,
+                future = st.future,
+                other = st.other,
+                "motion capture from the network: clock offset {offset} (mocap minus stack)"
+            );
         }
     }
 

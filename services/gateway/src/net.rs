@@ -4,7 +4,9 @@
 //! and the bus side counts it.
 
 use crate::keys;
-use aerobat_messages::{decode, BusMessage, MissionRequest, PlanStatus, Topic, CDR_HEADER};
+use aerobat_messages::{
+    decode, BusMessage, MissionRequest, MocapPose, PlanStatus, Topic, VehicleCommand, CDR_HEADER,
+};
 use std::collections::HashMap;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender};
 use std::time::{Duration, Instant};
@@ -31,6 +33,13 @@ pub enum Command {
         /// The request as received (its stamp is the sender's and is replaced).
         request: Box<MissionRequest>,
     },
+    /// An operator's command (decoded, its code that of the key it came on).
+    Vehicle {
+        /// Echoed by the [`Answer`].
+        token: u64,
+        /// The command as received (its stamp is replaced).
+        command: VehicleCommand,
+    },
 }
 
 /// The bus side's answer to a [`Command`].
@@ -41,8 +50,23 @@ pub struct Answer {
     pub result: Result<PlanStatus, String>,
 }
 
+/// A motion-capture pose from the network and when it arrived.
+pub struct NetPose {
+    /// Arrival, ns of [`Net::base`].
+    pub local_ns: u64,
+    /// The pose as sent (its stamps on the mocap clock), or why its payload is not one.
+    pub pose: Result<MocapPose, String>,
+}
+
+/// Poses waiting for the bus side at most (1 s at 100 Hz would be far too old anyway).
+pub const MOCAP_QUEUE: usize = 64;
+
 /// The bus side's ends of the channels to the network thread.
 pub struct Net {
+    /// The monotonic clock both sides read arrival times on.
+    pub base: Instant,
+    /// With `gateway.mocap_in`: poses from `aerobat/<vehicle>/mocap`.
+    pub mocap: Option<Receiver<NetPose>>,
     /// Messages to put (bounded: `try_send` only).
     pub out: SyncSender<Outgoing>,
     /// Buffers the network thread has finished with, for reuse.
@@ -62,18 +86,38 @@ const PEER_CHECK: Duration = Duration::from_secs(1);
 
 impl Net {
     /// Opens the Zenoh session of `config`, declares a publisher per topic of `topics`
-    /// (keys of `vehicle`) and, with `commands`, the command queryables, and starts the
-    /// network thread. The error says what Zenoh refused.
+    /// (keys of `vehicle`), with `commands` the command queryables and with `mocap_in`
+    /// the motion-capture subscriber, and starts the network thread. The error says what Zenoh refused.
     pub fn start(
         config: zenoh::Config,
         vehicle: &str,
         topics: &[&'static Topic],
         commands: bool,
         queue: usize,
+        mocap_in: bool,
     ) -> Result<Net, String> {
         let session = zenoh::open(config)
             .wait()
             .map_err(|e| format!("cannot open the Zenoh session: {e}"))?;
+        let base = Instant::now();
+        let (mocap_sub, mocap) = if mocap_in {
+            let (tx, rx) = mpsc::sync_channel::<NetPose>(MOCAP_QUEUE);
+            let key = keys::topic_key(vehicle, MocapPose::TOPIC.service);
+            // in Zenoh's thread: the arrival time is taken as it comes
+            let sub = session
+                .declare_subscriber(key.clone())
+                .callback(move |sample| {
+                    let local_ns = base.elapsed().as_nanos() as u64;
+                    let bytes = sample.payload().to_bytes();
+                    let pose = body::<MocapPose>(&bytes, "mocap");
+                    let _ = tx.try_send(NetPose { local_ns, pose });
+                })
+                .wait()
+                .map_err(|e| format!("Zenoh subscriber `{key}`: {e}"))?;
+            (Some(sub), Some(rx))
+        } else {
+            (None, None)
+        };
         let mut publishers = Vec::with_capacity(topics.len());
         for t in topics {
             let key = keys::topic_key(vehicle, t.service);
@@ -85,17 +129,19 @@ impl Net {
                 .map_err(|e| format!("Zenoh publisher `{key}`: {e}"))?;
             publishers.push(p);
         }
-        let mission = if commands {
-            let key = keys::command_key(vehicle, keys::CMD_MISSION);
-            Some(
-                session
+        // (command code, queryable): 0 for the mission, COMMAND_* for the others
+        let mut queryables = Vec::new();
+        if commands {
+            let names = [(0, keys::CMD_MISSION)].into_iter().chain(keys::CMD_VEHICLE);
+            for (code, name) in names {
+                let key = keys::command_key(vehicle, name);
+                let q = session
                     .declare_queryable(key.clone())
                     .wait()
-                    .map_err(|e| format!("Zenoh queryable `{key}`: {e}"))?,
-            )
-        } else {
-            None
-        };
+                    .map_err(|e| format!("Zenoh queryable `{key}`: {e}"))?;
+                queryables.push((code, q));
+            }
+        }
         let (out, out_rx) = mpsc::sync_channel::<Outgoing>(queue);
         let (spent_tx, spent) = mpsc::channel();
         let (cmd_tx, cmd_rx) = mpsc::channel();
@@ -103,6 +149,8 @@ impl Net {
         let thread = std::thread::Builder::new()
             .name("gateway-net".into())
             .spawn(move || {
+                // alive as long as the thread: dropped, it stops taking poses
+                let _mocap_sub = mocap_sub;
                 let mut pending: HashMap<u64, Query> = HashMap::new();
                 let mut next_token = 1u64;
                 let mut peers = (0usize, Instant::now() - PEER_CHECK);
@@ -120,9 +168,14 @@ impl Net {
                         // the bus side is gone: the service stops
                         Err(RecvTimeoutError::Disconnected) => break,
                     }
-                    if let Some(q) = &mission {
+                    for (code, q) in &queryables {
                         while let Ok(Some(query)) = q.try_recv() {
-                            take_mission(query, &mut next_token, &mut pending, &cmd_tx);
+                            let token = next_token;
+                            if let Some(c) = take(&query, *code, token) {
+                                next_token += 1;
+                                let _ = cmd_tx.send(c);
+                                pending.insert(token, query);
+                            }
                         }
                     }
                     while let Ok(a) = ans_rx.try_recv() {
@@ -136,6 +189,8 @@ impl Net {
             })
             .map_err(|e| format!("cannot start the network thread: {e}"))?;
         Ok(Net {
+            base,
+            mocap,
             out,
             spent,
             commands: cmd_rx,
@@ -157,45 +212,58 @@ impl Net {
     }
 }
 
-/// Decodes a mission query and hands it to the bus side; a malformed one is answered with
-/// an error at once, naming what is wrong.
-fn take_mission(
-    query: Query,
-    next_token: &mut u64,
-    pending: &mut HashMap<u64, Query>,
-    cmd_tx: &mpsc::Sender<Command>,
-) {
+/// Decodes a command query (`code` 0: a mission, else the `COMMAND_*` of its key) into
+/// the command for the bus side; a malformed one is answered with an error at once,
+/// naming what is wrong.
+fn take(query: &Query, code: u8, token: u64) -> Option<Command> {
     let bytes = query
         .payload()
         .map(|p| p.to_bytes().into_owned())
         .unwrap_or_default();
-    let want = 4 + std::mem::size_of::<MissionRequest>();
-    let decoded = match bytes.strip_prefix(&CDR_HEADER[..]) {
-        None => Err(format!(
-            "mission payload: not little-endian CDR (its first 4 bytes are not {CDR_HEADER:?})"
-        )),
-        Some(body) => decode::<MissionRequest>(body).ok_or_else(|| {
-            format!(
-                "mission payload: {} bytes, a MissionRequest is {want} with its CDR header",
-                bytes.len()
-            )
-        }),
-    };
-    match decoded {
-        Ok(request) => {
-            let token = *next_token;
-            *next_token += 1;
+    let decoded = if code == 0 {
+        body::<MissionRequest>(&bytes, "mission").map(|request| {
             tracing::info!(token, name = %request.name(), "remote mission received");
-            let _ = cmd_tx.send(Command::Mission {
+            Command::Mission {
                 token,
                 request: Box::new(request),
-            });
-            pending.insert(token, query);
-        }
-        Err(why) => {
-            tracing::warn!("refused a remote mission: {why}");
+            }
+        })
+    } else {
+        let name = keys::command_name(code).unwrap_or("command");
+        body::<VehicleCommand>(&bytes, name).and_then(|command| {
+            if command.command != code {
+                return Err(format!(
+                    "{name} payload: VehicleCommand.command is {} (`{}`), not the key's {code}",
+                    command.command,
+                    command.name()
+                ));
+            }
+            tracing::info!(token, force = command.force, "remote {name} received");
+            Ok(Command::Vehicle { token, command })
+        })
+    };
+    decoded
+        .map_err(|why| {
+            tracing::warn!("refused a remote command: {why}");
             let _ = query.reply_err(why).wait();
-        }
+        })
+        .ok()
+}
+
+/// The message of a command payload: the CDR header, then exactly one `T`.
+fn body<T: BusMessage>(bytes: &[u8], what: &str) -> Result<T, String> {
+    let want = 4 + std::mem::size_of::<T>();
+    match bytes.strip_prefix(&CDR_HEADER[..]) {
+        None => Err(format!(
+            "{what} payload: not little-endian CDR (its first 4 bytes are not {CDR_HEADER:?})"
+        )),
+        Some(body) => decode::<T>(body).ok_or_else(|| {
+            format!(
+                "{what} payload: {} bytes, a {} is {want} with its CDR header",
+                bytes.len(),
+                T::TOPIC.schema_name.rsplit('/').next().unwrap_or("message")
+            )
+        }),
     }
 }
 
@@ -217,7 +285,7 @@ fn reply(pending: &mut HashMap<u64, Query>, a: Answer) {
         Err(why) => query.reply_err(why).wait(),
     };
     if let Err(e) = sent {
-        tracing::warn!("cannot answer a remote mission: {e}");
+        tracing::warn!("cannot answer a remote command: {e}");
     }
 }
 

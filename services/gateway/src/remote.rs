@@ -1,8 +1,11 @@
 //! The remote side, for the command line on another host: the health of the vehicles a
-//! Zenoh network carries, and a mission sent to one vehicle's gateway.
+//! Zenoh network carries, and a mission or an operator's command sent to one vehicle's
+//! gateway.
 
 use crate::keys;
-use aerobat_messages::{decode, BusMessage, MissionRequest, PlanStatus, ServiceHealth, CDR_HEADER};
+use aerobat_messages::{
+    decode, BusMessage, MissionRequest, PlanStatus, ServiceHealth, VehicleCommand, CDR_HEADER,
+};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -62,9 +65,46 @@ pub fn mission(
     request: &MissionRequest,
     timeout: Duration,
 ) -> Result<PlanStatus, String> {
-    let key = keys::command_key(vehicle, keys::CMD_MISSION);
+    query(
+        session,
+        vehicle,
+        keys::CMD_MISSION,
+        aerobat_messages::as_bytes(request),
+        timeout,
+    )
+}
+
+/// Sends an operator's command to the gateway of `vehicle` (on its command's own key) and
+/// waits up to `timeout` for the planner's status, as [`mission`] does.
+pub fn command(
+    session: &zenoh::Session,
+    vehicle: &str,
+    command: &VehicleCommand,
+    timeout: Duration,
+) -> Result<PlanStatus, String> {
+    let name = keys::command_name(command.command)
+        .ok_or_else(|| format!("VehicleCommand.command: unknown code {}", command.command))?;
+    query(
+        session,
+        vehicle,
+        name,
+        aerobat_messages::as_bytes(command),
+        timeout,
+    )
+}
+
+/// A query on command key `cmd` of `vehicle` with `body` after the CDR header; its one
+/// reply as a `PlanStatus`, or the error reply's text.
+fn query(
+    session: &zenoh::Session,
+    vehicle: &str,
+    cmd: &str,
+    body: &[u8],
+    timeout: Duration,
+) -> Result<PlanStatus, String> {
+    let key = keys::command_key(vehicle, cmd);
     let mut payload = CDR_HEADER.to_vec();
-    payload.extend_from_slice(aerobat_messages::as_bytes(request));
+    payload.extend_from_slice(body);
     let replies = session
         .get(key.clone())
         .payload(payload)

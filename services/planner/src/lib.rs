@@ -1,14 +1,15 @@
 //! The planner service: a thin shell around [`aerobat_nodes::planner::PlannerNode`].
 //!
 //! At start it plans the stack config's start mission (request 0 stamped 0) when there is
-//! one, then plans every [`MissionRequest`] it receives. Each answer is published as the
+//! one, then plans every [`MissionRequest`] and answers every operator's
+//! [`VehicleCommand`] it receives, in stamp order. Each answer is published as the
 //! trajectory first (only with `PLAN_OK`), then the plan status; both topics keep a
 //! history of 1 and a 100 ms timer updates their connections, so a controller that
 //! starts late or restarts gets the newest plan. Planning takes milliseconds to tens of
 //! milliseconds, well within `planner.plan_delay_s`.
 
 use aerobat_bus::{EventLoop, Publisher, Wake};
-use aerobat_messages::{MissionRequest, PlanStatus, Trajectory, HEALTH_OK, PLAN_OK};
+use aerobat_messages::{MissionRequest, PlanStatus, Trajectory, VehicleCommand, HEALTH_OK, PLAN_OK};
 use aerobat_nodes::planner::{PlanOutput, PlannerNode};
 use aerobat_nodes::Node;
 use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
@@ -49,6 +50,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let trajectories = service.bus.publisher::<Trajectory>()?;
     let statuses = service.bus.publisher::<PlanStatus>()?;
     let requests = service.bus.subscriber::<MissionRequest>()?;
+    let commands = service.bus.subscriber::<VehicleCommand>()?;
     let health = &mut service.health;
     // A restarted planner must not plan the start mission again (its trajectory would
     // start in the past): if estimates are flowing, the stack is already flying it. Up
@@ -72,7 +74,14 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         Some(_) if flying => {
             tracing::info!("the stack is already flying: the start mission is not planned again")
         }
-        Some(req) => answer(&mut node, &mut warm, &req, &trajectories, &statuses, health),
+        Some(req) => answer(
+            &mut node,
+            &mut warm,
+            Input::Mission(&req),
+            &trajectories,
+            &statuses,
+            health,
+        ),
         None => {}
     }
     health.set_status(HEALTH_OK);
@@ -81,6 +90,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let waitset = service.bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
     let on_request = lp.on_message(&requests)?;
+    let on_command = lp.on_message(&commands)?;
     let tick = lp.every(HEARTBEAT)?;
     aerobat_runtime::serve(
         &lp,
@@ -88,13 +98,20 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
         |h| h,
         |health, wake| {
             match wake {
-                Wake::Message(t) if t == on_request => {
-                    let mut batch = Vec::new();
-                    if requests.drain(|r| batch.push(*r)).is_err() {
+                Wake::Message(t) if t == on_request || t == on_command => {
+                    let mut missions = Vec::new();
+                    let mut cmds = Vec::new();
+                    if requests.drain(|r| missions.push(*r)).is_err()
+                        || commands.drain(|c| cmds.push(*c)).is_err()
+                    {
                         health.error();
                     }
-                    for req in &batch {
-                        answer(&mut node, &mut warm, req, &trajectories, &statuses, health);
+                    // answered in the order they were sent (the controller expects it)
+                    let mut batch: Vec<Input> = missions.iter().map(Input::Mission).collect();
+                    batch.extend(cmds.iter().map(Input::Command));
+                    batch.sort_by_key(|i| i.stamp());
+                    for input in batch {
+                        answer(&mut node, &mut warm, input, &trajectories, &statuses, health);
                     }
                 }
                 Wake::Tick(t) if t == tick => {
@@ -113,21 +130,49 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     Ok(())
 }
 
+/// What the planner answers.
+#[derive(Clone, Copy)]
+enum Input<'a> {
+    Mission(&'a MissionRequest),
+    Command(&'a VehicleCommand),
+}
+
+impl Input<'_> {
+    fn stamp(&self) -> u64 {
+        match self {
+            Input::Mission(m) => m.header.stamp_ns,
+            Input::Command(c) => c.header.stamp_ns,
+        }
+    }
+
+    /// The mission's name, or the command's.
+    fn name(&self) -> &str {
+        match self {
+            Input::Mission(m) => m.name(),
+            Input::Command(c) => c.name(),
+        }
+    }
+}
+
 /// Plans one request and publishes the answer (trajectory, then status), logging it.
 fn answer(
     node: &mut PlannerNode,
     warm: &mut aerobat_runtime::checkpoint::Warm,
-    req: &MissionRequest,
+    input: Input<'_>,
     trajectories: &Publisher<Trajectory>,
     statuses: &Publisher<PlanStatus>,
     health: &mut Health,
 ) {
-    health.received(req.header.stamp_ns);
+    let stamp = input.stamp();
+    health.received(stamp);
     let started = Instant::now();
-    let out: PlanOutput = node.on_request(req);
+    let out: PlanOutput = match input {
+        Input::Mission(m) => node.on_request(m),
+        Input::Command(c) => node.on_command(c),
+    };
     let took = started.elapsed().as_secs_f64();
     // before publishing: a kill between the two must not lose the flight published
-    warm.save(req.header.stamp_ns, node);
+    warm.save(stamp, node);
     if let Some(tr) = &out.trajectory {
         match trajectories.publish_in_place(|slot| {
             *slot = **tr;
@@ -145,7 +190,7 @@ fn answer(
         Err(e) => {
             tracing::error!(
                 "cannot publish the plan status of request {}: {e}",
-                req.request_id
+                out.status.request_id
             );
             health.error();
         }
@@ -160,7 +205,7 @@ fn answer(
         tracing::info!(
             request = st.request_id,
             trajectory = st.trajectory_id,
-            name = req.name(),
+            name = input.name(),
             "planned in {:.3} s: {:.3} s of flight, {} segments, start {} ns: {}{}",
             took,
             st.total_time,
@@ -177,7 +222,7 @@ fn answer(
         tracing::warn!(
             request = st.request_id,
             status = st.status,
-            name = req.name(),
+            name = input.name(),
             "refused: {}",
             out.reason
         );

@@ -49,7 +49,8 @@ use std::time::Duration;
 struct Shell<'a> {
     node: SimNode,
     truth: Publisher<SimTruth>,
-    mocap: Publisher<MocapPose>,
+    /// None when motion capture comes from the network (`gateway.mocap_in`).
+    mocap: Option<Publisher<MocapPose>>,
     imu: Publisher<Imu>,
     health: &'a mut Health,
     timeout: Duration,
@@ -112,8 +113,8 @@ impl Shell<'_> {
         let o = self.node.outputs();
         let r = self.truth.publish(&o.truth);
         self.sent(r);
-        if let Some(m) = &o.mocap {
-            let r = self.mocap.publish(m);
+        if let (Some(m), Some(p)) = (&o.mocap, &self.mocap) {
+            let r = p.publish(m);
             self.sent(r);
         }
         let r = self.imu.publish(&o.imu);
@@ -399,7 +400,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let mut shell = Shell {
         node,
         truth: bus.publisher()?,
-        mocap: bus.publisher()?,
+        mocap: if stack.config.gateway.mocap_in {
+            None
+        } else {
+            Some(bus.publisher()?)
+        },
         imu: bus.publisher()?,
         health: &mut health,
         timeout,

@@ -474,6 +474,39 @@ impl Default for PlanStatus {
     }
 }
 
+/// [`VehicleCommand::command`]: stop where the vehicle can, then land straight down
+/// (rolling upright first when it hovers inverted).
+pub const COMMAND_LAND: u8 = 1;
+/// [`VehicleCommand::command`]: stop where the vehicle can and hover there.
+pub const COMMAND_HOLD: u8 = 2;
+/// [`VehicleCommand::command`]: motors idle and disarmed; refused in the air unless
+/// `force` (an emergency stop: the vehicle falls).
+pub const COMMAND_DISARM: u8 = 3;
+
+/// An operator's command to the vehicle beside missions (`aerobat land|hold|disarm`).
+/// Topic `aerobat/command` (no history: a restarted consumer must not act on an old
+/// one). The planner answers it with a [`PlanStatus`] carrying its `request_id`, as it
+/// answers a [`MissionRequest`]: land and hold are a new trajectory from the current
+/// reference, disarm is decided from where the reference is and done by the controller.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("aerobat::VehicleCommandV1")]
+pub struct VehicleCommand {
+    /// Stamp (ns): when the command was sent, on the stack's clock; sequence number.
+    pub header: Header,
+    /// Identifier chosen by the sender (> 0), echoed by [`PlanStatus`] and [`Trajectory`].
+    pub request_id: u64,
+    /// `COMMAND_LAND` (1), `COMMAND_HOLD` (2) or `COMMAND_DISARM` (3).
+    pub command: u8,
+    /// 1: disarm even in the air (with `COMMAND_DISARM` only), else 0.
+    pub force: u8,
+    /// Zero.
+    pub pad: [u8; 6],
+}
+impl_fields!(VehicleCommand, "VehicleCommand" {
+    header, request_id, command, force, pad
+});
+
 // ---------------------------------------------------------------------------------------
 // Control
 

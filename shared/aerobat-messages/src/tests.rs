@@ -110,6 +110,7 @@ macro_rules! all_types {
         $m::<ServiceHealth>();
         $m::<AutopilotStatus>();
         $m::<AutopilotState>();
+        $m::<VehicleCommand>();
     };
 }
 
@@ -136,6 +137,7 @@ fn every_topic_has_a_type() {
     note::<ServiceHealth>(&mut seen);
     note::<AutopilotStatus>(&mut seen);
     note::<AutopilotState>(&mut seen);
+    note::<VehicleCommand>(&mut seen);
     let all: HashSet<_> = TOPICS.iter().map(|t| t.service).collect();
     assert_eq!(seen, all);
 }

@@ -306,6 +306,18 @@ const PLAN_STATUS_SCHEMA: &str = concat!(
     header_msg!(),
 );
 
+const VEHICLE_COMMAND_SCHEMA: &str = concat!(
+    "# aerobat::VehicleCommandV1: an operator's command (land, hold, disarm).\n",
+    "aerobat_msgs/Header header\n",
+    "uint64 request_id\n",
+    "# 1 land, 2 hold, 3 disarm.\n",
+    "uint8 command\n",
+    "# 1: disarm even in the air.\n",
+    "uint8 force\n",
+    "uint8[6] pad\n",
+    header_msg!(),
+);
+
 const ATTITUDE_COMMAND_SCHEMA: &str = concat!(
     "# aerobat::AttitudeCommandV2: position-loop output.\n",
     "aerobat_msgs/Header header\n",
@@ -428,6 +440,7 @@ mod idx {
     pub const HEALTH: usize = 9;
     pub const AUTOPILOT_STATUS: usize = 10;
     pub const AUTOPILOT_STATE: usize = 11;
+    pub const VEHICLE_COMMAND: usize = 12;
 }
 
 /// The outer loop's own wake-up: an event service without payload that a publisher of
@@ -548,6 +561,15 @@ pub const TOPICS: &[Topic] = &[
         size: core::mem::size_of::<AutopilotState>(),
         rate_hz: 100.0,
         qos: Qos::MEDIUM,
+    },
+    Topic {
+        service: "aerobat/command",
+        type_name: "aerobat::VehicleCommandV1",
+        schema_name: "aerobat_msgs/msg/VehicleCommand",
+        schema: VEHICLE_COMMAND_SCHEMA,
+        size: core::mem::size_of::<VehicleCommand>(),
+        rate_hz: 0.0,
+        qos: Qos::SPORADIC,
     },
 ];
 
@@ -696,4 +718,5 @@ topic_of!(
     ServiceHealth => idx::HEALTH,
     AutopilotStatus => idx::AUTOPILOT_STATUS,
     AutopilotState => idx::AUTOPILOT_STATE,
+    VehicleCommand => idx::VEHICLE_COMMAND,
 );

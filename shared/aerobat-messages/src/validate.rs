@@ -371,6 +371,57 @@ impl MissionRequest {
     }
 }
 
+impl VehicleCommand {
+    /// A command `command` (`COMMAND_*`) with request id `request_id`.
+    pub fn new(header: Header, request_id: u64, command: u8, force: bool) -> Self {
+        Self {
+            header,
+            request_id,
+            command,
+            force: u8::from(force),
+            pad: [0; 6],
+        }
+    }
+
+    /// The command's name as the command line spells it (`land`, `hold`, `disarm`;
+    /// `unknown` for any other code).
+    pub fn name(&self) -> &'static str {
+        match self.command {
+            COMMAND_LAND => "land",
+            COMMAND_HOLD => "hold",
+            COMMAND_DISARM => "disarm",
+            _ => "unknown",
+        }
+    }
+
+    /// See [`crate::BusMessage::validate`]: the request id set, the code known, `force`
+    /// 0/1 and only with disarm, the padding zero.
+    pub fn validate(&self) -> Result<(), MessageError> {
+        const M: &str = "VehicleCommand";
+        let c = Check(M);
+        if self.request_id == 0 {
+            return Err(MessageError::invalid(
+                M,
+                "request_id",
+                "must be > 0 (0 is the start mission's)",
+            ));
+        }
+        if !(COMMAND_LAND..=COMMAND_DISARM).contains(&self.command) {
+            return Err(MessageError::out_of_range(
+                M,
+                "command",
+                self.command,
+                "1..=3 (COMMAND_LAND, COMMAND_HOLD, COMMAND_DISARM)",
+            ));
+        }
+        c.flag("force", self.force)?;
+        if self.force == 1 && self.command != COMMAND_DISARM {
+            return Err(MessageError::invalid(M, "force", "only a disarm can be forced"));
+        }
+        c.pad("pad", &self.pad)
+    }
+}
+
 impl PlanStatus {
     /// A status; `reason` is cut at 127 bytes (at a character boundary).
     pub fn new(

@@ -193,6 +193,7 @@ fn mcap_ros2_support_decodes_every_field_of_every_topic() {
     sample::<ServiceHealth>(&mut text);
     sample::<AutopilotStatus>(&mut text);
     sample::<AutopilotState>(&mut text);
+    sample::<VehicleCommand>(&mut text);
     let path = std::env::temp_dir().join(format!("aerobat-msgs-decode-{}.txt", std::process::id()));
     std::fs::write(&path, text).unwrap();
     let out = Command::new("python3")

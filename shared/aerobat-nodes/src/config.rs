@@ -287,12 +287,20 @@ pub struct GatewayConfig {
     /// rate, Hz (thinned by message stamp; 0: every message). Empty (the default):
     /// nothing leaves the host.
     pub publish: std::collections::BTreeMap<String, f64>,
-    /// Whether remote commands (`aerobat/<vehicle>/cmd/...`: a mission) are taken
+    /// Whether remote commands (`aerobat/<vehicle>/cmd/...`: a mission, land, hold,
+    /// disarm) are taken
     /// (default false). Who may send them is the Zenoh config's access control.
     pub commands: bool,
     /// Messages waiting for the network at most; more are dropped and counted (the bus
     /// side never waits for the network).
     pub queue: usize,
+    /// Take motion capture from the network: poses a lab's mocap computer puts on
+    /// `aerobat/<vehicle>/mocap`, stamped on its own clock, published on the bus on the
+    /// stack's (default false; real time only; the simulator then publishes none).
+    pub mocap_in: bool,
+    /// A network pose taken longer than this before it arrived is refused and counted
+    /// (as is one from the future: taken after it was sent), ms.
+    pub mocap_max_age_ms: f64,
 }
 
 impl Default for GatewayConfig {
@@ -306,6 +314,8 @@ impl Default for GatewayConfig {
             publish: Default::default(),
             commands: false,
             queue: 256,
+            mocap_in: false,
+            mocap_max_age_ms: 100.0,
         }
     }
 }
@@ -376,6 +386,25 @@ impl GatewayConfig {
                     ),
                 ));
             }
+        }
+        let age = self.mocap_max_age_ms;
+        if !(age.is_finite() && age > 0.0 && age <= 10_000.0) {
+            return Err((
+                "gateway.mocap_max_age_ms".into(),
+                format!("{age}: in (0, 10000] ms"),
+            ));
+        }
+        if self.mocap_in
+            && self
+                .publish
+                .contains_key(<aerobat_messages::MocapPose as aerobat_messages::BusMessage>::TOPIC.service)
+        {
+            return Err((
+                "gateway.mocap_in".into(),
+                "takes poses from aerobat/<vehicle>/mocap, which gateway.publish also puts \
+                 \"aerobat/mocap\" on: the gateway would take its own frames back (remove one)"
+                    .into(),
+            ));
         }
         if self.queue == 0 || self.queue > 65536 {
             return Err((
@@ -570,6 +599,20 @@ impl StackConfig {
         }
         self.gateway.validate()?;
         let sv = &self.supervisor;
+        if self.gateway.mocap_in {
+            if self.stack.clock != ClockMode::Realtime {
+                return Err((
+                    "gateway.mocap_in".into(),
+                    "needs stack.clock = \"realtime\" (a mocap computer keeps the wall clock)".into(),
+                ));
+            }
+            if !sv.services.iter().any(|s| s == "gateway") {
+                return Err((
+                    "gateway.mocap_in".into(),
+                    "needs \"gateway\" in supervisor.services (else no motion capture at all)".into(),
+                ));
+            }
+        }
         for (i, name) in sv.services.iter().enumerate() {
             if !crate::SERVICES.contains(&name.as_str()) {
                 return Err((

@@ -22,6 +22,10 @@
 //!   stamped `t` is pending until the planner's status for it arrives (and, for
 //!   `PLAN_OK`, its trajectory); the shell must not step at or after `t + plan_delay`
 //!   before that, so the switch happens at the same simulated time on every run.
+//! * **Operator commands** ([`ControllerNode::on_vehicle_command`]): land and hold are
+//!   pending like a mission request (the planner answers with a trajectory); a disarm is
+//!   pending from its own stamp, and the planner's `PLAN_OK` for it drops the active and
+//!   the next trajectory: idle from the next outer step.
 //! * **Unusable estimate** (not `is_usable()`): idle when not flying; in flight the last
 //!   command is repeated with the new stamp and `held = 1` (the bridge's estimate
 //!   failsafe takes over). A refused outer-loop step does the same.
@@ -31,8 +35,8 @@ use aerobat_control::{OuterLoop, OuterState};
 use aerobat_convert::prelude::*;
 use aerobat_math::{FlatOutput, Quat};
 use aerobat_messages::{
-    AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory, ATTITUDE_MODE_IDLE,
-    PLAN_PLANNING,
+    AttitudeCommand, Header, MissionRequest, PlanStatus, StateEstimate, Trajectory, VehicleCommand,
+    ATTITUDE_MODE_IDLE, COMMAND_DISARM, PLAN_PLANNING,
 };
 use aerobat_vehicle::VehicleConfig;
 use serde::{Deserialize, Serialize};
@@ -162,6 +166,10 @@ pub struct PendingPlan {
     pub start_ns: u64,
     /// The planner said `PLAN_OK` for it: only its trajectory is still missing.
     pub status_ok: bool,
+    /// A disarm command ([`COMMAND_DISARM`]): `PLAN_OK` for it means idle now, and no
+    /// trajectory comes.
+    #[serde(default)]
+    pub disarm: bool,
 }
 
 /// What a lock-step shell must wait for before the outer step at a stamp
@@ -212,6 +220,9 @@ pub struct ControllerStats {
     pub landings: u64,
     /// Plans given up ([`ControllerNode::give_up_plan`]), count.
     pub plans_given_up: u64,
+    /// Disarm commands done, count.
+    #[serde(default)]
+    pub disarms: u64,
 }
 
 /// Everything the controller node remembers, for [`ControllerNode::restore`] (serde):
@@ -290,6 +301,7 @@ impl ControllerNode {
                 request_id: 0,
                 start_ns: plan_delay_ns,
                 status_ok: false,
+                disarm: false,
             });
         }
         Ok(Self {
@@ -347,19 +359,38 @@ impl ControllerNode {
     /// waiting. A request id already pending is updated.
     pub fn on_mission_request(&mut self, r: &MissionRequest) -> Result<(), NodeError> {
         r.validate()?;
-        let p = PendingPlan {
+        self.track(PendingPlan {
             request_id: r.request_id,
             start_ns: r.header.stamp_ns.saturating_add(self.plan_delay_ns),
             status_ok: false,
-        };
+            disarm: false,
+        })
+    }
+
+    /// Remembers an operator's command: land and hold are answered like a mission (a
+    /// trajectory at `stamp + plan_delay`), a disarm by its status alone, waited for from
+    /// its stamp. Refused like [`ControllerNode::on_mission_request`].
+    pub fn on_vehicle_command(&mut self, c: &VehicleCommand) -> Result<(), NodeError> {
+        c.validate()?;
+        let disarm = c.command == COMMAND_DISARM;
+        let delay = if disarm { 0 } else { self.plan_delay_ns };
+        self.track(PendingPlan {
+            request_id: c.request_id,
+            start_ns: c.header.stamp_ns.saturating_add(delay),
+            status_ok: false,
+            disarm,
+        })
+    }
+
+    fn track(&mut self, p: PendingPlan) -> Result<(), NodeError> {
         if let Some(old) = self.mem.pending.iter_mut().find(|q| q.request_id == p.request_id) {
             *old = p;
             return Ok(());
         }
         if self.mem.pending.len() == MAX_PENDING {
             return Err(NodeError::Input(format!(
-                "MissionRequest {}: {MAX_PENDING} requests already wait for the planner",
-                r.request_id
+                "request {}: {MAX_PENDING} requests already wait for the planner",
+                p.request_id
             )));
         }
         self.mem.pending.push(p);
@@ -378,10 +409,28 @@ impl ControllerNode {
             return Ok(PlanResolution::Planning);
         }
         let ok = s.status == aerobat_messages::PLAN_OK;
-        let tracked = self.mem.pending.iter().any(|p| p.request_id == s.request_id);
+        let tracked = self
+            .mem
+            .pending
+            .iter()
+            .find(|p| p.request_id == s.request_id)
+            .copied();
         self.resolve_earlier(s.request_id, None);
-        if !tracked {
+        let Some(tracked) = tracked else {
             return Ok(PlanResolution::Unknown);
+        };
+        if tracked.disarm {
+            self.mem.pending.retain(|p| p.request_id != s.request_id);
+            if !ok {
+                return Ok(PlanResolution::Refused);
+            }
+            // idle from the next outer step: nothing to fly, nothing coming
+            self.mem.active = None;
+            self.mem.next = None;
+            self.mem.landed = false;
+            self.mem.last_fly = None;
+            self.mem.stats.disarms += 1;
+            return Ok(PlanResolution::Ok);
         }
         let arrived = [&self.mem.next, &self.mem.active]
             .into_iter()

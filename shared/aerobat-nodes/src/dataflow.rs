@@ -12,7 +12,7 @@
 //! Not topics, so not here: the event service [`aerobat_messages::ESTIMATE_PERIOD_EVENT`]
 //! (the estimator notifies it, the controller's estimate subscriber listens on it), and the
 //! command line's own ports (`aerobat fly` and `aerobat mission` send mission requests,
-//! `aerobat status` reads health).
+//! `aerobat land|hold|disarm` operator commands, `aerobat status` reads health).
 
 use crate::bridge::BackendKind;
 use crate::config::{ClockMode, StackConfig};
@@ -45,8 +45,13 @@ pub enum Cond {
     AutopilotImu,
     /// `gateway.publish` lists the topic (its service name): the gateway forwards it.
     GatewayPublishes(&'static str),
-    /// `gateway.commands = true`: the gateway takes remote missions.
+    /// `gateway.commands = true`: the gateway takes remote missions and commands.
     GatewayCommands,
+    /// `gateway.mocap_in = true`: motion capture comes from the network, through the
+    /// gateway.
+    NetworkMocap,
+    /// `gateway.mocap_in = false`: the sim publishes motion capture.
+    SimMocap,
 }
 
 impl Cond {
@@ -65,6 +70,8 @@ impl Cond {
             Cond::AutopilotImu => cfg.estimator.imu_source == ImuSource::Autopilot,
             Cond::GatewayPublishes(topic) => cfg.gateway.publish.contains_key(topic),
             Cond::GatewayCommands => cfg.gateway.commands,
+            Cond::NetworkMocap => cfg.gateway.mocap_in,
+            Cond::SimMocap => !cfg.gateway.mocap_in,
         }
     }
 
@@ -82,6 +89,8 @@ impl Cond {
             Cond::AutopilotImu => "estimator.imu_source = autopilot",
             Cond::GatewayPublishes(_) => "gateway.publish lists it",
             Cond::GatewayCommands => "gateway.commands = true",
+            Cond::NetworkMocap => "gateway.mocap_in = true",
+            Cond::SimMocap => "gateway.mocap_in = false",
         }
     }
 }
@@ -114,7 +123,12 @@ pub const REPLAY: &[Cond] = &[
 /// commands, and last every other topic (IMU samples, estimates). What a replay feeds in
 /// this order, each node meets at the point of its stream where the service did.
 pub const STEP_ORDER: [&[&Topic]; 3] = [
-    &[Trajectory::TOPIC, PlanStatus::TOPIC, MissionRequest::TOPIC],
+    &[
+        Trajectory::TOPIC,
+        PlanStatus::TOPIC,
+        MissionRequest::TOPIC,
+        VehicleCommand::TOPIC,
+    ],
     &[MocapPose::TOPIC],
     &[AttitudeCommand::TOPIC],
 ];
@@ -244,7 +258,7 @@ pub const DATAFLOW: [ServicePorts; 7] = [
         ],
         writes: &[
             Port::always(SimTruth::TOPIC),
-            Port::always(MocapPose::TOPIC),
+            Port::when(MocapPose::TOPIC, &[SimMocap]),
             Port::always(Imu::TOPIC),
             // the firmware's motor outputs, for the recording
             Port::when(MotorCommand::TOPIC, &[Hil]),
@@ -264,6 +278,7 @@ pub const DATAFLOW: [ServicePorts; 7] = [
         service: "planner",
         reads: &[
             Port::always(MissionRequest::TOPIC),
+            Port::always(VehicleCommand::TOPIC),
             Port {
                 topic: StateEstimate::TOPIC,
                 only_if: &[],
@@ -283,6 +298,7 @@ pub const DATAFLOW: [ServicePorts; 7] = [
             Port::always(Trajectory::TOPIC),
             Port::always(PlanStatus::TOPIC),
             Port::always(MissionRequest::TOPIC),
+            Port::always(VehicleCommand::TOPIC),
         ],
         writes: &[Port::always(AttitudeCommand::TOPIC), HEALTH],
     },
@@ -318,6 +334,7 @@ pub const DATAFLOW: [ServicePorts; 7] = [
             Port::always(&TOPICS[9]),
             Port::always(&TOPICS[10]),
             Port::always(&TOPICS[11]),
+            Port::always(&TOPICS[12]),
         ],
         writes: &[HEALTH],
     },
@@ -338,13 +355,19 @@ pub const DATAFLOW: [ServicePorts; 7] = [
             Port::always(&TOPICS[9]),
             Port::when(&TOPICS[10], GW[10]),
             Port::when(&TOPICS[11], GW[11]),
+            Port::when(&TOPICS[12], GW[12]),
         ],
-        writes: &[Port::when(MissionRequest::TOPIC, &[GatewayCommands]), HEALTH],
+        writes: &[
+            Port::when(MocapPose::TOPIC, &[NetworkMocap]),
+            Port::when(MissionRequest::TOPIC, &[GatewayCommands]),
+            Port::when(VehicleCommand::TOPIC, &[GatewayCommands]),
+            HEALTH,
+        ],
     },
 ];
 
 /// The gateway's condition per topic of the table (index as in `TOPICS`).
-const GW: [&[Cond]; 12] = [
+const GW: [&[Cond]; 13] = [
     &[GatewayPublishes(TOPICS[0].service)],
     &[GatewayPublishes(TOPICS[1].service)],
     &[GatewayPublishes(TOPICS[2].service)],
@@ -357,6 +380,7 @@ const GW: [&[Cond]; 12] = [
     &[GatewayPublishes(TOPICS[9].service)],
     &[GatewayPublishes(TOPICS[10].service)],
     &[GatewayPublishes(TOPICS[11].service)],
+    &[GatewayPublishes(TOPICS[12].service)],
 ];
 
 /// The declaration of `service` (a name of [`crate::SERVICES`]).

@@ -177,6 +177,7 @@ impl Node for ControllerNode {
             Message::Trajectory(t) => self.on_trajectory(t),
             Message::PlanStatus(s) => self.on_plan_status(s).map(drop),
             Message::MissionRequest(r) => self.on_mission_request(r),
+            Message::VehicleCommand(c) => self.on_vehicle_command(c),
             m => Err(unread(Self::SERVICE, m)),
         }
     }
@@ -230,9 +231,17 @@ impl Node for BridgeNode {
     }
 }
 
+/// The planner's answer: its trajectory (when planned), then its status.
+fn publish(o: &crate::planner::PlanOutput, out: &mut dyn FnMut(Message<'_>)) {
+    if let Some(t) = &o.trajectory {
+        out(Message::Trajectory(t));
+    }
+    out(Message::PlanStatus(&o.status));
+}
+
 /// With the home pose and what `bridge.backend` can fly
-/// ([`PlannerNode::with_capabilities`]). A mission request in; its trajectory (when
-/// planned) and then its status out.
+/// ([`PlannerNode::with_capabilities`]). A mission request or an operator's command in;
+/// its trajectory (when planned) and then its status out.
 impl Node for PlannerNode {
     const SERVICE: &'static str = "planner";
     type State = crate::planner::PlannerState;
@@ -249,11 +258,11 @@ impl Node for PlannerNode {
     fn on_message(&mut self, input: Message<'_>, out: &mut dyn FnMut(Message<'_>)) -> Result<(), NodeError> {
         match input {
             Message::MissionRequest(r) => {
-                let o = self.on_request(r);
-                if let Some(t) = &o.trajectory {
-                    out(Message::Trajectory(t));
-                }
-                out(Message::PlanStatus(&o.status));
+                publish(&self.on_request(r), out);
+                Ok(())
+            }
+            Message::VehicleCommand(c) => {
+                publish(&self.on_command(c), out);
                 Ok(())
             }
             m => Err(unread(Self::SERVICE, m)),

@@ -61,6 +61,27 @@
 //!    surely touches down; the sim's ground contact stops it at z = 0 and the controller
 //!    goes idle once landed.
 //!
+//! ## Commands
+//! An operator's [`VehicleCommand`] (`aerobat land|hold|disarm`) is answered like a
+//! mission, with a [`PlanStatus`] carrying its request id ([`PlannerNode::on_command`]):
+//!
+//! * **hold**: from the reference at `stamp + plan_delay_s`, a [`PieceKind::Stop`] to
+//!   rest: over `T = max(1 s, |v| / 1 m/s^2)` to `p + v T / 2` (where a constant
+//!   deceleration from `v` would stop; the yaw alike), checked against the motor bounds
+//!   and the ground and retried at 1.5-4 `T`; when no stop fits (mid-manoeuvre, e.g. in
+//!   the free fall of a flip) the previous flight is flown up to its next rest
+//!   ([`PieceKind::Continuation`]). The vehicle then hovers there (inverted, if it was).
+//! * **land**: the same stop, a roll upright when inverted, then the landing.
+//! * **disarm**: allowed when the reference is on the ground (no flight, the last one
+//!   has ended landed, or it is in its last [`LANDED_HEIGHT_M`] above the ground before
+//!   it ends landed: the vehicle touches down before the landing's end); in the air, or before a flight that is to start, only with
+//!   `force` (an emergency stop: the vehicle falls). Answered `PLAN_OK` without a
+//!   trajectory; the controller then goes idle (motors idle, disarmed) and the planner
+//!   forgets the flight: the next one takes off from the reference's ground point.
+//!
+//! Land and hold on the ground are refused (`PLAN_INVALID`), as is a command that fails
+//! `validate()`.
+//!
 //! ## Junctions and durations
 //! Every generated piece is one 9th-order segment in Hermite form
 //! (`aerobat_planner::poly`): its ten boundary values per axis are the position and
@@ -87,8 +108,8 @@ use crate::bridge::BridgeConfig;
 use crate::NodeError;
 use aerobat_convert::prelude::*;
 use aerobat_messages::{
-    Header, MissionRequest, PlanStatus, Trajectory as TrajectoryMsg, MAX_SEGMENTS, PLAN_FAILED,
-    PLAN_INFEASIBLE, PLAN_INVALID, PLAN_OK,
+    Header, MissionRequest, PlanStatus, Trajectory as TrajectoryMsg, VehicleCommand, COMMAND_DISARM,
+    COMMAND_LAND, MAX_SEGMENTS, PLAN_FAILED, PLAN_INFEASIBLE, PLAN_INVALID, PLAN_OK,
 };
 use aerobat_model::{ActuatorKind, VehicleParams};
 use aerobat_planner::poly::{basis, eval_derivs, NCOEF};
@@ -259,6 +280,8 @@ pub enum PieceKind {
     RollUpright,
     /// Straight down to the ground.
     Landing,
+    /// From a moving reference to rest, for a hold or a land command.
+    Stop,
 }
 
 impl PieceKind {
@@ -272,6 +295,7 @@ impl PieceKind {
             PieceKind::Mission => "mission",
             PieceKind::RollUpright => "roll upright",
             PieceKind::Landing => "landing",
+            PieceKind::Stop => "stop",
         }
     }
 }
@@ -338,6 +362,10 @@ pub struct PlannerState {
     pub trajectory_seq: u64,
     /// Sequence number of the next status message.
     pub status_seq: u64,
+    /// Where a disarm left the vehicle, `[x, y, yaw]` (m, m, rad), when it came after the
+    /// newest flight: the next flight takes off from there.
+    #[serde(default)]
+    pub disarmed_at: Option<[f64; 3]>,
 }
 
 /// Position and derivatives 1-4 of x, y, z (m, m/s, ...) and yaw (rad, rad/s, ...):
@@ -557,6 +585,7 @@ impl PlannerNode {
                 next_trajectory_id: 1,
                 trajectory_seq: 0,
                 status_seq: 0,
+                disarmed_at: None,
             },
         })
     }
@@ -617,53 +646,247 @@ impl PlannerNode {
     /// there is no trajectory and the node's state is unchanged (but for the status
     /// sequence number).
     pub fn on_request(&mut self, req: &MissionRequest) -> PlanOutput {
-        let stamp = req.header.stamp_ns;
+        let header = self.status_header(req.header.stamp_ns);
+        let planned = self.plan(req);
+        self.answer(header, req.request_id, planned)
+    }
+
+    /// Answers an operator's command (module docs, "Commands"): land and hold as a new
+    /// flight from the reference at `stamp + plan_delay_s` (like a mission's), disarm as
+    /// a `PLAN_OK` status without a trajectory when it may be done. A refusal leaves the
+    /// node's state unchanged (but for the status sequence number).
+    pub fn on_command(&mut self, c: &VehicleCommand) -> PlanOutput {
+        let header = self.status_header(c.header.stamp_ns);
+        if let Err(e) = c.validate() {
+            return self.refused(header, c.request_id, refuse(PLAN_INVALID, e.to_string()));
+        }
+        if c.command == COMMAND_DISARM {
+            return match self.disarm(c) {
+                Ok(note) => PlanOutput {
+                    status: PlanStatus::new(header, c.request_id, PLAN_OK, 0, 0.0, 0, &note),
+                    trajectory: None,
+                    pieces: vec![],
+                    reason: note,
+                },
+                Err(r) => self.refused(header, c.request_id, r),
+            };
+        }
+        let planned = self.stop_flight(c);
+        self.answer(header, c.request_id, planned)
+    }
+
+    /// The status header of an answer to a request stamped `stamp` (ns); counts it.
+    fn status_header(&mut self, stamp: u64) -> Header {
         let header = Header::new(stamp, self.state.status_seq);
         self.state.status_seq += 1;
-        match self.plan(req) {
-            Ok((joined, pieces, start_ns, note)) => {
-                let id = self.state.next_trajectory_id;
-                let th = Header::new(stamp, self.state.trajectory_seq);
-                match TrajectoryMsg::from_planner(th, id, req.request_id, start_ns, &joined) {
-                    Ok(msg) => {
-                        self.state.next_trajectory_id += 1;
-                        self.state.trajectory_seq += 1;
-                        self.state.previous = Some(PreviousPlan {
-                            start_ns,
-                            trajectory_id: id,
-                            request_id: req.request_id,
-                            trajectory: joined.clone(),
-                        });
-                        let status = PlanStatus::new(
-                            header,
-                            req.request_id,
-                            PLAN_OK,
-                            id,
-                            joined.duration(),
-                            joined.segments.len() as u32,
-                            &note,
-                        );
-                        PlanOutput {
-                            status,
-                            trajectory: Some(Box::new(msg)),
-                            pieces,
-                            reason: note,
-                        }
-                    }
-                    Err(e) => self.refused(header, req, refuse(PLAN_FAILED, e.to_string())),
-                }
-            }
-            Err(r) => self.refused(header, req, r),
+        header
+    }
+
+    /// Publishes a planned flight (it becomes the previous one) or the refusal.
+    #[allow(clippy::type_complexity)]
+    fn answer(
+        &mut self,
+        header: Header,
+        request_id: u64,
+        planned: Result<(Trajectory, Vec<PieceInfo>, u64, String), Refusal>,
+    ) -> PlanOutput {
+        let (joined, pieces, start_ns, note) = match planned {
+            Ok(p) => p,
+            Err(r) => return self.refused(header, request_id, r),
+        };
+        let id = self.state.next_trajectory_id;
+        let th = Header::new(header.stamp_ns, self.state.trajectory_seq);
+        let msg = match TrajectoryMsg::from_planner(th, id, request_id, start_ns, &joined) {
+            Ok(msg) => msg,
+            Err(e) => return self.refused(header, request_id, refuse(PLAN_FAILED, e.to_string())),
+        };
+        self.state.next_trajectory_id += 1;
+        self.state.trajectory_seq += 1;
+        self.state.disarmed_at = None;
+        let status = PlanStatus::new(
+            header,
+            request_id,
+            PLAN_OK,
+            id,
+            joined.duration(),
+            joined.segments.len() as u32,
+            &note,
+        );
+        self.state.previous = Some(PreviousPlan {
+            start_ns,
+            trajectory_id: id,
+            request_id,
+            trajectory: joined,
+        });
+        PlanOutput {
+            status,
+            trajectory: Some(Box::new(msg)),
+            pieces,
+            reason: note,
         }
     }
 
-    fn refused(&self, header: Header, req: &MissionRequest, r: Refusal) -> PlanOutput {
+    fn refused(&self, header: Header, request_id: u64, r: Refusal) -> PlanOutput {
         PlanOutput {
-            status: PlanStatus::new(header, req.request_id, r.status, 0, 0.0, 0, &r.reason),
+            status: PlanStatus::new(header, request_id, r.status, 0, 0.0, 0, &r.reason),
             trajectory: None,
             pieces: vec![],
             reason: r.reason,
         }
+    }
+
+    /// The start of a flight answering a request stamped `stamp` (ns).
+    fn start_of(&self, stamp: u64, what: &str) -> Result<u64, Refusal> {
+        let delay_ns = (self.cfg.plan_delay_s * 1e9).round() as u64;
+        stamp.checked_add(delay_ns).ok_or_else(|| {
+            refuse(
+                PLAN_INVALID,
+                format!("{what}.header.stamp_ns: too large to add the plan delay"),
+            )
+        })
+    }
+
+    /// Land or hold: from the reference at the start, a stop to rest (or the previous
+    /// flight up to its next rest), then for land a roll upright when inverted and the
+    /// landing.
+    #[allow(clippy::type_complexity)]
+    fn stop_flight(&self, c: &VehicleCommand) -> Result<(Trajectory, Vec<PieceInfo>, u64, String), Refusal> {
+        let start_ns = self.start_of(c.header.stamp_ns, "VehicleCommand")?;
+        let (mut cur, mut sigma, t) = match self.situation(start_ns)? {
+            Situation::Ground(_) => {
+                return Err(refuse(
+                    PLAN_INVALID,
+                    format!("{}: the vehicle is on the ground", c.name()),
+                ))
+            }
+            Situation::Flying { jet, sigma, t } => (jet, sigma, t),
+        };
+        let mut pieces = vec![];
+        match self.stop(&cur, sigma) {
+            Some(p) => pieces.push(p),
+            None => {
+                let prev = &self
+                    .state
+                    .previous
+                    .as_ref()
+                    .expect("flying means a previous flight");
+                if let Some((rest, jet, s)) = continuation(&prev.trajectory, t) {
+                    pieces.push(Piece {
+                        kind: PieceKind::Continuation,
+                        trajectory: rest,
+                    });
+                    (cur, sigma) = (jet, s);
+                }
+            }
+        }
+        if let Some(p) = pieces.last() {
+            cur = end_jet(&p.trajectory);
+        }
+        let mut notes = vec![];
+        if c.command == COMMAND_LAND {
+            if sigma < 0.0 {
+                cur = self.push_roll(&cur, "land", &mut pieces)?;
+            }
+            if cur[2][0] - self.cfg.touchdown_z_m > 0.01 {
+                let p = pos(&cur);
+                let ground = rest_jet([p[0], p[1], self.cfg.touchdown_z_m], cur[YAW][0]);
+                pieces.push(self.generated(PieceKind::Landing, &cur, &ground, 1.0, &self.reserve)?);
+            }
+        } else if sigma < 0.0 {
+            notes.push("holding inverted".to_string());
+        }
+        let (joined, infos) = join_pieces(&pieces).map_err(|r| refuse(PLAN_INVALID, r))?;
+        self.limits(&joined, &infos)
+            .map_err(|why| refuse(PLAN_INFEASIBLE, why))?;
+        Ok((joined, infos, start_ns, notes.join("; ")))
+    }
+
+    /// One piece from the reference `a` to rest (module docs, "Commands"): at rest
+    /// already, [`MIN_PIECE_TIME_S`] in place; moving, a stop over `T` to
+    /// `p + v T / 2` (the distance of a constant deceleration from `v`; yaw alike),
+    /// `T = max(1 s, 2 |v| / 2 m/s^2)` and 1.5, 2, 3 and 4 times it until the piece
+    /// keeps the vehicle's motor bounds and the ground. `None` when none does.
+    fn stop(&self, a: &Jet, sigma: f64) -> Option<Piece> {
+        let speed = (a[0][1].powi(2) + a[1][1].powi(2) + a[2][1].powi(2)).sqrt();
+        let base = MIN_PIECE_TIME_S.max(2.0 * speed / TRANSITION_DECEL);
+        let floor = a[2][0].min(0.0) - 1e-3;
+        let veh = if at_rest(a) { &self.reserve } else { &self.vehicle };
+        for f in [1.0, 1.5, 2.0, 3.0, 4.0] {
+            let t = base * f;
+            let mut b = [[0.0; 5]; 4];
+            for ax in 0..4 {
+                b[ax][0] = a[ax][0] + a[ax][1] * t / 2.0;
+            }
+            let seg = hermite(a, &b, t, sigma)?;
+            let tr = Trajectory { segments: vec![seg] };
+            if self.check(&tr, veh, floor).is_ok() {
+                return Some(Piece {
+                    kind: PieceKind::Stop,
+                    trajectory: tr,
+                });
+            }
+        }
+        None
+    }
+
+    /// Whether a disarm at the command's stamp may be done (module docs, "Commands"): on
+    /// the ground always, in the air (or before a flight that is to start) only forced.
+    /// Done, it forgets the flight and keeps where the vehicle is for the next take-off.
+    fn disarm(&mut self, c: &VehicleCommand) -> Result<String, Refusal> {
+        let stamp = c.header.stamp_ns;
+        let ground_at = |j: &Jet| [j[0][0], j[1][0], j[YAW][0]];
+        let (at, note) = match &self.state.previous {
+            None => {
+                let at = self
+                    .state
+                    .disarmed_at
+                    .unwrap_or([self.home[0], self.home[1], self.home_yaw]);
+                (at, "disarmed on the ground".to_string())
+            }
+            Some(p) if stamp < p.start_ns => {
+                if c.force == 0 {
+                    return Err(refuse(
+                        PLAN_INFEASIBLE,
+                        format!(
+                            "disarm: trajectory {} starts at t = {:.3} s; force it to cancel the flight",
+                            p.trajectory_id,
+                            p.start_ns as f64 * 1e-9
+                        ),
+                    ));
+                }
+                (
+                    ground_at(&start_jet(&p.trajectory)),
+                    "disarmed (forced) before the flight started".into(),
+                )
+            }
+            Some(p) => match self.situation(stamp)? {
+                Situation::Ground(g) => (ground_at(&g), "disarmed on the ground".into()),
+                // touched down in the last of the landing (the reference ends a little
+                // below the ground, so the vehicle is down before its end)
+                Situation::Flying { jet, .. }
+                    if jet[2][0] <= LANDED_HEIGHT_M && ends_landed(&p.trajectory) =>
+                {
+                    (ground_at(&jet), "disarmed on the ground".into())
+                }
+                Situation::Flying { jet, .. } if c.force == 1 => (
+                    ground_at(&jet),
+                    format!("disarmed in the air (forced) at z = {:.2} m", jet[2][0]),
+                ),
+                Situation::Flying { jet, .. } => {
+                    return Err(refuse(
+                        PLAN_INFEASIBLE,
+                        format!(
+                            "disarm: the vehicle is flying (reference at z = {:.2} m): land first, \
+                             or force it (an emergency stop: the vehicle falls)",
+                            jet[2][0]
+                        ),
+                    ))
+                }
+            },
+        };
+        self.state.previous = None;
+        self.state.disarmed_at = Some(at);
+        Ok(note)
     }
 
     #[allow(clippy::type_complexity)]
@@ -671,13 +894,7 @@ impl PlannerNode {
         let mission = req
             .to_mission()
             .map_err(|e| refuse(PLAN_INVALID, e.to_string()))?;
-        let delay_ns = (self.cfg.plan_delay_s * 1e9).round() as u64;
-        let start_ns = req.header.stamp_ns.checked_add(delay_ns).ok_or_else(|| {
-            refuse(
-                PLAN_INVALID,
-                "MissionRequest.header.stamp_ns: too large to add the plan delay",
-            )
-        })?;
+        let start_ns = self.start_of(req.header.stamp_ns, "MissionRequest")?;
         let mut mission_tr = self.plan_mission(&mission, None)?;
         let mut notes: Vec<String> = vec![];
         // refused on the true extremes (the sampled check can flag the removable
@@ -843,14 +1060,7 @@ impl PlannerNode {
             }
         }
         if sigma < 0.0 && mission_sigma > 0.0 {
-            let roll = self
-                .roll_upright(&cur)
-                .map_err(|why| refuse(PLAN_INFEASIBLE, format!("lead-in: hovering inverted and {why}")))?;
-            cur = end_jet(&roll);
-            pieces.push(Piece {
-                kind: PieceKind::RollUpright,
-                trajectory: roll,
-            });
+            cur = self.push_roll(&cur, "lead-in", pieces)?;
         } else if sigma > 0.0 && mission_sigma < 0.0 {
             return Err(refuse(
                 PLAN_INFEASIBLE,
@@ -877,10 +1087,11 @@ impl PlannerNode {
     /// Where the vehicle's reference is at `start_ns`.
     fn situation(&self, start_ns: u64) -> Result<Situation, Refusal> {
         let Some(p) = &self.state.previous else {
-            return Ok(Situation::Ground(rest_jet(
-                [self.home[0], self.home[1], 0.0],
-                self.home_yaw,
-            )));
+            let [x, y, yaw] = self
+                .state
+                .disarmed_at
+                .unwrap_or([self.home[0], self.home[1], self.home_yaw]);
+            return Ok(Situation::Ground(rest_jet([x, y, 0.0], yaw)));
         };
         if start_ns < p.start_ns {
             return Err(refuse(
@@ -894,8 +1105,7 @@ impl PlannerNode {
         let tr = &p.trajectory;
         let t = (start_ns - p.start_ns) as f64 * 1e-9;
         let end = end_jet(tr);
-        let last = tr.segments.last().expect("a stored flight has segments");
-        if t >= tr.duration() && at_rest(&end) && end[2][0] <= LANDED_HEIGHT_M && last.sigma > 0.0 {
+        if t >= tr.duration() && ends_landed(tr) {
             return Ok(Situation::Ground(rest_jet(
                 [end[0][0], end[1][0], 0.0],
                 end[YAW][0],
@@ -1064,6 +1274,20 @@ impl PlannerNode {
         Ok(())
     }
 
+    /// Appends the roll upright from the inverted hover `cur` to `pieces`; its end state,
+    /// or the refusal (naming `what` needed it).
+    fn push_roll(&self, cur: &Jet, what: &str, pieces: &mut Vec<Piece>) -> Result<Jet, Refusal> {
+        let roll = self
+            .roll_upright(cur)
+            .map_err(|why| refuse(PLAN_INFEASIBLE, format!("{what}: hovering inverted and {why}")))?;
+        let end = end_jet(&roll);
+        pieces.push(Piece {
+            kind: PieceKind::RollUpright,
+            trajectory: roll,
+        });
+        Ok(end)
+    }
+
     /// The roll back upright from the inverted state `p` (module docs), or why not.
     fn roll_upright(&self, p: &Jet) -> Result<Trajectory, String> {
         let yaw = p[YAW][0];
@@ -1113,6 +1337,13 @@ impl PlannerNode {
             .map_err(|w| format!("the roll upright {w}"))?;
         Ok(tr)
     }
+}
+
+/// Whether a flight ends on the ground: at rest, at most [`LANDED_HEIGHT_M`] high, upright.
+fn ends_landed(tr: &Trajectory) -> bool {
+    let end = end_jet(tr);
+    let last = tr.segments.last().expect("a stored flight has segments");
+    at_rest(&end) && end[2][0] <= LANDED_HEIGHT_M && last.sigma > 0.0
 }
 
 /// Where the reference is at the new start.

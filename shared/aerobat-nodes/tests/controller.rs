@@ -506,3 +506,39 @@ fn state_and_restore_continue_bit_for_bit() {
     }
     assert_eq!(b.active().unwrap().trajectory_id, 2);
 }
+
+#[test]
+fn a_disarm_the_planner_allows_idles_at_the_next_step_and_a_refused_one_flies_on() {
+    use aerobat_messages::{VehicleCommand, COMMAND_DISARM};
+    // GIVEN a controller flying a 1 m climb from 0 s
+    let v = vehicle();
+    let mut n = node(false);
+    let climb = vertical(0.0, 1.0, 4.0);
+    n.on_trajectory(&message(&climb, 1, 0, 0)).unwrap();
+    let fly = |n: &mut ControllerNode, ms: u64| {
+        n.on_estimate(&estimate_on(&v, &climb, 0, ms * MS, 0.0))
+            .unwrap()
+            .unwrap()
+    };
+    assert_eq!(fly(&mut n, 1000).mode, ATTITUDE_MODE_FLY);
+    // WHEN a disarm stamped 1.0 s comes THEN its status is waited for from its own stamp
+    // (no plan delay)
+    let cmd = |id| VehicleCommand::new(Header::new(1000 * MS, 0), id, COMMAND_DISARM, false);
+    n.on_vehicle_command(&cmd(8)).unwrap();
+    assert_eq!(n.plan_wait(1010 * MS), Some(PlanWait::Status(8)));
+    // AND refused by the planner, the flight goes on
+    let refused = PlanStatus::new(Header::new(1000 * MS, 0), 8, PLAN_INFEASIBLE, 0, 0.0, 0, "flying");
+    n.on_plan_status(&refused).unwrap();
+    assert_eq!(n.plan_wait(1010 * MS), None);
+    assert_eq!(fly(&mut n, 1010).mode, ATTITUDE_MODE_FLY);
+    // AND allowed (a forced one), every later step is idle with zero thrust
+    n.on_vehicle_command(&cmd(9)).unwrap();
+    let allowed = PlanStatus::new(Header::new(1000 * MS, 0), 9, PLAN_OK, 0, 0.0, 0, "disarmed");
+    n.on_plan_status(&allowed).unwrap();
+    for ms in (1020..1100).step_by(10) {
+        let c = fly(&mut n, ms);
+        assert_eq!((c.mode, c.f_total), (ATTITUDE_MODE_IDLE, 0.0), "{ms} ms");
+    }
+    assert!(!n.is_flying());
+    assert_eq!(n.stats().disarms, 1);
+}

@@ -395,16 +395,7 @@ fn a_request_during_a_flight_continues_the_reference_exactly() {
     let old = state(&ta, 1.0);
     let new = state(tb, 0.0);
     assert!(old[2][1] > 0.1, "the old reference is moving: {}", old[2][1]);
-    for ax in 0..4 {
-        for k in 0..5 {
-            assert!(
-                (old[ax][k] - new[ax][k]).abs() <= 1e-9 * (1.0 + old[ax][k].abs()),
-                "axis {ax}, derivative {k}: {} vs {}",
-                old[ax][k],
-                new[ax][k]
-            );
-        }
-    }
+    assert_same_state(&old, &new);
     assert_c4(tb);
     assert_rest(&state(tb, b.pieces[1].start_s), [0.0, 0.5, 0.5]);
 }
@@ -754,4 +745,157 @@ fn a_minimum_time_plan_that_passes_the_bounds_between_samples_is_planned_again_w
     let tr = ok(&out).to_planner().unwrap();
     let top = peak(&tr, 20_000);
     assert!(top <= v.actuator.f_max + 1e-6, "{top}");
+}
+
+/// Operator's command `code` (`COMMAND_*`) with request id `id` stamped `stamp_ns`.
+fn command(code: u8, id: u64, stamp_ns: u64, force: bool) -> aerobat_messages::VehicleCommand {
+    aerobat_messages::VehicleCommand::new(Header::new(stamp_ns, 0), id, code, force)
+}
+
+/// A flight whose reference moves sideways at 6.92 s: take-off to 1 m (0.5 to 5.42 s),
+/// then a fixed-time 3 m hop in 3 s (the smoothstep's peak speed 2.46 m/s at its middle).
+fn moving_flight() -> (PlannerNode, TrajectoryMsg) {
+    let mut n = node("acl-variable-pitch");
+    let first = *ok(&n.on_request(&request(&hop(3.0, 3.0), 1, 0)));
+    (n, first)
+}
+
+/// The derivatives 0..=4 of the two states agree (relative 1e-9).
+fn assert_same_state(a: &[[f64; 5]; 4], b: &[[f64; 5]; 4]) {
+    for ax in 0..4 {
+        for k in 0..5 {
+            assert!(
+                (a[ax][k] - b[ax][k]).abs() <= 1e-9 * (1.0 + a[ax][k].abs()),
+                "axis {ax}, derivative {k}: {} vs {}",
+                a[ax][k],
+                b[ax][k]
+            );
+        }
+    }
+}
+
+#[test]
+fn hold_mid_flight_stops_where_a_constant_deceleration_would_and_hovers() {
+    use aerobat_messages::COMMAND_HOLD;
+    // GIVEN a flight moving sideways at 2.46 m/s at 6.92 s (the hop's middle)
+    let (mut n, first) = moving_flight();
+    let take_off = first.used_segments()[0].duration;
+    let mid = 0.5 + take_off + 1.5;
+    let old = state(&first, mid - 0.5);
+    assert!(old[0][1] > 2.4, "moving: {}", old[0][1]);
+    // WHEN a hold is stamped half a second (the plan delay) before it
+    let out = n.on_command(&command(
+        COMMAND_HOLD,
+        5,
+        ((mid - 0.5) * 1e9).round() as u64,
+        false,
+    ));
+    let tr = ok(&out);
+    // THEN the new flight is one stop piece that starts exactly on the old reference
+    // (derivatives 0-4, evaluated by hand) and ends at rest at p + v T / 2, hovering
+    assert_eq!(out.status.request_id, 5);
+    assert_eq!(
+        out.pieces.iter().map(|p| p.kind).collect::<Vec<_>>(),
+        [PieceKind::Stop]
+    );
+    assert_eq!(tr.request_id, 5);
+    assert_same_state(&old, &state(tr, 0.0));
+    let t = tr.duration();
+    assert!(t >= 1.0, "{t}");
+    let want = [old[0][0] + old[0][1] * t / 2.0, old[1][0], old[2][0]];
+    assert_rest(&state(tr, t), want);
+    // AND the stop never goes back: the speed along x stays >= 0 (sampled by hand)
+    for i in 0..=200 {
+        let v = state(tr, t * i as f64 / 200.0)[0][1];
+        assert!(v >= -1e-9, "backwards at {i}: {v}");
+    }
+}
+
+#[test]
+fn land_mid_flight_stops_then_lands_straight_down_below_the_stop() {
+    use aerobat_messages::COMMAND_LAND;
+    // GIVEN the same moving flight
+    let (mut n, first) = moving_flight();
+    let mid = 0.5 + first.used_segments()[0].duration + 1.5;
+    // WHEN a land is stamped so that it starts at the hop's middle
+    let out = n.on_command(&command(
+        COMMAND_LAND,
+        6,
+        ((mid - 0.5) * 1e9).round() as u64,
+        false,
+    ));
+    let tr = ok(&out);
+    // THEN it stops, then lands at the stop's (x, y) on the touchdown height, C^4 all along
+    let kinds: Vec<_> = out.pieces.iter().map(|p| p.kind).collect();
+    assert_eq!(kinds, [PieceKind::Stop, PieceKind::Landing]);
+    let stop = state(tr, out.pieces[1].start_s);
+    let end = state(tr, tr.duration());
+    assert_rest(
+        &end,
+        [stop[0][0], stop[1][0], PlannerConfig::default().touchdown_z_m],
+    );
+    assert_c4(tr);
+    // AND a later mission takes off again from there (the landing ended on the ground)
+    let later = ((mid + tr.duration() + 1.0) * 1e9) as u64;
+    let again = n.on_request(&request(&mission("climb-1m"), 7, later));
+    assert_eq!(again.pieces[0].kind, PieceKind::TakeOff);
+    let a0 = state(ok(&again), 0.0);
+    assert!(
+        (a0[0][0] - stop[0][0]).abs() < 1e-9 && a0[2][0].abs() < 1e-12,
+        "{a0:?}"
+    );
+}
+
+#[test]
+fn hold_and_land_on_the_ground_are_refused_and_a_bad_command_names_its_field() {
+    use aerobat_messages::{COMMAND_HOLD, COMMAND_LAND};
+    // GIVEN a planner that has not flown
+    let mut n = node("acl-variable-pitch");
+    for code in [COMMAND_HOLD, COMMAND_LAND] {
+        // WHEN told to hold or land THEN refused as invalid, saying it is on the ground
+        let out = n.on_command(&command(code, 3, 0, false));
+        assert_eq!(out.status.status, PLAN_INVALID);
+        assert!(out.reason.contains("on the ground"), "{}", out.reason);
+        assert!(out.trajectory.is_none());
+    }
+    // AND an unknown code, or a forced land, is refused naming the field
+    let mut bad = command(COMMAND_LAND, 3, 0, false);
+    bad.command = 7;
+    assert!(n.on_command(&bad).reason.contains("VehicleCommand.command"));
+    let forced = command(COMMAND_LAND, 3, 0, true);
+    assert!(n.on_command(&forced).reason.contains("VehicleCommand.force"));
+    assert_eq!(n.state().next_trajectory_id, 1);
+}
+
+#[test]
+fn disarm_is_done_on_the_ground_refused_in_the_air_and_forced_only_when_asked() {
+    use aerobat_messages::COMMAND_DISARM;
+    // GIVEN a planner on the ground WHEN disarmed THEN ok without a trajectory
+    let mut n = node("acl-variable-pitch");
+    let out = n.on_command(&command(COMMAND_DISARM, 2, 0, false));
+    assert_eq!(out.status.status, PLAN_OK, "{}", out.reason);
+    assert!(out.trajectory.is_none() && out.status.trajectory_id == 0);
+    // GIVEN the moving flight: before its start and in the air a disarm is refused,
+    // naming why and the way to force it, and the flight is kept
+    let (mut n, first) = moving_flight();
+    for stamp in [100_000_000, 6_000_000_000] {
+        let out = n.on_command(&command(COMMAND_DISARM, 3, stamp, false));
+        assert_eq!(out.status.status, PLAN_INFEASIBLE);
+        assert!(out.reason.contains("force"), "{}", out.reason);
+        assert_eq!(n.previous().unwrap().trajectory_id, first.trajectory_id);
+    }
+    // WHEN forced in the air at 6 s THEN done, the flight forgotten; AND the next mission
+    // takes off from the ground below where the reference was (evaluated by hand)
+    let at = state(&first, 6.0 - 0.5);
+    let out = n.on_command(&command(COMMAND_DISARM, 4, 6_000_000_000, true));
+    assert_eq!(out.status.status, PLAN_OK, "{}", out.reason);
+    assert!(out.reason.contains("forced"), "{}", out.reason);
+    assert!(n.previous().is_none());
+    let next = n.on_request(&request(&mission("climb-1m"), 5, 7_000_000_000));
+    assert_eq!(next.pieces[0].kind, PieceKind::TakeOff);
+    let s0 = state(ok(&next), 0.0);
+    assert!(
+        (s0[0][0] - at[0][0]).abs() < 1e-9 && s0[2][0] == 0.0,
+        "{s0:?} vs {at:?}"
+    );
 }

@@ -1,8 +1,9 @@
-//! The stack commands: `launch`, `fly`, `status`, `mission`, `replay` and the hidden
+//! The stack commands: `launch`, `fly`, `fleet`, `status`, `mission`, `replay` and the hidden
 //! `service` (one service process, started by the supervisor or by a replay).
 
 pub mod faults;
 pub mod firmware;
+pub mod fleet;
 pub mod fly;
 pub mod kept;
 pub mod mission;

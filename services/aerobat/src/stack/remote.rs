@@ -1,4 +1,4 @@
-//! `aerobat status|mission --connect ENDPOINT`: the same commands from another host,
+//! `aerobat status|mission|land|hold|disarm --connect ENDPOINT`: the same commands from another host,
 //! over Zenoh through the stack's gateway (`aerobat_service_gateway::remote`).
 
 use crate::error::CliError;
@@ -88,4 +88,20 @@ pub fn mission(path: &Path, connect: &str, args: &RemoteArgs) -> Result<String, 
     let timeout = aerobat_service_gateway::ANSWER_TIMEOUT + Duration::from_secs(5);
     let status = remote::mission(&s, vehicle, &req, timeout).map_err(CliError::failure)?;
     super::mission::answer_text(&req, &status)
+}
+
+/// Sends command `command` (`COMMAND_*`) to the vehicle's gateway; the answer as text.
+pub fn command(command: u8, force: bool, connect: &str, args: &RemoteArgs) -> Result<String, CliError> {
+    let c = VehicleCommand::new(Header::new(0, 0), super::supervisor::request_id(), command, force);
+    let Some(vehicle) = &args.vehicle else {
+        return Err(CliError::input(format!(
+            "`{} --connect` needs `--vehicle NAME`",
+            c.name()
+        )));
+    };
+    c.validate().map_err(|e| CliError::input(e.to_string()))?;
+    let s = session(connect, args)?;
+    let timeout = aerobat_service_gateway::ANSWER_TIMEOUT + Duration::from_secs(5);
+    let status = remote::command(&s, vehicle, &c, timeout).map_err(CliError::failure)?;
+    super::mission::command_text(&c, &status)
 }
