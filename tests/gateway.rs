@@ -29,32 +29,23 @@ fn aerobat() -> Command {
 /// on `endpoint`, taking commands and putting the estimate and motion capture at 20 Hz,
 /// the health at 2 Hz and every plan status.
 fn gateway_config(dir: &Path, endpoint: &str, zenoh_config: Option<&Path>) -> PathBuf {
-    let publish = "[gateway.publish]\n\"aerobat/estimate\" = 20.0\n\"aerobat/mocap\" = 20.0\n\
-                   \"aerobat/health\" = 2.0\n\"aerobat/plan/status\" = 0.0\n";
-    let listen = format!("listen = [\"{endpoint}\"] #");
     let zenoh = zenoh_config.map_or("zenoh_config = \"\"".to_string(), |f| {
         format!("zenoh_config = \"{}\"", f.display())
     });
-    PathBuf::from(common::config_with(
-        &root(),
-        dir,
-        "stack.toml",
-        &[
-            ("mission = \"missions/climb-1m.toml\"", "# no start mission"),
-            (
-                "vehicle = \"\"                                #",
-                "vehicle = \"testv\" #",
-            ),
-            ("listen = []                                 #", &listen),
-            ("commands = false", "commands = true"),
-            ("zenoh_config = \"\"", &zenoh),
-            ("# [gateway.publish]:", &format!("{publish}# ")),
-            (
-                "services = [\"recorder\", \"planner\"",
-                "services = [\"recorder\", \"gateway\", \"planner\"",
-            ),
+    let gateway = common::Gateway {
+        link: common::GatewayLink::Listen(endpoint),
+        commands: true,
+        publish: &[
+            ("aerobat/estimate", 20.0),
+            ("aerobat/mocap", 20.0),
+            ("aerobat/health", 2.0),
+            ("aerobat/plan/status", 0.0),
         ],
-    ))
+    }
+    .edits();
+    let fixed = [common::NO_START_MISSION, ("zenoh_config = \"\"", &zenoh)];
+    let edits = common::borrowed(&fixed, &gateway);
+    PathBuf::from(common::config_with(&root(), dir, "stack.toml", &edits))
 }
 
 /// Runs `aerobat status --connect` (with the Zenoh client config `client` when given)

@@ -25,21 +25,22 @@ fn a_hover_on_poses_from_a_mocap_computer_with_its_own_clock_is_estimated_within
     // true state on Zenoh at 100 Hz and takes motion capture from it (the sim sends none)
     let dir = tempfile::tempdir().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", common::free_port());
-    let publish = "[gateway.publish]\n\"aerobat/sim/truth\" = 100.0\n# ";
-    let listen = format!("listen = [\"{endpoint}\"] #");
+    let gateway = common::Gateway {
+        link: common::GatewayLink::Listen(&endpoint),
+        commands: false,
+        publish: &[("aerobat/sim/truth", 100.0)],
+    }
+    .edits();
+    let fixed = [
+        common::NO_START_MISSION,
+        common::REALTIME,
+        ("mocap_in = false", "mocap_in = true"),
+    ];
     let cfg = common::config_with(
         &root(),
         dir.path(),
         "stack.toml",
-        &[
-            common::NO_START_MISSION,
-            common::REALTIME,
-            common::VEHICLE_TESTV,
-            ("listen = []                                 #", &listen),
-            ("mocap_in = false", "mocap_in = true"),
-            ("# [gateway.publish]:", publish),
-            common::WITH_GATEWAY,
-        ],
+        &common::borrowed(&fixed, &gateway),
     );
     let prefix = aerobat_bus::unique_prefix("netmocap");
     let _owned = aerobat_bus::PrivatePrefix::named(&prefix);

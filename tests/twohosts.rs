@@ -142,23 +142,22 @@ fn a_ground_in_another_namespace_flies_a_mission_through_a_router_and_rides_out_
     // AND the shipped stack in real time on the vehicle host, its gateway a Zenoh
     // client of the router
     let dir = tempfile::tempdir().unwrap();
-    let connect = format!("connect = [\"{veh_ep}\"] #");
+    let gateway = common::Gateway {
+        link: common::GatewayLink::Client(&veh_ep),
+        commands: true,
+        publish: &[
+            ("aerobat/estimate", 20.0),
+            ("aerobat/health", 2.0),
+            ("aerobat/plan/status", 0.0),
+        ],
+    }
+    .edits();
+    let fixed = [common::NO_START_MISSION, common::REALTIME];
     let cfg = common::config_with(
         &root(),
         dir.path(),
         "stack.toml",
-        &[
-            common::NO_START_MISSION,
-            common::REALTIME,
-            ("vehicle = \"\"                                #", "vehicle = \"testv\"\nmode = \"client\" #"),
-            ("connect = []                                #", &connect),
-            ("commands = false", "commands = true"),
-            (
-                "# [gateway.publish]:",
-                "[gateway.publish]\n\"aerobat/estimate\" = 20.0\n\"aerobat/health\" = 2.0\n\"aerobat/plan/status\" = 0.0\n# ",
-            ),
-            common::WITH_GATEWAY,
-        ],
+        &common::borrowed(&fixed, &gateway),
     );
     let prefix = aerobat_bus::unique_prefix("twohosts");
     let _owned = aerobat_bus::PrivatePrefix::named(&prefix);

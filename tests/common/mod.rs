@@ -77,16 +77,69 @@ pub fn is_standby(pid: u32) -> bool {
 pub const NO_START_MISSION: (&str, &str) = ("mission = \"missions/climb-1m.toml\"", "# no start mission");
 /// A [`config_with`] edit: the wall clock instead of lock-step.
 pub const REALTIME: (&str, &str) = ("clock = \"lockstep\"", "clock = \"realtime\"");
-/// A [`config_with`] edit: the gateway started, after the recorder.
-pub const WITH_GATEWAY: (&str, &str) = (
-    "services = [\"recorder\", \"planner\"",
-    "services = [\"recorder\", \"gateway\", \"planner\"",
-);
-/// A [`config_with`] edit: the gateway's vehicle named `testv`.
-pub const VEHICLE_TESTV: (&str, &str) = (
-    "vehicle = \"\"                                #",
-    "vehicle = \"testv\" #",
-);
+/// Where a test's gateway takes its Zenoh session.
+pub enum GatewayLink<'a> {
+    /// A peer listening on this endpoint.
+    Listen(&'a str),
+    /// A client of the router at this endpoint.
+    Client(&'a str),
+}
+
+/// A test's gateway: the [`config_with`] edits (through [`Gateway::edits`]) that start
+/// it, after the recorder, as vehicle `testv`.
+pub struct Gateway<'a> {
+    /// Its Zenoh session.
+    pub link: GatewayLink<'a>,
+    /// Take remote missions and commands.
+    pub commands: bool,
+    /// Each `(topic, rate in Hz)` put on Zenoh (0: every message).
+    pub publish: &'a [(&'a str, f64)],
+}
+
+impl Gateway<'_> {
+    /// The edits, to be borrowed with [`borrowed`].
+    pub fn edits(&self) -> Vec<(&'static str, String)> {
+        let (vehicle, link) = match self.link {
+            GatewayLink::Listen(e) => (
+                "vehicle = \"testv\" #".to_string(),
+                ("listen = []                                 #", e),
+            ),
+            GatewayLink::Client(e) => (
+                "vehicle = \"testv\"\nmode = \"client\" #".to_string(),
+                ("connect = []                                #", e),
+            ),
+        };
+        let mut publish = String::from("[gateway.publish]\n");
+        for (topic, hz) in self.publish {
+            publish += &format!("\"{topic}\" = {hz:?}\n");
+        }
+        let mut out = vec![
+            ("vehicle = \"\"                                #", vehicle),
+            (
+                link.0,
+                format!("{} = [\"{}\"] #", link.0.split(' ').next().unwrap(), link.1),
+            ),
+            ("# [gateway.publish]:", publish + "# "),
+            (
+                "services = [\"recorder\", \"planner\"",
+                "services = [\"recorder\", \"gateway\", \"planner\"".to_string(),
+            ),
+        ];
+        if self.commands {
+            out.push(("commands = false", "commands = true".to_string()));
+        }
+        out
+    }
+}
+
+/// `fixed` then `owned`, as [`config_with`] takes them.
+pub fn borrowed<'a>(
+    fixed: &[(&'a str, &'a str)],
+    owned: &'a [(&'static str, String)],
+) -> Vec<(&'a str, &'a str)> {
+    let owned = owned.iter().map(|(from, to)| (*from, to.as_str()));
+    fixed.iter().copied().chain(owned).collect()
+}
 
 /// `config/stack.toml` of the checkout at `root` with each `(from, to)` replaced (every
 /// `from` must be there) and its relative paths made absolute, written into `dir` as
