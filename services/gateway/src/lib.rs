@@ -147,7 +147,8 @@ struct Gateway {
     /// Newest estimate stamp and estimator heartbeat stamp, ns.
     now_ns: (Option<u64>, Option<u64>),
     pending: Vec<Pending>,
-    mission_seq: u64,
+    /// Sequence number of the next command put on the bus (missions and operator commands).
+    command_seq: u64,
     dropped: u64,
     last_drop: Option<Instant>,
     /// With `gateway.mocap_in`: the clocks, the bus publisher and the last report.
@@ -231,7 +232,7 @@ impl Gateway {
             pool: Vec::new(),
             now_ns: (None, None),
             pending: Vec::new(),
-            mission_seq: 0,
+            command_seq: 0,
             dropped: 0,
             last_drop: None,
             mocap,
@@ -336,12 +337,12 @@ impl Gateway {
                 "no state estimate on the stack's bus yet: is it running?".into(),
             );
         };
-        let header = Header::new(now_ns, self.mission_seq);
-        self.mission_seq += 1;
+        let header = Header::new(now_ns, self.command_seq);
+        self.command_seq += 1;
         let (request_id, published) = match c {
             Command::Mission { mut request, .. } => {
                 if request.request_id == 0 {
-                    request.request_id = u64::from(std::process::id()) << 32 | self.mission_seq;
+                    request.request_id = u64::from(std::process::id()) << 32 | self.command_seq;
                 }
                 request.header = header;
                 (request.request_id, missions.publish(&request))

@@ -129,7 +129,7 @@ impl NetMocap {
             return Err(Refusal::NoStackTime);
         };
         // never after `now` (module docs); clamped against round-off all the same
-        let measured = ((i128::from(pose.measured_ns) + shift).clamp(0, i128::from(now)) as u64).min(now);
+        let measured = (i128::from(pose.measured_ns) + shift).clamp(0, i128::from(now)) as u64;
         if now - measured > self.max_age_ns {
             return Err(Refusal::Old(now - measured));
         }

@@ -23,6 +23,11 @@ pub fn open(connect: &str, zenoh_config: Option<&Path>) -> Result<zenoh::Session
     })
 }
 
+/// A Zenoh subscriber to the health of `vehicle` (every vehicle when `None`), for
+/// [`collect_health`].
+pub type HealthSubscriber =
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
 /// The newest health of every service seen on `aerobat/<vehicle>/health` during
 /// `listen` (every vehicle when `vehicle` is `None`), keyed by (vehicle, service id,
 /// pid).
@@ -31,11 +36,27 @@ pub fn health(
     vehicle: Option<&str>,
     listen: Duration,
 ) -> Result<BTreeMap<(String, u32, u32), ServiceHealth>, String> {
+    Ok(collect_health(&health_subscriber(session, vehicle)?, listen))
+}
+
+/// Subscribes to `aerobat/<vehicle>/health` (every vehicle when `vehicle` is `None`).
+pub fn health_subscriber(
+    session: &zenoh::Session,
+    vehicle: Option<&str>,
+) -> Result<HealthSubscriber, String> {
     let key = keys::topic_key(vehicle.unwrap_or("*"), ServiceHealth::TOPIC.service);
-    let sub = session
+    session
         .declare_subscriber(key.clone())
         .wait()
-        .map_err(|e| format!("Zenoh subscriber `{key}`: {e}"))?;
+        .map_err(|e| format!("Zenoh subscriber `{key}`: {e}"))
+}
+
+/// The newest health of every service that `sub` receives during `listen`, keyed by
+/// (vehicle, service id, pid).
+pub fn collect_health(
+    sub: &HealthSubscriber,
+    listen: Duration,
+) -> BTreeMap<(String, u32, u32), ServiceHealth> {
     let mut seen = BTreeMap::new();
     let t0 = Instant::now();
     while let Some(left) = listen.checked_sub(t0.elapsed()) {
@@ -53,7 +74,7 @@ pub fn health(
             seen.insert((v.to_string(), h.service_id, h.pid), h);
         }
     }
-    Ok(seen)
+    seen
 }
 
 /// Sends `request` to the gateway of `vehicle` and waits up to `timeout` for the

@@ -73,6 +73,7 @@ pub fn run(a: &FleetArgs) -> Result<String, CliError> {
     std::fs::create_dir_all(&a.out)
         .map_err(|e| CliError::input(format!("--out `{}`: {e}", a.out.display())))?;
     let router = open_router(&a.listen)?;
+    let health = remote::health_subscriber(&router, None).map_err(CliError::failure)?;
     let prefix = aerobat_bus::unique_prefix("fleet");
     let mut members = Vec::with_capacity(a.vehicles);
     // each vehicle's prefix is the fleet's own (a `fly` given one leaves it to its
@@ -94,15 +95,14 @@ pub fn run(a: &FleetArgs) -> Result<String, CliError> {
         let listen = VIEW_PERIOD
             .saturating_sub(last_view.elapsed())
             .max(Duration::from_millis(500));
-        if let Ok(h) = remote::health(&router, None, listen) {
-            let view = ground_view(&h);
-            eprintln!("ground view: {view}");
-            for (k, _, _) in h.keys() {
-                *seen.entry(k.clone()).or_insert(0u32) += 1;
-            }
+        let h = remote::collect_health(&health, listen);
+        eprintln!("ground view: {}", ground_view(&h));
+        for (k, _, _) in h.keys() {
+            *seen.entry(k.clone()).or_insert(0u32) += 1;
         }
         last_view = Instant::now();
     }
+    drop(health);
     let _ = router.close().wait();
     let report = finish(members, &seen);
     drop(owned);
