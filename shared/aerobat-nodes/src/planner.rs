@@ -811,22 +811,19 @@ impl PlannerNode {
         let base = MIN_PIECE_TIME_S.max(2.0 * speed / TRANSITION_DECEL);
         let floor = a[2][0].min(0.0) - 1e-3;
         let veh = if at_rest(a) { &self.reserve } else { &self.vehicle };
-        for f in [1.0, 1.5, 2.0, 3.0, 4.0] {
-            let t = base * f;
+        let end = |t: f64| {
             let mut b = [[0.0; 5]; 4];
             for ax in 0..4 {
                 b[ax][0] = a[ax][0] + a[ax][1] * t / 2.0;
             }
-            let seg = hermite(a, &b, t, sigma)?;
-            let tr = Trajectory { segments: vec![seg] };
-            if self.check(&tr, veh, floor).is_ok() {
-                return Some(Piece {
-                    kind: PieceKind::Stop,
-                    trajectory: tr,
-                });
-            }
-        }
-        None
+            b
+        };
+        let durations = [1.0, 1.5, 2.0, 3.0, 4.0].map(|f| base * f);
+        let trajectory = self.first_fit(a, end, durations, sigma, veh, floor).ok()?;
+        Some(Piece {
+            kind: PieceKind::Stop,
+            trajectory,
+        })
     }
 
     /// Whether a disarm at the command's stamp may be done (module docs, "Commands"): on
@@ -1224,26 +1221,45 @@ impl PlannerNode {
         let speed = (a[0][1].powi(2) + a[1][1].powi(2) + a[2][1].powi(2)).sqrt();
         let base = rest_to_rest_time(&self.cfg, d, b[YAW][0] - a[YAW][0]).max(speed / TRANSITION_DECEL);
         let floor = a[2][0].min(b[2][0]).min(0.0) - 1e-3;
-        let mut why = String::new();
-        for f in RETRY_FACTORS {
-            let t = base * f;
-            let Some(seg) = hermite(a, b, t, sigma) else {
+        let durations = RETRY_FACTORS.map(|f| base * f);
+        let trajectory = self
+            .first_fit(a, |_| *b, durations, sigma, veh, floor)
+            .map_err(|why| {
+                refuse(
+                    PLAN_INFEASIBLE,
+                    format!(
+                        "{}: {why} at every duration tried ({base:.2} s x 0.5..4)",
+                        kind.name()
+                    ),
+                )
+            })?;
+        Ok(Piece { kind, trajectory })
+    }
+
+    /// The first of `durations` (s) whose one-segment piece from `a` to `end(t)` keeps
+    /// `veh`'s motor bounds and stays above `floor` (m); else why the last one failed.
+    fn first_fit(
+        &self,
+        a: &Jet,
+        end: impl Fn(f64) -> Jet,
+        durations: impl IntoIterator<Item = f64>,
+        sigma: f64,
+        veh: &VehicleParams,
+        floor: f64,
+    ) -> Result<Trajectory, String> {
+        let mut why = String::from("no duration tried");
+        for t in durations {
+            let Some(seg) = hermite(a, &end(t), t, sigma) else {
                 why = "coefficients overflow".into();
                 continue;
             };
             let tr = Trajectory { segments: vec![seg] };
             match self.check(&tr, veh, floor) {
-                Ok(()) => return Ok(Piece { kind, trajectory: tr }),
+                Ok(()) => return Ok(tr),
                 Err(w) => why = w,
             }
         }
-        Err(refuse(
-            PLAN_INFEASIBLE,
-            format!(
-                "{}: {why} at every duration tried ({base:.2} s x 0.5..4)",
-                kind.name()
-            ),
-        ))
+        Err(why)
     }
 
     /// Motor bounds of `veh` and lowest height `floor` (m) along `tr`.
