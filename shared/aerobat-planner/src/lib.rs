@@ -22,6 +22,7 @@
 #![warn(missing_docs)]
 
 pub mod band;
+mod block;
 pub mod mintime;
 pub mod mission;
 pub mod poly;

@@ -28,25 +28,32 @@
 //! its own node and the two neighbours, so the system is banded with `kl, ku <= 7`. It is
 //! solved by banded elimination with partial pivoting ([`crate::band`]) for all axes at
 //! once; each unknown is scaled by the node's local time scale and each row is
-//! equilibrated, so the entries stay of order one.
+//! equilibrated, so the entries stay of order one. When no interior node fixes any of
+//! derivatives 1-4 (the common case) the same elimination runs specialised to that
+//! structure, 4 x 12 blocks node by node (the private module `block`), with the same
+//! results bit for bit.
 //!
 //! ## Speed without changing a bit
 //! The plans feed reference recordings that are replayed bit for bit, so the fast path
 //! performs exactly the floating-point operations of the straightforward assembly and
 //! elimination, in the same order (`solve_reference`, kept as a test oracle, is compared
 //! bit for bit on random missions): the powers `t^m`, `h^m` are tabulated once per node
-//! (with the same `powi`), unknowns are numbered by table instead of by search, the
-//! elimination and the back substitution stop at each row's last structurally non-zero
-//! column (skipping `x - l * 0`), the four axes share one factorisation and are
-//! substituted together, the structural zeros of the Hermite matrix `H` are skipped, and
-//! the band storage is reused between solves on a thread. The factors are kept
-//! ([`System`]) so that the sensitivities of the node values to the segment times come
-//! from further substitutions ([`System::value_sensitivity`], implicit differentiation). Neighbouring durations that differ by
-//! more than about a hundredfold still make the 8th-order conditions numerically
-//! singular (they scale as the ratio to the 8th power); that is reported as
+//! (multiplied out as `powi` computes them), unknowns are numbered by table instead of by
+//! search, the elimination and the back substitution stop at each row's last
+//! structurally non-zero column (skipping `x - l * 0`), the four axes share one
+//! factorisation and are substituted together, the structural zeros of the Hermite
+//! matrix `H` are skipped, and the factor storage is reused between solves on a thread.
+//! The specialised elimination for free interior nodes (`block`) is compared bit for bit
+//! with the generic band elimination, on the node values, the coefficients and the
+//! sensitivities. The factors are kept ([`System`]) so that the sensitivities of the
+//! node values to the segment times come from further substitutions
+//! ([`System::value_sensitivity`], implicit differentiation). Neighbouring durations that
+//! differ by more than about a hundredfold still make the 8th-order conditions
+//! numerically singular (they scale as the ratio to the 8th power); that is reported as
 //! [`SolveFailure::Singular`], never a NaN.
 
 use crate::band::{BandMatrix, BandStorage};
+use crate::block::{BlockLu, NodeRows, SingularAt, NB, WC};
 use crate::poly::{basis, NCOEF};
 
 /// Fixed-derivative bits of one node: bit `m - 1` set when derivative `m` (1..=4) is fixed.
@@ -113,48 +120,126 @@ pub fn solve_axes(
 }
 
 thread_local! {
-    /// Band storage kept between solves on this thread (see [`BandMatrix::zeros_in`]).
-    static BAND_STORAGE: std::cell::RefCell<BandStorage> = std::cell::RefCell::new(BandStorage::default());
+    /// Factor storage kept between solves on this thread (see [`BandMatrix::zeros_in`]).
+    static STORAGE: std::cell::RefCell<Storage> = std::cell::RefCell::new(Storage::default());
+}
+
+/// The reusable heap storage of both eliminations.
+#[derive(Default)]
+struct Storage {
+    /// Of the generic band elimination.
+    band: BandStorage,
+    /// Of the specialised elimination.
+    block: BlockLu,
+}
+
+/// `x^1 .. x^4` as `powi` computes them (binary powering: `x^3 = x * x^2`,
+/// `x^4 = (x^2)^2`), at `[1..5]`; `[0]` is 1.
+#[inline(always)]
+fn powers4(x: f64) -> [f64; 5] {
+    let x2 = x * x;
+    [1.0, x, x2, x * x2, x2 * x2]
+}
+
+/// `x^5 .. x^8` as `powi` computes them (binary powering), at `[0..4]`.
+#[inline(always)]
+fn powers5to8(x: f64) -> [f64; 4] {
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    [x * x4, x2 * x4, (x * x2) * x4, x4 * x4]
+}
+
+/// The factors of a [`System`].
+enum Factors {
+    /// No unknown.
+    None,
+    /// Generic band elimination (some interior derivative fixed).
+    Band(BandMatrix),
+    /// Four unknowns at every interior node ([`crate::block`]).
+    Block(BlockLu),
 }
 
 /// The assembled and factored system of one group of axes, with the solved node values:
 /// what [`solve_axes`] computes, kept for further right-hand sides (sensitivities).
 pub struct System {
+    /// Number of axes (right-hand sides).
     nrhs: usize,
+    /// Segment durations, s.
     times: Vec<f64>,
-    /// `times[s].powi(m)`, `m` in 0..=4, at `tpow[s * 5 + m]`.
+    /// Fixed-derivative bits per node, as given.
+    mask: Vec<FixedMask>,
+    /// `times[s]` to the powers 0..=4 (as `powi` computes them), at `tpow[s * 5 + m]`.
     tpow: Vec<f64>,
     /// Node time scale `h_j` (s) to the powers 0..=4, at `spow[j * 5 + m]`.
     spow: Vec<f64>,
-    /// Unknown (column) of derivative `m` (1..=4) of node `j`, at `col[j * 5 + m]`.
-    col: Vec<Option<usize>>,
     /// Per node, the first unknown (and row) of the node.
     col_start: Vec<usize>,
     /// Node values (SI), `values[(node * 5 + m) * nrhs + axis]`, solved where unknown.
     values: Vec<f64>,
-    /// Factors of the equilibrated system; `None` when there is no unknown.
-    band: Option<BandMatrix>,
+    /// Factors of the equilibrated system.
+    factors: Factors,
     /// Per row: the equilibration factor (the row's weight relative to the physical
     /// continuity residual is this times `h^k`).
     row_weight: Vec<f64>,
-    /// Per row: (node, continuity order `k`).
-    row_of: Vec<(usize, usize)>,
 }
 
 impl System {
     /// Assembles, factors and solves (see [`solve_axes`] for the arguments).
     pub fn new(times: &[f64], mask: &[FixedMask], known: &[f64], nrhs: usize) -> Result<Self, SolveFailure> {
+        Self::solved(times, mask, known, nrhs, true)
+    }
+
+    /// [`System::new`] through the generic band elimination whatever the structure: the
+    /// oracle of the specialised one.
+    #[cfg(test)]
+    pub(crate) fn new_band(
+        times: &[f64],
+        mask: &[FixedMask],
+        known: &[f64],
+        nrhs: usize,
+    ) -> Result<Self, SolveFailure> {
+        Self::solved(times, mask, known, nrhs, false)
+    }
+
+    /// [`System::new`], with the specialised elimination where it applies if `block`.
+    fn solved(
+        times: &[f64],
+        mask: &[FixedMask],
+        known: &[f64],
+        nrhs: usize,
+        block: bool,
+    ) -> Result<Self, SolveFailure> {
+        let mut sys = Self::unsolved(times, mask, known, nrhs);
+        let nnode = times.len() + 1;
+        if sys.col_start[nnode] == 0 {
+            return Ok(sys);
+        }
+        let all_free = mask[1..nnode - 1].iter().all(|&m| m & ALL_FIXED == 0);
+        let res = match nrhs {
+            1 if block && all_free => sys.solve_block::<1>(known),
+            3 if block && all_free => sys.solve_block::<3>(known),
+            4 if block && all_free => sys.solve_block::<4>(known),
+            _ => sys.solve_band(known),
+        };
+        res.map_err(|k| {
+            let cs = &sys.col_start;
+            let node = (1..nnode).find(|&j| cs[j + 1] > k).unwrap_or(1);
+            SolveFailure::Singular { node }
+        })?;
+        Ok(sys)
+    }
+
+    /// The system before the elimination: the unknown numbering, the node time scales
+    /// and the powers of scales and durations (as `powi` gives them: the results are bit
+    /// for bit those of the straightforward assembly), the known values.
+    fn unsolved(times: &[f64], mask: &[FixedMask], known: &[f64], nrhs: usize) -> Self {
         let nseg = times.len();
         let nnode = nseg + 1;
         debug_assert_eq!(mask.len(), nnode);
         debug_assert_eq!(known.len(), nnode * 5 * nrhs);
-        let b = basis();
-
-        // Unknown numbering and node time scales (and their powers: `powi` as before, so
-        // that the results are bit for bit those of the straightforward assembly).
-        let mut col_start = vec![0usize; nnode + 1];
-        let mut spow = vec![1.0f64; nnode * 5];
-        let mut col = vec![None; nnode * 5];
+        let mut col_start = Vec::with_capacity(nnode + 1);
+        col_start.push(0usize);
+        let mut spow = Vec::with_capacity(nnode * 5);
         for j in 0..nnode {
             let interior = j > 0 && j < nnode - 1;
             let free = if interior {
@@ -162,126 +247,173 @@ impl System {
             } else {
                 0
             };
-            col_start[j + 1] = col_start[j] + free;
+            col_start.push(col_start[j] + free);
             let h = if interior {
                 0.5 * (times[j - 1] + times[j])
             } else {
                 1.0
             };
-            for m in 1..=4 {
-                spow[j * 5 + m] = h.powi(m as i32);
-                if interior && mask[j] & (1 << (m - 1)) == 0 {
-                    let below = (mask[j] & ((1u8 << (m - 1)) - 1)).count_ones() as usize;
-                    col[j * 5 + m] = Some(col_start[j] + (m - 1) - below);
-                }
-            }
-            spow[j * 5] = h; // the scale itself (m = 0 is never a power used below)
+            let mut p = powers4(h);
+            p[0] = h; // the scale itself (m = 0 is never a power used below)
+            spow.extend_from_slice(&p);
         }
-        let mut tpow = vec![1.0f64; nseg * 5];
-        for (s, t) in times.iter().enumerate() {
-            for m in 1..5 {
-                tpow[s * 5 + m] = t.powi(m as i32);
-            }
+        let mut tpow = Vec::with_capacity(nseg * 5);
+        for &t in times {
+            tpow.extend_from_slice(&powers4(t));
         }
-        let nunk = col_start[nnode];
-        let mut values = known.to_vec();
-        let mut sys = Self {
+        Self {
             nrhs,
             times: times.to_vec(),
+            mask: mask.to_vec(),
             tpow,
             spow,
-            col,
             col_start,
-            values: Vec::new(),
-            band: None,
+            values: known.to_vec(),
+            factors: Factors::None,
             row_weight: Vec::new(),
-            row_of: Vec::new(),
-        };
-        if nunk > 0 {
-            let cs = &sys.col_start;
-            // Bandwidths from the structure: rows of node j touch columns of nodes j-1..=j+1.
-            let (mut kl, mut ku) = (0usize, 0usize);
-            for j in 1..nnode - 1 {
-                let (r0, r1) = (cs[j], cs[j + 1]);
-                if r0 == r1 {
-                    continue;
-                }
-                let c0 = cs[j - 1];
-                let c1 = cs[j + 2].max(c0 + 1) - 1;
-                kl = kl.max(r1 - 1 - c0.min(r1 - 1));
-                ku = ku.max(c1.saturating_sub(r0));
-            }
-            let storage = BAND_STORAGE.with(|b| std::mem::take(&mut *b.borrow_mut()));
-            let mut a = BandMatrix::zeros_in(nunk, kl, ku, storage);
-            let mut rhs = vec![0.0; nunk * nrhs];
-            let mut row_of = vec![(0, 0); nunk];
-            for j in 1..nnode - 1 {
-                let (orders, nkeep) = kept_orders(mask[j]);
-                debug_assert_eq!(nkeep, cs[j + 1] - cs[j]);
-                let (tl, tr, h) = (times[j - 1], times[j], sys.spow[j * 5]);
-                for (row_in_node, &k) in orders[..nkeep].iter().enumerate() {
-                    let row = cs[j] + row_in_node;
-                    let (gl, gr) = (&b.g1[k - 5], &b.g0[k - 5]);
-                    let wl = (h / tl).powi(k as i32);
-                    let wr = -(h / tr).powi(k as i32);
-                    row_of[row] = (j, k);
-                    // contributions: (segment weight, G row, segment, left node, right node)
-                    for (w, g, seg, nl, nr) in [(wl, gl, j - 1, j - 1, j), (wr, gr, j, j, j + 1)] {
-                        let tp = &sys.tpow[seg * 5..seg * 5 + 5];
-                        let mut last = row;
-                        for v in 0..NCOEF {
-                            let (node, m) = if v < 5 { (nl, v) } else { (nr, v - 5) };
-                            let coef = w * g[v] * tp[m];
-                            if coef == 0.0 {
-                                continue;
-                            }
-                            match sys.col[node * 5 + m] {
-                                Some(c) => {
-                                    // within the band by construction of kl, ku above
-                                    a.add_in_band(row, c, coef / sys.spow[node * 5 + m]);
-                                    last = last.max(c);
-                                }
-                                None => {
-                                    let kn = &known[(node * 5 + m) * nrhs..(node * 5 + m + 1) * nrhs];
-                                    for (r, k) in rhs[row * nrhs..(row + 1) * nrhs].iter_mut().zip(kn) {
-                                        *r -= coef * k;
-                                    }
-                                }
-                            }
-                        }
-                        a.extend_row_end(row, last);
-                    }
-                }
-            }
-            // Rows of nodes with very uneven neighbouring durations differ in scale by
-            // (h / T)^8; equilibrate so the pivot test is relative to each row.
-            let row_weight = a.equilibrate_rows(&mut rhs, nrhs);
-            a.solve_in_place(&mut rhs, nrhs).map_err(|e| {
-                let node = (1..nnode).find(|&j| cs[j + 1] > e.0).unwrap_or(1);
-                SolveFailure::Singular { node }
-            })?;
-            for j in 1..nnode - 1 {
-                for m in 1..=4 {
-                    if let Some(c) = sys.col[j * 5 + m] {
-                        for ax in 0..nrhs {
-                            values[(j * 5 + m) * nrhs + ax] = rhs[c * nrhs + ax] / sys.spow[j * 5 + m];
-                        }
-                    }
-                }
-            }
-            sys.band = Some(a);
-            sys.row_weight = row_weight;
-            sys.row_of = row_of;
         }
-        sys.values = values;
-        Ok(sys)
     }
 
-    /// Returns the band storage to this thread's pool for the next solve.
+    /// Column of derivative `m` (1..=4) of node `j`, if it is an unknown.
+    #[inline]
+    fn col(&self, j: usize, m: usize) -> Option<usize> {
+        let nnode = self.times.len() + 1;
+        if j == 0 || j + 1 == nnode || self.mask[j] & (1 << (m - 1)) != 0 {
+            return None;
+        }
+        let below = (self.mask[j] & ((1u8 << (m - 1)) - 1)).count_ones() as usize;
+        Some(self.col_start[j] + (m - 1) - below)
+    }
+
+    /// Every interior node has four unknowns: the specialised elimination
+    /// ([`crate::block`]) on the rows of [`BlockAssembly`]. Returns the singular row.
+    fn solve_block<const R: usize>(&mut self, known: &[f64]) -> Result<(), usize> {
+        debug_assert_eq!(self.nrhs, R);
+        let nnode = self.times.len() + 1;
+        let asm = BlockAssembly {
+            times: &self.times,
+            tpow: &self.tpow,
+            spow: &self.spow,
+            known,
+        };
+        let mut lu = STORAGE.with(|s| std::mem::take(&mut s.borrow_mut().block));
+        let assemble = |blk: usize, rows: &mut NodeRows<R>| asm.node(blk + 1, rows);
+        let res = lu.factor_solve::<R>(nnode - 2, assemble, &mut self.row_weight);
+        if let Err(SingularAt(k)) = res {
+            STORAGE.with(|s| s.borrow_mut().block = lu);
+            return Err(k);
+        }
+        let x = lu.solution();
+        for j in 1..nnode - 1 {
+            for m in 1..=4 {
+                let k = (j - 1) * NB + m - 1;
+                let xs = &x[k * R..(k + 1) * R];
+                let v = &mut self.values[(j * 5 + m) * R..(j * 5 + m + 1) * R];
+                for (v, x) in v.iter_mut().zip(xs) {
+                    *v = x / self.spow[j * 5 + m];
+                }
+            }
+        }
+        self.factors = Factors::Block(lu);
+        Ok(())
+    }
+
+    /// Some interior derivative fixed: the generic band elimination ([`crate::band`]).
+    /// Returns the singular row.
+    fn solve_band(&mut self, known: &[f64]) -> Result<(), usize> {
+        let nrhs = self.nrhs;
+        let nnode = self.times.len() + 1;
+        let b = basis();
+        let cs = &self.col_start;
+        let nunk = cs[nnode];
+        // Bandwidths from the structure: rows of node j touch columns of nodes j-1..=j+1.
+        let (mut kl, mut ku) = (0usize, 0usize);
+        for j in 1..nnode - 1 {
+            let (r0, r1) = (cs[j], cs[j + 1]);
+            if r0 == r1 {
+                continue;
+            }
+            let c0 = cs[j - 1];
+            let c1 = cs[j + 2].max(c0 + 1) - 1;
+            kl = kl.max(r1 - 1 - c0.min(r1 - 1));
+            ku = ku.max(c1.saturating_sub(r0));
+        }
+        let storage = STORAGE.with(|s| std::mem::take(&mut s.borrow_mut().band));
+        let mut a = BandMatrix::zeros_in(nunk, kl, ku, storage);
+        let mut rhs = vec![0.0; nunk * nrhs];
+        let times = &self.times;
+        for j in 1..nnode - 1 {
+            let (orders, nkeep) = kept_orders(self.mask[j]);
+            debug_assert_eq!(nkeep, cs[j + 1] - cs[j]);
+            let (tl, tr, h) = (times[j - 1], times[j], self.spow[j * 5]);
+            for (row_in_node, &k) in orders[..nkeep].iter().enumerate() {
+                let row = cs[j] + row_in_node;
+                let (gl, gr) = (&b.g1[k - 5], &b.g0[k - 5]);
+                let wl = powers5to8(h / tl)[k - 5];
+                let wr = -powers5to8(h / tr)[k - 5];
+                // contributions: (segment weight, G row, segment, left node, right node)
+                for (w, g, seg, nl, nr) in [(wl, gl, j - 1, j - 1, j), (wr, gr, j, j, j + 1)] {
+                    let tp = &self.tpow[seg * 5..seg * 5 + 5];
+                    let mut last = row;
+                    for v in 0..NCOEF {
+                        let (node, m) = if v < 5 { (nl, v) } else { (nr, v - 5) };
+                        let coef = w * g[v] * tp[m];
+                        if coef == 0.0 {
+                            continue;
+                        }
+                        match if m == 0 { None } else { self.col(node, m) } {
+                            Some(c) => {
+                                // within the band by construction of kl, ku above
+                                a.add_in_band(row, c, coef / self.spow[node * 5 + m]);
+                                last = last.max(c);
+                            }
+                            None => {
+                                let kn = &known[(node * 5 + m) * nrhs..(node * 5 + m + 1) * nrhs];
+                                for (r, k) in rhs[row * nrhs..(row + 1) * nrhs].iter_mut().zip(kn) {
+                                    *r -= coef * k;
+                                }
+                            }
+                        }
+                    }
+                    a.extend_row_end(row, last);
+                }
+            }
+        }
+        // Rows of nodes with very uneven neighbouring durations differ in scale by
+        // (h / T)^8; equilibrate so the pivot test is relative to each row.
+        self.row_weight = a.equilibrate_rows(&mut rhs, nrhs);
+        if let Err(e) = a.solve_in_place(&mut rhs, nrhs) {
+            STORAGE.with(|s| s.borrow_mut().band = a.into_storage());
+            return Err(e.0);
+        }
+        for j in 1..nnode - 1 {
+            for m in 1..=4 {
+                if let Some(c) = self.col(j, m) {
+                    for ax in 0..nrhs {
+                        self.values[(j * 5 + m) * nrhs + ax] = rhs[c * nrhs + ax] / self.spow[j * 5 + m];
+                    }
+                }
+            }
+        }
+        self.factors = Factors::Band(a);
+        Ok(())
+    }
+
+    /// Whether the specialised elimination ([`crate::block`]) solved the system.
+    #[cfg(test)]
+    pub(crate) fn is_block(&self) -> bool {
+        matches!(self.factors, Factors::Block(_))
+    }
+
+    /// Returns the factor storage to this thread's pool for the next solve.
     pub fn recycle(self) {
-        if let Some(band) = self.band {
-            let storage = band.into_storage();
-            BAND_STORAGE.with(|b| *b.borrow_mut() = storage);
+        match self.factors {
+            Factors::None => {}
+            Factors::Band(band) => {
+                let storage = band.into_storage();
+                STORAGE.with(|s| s.borrow_mut().band = storage);
+            }
+            Factors::Block(lu) => STORAGE.with(|s| s.borrow_mut().block = lu),
         }
     }
 
@@ -306,7 +438,9 @@ impl System {
         let nnode = self.times.len() + 1;
         out.clear();
         out.resize(nnode * 5 * nrhs, 0.0);
-        let Some(band) = &self.band else { return };
+        if let Factors::None = self.factors {
+            return;
+        }
         let b = basis();
         let nunk = self.col_start[nnode];
         let mut rhs = vec![0.0; nunk * nrhs];
@@ -314,8 +448,9 @@ impl System {
         // rows of node `seg` (segment on its right: G0 forms, sign -) and of node `seg + 1`
         // (segment on its left: G1 forms, sign +)
         for (node, sign, g) in [(seg, -1.0, &b.g0), (seg + 1, 1.0, &b.g1)] {
+            let (orders, _) = kept_orders(self.mask[node]);
             for row in self.col_start[node]..self.col_start[node + 1] {
-                let k = self.row_of[row].1;
+                let k = orders[row - self.col_start[node]];
                 let tk = t.powi(k as i32);
                 let weight = self.row_weight[row] * self.spow[node * 5].powi(k as i32);
                 let gk = &g[k - 5];
@@ -331,10 +466,14 @@ impl System {
                 }
             }
         }
-        band.solve_factored(&mut rhs, nrhs);
+        match &self.factors {
+            Factors::None => {}
+            Factors::Band(band) => band.solve_factored(&mut rhs, nrhs),
+            Factors::Block(lu) => lu.solve_factored(&mut rhs, nrhs),
+        }
         for j in 1..nnode - 1 {
             for m in 1..=4 {
-                if let Some(c) = self.col[j * 5 + m] {
+                if let Some(c) = self.col(j, m) {
                     for ax in 0..nrhs {
                         out[(j * 5 + m) * nrhs + ax] = rhs[c * nrhs + ax] / self.spow[j * 5 + m];
                     }
@@ -347,34 +486,147 @@ impl System {
     pub fn coefficients(&self) -> Result<Vec<[f64; NCOEF]>, SolveFailure> {
         let nrhs = self.nrhs;
         let nseg = self.times.len();
-        let b = basis();
-        let sparse = sparse_h();
         let mut out = vec![[0.0; NCOEF]; nseg * nrhs];
-        for s in 0..nseg {
+        let mut finite = true;
+        for (s, c) in out.chunks_exact_mut(nrhs.max(1)).enumerate() {
+            let v = &self.values[s * 5 * nrhs..(s + 2) * 5 * nrhs];
             let t = self.times[s];
-            for ax in 0..nrhs {
-                let mut nu = [0.0; NCOEF];
-                let mut tp = 1.0;
-                for m in 0..5 {
-                    nu[m] = tp * self.values[(s * 5 + m) * nrhs + ax];
-                    nu[5 + m] = tp * self.values[((s + 1) * 5 + m) * nrhs + ax];
-                    tp *= t;
-                }
-                let c = &mut out[s * nrhs + ax];
-                for r in 0..NCOEF {
-                    // the structural zeros of H skipped: `acc + 0 * nu` is `acc`
-                    let mut acc = 0.0;
-                    for &v in sparse.rows[r].iter().take(sparse.len[r]) {
-                        acc += b.h[r][v] * nu[v];
-                    }
-                    if !acc.is_finite() {
-                        return Err(SolveFailure::NotFinite);
-                    }
-                    c[r] = acc;
-                }
+            finite &= match nrhs {
+                1 => segment_coefficients::<1>(t, v, 0, nrhs, c),
+                3 => segment_coefficients::<3>(t, v, 0, nrhs, c),
+                4 => segment_coefficients::<4>(t, v, 0, nrhs, c),
+                _ => (0..nrhs).fold(true, |f, ax| {
+                    f & segment_coefficients::<1>(t, v, ax, nrhs, &mut c[ax..])
+                }),
+            };
+        }
+        if finite {
+            Ok(out)
+        } else {
+            Err(SolveFailure::NotFinite)
+        }
+    }
+}
+
+/// The coefficients of one segment of duration `t` for axes `ax0 .. ax0 + R` (at
+/// `out[0 .. R]`) from the values of its two nodes, `v[(node * 5 + m) * nrhs + axis]`
+/// (`node` 0 and 1); whether all came out finite. The axes are computed side by side,
+/// each with the operations of one axis alone.
+#[inline(always)]
+fn segment_coefficients<const R: usize>(
+    t: f64,
+    v: &[f64],
+    ax0: usize,
+    nrhs: usize,
+    out: &mut [[f64; NCOEF]],
+) -> bool {
+    let (b, sparse) = (basis(), sparse_h());
+    let mut nu = [[0.0; R]; NCOEF];
+    let mut tp = 1.0;
+    for m in 0..5 {
+        for ax in 0..R {
+            nu[m][ax] = tp * v[m * nrhs + ax0 + ax];
+            nu[5 + m][ax] = tp * v[(5 + m) * nrhs + ax0 + ax];
+        }
+        tp *= t;
+    }
+    let mut finite = true;
+    for r in 0..NCOEF {
+        // the structural zeros of H skipped: `acc + 0 * nu` is `acc`
+        let mut acc = [0.0; R];
+        for &vi in &sparse.rows[r][..sparse.len[r]] {
+            let h = b.h[r][vi];
+            for ax in 0..R {
+                acc[ax] += h * nu[vi][ax];
             }
         }
-        Ok(out)
+        for ax in 0..R {
+            out[ax][r] = acc[ax];
+            finite &= acc[ax].is_finite();
+        }
+    }
+    finite
+}
+
+/// The rows of the interior nodes for [`BlockLu`] (every interior node with four
+/// unknowns): the assembly of [`System::solve_band`] for that structure, with the same
+/// products, the same skipped zero coefficients and the same order of accumulation.
+struct BlockAssembly<'a> {
+    /// Segment durations, s.
+    times: &'a [f64],
+    /// Powers of the durations, as `System::tpow`.
+    tpow: &'a [f64],
+    /// Node time scales and their powers, as `System::spow`.
+    spow: &'a [f64],
+    /// Known values, as for [`solve_axes`].
+    known: &'a [f64],
+}
+
+impl BlockAssembly<'_> {
+    /// The four rows (continuity of derivatives 5..=8) of interior node `j`.
+    fn node<const R: usize>(&self, j: usize, rows: &mut NodeRows<R>) {
+        let b = basis();
+        let h = self.spow[j * 5];
+        let (wl, wr) = (powers5to8(h / self.times[j - 1]), powers5to8(h / self.times[j]));
+        let tpl = &self.tpow[(j - 1) * 5..j * 5];
+        let tpr = &self.tpow[j * 5..(j + 1) * 5];
+        let kn = |node: usize, m: usize| &self.known[(node * 5 + m) * R..(node * 5 + m + 1) * R];
+        let sp = |node: usize| &self.spow[node * 5..node * 5 + 5];
+        let (first, last) = (j == 1, j + 1 == self.times.len());
+        for r in 0..NB {
+            // the coefficients of the left and the right segment's ten boundary values
+            let cl: [f64; NCOEF] = std::array::from_fn(|v| wl[r] * b.g1[r][v] * tpl[v % 5]);
+            let cr: [f64; NCOEF] = std::array::from_fn(|v| -wr[r] * b.g0[r][v] * tpr[v % 5]);
+            // known values, in the order of the band assembly
+            let rhs = &mut rows.b[r];
+            sub(rhs, cl[0], kn(j - 1, 0));
+            if first {
+                (1..5).for_each(|m| sub(rhs, cl[m], kn(j - 1, m)));
+            }
+            sub(rhs, cl[5], kn(j, 0));
+            sub(rhs, cr[0], kn(j, 0));
+            sub(rhs, cr[5], kn(j + 1, 0));
+            if last {
+                (1..5).for_each(|m| sub(rhs, cr[5 + m], kn(j + 1, m)));
+            }
+            // unknowns: node j - 1 (columns 0..4), j (4..8), j + 1 (8..12)
+            let (row, end) = (&mut rows.a[r], &mut rows.end[r]);
+            *end = NB + r;
+            if !first {
+                add_columns(row, end, 0, &cl[1..5], sp(j - 1));
+            }
+            add_columns(row, end, NB, &cl[6..], sp(j));
+            add_columns(row, end, NB, &cr[1..5], sp(j));
+            if !last {
+                add_columns(row, end, 2 * NB, &cr[6..], sp(j + 1));
+            }
+        }
+    }
+}
+
+/// Subtracts `coef` times the known values `k` from the right-hand sides (nothing for a
+/// zero coefficient, as the band assembly).
+#[inline(always)]
+fn sub<const R: usize>(rhs: &mut [f64; R], coef: f64, k: &[f64]) {
+    if coef != 0.0 {
+        for (r, k) in rhs.iter_mut().zip(k) {
+            *r -= coef * k;
+        }
+    }
+}
+
+/// Adds the coefficients `coef` of derivatives 1..=4 of a node (divided by the node's
+/// scale powers `sp[1..5]`) to columns `c0 .. c0 + 4`, and extends the row end `end`
+/// to the last column given a non-zero coefficient. A zero coefficient adds `+0` where
+/// the band assembly adds nothing: the same, as no entry is `-0`.
+#[inline(always)]
+fn add_columns(row: &mut [f64; WC], end: &mut usize, c0: usize, coef: &[f64], sp: &[f64]) {
+    for i in 0..NB {
+        let nz = coef[i] != 0.0;
+        row[c0 + i] += if nz { coef[i] / sp[1 + i] } else { 0.0 };
+        if nz {
+            *end = (*end).max(c0 + i);
+        }
     }
 }
 

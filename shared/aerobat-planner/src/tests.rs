@@ -610,3 +610,101 @@ fn value_sensitivities_match_central_differences() {
         }
     }
 }
+
+/// A random problem for `System::new` with free interior nodes: `nseg` segments, `nrhs`
+/// axes, durations in [0.2, 2] s or (`wide`) log-uniform in [0.02, 2] s (neighbouring
+/// ratios up to 100: pivoting at work, and some singular systems), known values in
+/// [-5, 5] with some exact zeros of either sign.
+fn random_free_problem(
+    nseg: usize,
+    nrhs: usize,
+    wide: bool,
+    rng: &mut impl FnMut() -> f64,
+) -> (Vec<f64>, Vec<u8>, Vec<f64>) {
+    let times = (0..nseg)
+        .map(|_| {
+            if wide {
+                0.02 * 100f64.powf(rng())
+            } else {
+                0.2 + 1.8 * rng()
+            }
+        })
+        .collect();
+    let mut mask = vec![0u8; nseg + 1];
+    mask[0] = crate::solve::ALL_FIXED;
+    mask[nseg] = crate::solve::ALL_FIXED;
+    let known = (0..(nseg + 1) * 5 * nrhs)
+        .map(|_| match rng() {
+            u if u < 0.05 => 0.0,
+            u if u < 0.1 => -0.0,
+            _ => 10.0 * rng() - 5.0,
+        })
+        .collect();
+    (times, mask, known)
+}
+
+#[test]
+fn block_elimination_reproduces_the_band_elimination_bit_for_bit() {
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut rng = move || {
+        // splitmix64, uniform in [0, 1)
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let counts = [
+        1usize, 2, 3, 4, 5, 6, 7, 8, 9, 10, 13, 17, 31, 64, 100, 257, 1000, 3000,
+    ];
+    let (mut solved, mut singular) = (0, 0);
+    let mut dv = (Vec::new(), Vec::new());
+    for &nseg in &counts {
+        let reps = if nseg <= 100 { 12 } else { 2 };
+        for rep in 0..reps {
+            for nrhs in [1, 3, 4] {
+                // GIVEN a random problem with free interior nodes
+                let wide = rep % 3 == 2;
+                let (times, mask, known) = random_free_problem(nseg, nrhs, wide, &mut rng);
+                let what = format!("nseg {nseg} rep {rep} nrhs {nrhs}");
+                // WHEN solved by the specialised elimination and by the generic band one
+                let fast = crate::solve::System::new(&times, &mask, &known, nrhs);
+                let band = crate::solve::System::new_band(&times, &mask, &known, nrhs);
+                // THEN both fail alike, or the node values, the coefficients and the
+                // sensitivities agree bit for bit
+                let (fast, band) = match (fast, band) {
+                    (Err(a), Err(b)) => {
+                        assert_eq!(a, b, "{what}");
+                        singular += 1;
+                        continue;
+                    }
+                    (Ok(a), Ok(b)) => (a, b),
+                    (a, b) => panic!("{what}: {:?} vs {:?}", a.err(), b.err()),
+                };
+                solved += 1;
+                assert_eq!(fast.is_block(), nseg > 1, "{what}: the specialised path is taken");
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(fast.values()), bits(band.values()), "{what}: values");
+                match (fast.coefficients(), band.coefficients()) {
+                    (Ok(a), Ok(b)) => assert!(
+                        a.iter().zip(&b).all(|(a, b)| bits(a) == bits(b)),
+                        "{what}: coefficients"
+                    ),
+                    (a, b) => assert_eq!(a.err(), b.err(), "{what}: coefficients"),
+                }
+                for seg in (0..nseg).step_by(1 + nseg / 8) {
+                    fast.value_sensitivity(seg, &mut dv.0);
+                    band.value_sensitivity(seg, &mut dv.1);
+                    assert_eq!(bits(&dv.0), bits(&dv.1), "{what}: sensitivity to segment {seg}");
+                }
+                fast.recycle();
+                band.recycle();
+            }
+        }
+    }
+    // AND the cases exercise both outcomes
+    assert!(
+        solved > 500 && singular > 0,
+        "solved {solved}, singular {singular}"
+    );
+}
