@@ -7,7 +7,9 @@
 //!   clock, matched by sequence number): p50, p99, max;
 //! * the flight's cost: the sim's 1 kHz tick periods (its log line) in flights with the
 //!   gateway and the subscriber attached, alternating with flights of the same config
-//!   without the gateway.
+//!   without the gateway. The subscriber stands for a ground host: it runs under
+//!   `SCHED_IDLE` here, as the gateway does (`gateway.idle_priority`), so that what the
+//!   ticks show is the gateway's cost, not a ground station's on the same 2 cores.
 //!
 //! `cargo bench --bench gateway`
 
@@ -111,6 +113,23 @@ fn percentile(v: &[f64], p: f64) -> f64 {
     v[((v.len() - 1) as f64 * p).round() as usize]
 }
 
+/// Runs `f` on a thread of its own under `SCHED_IDLE`, as are the threads it starts (the
+/// Zenoh subscriber's): the subscriber stands for a ground host, so on these 2 cores it
+/// takes only time the flight leaves, and the ticks measure the gateway's cost.
+fn as_ground<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            let param = libc::sched_param { sched_priority: 0 };
+            // SAFETY: sched_setscheduler reads the valid sched_param; 0 is this thread.
+            let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+            assert_eq!(rc, 0, "SCHED_IDLE: {}", std::io::Error::last_os_error());
+            f()
+        })
+        .join()
+        .unwrap()
+    })
+}
+
 fn main() {
     let dir = tempfile::tempdir().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", test_common::free_port());
@@ -128,7 +147,7 @@ fn main() {
         let prefix = aerobat_bus::unique_prefix("gwbench");
         let _owned = aerobat_bus::PrivatePrefix::named(&prefix);
         let (child, out) = fly(dir.path(), &format!("with{i}"), &with, &prefix);
-        let (on_bus, remote) = watch(child, &prefix, &endpoint);
+        let (on_bus, remote) = as_ground(|| watch(child, &prefix, &endpoint));
         for (seq, at) in &remote {
             if let Some(b) = on_bus.get(seq) {
                 latencies_ms.push(at.saturating_duration_since(*b).as_secs_f64() * 1e3);

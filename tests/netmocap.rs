@@ -91,6 +91,12 @@ fn a_hover_on_poses_from_a_mocap_computer_with_its_own_clock_is_estimated_within
         );
         std::thread::sleep(Duration::from_millis(20));
     }
+    // (AND the gateway, carrying poses to the estimator, keeps normal scheduling)
+    let gateway = common::thread_policies(common::pid_of("gateway", &cfg).unwrap());
+    assert!(
+        !gateway.is_empty() && gateway.iter().all(|p| *p == libc::SCHED_OTHER as u32),
+        "gateway threads' policies {gateway:?}"
+    );
     let sent = Command::new(env!("CARGO_BIN_EXE_aerobat"))
         .current_dir(root())
         .env("RUST_LOG", "warn")

@@ -190,6 +190,15 @@ fn a_ground_in_another_namespace_flies_a_mission_through_a_router_and_rides_out_
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+    // AND every thread of the gateway (Zenoh's too) runs under SCHED_IDLE, behind the
+    // stack's 1 kHz services, which keep normal scheduling
+    let policies = |service| common::thread_policies(common::pid_of(service, &cfg).unwrap());
+    let gateway = policies("gateway");
+    assert!(
+        gateway.len() > 1 && gateway.iter().all(|p| *p == libc::SCHED_IDLE as u32),
+        "gateway threads' policies {gateway:?}"
+    );
+    assert!(policies("sim").iter().all(|p| *p == libc::SCHED_OTHER as u32));
 
     // WHEN the ground sends a long hover from its host
     let sent = Hosts::command(&hosts.ground, env!("CARGO_BIN_EXE_aerobat"))

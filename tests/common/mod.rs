@@ -67,6 +67,26 @@ pub fn processes_matching(pattern: &str) -> Vec<u32> {
         .unwrap_or_default()
 }
 
+/// The scheduling policy of every thread of process `pid`, as the kernel reports it
+/// (`/proc/PID/task/TID/stat` field 41: 0 `SCHED_OTHER`, 1 `SCHED_FIFO`, 5 `SCHED_IDLE`).
+pub fn thread_policies(pid: u32) -> Vec<u32> {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return vec![];
+    };
+    tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("stat")).ok())
+        // fields after the command name (which may hold spaces) start at field 3
+        .filter_map(|stat| {
+            stat.rsplit_once(')')?
+                .1
+                .split_whitespace()
+                .nth(41 - 3)?
+                .parse()
+                .ok()
+        })
+        .collect()
+}
+
 /// Whether process `pid` is a standby that has not taken over (its process name).
 pub fn is_standby(pid: u32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/comm"))

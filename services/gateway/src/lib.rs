@@ -46,7 +46,7 @@ pub mod zconfig;
 
 use aerobat_bus::{AnySubscriber, Bus, EventLoop, Publisher, Wake};
 use aerobat_messages::*;
-use aerobat_nodes::config::GatewayConfig;
+use aerobat_nodes::config::{ClockMode, GatewayConfig};
 use aerobat_runtime::{Health, RuntimeError, ServiceArgs};
 use mocap::NetMocap;
 use net::{Answer, Command, Net, Outgoing};
@@ -166,6 +166,15 @@ pub fn run(args: &ServiceArgs) -> Result<(), RuntimeError> {
     let waitset = service.bus.waitset()?;
     let mut lp = EventLoop::new(&waitset);
     let tick = lp.every(DRAIN_PERIOD)?;
+    // not with mocap_in: the poses feed the estimator, so that path is part of the flight
+    let realtime = service.config().stack.clock == ClockMode::Realtime;
+    if cfg.idle_priority && realtime && !cfg.mocap_in {
+        // before Zenoh starts its threads, which inherit it
+        match aerobat_runtime::set_idle_priority() {
+            Ok(()) => tracing::info!("idle scheduling (SCHED_IDLE): the flight stack comes first"),
+            Err(e) => tracing::warn!("no idle scheduling ({e}): normal scheduling"),
+        }
+    }
     let mut gw = Gateway::open(&service.bus, &cfg, &vehicle)?;
     tracing::info!(
         vehicle,

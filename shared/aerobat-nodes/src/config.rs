@@ -301,6 +301,12 @@ pub struct GatewayConfig {
     /// A network pose taken longer than this before it arrived is refused and counted
     /// (as is one from the future: taken after it was sent), ms.
     pub mocap_max_age_ms: f64,
+    /// Run the gateway under `SCHED_IDLE` in real time (default true): every process of
+    /// the flight stack then takes a core from it at once, so its Zenoh threads never
+    /// delay a 1 kHz tick; it runs in the time they leave. Lock-step ignores it (no
+    /// wall-clock deadline to protect; a busy lock-step loop would starve the gateway), and
+    /// so does `mocap_in` (the poses feed the estimator: that path is part of the flight).
+    pub idle_priority: bool,
 }
 
 impl Default for GatewayConfig {
@@ -316,6 +322,7 @@ impl Default for GatewayConfig {
             queue: 256,
             mocap_in: false,
             mocap_max_age_ms: 100.0,
+            idle_priority: true,
         }
     }
 }

@@ -258,6 +258,24 @@ pub fn set_fifo_priority(priority: u8) -> Result<(), std::io::Error> {
     }
 }
 
+/// Puts every thread of this process (and so the threads it starts later) under
+/// `SCHED_IDLE`: it runs only on a core that no other process wants. Needs no privilege
+/// (it lowers the priority); the error is the operating system's, for the first thread
+/// that refused.
+pub fn set_idle_priority() -> Result<(), std::io::Error> {
+    let param = libc::sched_param { sched_priority: 0 };
+    for task in std::fs::read_dir("/proc/self/task")? {
+        let Some(tid) = task?.file_name().to_str().and_then(|t| t.parse::<i32>().ok()) else {
+            continue;
+        };
+        // SAFETY: sched_setscheduler reads the valid sched_param; tid is one of ours.
+        if unsafe { libc::sched_setscheduler(tid, libc::SCHED_IDLE, &param) } != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
 /// Logging to stderr with `RUST_LOG` (default `info`); a second call does nothing.
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
