@@ -650,7 +650,7 @@ mod search;
 #[cfg(feature = "optimiser")]
 mod sqp;
 
-#[cfg(test)]
+#[cfg(all(test, feature = "optimiser"))]
 mod tests {
     use super::*;
 
