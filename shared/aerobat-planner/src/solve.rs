@@ -119,6 +119,21 @@ pub fn solve_axes(
     out
 }
 
+/// [`solve_axes`] with each segment's coefficients handed to `each` (as
+/// [`System::coefficients_each`]) instead of collected.
+pub fn solve_axes_each(
+    times: &[f64],
+    mask: &[FixedMask],
+    known: &[f64],
+    nrhs: usize,
+    each: impl FnMut(usize, &[[f64; NCOEF]]),
+) -> Result<(), SolveFailure> {
+    let sys = System::new(times, mask, known, nrhs)?;
+    let out = sys.coefficients_each(each);
+    sys.recycle();
+    out
+}
+
 thread_local! {
     /// Factor storage kept between solves on this thread (see [`BandMatrix::zeros_in`]).
     static STORAGE: std::cell::RefCell<Storage> = std::cell::RefCell::new(Storage::default());
@@ -131,6 +146,22 @@ struct Storage {
     band: BandStorage,
     /// Of the specialised elimination.
     block: BlockLu,
+    /// The arrays of the last [`System`] recycled.
+    arrays: Arrays,
+}
+
+/// The heap arrays of a [`System`] (its fields of the same names), kept between solves:
+/// a solve then allocates nothing but its result, so large paths do not fault fresh
+/// pages in on every call.
+#[derive(Default)]
+struct Arrays {
+    times: Vec<f64>,
+    mask: Vec<FixedMask>,
+    tpow: Vec<f64>,
+    spow: Vec<f64>,
+    col_start: Vec<usize>,
+    values: Vec<f64>,
+    row_weight: Vec<f64>,
 }
 
 /// `x^1 .. x^4` as `powi` computes them (binary powering: `x^3 = x * x^2`,
@@ -237,9 +268,10 @@ impl System {
         let nnode = nseg + 1;
         debug_assert_eq!(mask.len(), nnode);
         debug_assert_eq!(known.len(), nnode * 5 * nrhs);
-        let mut col_start = Vec::with_capacity(nnode + 1);
-        col_start.push(0usize);
-        let mut spow = Vec::with_capacity(nnode * 5);
+        let mut a = STORAGE.with(|s| std::mem::take(&mut s.borrow_mut().arrays));
+        a.col_start.clear();
+        a.col_start.push(0usize);
+        a.spow.clear();
         for j in 0..nnode {
             let interior = j > 0 && j < nnode - 1;
             let free = if interior {
@@ -247,7 +279,7 @@ impl System {
             } else {
                 0
             };
-            col_start.push(col_start[j] + free);
+            a.col_start.push(a.col_start[j] + free);
             let h = if interior {
                 0.5 * (times[j - 1] + times[j])
             } else {
@@ -255,22 +287,31 @@ impl System {
             };
             let mut p = powers4(h);
             p[0] = h; // the scale itself (m = 0 is never a power used below)
-            spow.extend_from_slice(&p);
+            a.spow.extend_from_slice(&p);
         }
-        let mut tpow = Vec::with_capacity(nseg * 5);
+        a.tpow.clear();
         for &t in times {
-            tpow.extend_from_slice(&powers4(t));
+            a.tpow.extend_from_slice(&powers4(t));
         }
+        let refill = |v: &mut Vec<_>, from: &[_]| {
+            v.clear();
+            v.extend_from_slice(from);
+        };
+        refill(&mut a.times, times);
+        a.mask.clear();
+        a.mask.extend_from_slice(mask);
+        refill(&mut a.values, known);
+        a.row_weight.clear();
         Self {
             nrhs,
-            times: times.to_vec(),
-            mask: mask.to_vec(),
-            tpow,
-            spow,
-            col_start,
-            values: known.to_vec(),
+            times: a.times,
+            mask: a.mask,
+            tpow: a.tpow,
+            spow: a.spow,
+            col_start: a.col_start,
+            values: a.values,
             factors: Factors::None,
-            row_weight: Vec::new(),
+            row_weight: a.row_weight,
         }
     }
 
@@ -407,14 +448,24 @@ impl System {
 
     /// Returns the factor storage to this thread's pool for the next solve.
     pub fn recycle(self) {
-        match self.factors {
-            Factors::None => {}
-            Factors::Band(band) => {
-                let storage = band.into_storage();
-                STORAGE.with(|s| s.borrow_mut().band = storage);
+        let arrays = Arrays {
+            times: self.times,
+            mask: self.mask,
+            tpow: self.tpow,
+            spow: self.spow,
+            col_start: self.col_start,
+            values: self.values,
+            row_weight: self.row_weight,
+        };
+        STORAGE.with(|s| {
+            let mut s = s.borrow_mut();
+            s.arrays = arrays;
+            match self.factors {
+                Factors::None => {}
+                Factors::Band(band) => s.band = band.into_storage(),
+                Factors::Block(lu) => s.block = lu,
             }
-            Factors::Block(lu) => STORAGE.with(|s| s.borrow_mut().block = lu),
-        }
+        });
     }
 
     /// Node values (SI), `[(node * 5 + m) * nrhs + axis]`: position and derivatives 1-4.
@@ -484,13 +535,24 @@ impl System {
 
     /// Per segment, per axis, the 10 monomial coefficients in normalised time.
     pub fn coefficients(&self) -> Result<Vec<[f64; NCOEF]>, SolveFailure> {
+        let mut out = Vec::with_capacity(self.times.len() * self.nrhs);
+        self.coefficients_each(|_, c| out.extend_from_slice(c))?;
+        Ok(out)
+    }
+
+    /// [`System::coefficients`] handed to `each` one segment at a time, in order: the
+    /// segment's index and its axes' coefficients (`NotFinite` is known only at the end).
+    pub fn coefficients_each(
+        &self,
+        mut each: impl FnMut(usize, &[[f64; NCOEF]]),
+    ) -> Result<(), SolveFailure> {
         let nrhs = self.nrhs;
-        let nseg = self.times.len();
-        let mut out = vec![[0.0; NCOEF]; nseg * nrhs];
+        let mut c = [[0.0; NCOEF]; 4];
+        let mut wide = vec![[0.0; NCOEF]; if nrhs > 4 { nrhs } else { 0 }];
         let mut finite = true;
-        for (s, c) in out.chunks_exact_mut(nrhs.max(1)).enumerate() {
+        for (s, &t) in self.times.iter().enumerate() {
             let v = &self.values[s * 5 * nrhs..(s + 2) * 5 * nrhs];
-            let t = self.times[s];
+            let c = if nrhs > 4 { &mut wide[..] } else { &mut c[..nrhs] };
             finite &= match nrhs {
                 1 => segment_coefficients::<1>(t, v, 0, nrhs, c),
                 3 => segment_coefficients::<3>(t, v, 0, nrhs, c),
@@ -499,9 +561,10 @@ impl System {
                     f & segment_coefficients::<1>(t, v, ax, nrhs, &mut c[ax..])
                 }),
             };
+            each(s, c);
         }
         if finite {
-            Ok(out)
+            Ok(())
         } else {
             Err(SolveFailure::NotFinite)
         }

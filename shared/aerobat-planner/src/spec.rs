@@ -1,6 +1,7 @@
 //! Waypoints and their constraints (Sec. IV, IV.B), validated into a [`PathSpec`].
 
-use crate::solve::{solve_axes, FixedMask, SolveFailure, ALL_FIXED};
+use crate::poly::NCOEF;
+use crate::solve::{solve_axes, solve_axes_each, FixedMask, SolveFailure, ALL_FIXED};
 use crate::trajectory::{Segment, Trajectory};
 use crate::PlanError;
 use aerobat_math::{Quat, Vec3};
@@ -277,9 +278,21 @@ impl PathSpec {
             SolveFailure::NotFinite => PlanError::NotFinite,
         };
         let interior_free = mask[1..nnode - 1].iter().all(|&m| m == 0);
-        let coeffs = if interior_free {
-            // one elimination for x, y, z and yaw
-            solve_axes(times, &mask, &known, 4).map_err(map_err)?
+        let mut segments = Vec::with_capacity(nseg);
+        let mut start = 0.0;
+        let mut push = |s: usize, coeffs: [[f64; NCOEF]; 4]| {
+            segments.push(Segment {
+                start,
+                duration: times[s],
+                coeffs,
+                sigma: self.sigma[s],
+            });
+            start += times[s];
+        };
+        if interior_free {
+            // one elimination for x, y, z and yaw, straight into the segments
+            solve_axes_each(times, &mask, &known, 4, |s, c| push(s, [c[0], c[1], c[2], c[3]]))
+                .map_err(map_err)?;
         } else {
             // x, y, z share the fixed structure; yaw is free at interior nodes
             let mut k3 = vec![0.0; nnode * 5 * 3];
@@ -293,28 +306,9 @@ impl PathSpec {
             ymask[nnode - 1] = ALL_FIXED;
             let c3 = solve_axes(times, &mask, &k3, 3).map_err(map_err)?;
             let cy = solve_axes(times, &ymask, &ky, 1).map_err(map_err)?;
-            let mut c = Vec::with_capacity(nseg * 4);
             for s in 0..nseg {
-                c.extend_from_slice(&c3[s * 3..s * 3 + 3]);
-                c.push(cy[s]);
+                push(s, [c3[s * 3], c3[s * 3 + 1], c3[s * 3 + 2], cy[s]]);
             }
-            c
-        };
-        let mut segments = Vec::with_capacity(nseg);
-        let mut start = 0.0;
-        for s in 0..nseg {
-            segments.push(Segment {
-                start,
-                duration: times[s],
-                coeffs: [
-                    coeffs[s * 4],
-                    coeffs[s * 4 + 1],
-                    coeffs[s * 4 + 2],
-                    coeffs[s * 4 + 3],
-                ],
-                sigma: self.sigma[s],
-            });
-            start += times[s];
         }
         let tr = Trajectory { segments };
         self.check_sigma_switches(&tr)?;
