@@ -150,17 +150,25 @@ struct Storage {
     arrays: Arrays,
 }
 
-/// The heap arrays of a [`System`] (its fields of the same names), kept between solves:
+/// The heap arrays of a [`System`], kept between solves:
 /// a solve then allocates nothing but its result, so large paths do not fault fresh
 /// pages in on every call.
 #[derive(Default)]
 struct Arrays {
+    /// Segment durations, s.
     times: Vec<f64>,
+    /// Fixed-derivative bits per node, as given.
     mask: Vec<FixedMask>,
+    /// `times[s]` to the powers 0..=4 (as `powi` computes them), at `tpow[s * 5 + m]`.
     tpow: Vec<f64>,
+    /// Node time scale `h_j` (s) to the powers 0..=4, at `spow[j * 5 + m]`.
     spow: Vec<f64>,
+    /// Per node, the first unknown (and row) of the node.
     col_start: Vec<usize>,
+    /// Node values (SI), `values[(node * 5 + m) * nrhs + axis]`, solved where unknown.
     values: Vec<f64>,
+    /// Per row: the equilibration factor (the row's weight relative to the physical
+    /// continuity residual is this times `h^k`).
     row_weight: Vec<f64>,
 }
 
@@ -195,23 +203,10 @@ enum Factors {
 pub struct System {
     /// Number of axes (right-hand sides).
     nrhs: usize,
-    /// Segment durations, s.
-    times: Vec<f64>,
-    /// Fixed-derivative bits per node, as given.
-    mask: Vec<FixedMask>,
-    /// `times[s]` to the powers 0..=4 (as `powi` computes them), at `tpow[s * 5 + m]`.
-    tpow: Vec<f64>,
-    /// Node time scale `h_j` (s) to the powers 0..=4, at `spow[j * 5 + m]`.
-    spow: Vec<f64>,
-    /// Per node, the first unknown (and row) of the node.
-    col_start: Vec<usize>,
-    /// Node values (SI), `values[(node * 5 + m) * nrhs + axis]`, solved where unknown.
-    values: Vec<f64>,
+    /// The durations, scales, values and row weights (heap storage kept between solves).
+    a: Arrays,
     /// Factors of the equilibrated system.
     factors: Factors,
-    /// Per row: the equilibration factor (the row's weight relative to the physical
-    /// continuity residual is this times `h^k`).
-    row_weight: Vec<f64>,
 }
 
 impl System {
@@ -242,7 +237,7 @@ impl System {
     ) -> Result<Self, SolveFailure> {
         let mut sys = Self::unsolved(times, mask, known, nrhs);
         let nnode = times.len() + 1;
-        if sys.col_start[nnode] == 0 {
+        if sys.a.col_start[nnode] == 0 {
             return Ok(sys);
         }
         let all_free = mask[1..nnode - 1].iter().all(|&m| m & ALL_FIXED == 0);
@@ -253,7 +248,7 @@ impl System {
             _ => sys.solve_band(known),
         };
         res.map_err(|k| {
-            let cs = &sys.col_start;
+            let cs = &sys.a.col_start;
             let node = (1..nnode).find(|&j| cs[j + 1] > k).unwrap_or(1);
             SolveFailure::Singular { node }
         })?;
@@ -304,42 +299,36 @@ impl System {
         a.row_weight.clear();
         Self {
             nrhs,
-            times: a.times,
-            mask: a.mask,
-            tpow: a.tpow,
-            spow: a.spow,
-            col_start: a.col_start,
-            values: a.values,
+            a,
             factors: Factors::None,
-            row_weight: a.row_weight,
         }
     }
 
     /// Column of derivative `m` (1..=4) of node `j`, if it is an unknown.
     #[inline]
     fn col(&self, j: usize, m: usize) -> Option<usize> {
-        let nnode = self.times.len() + 1;
-        if j == 0 || j + 1 == nnode || self.mask[j] & (1 << (m - 1)) != 0 {
+        let nnode = self.a.times.len() + 1;
+        if j == 0 || j + 1 == nnode || self.a.mask[j] & (1 << (m - 1)) != 0 {
             return None;
         }
-        let below = (self.mask[j] & ((1u8 << (m - 1)) - 1)).count_ones() as usize;
-        Some(self.col_start[j] + (m - 1) - below)
+        let below = (self.a.mask[j] & ((1u8 << (m - 1)) - 1)).count_ones() as usize;
+        Some(self.a.col_start[j] + (m - 1) - below)
     }
 
     /// Every interior node has four unknowns: the specialised elimination
     /// ([`crate::block`]) on the rows of [`BlockAssembly`]. Returns the singular row.
     fn solve_block<const R: usize>(&mut self, known: &[f64]) -> Result<(), usize> {
         debug_assert_eq!(self.nrhs, R);
-        let nnode = self.times.len() + 1;
+        let nnode = self.a.times.len() + 1;
         let asm = BlockAssembly {
-            times: &self.times,
-            tpow: &self.tpow,
-            spow: &self.spow,
+            times: &self.a.times,
+            tpow: &self.a.tpow,
+            spow: &self.a.spow,
             known,
         };
         let mut lu = STORAGE.with(|s| std::mem::take(&mut s.borrow_mut().block));
         let assemble = |blk: usize, rows: &mut NodeRows<R>| asm.node(blk + 1, rows);
-        let res = lu.factor_solve::<R>(nnode - 2, assemble, &mut self.row_weight);
+        let res = lu.factor_solve::<R>(nnode - 2, assemble, &mut self.a.row_weight);
         if let Err(SingularAt(k)) = res {
             STORAGE.with(|s| s.borrow_mut().block = lu);
             return Err(k);
@@ -349,9 +338,9 @@ impl System {
             for m in 1..=4 {
                 let k = (j - 1) * NB + m - 1;
                 let xs = &x[k * R..(k + 1) * R];
-                let v = &mut self.values[(j * 5 + m) * R..(j * 5 + m + 1) * R];
+                let v = &mut self.a.values[(j * 5 + m) * R..(j * 5 + m + 1) * R];
                 for (v, x) in v.iter_mut().zip(xs) {
-                    *v = x / self.spow[j * 5 + m];
+                    *v = x / self.a.spow[j * 5 + m];
                 }
             }
         }
@@ -363,9 +352,9 @@ impl System {
     /// Returns the singular row.
     fn solve_band(&mut self, known: &[f64]) -> Result<(), usize> {
         let nrhs = self.nrhs;
-        let nnode = self.times.len() + 1;
+        let nnode = self.a.times.len() + 1;
         let b = basis();
-        let cs = &self.col_start;
+        let cs = &self.a.col_start;
         let nunk = cs[nnode];
         // Bandwidths from the structure: rows of node j touch columns of nodes j-1..=j+1.
         let (mut kl, mut ku) = (0usize, 0usize);
@@ -382,11 +371,11 @@ impl System {
         let storage = STORAGE.with(|s| std::mem::take(&mut s.borrow_mut().band));
         let mut a = BandMatrix::zeros_in(nunk, kl, ku, storage);
         let mut rhs = vec![0.0; nunk * nrhs];
-        let times = &self.times;
+        let times = &self.a.times;
         for j in 1..nnode - 1 {
-            let (orders, nkeep) = kept_orders(self.mask[j]);
+            let (orders, nkeep) = kept_orders(self.a.mask[j]);
             debug_assert_eq!(nkeep, cs[j + 1] - cs[j]);
-            let (tl, tr, h) = (times[j - 1], times[j], self.spow[j * 5]);
+            let (tl, tr, h) = (times[j - 1], times[j], self.a.spow[j * 5]);
             for (row_in_node, &k) in orders[..nkeep].iter().enumerate() {
                 let row = cs[j] + row_in_node;
                 let (gl, gr) = (&b.g1[k - 5], &b.g0[k - 5]);
@@ -394,7 +383,7 @@ impl System {
                 let wr = -powers5to8(h / tr)[k - 5];
                 // contributions: (segment weight, G row, segment, left node, right node)
                 for (w, g, seg, nl, nr) in [(wl, gl, j - 1, j - 1, j), (wr, gr, j, j, j + 1)] {
-                    let tp = &self.tpow[seg * 5..seg * 5 + 5];
+                    let tp = &self.a.tpow[seg * 5..seg * 5 + 5];
                     let mut last = row;
                     for v in 0..NCOEF {
                         let (node, m) = if v < 5 { (nl, v) } else { (nr, v - 5) };
@@ -405,7 +394,7 @@ impl System {
                         match if m == 0 { None } else { self.col(node, m) } {
                             Some(c) => {
                                 // within the band by construction of kl, ku above
-                                a.add_in_band(row, c, coef / self.spow[node * 5 + m]);
+                                a.add_in_band(row, c, coef / self.a.spow[node * 5 + m]);
                                 last = last.max(c);
                             }
                             None => {
@@ -422,7 +411,7 @@ impl System {
         }
         // Rows of nodes with very uneven neighbouring durations differ in scale by
         // (h / T)^8; equilibrate so the pivot test is relative to each row.
-        self.row_weight = a.equilibrate_rows(&mut rhs, nrhs);
+        self.a.row_weight = a.equilibrate_rows(&mut rhs, nrhs);
         if let Err(e) = a.solve_in_place(&mut rhs, nrhs) {
             STORAGE.with(|s| s.borrow_mut().band = a.into_storage());
             return Err(e.0);
@@ -431,7 +420,7 @@ impl System {
             for m in 1..=4 {
                 if let Some(c) = self.col(j, m) {
                     for ax in 0..nrhs {
-                        self.values[(j * 5 + m) * nrhs + ax] = rhs[c * nrhs + ax] / self.spow[j * 5 + m];
+                        self.a.values[(j * 5 + m) * nrhs + ax] = rhs[c * nrhs + ax] / self.a.spow[j * 5 + m];
                     }
                 }
             }
@@ -448,18 +437,9 @@ impl System {
 
     /// Returns the factor storage to this thread's pool for the next solve.
     pub fn recycle(self) {
-        let arrays = Arrays {
-            times: self.times,
-            mask: self.mask,
-            tpow: self.tpow,
-            spow: self.spow,
-            col_start: self.col_start,
-            values: self.values,
-            row_weight: self.row_weight,
-        };
         STORAGE.with(|s| {
             let mut s = s.borrow_mut();
-            s.arrays = arrays;
+            s.arrays = self.a;
             match self.factors {
                 Factors::None => {}
                 Factors::Band(band) => s.band = band.into_storage(),
@@ -470,7 +450,7 @@ impl System {
 
     /// Node values (SI), `[(node * 5 + m) * nrhs + axis]`: position and derivatives 1-4.
     pub fn values(&self) -> &[f64] {
-        &self.values
+        &self.a.values
     }
 
     /// Number of axes (right-hand sides).
@@ -486,32 +466,32 @@ impl System {
     /// nodes of `seg` depend on `t_seg`.
     pub fn value_sensitivity(&self, seg: usize, out: &mut Vec<f64>) {
         let nrhs = self.nrhs;
-        let nnode = self.times.len() + 1;
+        let nnode = self.a.times.len() + 1;
         out.clear();
         out.resize(nnode * 5 * nrhs, 0.0);
         if let Factors::None = self.factors {
             return;
         }
         let b = basis();
-        let nunk = self.col_start[nnode];
+        let nunk = self.a.col_start[nnode];
         let mut rhs = vec![0.0; nunk * nrhs];
-        let t = self.times[seg];
+        let t = self.a.times[seg];
         // rows of node `seg` (segment on its right: G0 forms, sign -) and of node `seg + 1`
         // (segment on its left: G1 forms, sign +)
         for (node, sign, g) in [(seg, -1.0, &b.g0), (seg + 1, 1.0, &b.g1)] {
-            let (orders, _) = kept_orders(self.mask[node]);
-            for row in self.col_start[node]..self.col_start[node + 1] {
-                let k = orders[row - self.col_start[node]];
+            let (orders, _) = kept_orders(self.a.mask[node]);
+            for row in self.a.col_start[node]..self.a.col_start[node + 1] {
+                let k = orders[row - self.a.col_start[node]];
                 let tk = t.powi(k as i32);
-                let weight = self.row_weight[row] * self.spow[node * 5].powi(k as i32);
+                let weight = self.a.row_weight[row] * self.a.spow[node * 5].powi(k as i32);
                 let gk = &g[k - 5];
                 for ax in 0..nrhs {
                     // d/dln t of sum_v G[v] t^(m_v - k) value_v = sum_v G[v] (m_v - k) t^(m_v - k) value_v
                     let mut acc = 0.0;
                     for v in 0..NCOEF {
                         let (nd, m) = if v < 5 { (seg, v) } else { (seg + 1, v - 5) };
-                        let val = self.values[(nd * 5 + m) * nrhs + ax];
-                        acc += gk[v] * (m as f64 - k as f64) * self.tpow[seg * 5 + m] / tk * val;
+                        let val = self.a.values[(nd * 5 + m) * nrhs + ax];
+                        acc += gk[v] * (m as f64 - k as f64) * self.a.tpow[seg * 5 + m] / tk * val;
                     }
                     rhs[row * nrhs + ax] = -weight * sign * acc;
                 }
@@ -526,7 +506,7 @@ impl System {
             for m in 1..=4 {
                 if let Some(c) = self.col(j, m) {
                     for ax in 0..nrhs {
-                        out[(j * 5 + m) * nrhs + ax] = rhs[c * nrhs + ax] / self.spow[j * 5 + m];
+                        out[(j * 5 + m) * nrhs + ax] = rhs[c * nrhs + ax] / self.a.spow[j * 5 + m];
                     }
                 }
             }
@@ -535,7 +515,7 @@ impl System {
 
     /// Per segment, per axis, the 10 monomial coefficients in normalised time.
     pub fn coefficients(&self) -> Result<Vec<[f64; NCOEF]>, SolveFailure> {
-        let mut out = Vec::with_capacity(self.times.len() * self.nrhs);
+        let mut out = Vec::with_capacity(self.a.times.len() * self.nrhs);
         self.coefficients_each(|_, c| out.extend_from_slice(c))?;
         Ok(out)
     }
@@ -550,8 +530,8 @@ impl System {
         let mut c = [[0.0; NCOEF]; 4];
         let mut wide = vec![[0.0; NCOEF]; if nrhs > 4 { nrhs } else { 0 }];
         let mut finite = true;
-        for (s, &t) in self.times.iter().enumerate() {
-            let v = &self.values[s * 5 * nrhs..(s + 2) * 5 * nrhs];
+        for (s, &t) in self.a.times.iter().enumerate() {
+            let v = &self.a.values[s * 5 * nrhs..(s + 2) * 5 * nrhs];
             let c = if nrhs > 4 { &mut wide[..] } else { &mut c[..nrhs] };
             finite &= match nrhs {
                 1 => segment_coefficients::<1>(t, v, 0, nrhs, c),
