@@ -51,13 +51,29 @@ fn fly(root: &Path, out: &Path, summary: &Path) -> std::process::Output {
     fly_command(root, out, summary).output().unwrap()
 }
 
+/// The stack log beside recording `out` without the recorder's lines (`path=`): the
+/// last 80 lines of what the bridge asked the firmware and what came back, for a
+/// failure's message.
+fn bridge_log(out: &Path) -> String {
+    let mut log = out.as_os_str().to_owned();
+    log.push(".log");
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.contains("path=")).collect();
+    let tail = &lines[lines.len().saturating_sub(80)..];
+    format!("stack log ({}):\n{}", log.to_string_lossy(), tail.join("\n"))
+}
+
 /// The flight's assertions (the summary's tracking, landing, crashes and failsafes; the
 /// sim's truth at both waypoints and on the ground; the firmware's own armed and
 /// failsafe state from MSP in the recording), on `fly`'s output.
 fn assert_flown(run: &std::process::Output, out: &Path, summary: &Path) {
     let stdout = String::from_utf8_lossy(&run.stdout);
     let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(run.status.success(), "fly failed:\n{stdout}\n{stderr}");
+    assert!(
+        run.status.success(),
+        "fly failed:\n{stdout}\n{stderr}\n{}",
+        bridge_log(out)
+    );
     let s: serde_json::Value = serde_json::from_slice(&std::fs::read(summary).unwrap()).unwrap();
 
     // the plan was tracked within 0.3 m, the vehicle landed without a crash and no
@@ -186,7 +202,11 @@ fn betaflight_sitl_killed_mid_flight_stops_the_flight_with_its_exit_status_and_k
     if !sent {
         let _ = child.kill();
         let _ = child.wait();
-        panic!("the mission was never sent:\n{}", reader.join().unwrap());
+        panic!(
+            "the mission was never sent:\n{}\n{}",
+            reader.join().unwrap(),
+            bridge_log(&out)
+        );
     }
     std::thread::sleep(std::time::Duration::from_secs(3));
     // WHEN the firmware process (fly's child) is killed with SIGKILL

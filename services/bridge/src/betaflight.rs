@@ -535,6 +535,14 @@ impl Io {
         self.configure_tries += 1;
         match self.write_settings() {
             Ok(()) => self.disconnect("settings saved: the flight controller reboots"),
+            Err(e) if self.configure_tries < 2 => {
+                // `exit` leaves a CLI that may have opened after all (a firmware that
+                // answered late), so that the next link speaks MSP; it reboots it
+                if let Some(p) = self.port.as_mut() {
+                    let _ = p.stream.write_all(b"exit\r\n");
+                }
+                self.disconnect(&format!("writing the settings failed ({e}): trying again"));
+            }
             Err(e) => {
                 self.link = Link::Refused;
                 self.reason = format!("writing the settings failed: {e}");
@@ -544,38 +552,26 @@ impl Io {
     }
 
     /// The profile's CLI script, then `save` (blocking; only before a flight: the
-    /// bridge does not arm an unconfigured flight controller).
+    /// bridge does not arm an unconfigured flight controller). Each line waits for the
+    /// CLI's prompt before the next is sent: a firmware slow to answer (a loaded host, a
+    /// boot still under way) is waited for instead of having lines lost.
     fn write_settings(&mut self) -> Result<(), String> {
         tracing::info!(
             "writing the Betaflight settings over the CLI (then save: the flight controller reboots)"
         );
         let lines = self.cfg.profile.cli_script();
         let s = &mut self.port.as_mut().ok_or("no link")?.stream;
-        let mut talk = |text: &str, wait_ms: u64| -> Result<String, String> {
-            s.write_all(text.as_bytes())
-                .map_err(|e| format!("CLI write: {e}"))?;
-            std::thread::sleep(Duration::from_millis(wait_ms));
-            let mut out = Vec::new();
-            let mut buf = [0u8; 1024];
-            loop {
-                match s.read(&mut buf) {
-                    Ok(0) => break,
-                    Ok(n) => out.extend_from_slice(&buf[..n]),
-                    Err(_) => break,
-                }
-            }
-            Ok(String::from_utf8_lossy(&out).into_owned())
-        };
-        talk("#", 300)?;
-        talk("\r\n", 100)?; // the first CLI line after `#` is otherwise lost
+        // the banner ends with the first prompt; an empty line would get no answer
+        cli_exchange(s, "#", &[CLI_PROMPT], CLI_ENTER)
+            .map_err(|e| format!("the flight controller did not enter its CLI: {e}"))?;
         for l in &lines {
-            let out = talk(&format!("{l}\r\n"), 40)?;
+            let out = cli_exchange(s, &format!("{l}\r\n"), &[CLI_PROMPT], CLI_LINE)?;
             if out.contains("###ERROR") {
                 return Err(format!("`{l}`: {}", out.trim()));
             }
         }
-        let out = talk("save\r\n", 200)?;
-        // what the firmware answered (`Saving`, then it reboots): the one trace of a save
+        let out = cli_exchange(s, "save\r\n", &["Rebooting", CLOSED], CLI_SAVE)?;
+        // what the firmware answered (`saving`, then it reboots): the one trace of a save
         // that did not take, when the craft name is still not the marker afterwards
         tracing::info!("CLI `save`: {:?}", out.trim());
         Ok(())
@@ -794,6 +790,54 @@ impl Io {
 /// non-blocking mode says `WouldBlock`, a serial port with a zero timeout `TimedOut`).
 fn would_block(e: &std::io::Error) -> bool {
     matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut)
+}
+
+/// The prompt Betaflight's CLI prints when it is ready for the next line (`cliPrompt`).
+const CLI_PROMPT: &str = "\r\n# ";
+/// What [`cli_exchange`] reports when the far end closed the link.
+const CLOSED: &str = "[link closed]";
+/// How long the CLI may take to open after `#`, to answer a line, to save.
+const CLI_ENTER: Duration = Duration::from_secs(3);
+const CLI_LINE: Duration = Duration::from_secs(2);
+const CLI_SAVE: Duration = Duration::from_secs(5);
+
+/// Send `text` to a CLI, then read until what came back holds one of `until` (a closed
+/// link counts as [`CLOSED`]); the answer, or an error naming the line, the wait and
+/// what did come back.
+fn cli_exchange(
+    s: &mut Box<dyn ReadWrite + Send>,
+    text: &str,
+    until: &[&str],
+    timeout: Duration,
+) -> Result<String, String> {
+    s.write_all(text.as_bytes())
+        .map_err(|e| format!("CLI write of {:?}: {e}", text.trim()))?;
+    let since = std::time::Instant::now();
+    let mut out = Vec::new();
+    let mut buf = [0u8; 1024];
+    loop {
+        match s.read(&mut buf) {
+            Ok(0) => out.extend_from_slice(CLOSED.as_bytes()),
+            Ok(n) => out.extend_from_slice(&buf[..n]),
+            Err(e) if would_block(&e) || e.kind() == ErrorKind::Interrupted => {}
+            Err(_) => out.extend_from_slice(CLOSED.as_bytes()),
+        }
+        let got = String::from_utf8_lossy(&out);
+        if until.iter().any(|u| got.contains(u)) {
+            return Ok(got.into_owned());
+        }
+        if got.contains(CLOSED) {
+            return Err(format!("the link closed after {:?}: got {got:?}", text.trim()));
+        }
+        if since.elapsed() > timeout {
+            return Err(format!(
+                "no answer to {:?} within {} s: got {got:?}",
+                text.trim(),
+                timeout.as_secs()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 /// The MSP byte stream: a TCP connection or a serial device, both never blocking.
