@@ -74,10 +74,15 @@ pub const ACTIVE_MARGIN: f64 = 0.2;
 const REFINE_STEPS: usize = 5;
 /// Bracket width (normalised time) at which Brent's maximiser stops
 /// ([`ThrustCheck::Continuous`]): the thrust error of a smooth maximum is then about
-/// `|f''| 1e-16` N (`f''` in N per unit `tau^2`), far below 1e-6 N. Closer than about
-/// 3e-8 the thrust differences near a maximum are rounding (1e-15 N) and parabolic steps
-/// no longer help, so a tighter tolerance only adds golden-section steps.
-const BRENT_XTOL: f64 = 1e-8;
+/// `|f''| 1e-12` N (`f''` in N per unit `tau^2`), far below 1e-6 N.
+const BRENT_XTOL: f64 = 1e-6;
+/// Brent also stops after a parabolic step shorter than this (normalised time) that
+/// moved the value by less than [`BRENT_VTOL`] (N): the parabola has converged on the
+/// maximum, and the remaining steps would only shrink the bracket around it.
+const BRENT_SETTLE_STEP: f64 = 1e-3;
+const BRENT_VTOL: f64 = 1e-10;
+/// A maximiser within this (normalised time) of its bracket's end is not interior.
+const EDGE: f64 = 1e-5;
 /// Most Brent iterations per extreme.
 const BRENT_MAX_ITER: usize = 100;
 /// A segment end where `||a + g||` is below this fraction of the scale of the `a + g`
@@ -627,8 +632,12 @@ fn hidden_peaks(
         let (a, c) = (taus[i], taus[i + 1]);
         let x = a + 0.381_966_011_250_105 * (c - a);
         let Some(fx) = neg(x) else { continue };
-        let window = (a + 1e3 * BRENT_XTOL, c - 1e3 * BRENT_XTOL);
-        let (tau, fb) = brent_min(&neg, a, c, (x, fx), Some(window));
+        if !parabola_peaks_inside((a, ga), (x, -fx), (c, gc)) {
+            continue;
+        }
+        let window = (a + EDGE, c - EDGE);
+        let seed = Some([(a, -ga), (c, -gc)]);
+        let (tau, fb) = brent_min(&neg, a, c, (x, fx), seed, Some(window));
         let val = -fb;
         let inside = tau > window.0 && tau < window.1;
         if !(inside && val > ga.max(gc)) {
@@ -656,6 +665,24 @@ fn hidden_peaks(
             out.extremes.push(e);
         }
     }
+}
+
+/// Whether the parabola through three points `(tau, g)` (`a < x < c`) is concave with its
+/// vertex strictly inside `(a, c)`: a monotone interval, or one curving upwards, has no
+/// peak for Brent's method to find at the sampling's scale.
+fn parabola_peaks_inside((a, ga): (f64, f64), (x, gx): (f64, f64), (c, gc): (f64, f64)) -> bool {
+    if gx > ga.max(gc) {
+        return true;
+    }
+    // divided differences: g = ga + s1 (t - a) + s2 (t - a) (t - x)
+    let s1 = (gx - ga) / (x - a);
+    let s2 = ((gc - gx) / (c - x) - s1) / (c - a);
+    if s2 >= 0.0 {
+        return false;
+    }
+    // g'(t) = s1 + s2 (2 t - a - x) = 0
+    let vertex = 0.5 * (a + x) - 0.5 * s1 / s2;
+    vertex > a && vertex < c
 }
 
 /// Records `e` as a candidate for the global extremes and the worst violation.
@@ -788,22 +815,24 @@ fn refine_brent(
         }
         (taus[i - 1], taus[i + 1])
     };
-    let x0 = if i == 0 || i + 1 == n {
+    let at = |j: usize| vals[j].map(|v| (taus[j], -sg * v[raw.motor]));
+    let (x0, seed) = if i == 0 || i + 1 == n {
         // start inside, the end value is kept as the best so far
         let x = a + 0.381_966_011_250_105 * (c - a);
-        match neg(x) {
-            Some(v) => (x, v),
-            None => return raw,
-        }
+        // (no shortcut here: a peak narrower than the sampling can sit next to a node,
+        // where the flatness inversion is steepest)
+        let Some(fx) = neg(x) else { return raw };
+        let other = if i == 0 { at(1) } else { at(n - 2) };
+        ((x, fx), other.map(|o| [(taus[i], -gi), o]))
     } else {
-        (taus[i], -gi)
+        ((taus[i], -gi), at(i - 1).zip(at(i + 1)).map(|(l, r)| [l, r]))
     };
-    let (bt, fb) = brent_min(&neg, a, c, x0, None);
+    let (bt, fb) = brent_min(&neg, a, c, x0, seed, None);
     let (tau, val) = if -fb > gi { (bt, -fb) } else { (taus[i], gi) };
     Extreme {
         tau,
         thrust: sg * val,
-        interior: tau > a + 1e3 * BRENT_XTOL && tau < c - 1e3 * BRENT_XTOL,
+        interior: tau > a + EDGE && tau < c - EDGE,
         ..raw
     }
 }
@@ -819,12 +848,19 @@ fn brent_min(
     mut a: f64,
     mut b: f64,
     (x0, f0): (f64, f64),
+    seed: Option<[(f64, f64); 2]>,
     window: Option<(f64, f64)>,
 ) -> (f64, f64) {
     const CGOLD: f64 = 0.381_966_011_250_105;
     let (mut x, mut w, mut v) = (x0, x0, x0);
     let (mut fx, mut fw, mut fv) = (f0, f0, f0);
     let (mut d, mut e) = (0.0f64, 0.0f64);
+    if let Some([p, q]) = seed {
+        // two more evaluated points: the first step can be parabolic at once
+        let (p, q) = if p.1 <= q.1 { (p, q) } else { (q, p) };
+        (w, fw, v, fv) = (p.0, p.1, q.0, q.1);
+        (d, e) = (b - a, b - a);
+    }
     for _ in 0..BRENT_MAX_ITER {
         let m = 0.5 * (a + b);
         let tol = 1e-12 * x.abs() + 0.25 * BRENT_XTOL;
@@ -869,6 +905,7 @@ fn brent_min(
             x - tol
         };
         let Some(fu) = f(u) else { break };
+        let settled = !golden && (u - x).abs() < BRENT_SETTLE_STEP && (fu - fx).abs() < BRENT_VTOL;
         if fu <= fx {
             if u < x {
                 b = x;
@@ -887,6 +924,9 @@ fn brent_min(
             } else if fu <= fv || v == x || v == w {
                 (v, fv) = (u, fu);
             }
+        }
+        if settled {
+            break;
         }
     }
     (x, fx)
