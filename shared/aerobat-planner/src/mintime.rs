@@ -18,7 +18,9 @@
 //! value is the continuous extreme, not a sample: the returned path re-checked 1000 times
 //! more densely stays within 1e-6 N of the bounds (`tests/continuous.rs`). Free-fall
 //! nodes (zero thrust, where `F / ||F||` is a removable singularity) are evaluated at
-//! their analytic limit, from the force polynomial with its root divided out; a vertical
+//! their analytic limit, from the force polynomial with its root divided out (where
+//! `||a + g||` is below `1e-4 g`; further out the plain force, whose direction the
+//! divided polynomial's dropped rounding residual would shift by up to 1e-6 N); a vertical
 //! force pointing down, where the attitude map of Eqs. 9-13 is singular, is evaluated on
 //! the held (non-flipping) attitude the controller flies there (details in `eval`).
 //! [`ThrustCheck::Sampled`] is the former check, kept for the reference flights.

@@ -81,6 +81,9 @@ const BRENT_XTOL: f64 = 1e-6;
 /// maximum, and the remaining steps would only shrink the bracket around it.
 const BRENT_SETTLE_STEP: f64 = 1e-3;
 const BRENT_VTOL: f64 = 1e-10;
+/// On a segment with a zero-thrust node divided out, `||a + g||` above this fraction of
+/// `g` is inverted from the plain force (its rounding is then below 1e-12 relative).
+const PLAIN_FORCE_REL: f64 = 1e-4;
 /// A maximiser within this (normalised time) of its bracket's end is not interior.
 const EDGE: f64 = 1e-5;
 /// Most Brent iterations per extreme.
@@ -130,6 +133,8 @@ struct SegTable {
     /// (zero-thrust nodes of multiplicities `k0`, `k1` divided out), `dir[k][axis][i]`:
     /// k-th physical time derivative, coefficient of `tau^i`.
     dir: [[[f64; NCOEF]; 3]; 3],
+    /// Whether `dir` has a zero-thrust node divided out (`k0 + k1 > 0`).
+    divided: bool,
 }
 
 /// Fast evaluation of the flat outputs of a trajectory (module docs).
@@ -137,6 +142,8 @@ struct SegTable {
 pub struct Tables {
     segs: Vec<SegTable>,
     check: ThrustCheck,
+    /// m/s^2, the `g` of `a + g`.
+    gravity: f64,
 }
 
 /// The polynomials `D_axis(tau)` of [`SegTable::dir`] (value only, coefficients in `tau`)
@@ -201,9 +208,9 @@ impl Tables {
                         scale *= inv;
                     }
                 }
-                let p = match check {
-                    ThrustCheck::Continuous => direction_polys(&d, gravity).0,
-                    ThrustCheck::Sampled => [[0.0; NCOEF]; 3],
+                let (p, (k0, k1)) = match check {
+                    ThrustCheck::Continuous => direction_polys(&d, gravity),
+                    ThrustCheck::Sampled => ([[0.0; NCOEF]; 3], (0, 0)),
                 };
                 let mut dir = [[[0.0; NCOEF]; 3]; 3];
                 for ax in 0..3 {
@@ -221,10 +228,11 @@ impl Tables {
                     sigma: s.sigma,
                     d,
                     dir,
+                    divided: k0 + k1 > 0,
                 }
             })
             .collect();
-        Self { segs, check }
+        Self { segs, check, gravity }
     }
 
     /// The force direction `D` (m/s^2) and its derivatives at `tau` on segment `seg`.
@@ -345,6 +353,17 @@ impl Tables {
         if dir.d.norm() < FREE_FALL_FRACTION * veh.gravity {
             // a zero of the thrust inside a segment, not at a node: no direction there
             return Err(FlatnessError::FreeFall(dir.d.norm() * veh.mass));
+        }
+        let force = fo.acc + Vec3::new(0.0, 0.0, self.gravity);
+        if self.segs[seg].divided && force.norm() >= PLAIN_FORCE_REL * self.gravity {
+            // away from the node the plain force is the more precise: the divided
+            // polynomial dropped the node's rounding residual, which shifts its direction
+            // by that residual over the distance to the node
+            dir = ForceDirection {
+                d: force,
+                d_dot: fo.jerk,
+                d_ddot: fo.snap,
+            };
         }
         match invert_along(&fo, &dir, veh) {
             Err(FlatnessError::Singular) => {
@@ -816,25 +835,41 @@ fn refine_brent(
         (taus[i - 1], taus[i + 1])
     };
     let at = |j: usize| vals[j].map(|v| (taus[j], -sg * v[raw.motor]));
+    let finish = |(bt, fb): (f64, f64)| {
+        let (tau, val) = if -fb > gi { (bt, -fb) } else { (taus[i], gi) };
+        Extreme {
+            tau,
+            thrust: sg * val,
+            interior: tau > a + EDGE && tau < c - EDGE,
+            ..raw
+        }
+    };
     let (x0, seed) = if i == 0 || i + 1 == n {
         // start inside, the end value is kept as the best so far
         let x = a + 0.381_966_011_250_105 * (c - a);
-        // (no shortcut here: a peak narrower than the sampling can sit next to a node,
-        // where the flatness inversion is steepest)
         let Some(fx) = neg(x) else { return raw };
-        let other = if i == 0 { at(1) } else { at(n - 2) };
-        ((x, fx), other.map(|o| [(taus[i], -gi), o]))
+        let Some(other) = (if i == 0 { at(1) } else { at(n - 2) }) else {
+            return raw;
+        };
+        let end = (taus[i], -gi);
+        // the end is the maximum when the thrust falls away from it at once and the
+        // samples show no interior peak; the first test is needed next to a free-fall
+        // node, where a peak can be narrower than the sampling (tests/continuous.rs)
+        let inward = taus[i] + if i == 0 { EDGE } else { -EDGE };
+        let Some(fin) = neg(inward) else { return raw };
+        if fin < end.1 {
+            // rising away from the end: a peak next to it, searched from there
+            return finish(brent_min(&neg, a, c, (inward, fin), Some([end, other]), None));
+        }
+        let (l, r) = if i == 0 { (end, other) } else { (other, end) };
+        if !parabola_peaks_inside((l.0, -l.1), (x, -fx), (r.0, -r.1)) {
+            return raw;
+        }
+        ((x, fx), Some([end, other]))
     } else {
         ((taus[i], -gi), at(i - 1).zip(at(i + 1)).map(|(l, r)| [l, r]))
     };
-    let (bt, fb) = brent_min(&neg, a, c, x0, seed, None);
-    let (tau, val) = if -fb > gi { (bt, -fb) } else { (taus[i], gi) };
-    Extreme {
-        tau,
-        thrust: sg * val,
-        interior: tau > a + EDGE && tau < c - EDGE,
-        ..raw
-    }
+    finish(brent_min(&neg, a, c, x0, seed, None))
 }
 
 /// Brent's `localmin` on `[a, b]` from the evaluated start `(x, f(x))`; returns the best
