@@ -68,12 +68,10 @@
 //! Each iteration solves the closed form about `n^2 / 2 + n + 5` times for `n` segments
 //! when the curvature is re-measured (`n` when it is reused), each solve costs `O(n)`:
 //! `O(n^3)` per iteration. The time, though, goes to evaluating motor thrusts (the
-//! inversion of Eqs. 2-4 at about 0.2 us a sample): every restoration step analyses the
-//! whole path (32 samples a segment and their refinement), and the model evaluates every
-//! constraint site once per segment. Measured on the 2-core machine
-//! (`examples/mintime_scaling.rs`, the bench's spiral, variable pitch): 10 segments in
-//! 0.11 s, 20 in 0.87 s, 50 in 10 s, 100 in 47 s, with 22-160 iterations (README
-//! Benchmarks). Linear cost per iteration would need sensitivities truncated where they
+//! inversion of Eqs. 2-4): every restoration step analyses the whole path (32 samples a
+//! segment, and the refinement of the extremes near a bound), and the model evaluates
+//! every constraint site once per segment. The wall time against segment count is in
+//! README, Benchmarks (`examples/mintime_scaling.rs`). Linear cost per iteration would need sensitivities truncated where they
 //! have decayed (the Jacobian of the constraints is dense in principle), a sparse QP and
 //! no dense eigenvalue clipping; it is not done.
 //!
