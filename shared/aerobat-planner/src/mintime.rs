@@ -14,7 +14,9 @@
 //! 10 ms before refinement). With the default [`ThrustCheck::Continuous`], every discrete
 //! local maximum / minimum of every motor within 20 % of the thrust window of a bound
 //! (and the global ones) is refined by Brent's method over its sampling bracket, and the
-//! intervals next to the bound are searched for peaks between samples, so the checked
+//! intervals next to the bound are searched for peaks between samples (in a report, also
+//! every interval whose end slopes show a turning point: a dip narrower than the
+//! sampling, far below the extremes), so the checked
 //! value is the continuous extreme, not a sample: the returned path re-checked 1000 times
 //! more densely stays within 1e-6 N of the bounds (`tests/continuous.rs`). Free-fall
 //! nodes (zero thrust, where `F / ||F||` is a removable singularity) are evaluated at

@@ -549,9 +549,15 @@ pub fn analyse_for(tab: &Tables, veh: &VehicleParams, n: usize, scope: Scope) ->
             }
         }
     }
+    let all_slopes = if scope == Scope::Report && tab.check == ThrustCheck::Continuous {
+        slopes(tab, veh, n, &all_vals, &all_taus)
+    } else {
+        Vec::new()
+    };
     for seg in 0..nseg {
         let vals = &all_vals[seg * n..(seg + 1) * n];
         let taus = &all_taus[seg * n..(seg + 1) * n];
+        let slopes = all_slopes.get(seg * n..(seg + 1) * n).unwrap_or(&[]);
         for m in 0..4 {
             for upper in [true, false] {
                 let sg = if upper { 1.0 } else { -1.0 };
@@ -599,7 +605,8 @@ pub fn analyse_for(tab: &Tables, veh: &VehicleParams, n: usize, scope: Scope) ->
                         Scope::Report => top[usize::from(!upper)],
                         Scope::Constraints => f64::INFINITY,
                     };
-                    hidden_peaks(tab, veh, &mut out, (seg, m, upper), top, taus, vals);
+                    let samples = Samples { taus, vals, slopes };
+                    hidden_peaks(tab, veh, &mut out, (seg, m, upper), top, samples);
                 }
             }
         }
@@ -632,12 +639,17 @@ fn hidden_peaks(
     out: &mut Analysis,
     (seg, motor, upper): (usize, usize, bool),
     top: f64,
-    taus: &[f64],
-    vals: &[Option<[f64; 4]>],
+    Samples { taus, vals, slopes }: Samples,
 ) {
     let b = Bounds::of(veh);
     let sg = if upper { 1.0 } else { -1.0 };
     let g = |i: usize| vals[i].map(|v| sg * v[motor]);
+    // `g` rises out of sample i and falls into sample i + 1: a peak between them,
+    // however far below the level
+    let turning = |i: usize| match (slopes.get(i), slopes.get(i + 1)) {
+        (Some(Some(l)), Some(Some(r))) => sg * l[motor] > 0.0 && sg * r[motor] < 0.0,
+        _ => false,
+    };
     let bound = if upper { b.hi } else { -b.lo };
     let level = (bound.min(top)) - RIPPLE_MARGIN * b.range();
     let neg = |tau: f64| tab.motor(seg, motor, tau, veh).map(|f| -sg * f);
@@ -645,13 +657,14 @@ fn hidden_peaks(
         let (Some(ga), Some(gc)) = (g(i), g(i + 1)) else {
             continue;
         };
-        if ga.max(gc) < level {
+        let turns = turning(i);
+        if ga.max(gc) < level && !turns {
             continue;
         }
         let (a, c) = (taus[i], taus[i + 1]);
         let x = a + 0.381_966_011_250_105 * (c - a);
         let Some(fx) = neg(x) else { continue };
-        if !parabola_peaks_inside((a, ga), (x, -fx), (c, gc)) {
+        if !turns && !parabola_peaks_inside((a, ga), (x, -fx), (c, gc)) {
             continue;
         }
         let window = (a + EDGE, c - EDGE);
@@ -684,6 +697,42 @@ fn hidden_peaks(
             out.extremes.push(e);
         }
     }
+}
+
+/// One segment's samples for [`hidden_peaks`]: normalised times, motor thrusts (N) and,
+/// in a report, their slopes (N per unit `tau`; empty otherwise).
+#[derive(Clone, Copy)]
+struct Samples<'a> {
+    taus: &'a [f64],
+    vals: &'a [Option<[f64; 4]>],
+    slopes: &'a [Option<[f64; 4]>],
+}
+
+/// Step (normalised time) of the one-sided differences of [`slopes`].
+const SLOPE_STEP: f64 = 1e-6;
+
+/// The slope of every motor's thrust at every sample (N per unit `tau`), by a one-sided
+/// difference into the segment: with them a report also finds a dip narrower than the
+/// sampling between two samples far from the path's extremes (the rise out of one
+/// sample and the fall into the next).
+fn slopes(
+    tab: &Tables,
+    veh: &VehicleParams,
+    n: usize,
+    vals: &[Option<[f64; 4]>],
+    taus: &[f64],
+) -> Vec<Option<[f64; 4]>> {
+    (0..vals.len())
+        .map(|k| {
+            let (seg, i) = (k / n, k % n);
+            let v = vals[k]?;
+            let h = if i + 1 == n { -SLOPE_STEP } else { SLOPE_STEP };
+            match tab.motors(seg, taus[k] + h, veh) {
+                Motors::Ok(w, _) => Some(std::array::from_fn(|m| (w[m] - v[m]) / h)),
+                _ => None,
+            }
+        })
+        .collect()
 }
 
 /// Whether the parabola through three points `(tau, g)` (`a < x < c`) is concave with its
