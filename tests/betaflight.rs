@@ -368,8 +368,8 @@ fn fly_betaflight(mission: &str, out: &Path) -> Command {
 }
 
 #[test]
-#[ignore = "SITL hangs at start-up through the serial relay in 2 of 7 CI runs (clock stopped, \
-            BOOT_GRACE_TIME, not cleared by power cycles) or tips over at touchdown; run it with --ignored"]
+#[ignore = "through the serial relay 5 of 9 local flights lost control mid-flight (tracking \
+            1.4-6 m, crash touchdowns; earlier CI runs: SITL hung at start-up); README; run it with --ignored"]
 fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
     if !have_betaflight() {
         return;
