@@ -523,7 +523,7 @@ impl Io {
             self.reason = "configured".into();
             return;
         }
-        if !self.cfg.configure || self.configure_tries >= 2 {
+        if !self.cfg.configure || self.configure_tries >= CONFIGURE_TRIES {
             self.link = Link::Refused;
             self.reason = format!(
                 "craft name `{name}`, not `{marker}`: the flight controller does not have the \
@@ -535,7 +535,7 @@ impl Io {
         self.configure_tries += 1;
         match self.write_settings() {
             Ok(()) => self.disconnect("settings saved: the flight controller reboots"),
-            Err(e) if self.configure_tries < 2 => {
+            Err(e) if self.configure_tries < CONFIGURE_TRIES => {
                 // `exit` leaves a CLI that may have opened after all (a firmware that
                 // answered late), so that the next link speaks MSP; it reboots it
                 if let Some(p) = self.port.as_mut() {
@@ -562,15 +562,16 @@ impl Io {
         let lines = self.cfg.profile.cli_script();
         let s = &mut self.port.as_mut().ok_or("no link")?.stream;
         // the banner ends with the first prompt; an empty line would get no answer
-        cli_exchange(s, "#", &[CLI_PROMPT], CLI_ENTER)
+        cli_exchange(s, "#", CLI_PROMPT, Closed::Fails, CLI_ENTER)
             .map_err(|e| format!("the flight controller did not enter its CLI: {e}"))?;
         for l in &lines {
-            let out = cli_exchange(s, &format!("{l}\r\n"), &[CLI_PROMPT], CLI_LINE)?;
+            let out = cli_exchange(s, &format!("{l}\r\n"), CLI_PROMPT, Closed::Fails, CLI_LINE)?;
             if out.contains("###ERROR") {
                 return Err(format!("`{l}`: {}", out.trim()));
             }
         }
-        let out = cli_exchange(s, "save\r\n", &["Rebooting", CLOSED], CLI_SAVE)?;
+        // the firmware reboots: the link may close before `Rebooting` arrives
+        let out = cli_exchange(s, "save\r\n", "Rebooting", Closed::Answers, CLI_SAVE)?;
         // what the firmware answered (`saving`, then it reboots): the one trace of a save
         // that did not take, when the craft name is still not the marker afterwards
         tracing::info!("CLI `save`: {:?}", out.trim());
@@ -794,20 +795,30 @@ fn would_block(e: &std::io::Error) -> bool {
 
 /// The prompt Betaflight's CLI prints when it is ready for the next line (`cliPrompt`).
 const CLI_PROMPT: &str = "\r\n# ";
-/// What [`cli_exchange`] reports when the far end closed the link.
-const CLOSED: &str = "[link closed]";
 /// How long the CLI may take to open after `#`, to answer a line, to save.
 const CLI_ENTER: Duration = Duration::from_secs(3);
 const CLI_LINE: Duration = Duration::from_secs(2);
 const CLI_SAVE: Duration = Duration::from_secs(5);
+/// Settings writes per link before the bridge refuses to arm.
+const CONFIGURE_TRIES: u32 = 2;
 
-/// Send `text` to a CLI, then read until what came back holds one of `until` (a closed
-/// link counts as [`CLOSED`]); the answer, or an error naming the line, the wait and
+/// What a link closed by the far end means to [`cli_exchange`].
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Closed {
+    /// An answer (`save`: the firmware reboots).
+    Answers,
+    /// A failure.
+    Fails,
+}
+
+/// Send `text` to a CLI, then read until what came back holds `until` (or the link
+/// closed, as `closed` says); the answer, or an error naming the line, the wait and
 /// what did come back.
 fn cli_exchange(
     s: &mut Box<dyn ReadWrite + Send>,
     text: &str,
-    until: &[&str],
+    until: &str,
+    closed: Closed,
     timeout: Duration,
 ) -> Result<String, String> {
     s.write_all(text.as_bytes())
@@ -816,17 +827,19 @@ fn cli_exchange(
     let mut out = Vec::new();
     let mut buf = [0u8; 1024];
     loop {
-        match s.read(&mut buf) {
-            Ok(0) => out.extend_from_slice(CLOSED.as_bytes()),
-            Ok(n) => out.extend_from_slice(&buf[..n]),
-            Err(e) if would_block(&e) || e.kind() == ErrorKind::Interrupted => {}
-            Err(_) => out.extend_from_slice(CLOSED.as_bytes()),
-        }
+        let gone = match s.read(&mut buf) {
+            Ok(0) => true,
+            Ok(n) => {
+                out.extend_from_slice(&buf[..n]);
+                false
+            }
+            Err(e) => !(would_block(&e) || e.kind() == ErrorKind::Interrupted),
+        };
         let got = String::from_utf8_lossy(&out);
-        if until.iter().any(|u| got.contains(u)) {
+        if got.contains(until) || (gone && closed == Closed::Answers) {
             return Ok(got.into_owned());
         }
-        if got.contains(CLOSED) {
+        if gone {
             return Err(format!("the link closed after {:?}: got {got:?}", text.trim()));
         }
         if since.elapsed() > timeout {

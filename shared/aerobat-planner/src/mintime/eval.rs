@@ -349,21 +349,22 @@ impl Tables {
     /// sample already flipped back).
     pub fn state(&self, seg: usize, tau: f64, veh: &VehicleParams) -> Result<FlatState, FlatnessError> {
         let fo = self.flat(seg, tau);
-        let mut dir = self.direction(seg, tau);
-        if dir.d.norm() < FREE_FALL_FRACTION * veh.gravity {
-            // a zero of the thrust inside a segment, not at a node: no direction there
-            return Err(FlatnessError::FreeFall(dir.d.norm() * veh.mass));
-        }
         let force = fo.acc + Vec3::new(0.0, 0.0, self.gravity);
-        if self.segs[seg].divided && force.norm() >= PLAIN_FORCE_REL * self.gravity {
+        let mut dir = if self.segs[seg].divided && force.norm() >= PLAIN_FORCE_REL * self.gravity {
             // away from the node the plain force is the more precise: the divided
             // polynomial dropped the node's rounding residual, which shifts its direction
             // by that residual over the distance to the node
-            dir = ForceDirection {
+            ForceDirection {
                 d: force,
                 d_dot: fo.jerk,
                 d_ddot: fo.snap,
-            };
+            }
+        } else {
+            self.direction(seg, tau)
+        };
+        if dir.d.norm() < FREE_FALL_FRACTION * veh.gravity {
+            // a zero of the thrust inside a segment, not at a node: no direction there
+            return Err(FlatnessError::FreeFall(dir.d.norm() * veh.mass));
         }
         match invert_along(&fo, &dir, veh) {
             Err(FlatnessError::Singular) => {
