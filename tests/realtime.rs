@@ -16,7 +16,9 @@ fn a_real_time_flight_allocates_nothing_in_its_1_khz_loops() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("rt.mcap");
     // GIVEN a real-time flight of the hover mission (14 s), services logging their
-    // allocation reports
+    // allocation reports and the call stacks of the first counted allocations (the
+    // diagnosis a failure prints; set before any thread starts)
+    std::env::set_var("AEROBAT_HOT_BACKTRACE", "1");
     let flight = fly_realtime(
         "config/missions/hover.toml",
         &out,
@@ -31,7 +33,9 @@ fn a_real_time_flight_allocates_nothing_in_its_1_khz_loops() {
     );
     assert_eq!(s["landed"], true, "{s}");
     // WHEN it has landed and stopped THEN each 1 kHz loop reports 0 heap allocations
-    // over more than 5000 steps. (A failsafe warning on a machine too busy for real
+    // over more than 5000 steps (steps that handled a fault, such as a frame refused
+    // because a loaded machine delivered it late, are counted apart: formatting the
+    // error allocates). (A failsafe warning on a machine too busy for real
     // time would allocate in the bridge's loop while formatting: the flight must then be
     // failsafe-free for the bridge's count to be the steady state's.)
     let mut services = vec!["sim", "estimator"];
@@ -43,6 +47,27 @@ fn a_real_time_flight_allocates_nothing_in_its_1_khz_loops() {
             panic!("no 1 kHz path report from the {service}:\n{log}");
         };
         assert!(steps > 5_000, "{service}: {steps} steps");
-        assert_eq!(allocs, 0, "{service}: {allocs} heap allocations in {steps} steps");
+        assert_eq!(
+            allocs,
+            0,
+            "{service}: {allocs} heap allocations in {steps} steps; the flight's warnings and \
+             allocation stacks:\n{}",
+            diagnosis(&log)
+        );
     }
+}
+
+/// The log's warnings, errors and allocation call stacks (at most 300 lines).
+fn diagnosis(log: &str) -> String {
+    let mut out = Vec::new();
+    let mut in_stack = false;
+    for line in log.lines() {
+        in_stack = line.contains("heap allocation in a counted hot-path step")
+            || (in_stack && !line.contains(" INFO ") && !line.contains(" WARN "));
+        if in_stack || line.contains(" WARN ") || line.contains(" ERROR ") {
+            out.push(line);
+        }
+    }
+    out.truncate(300);
+    out.join("\n")
 }

@@ -327,7 +327,7 @@ impl Bus {
                     .create()
             },
         )?;
-        Ok(Subscriber::new(topic, subscriber, listener))
+        Ok(Subscriber::new(topic, subscriber, listener, pubsub))
     }
 
     /// Create a port, retrying while `transient` says the slots may be held by a dead

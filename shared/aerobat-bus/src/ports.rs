@@ -12,14 +12,17 @@ use std::time::Duration;
 
 thread_local! {
     /// Publishes of this thread whose set of connected subscribers or listeners differed
-    /// from the previous publish of the same port.
+    /// from the previous publish of the same port, and receives that met a change of
+    /// their topic's publishers.
     static PORT_CHANGES: Cell<u64> = const { Cell::new(0) };
 }
 
 /// How many publishes of this thread so far found a peer's port connected or dropped
 /// since the previous publish on the same topic (the number of subscribers delivered to,
-/// or of listeners notified, changed). iceoryx2 allocates when it connects or drops a
-/// port (a peer started or stopped), inside that publish; hot-path accounting
+/// or of listeners notified, changed), and how many receives met a publisher connected
+/// or dropped ([`Subscriber::receive_sample`]). iceoryx2 allocates when it connects or
+/// drops a port (a peer started or stopped), inside that publish or receive; hot-path
+/// accounting
 /// (`aerobat_runtime::HotPath`) tells those steps apart from the steady state with it.
 pub fn port_changes() -> u64 {
     PORT_CHANGES.with(Cell::get)
@@ -215,7 +218,13 @@ pub struct Subscriber<T: BusMessage> {
     topic: &'static Topic,
     subscriber: iceoryx2::port::subscriber::Subscriber<Service, T, ()>,
     listener: Option<Listener<Service>>,
+    factory: PubSubFactory<T>,
     received: Cell<u64>,
+    /// Publishers of the topic seen after the previous receive.
+    publishers: Cell<Option<usize>>,
+    /// The previous receive saw the publishers change after iceoryx2 may have checked
+    /// them: the next one may connect, so it counts as a change too.
+    change_pending: Cell<bool>,
 }
 
 impl<T: BusMessage> std::fmt::Debug for Subscriber<T> {
@@ -232,12 +241,16 @@ impl<T: BusMessage> Subscriber<T> {
         topic: &'static Topic,
         subscriber: iceoryx2::port::subscriber::Subscriber<Service, T, ()>,
         listener: Option<Listener<Service>>,
+        factory: PubSubFactory<T>,
     ) -> Self {
         Self {
             topic,
             subscriber,
             listener,
+            factory,
             received: Cell::new(0),
+            publishers: Cell::new(None),
+            change_pending: Cell::new(false),
         }
     }
 
@@ -291,8 +304,27 @@ impl<T: BusMessage> Subscriber<T> {
     }
 
     /// The next sample, borrowed from shared memory (no copy), or `None`.
+    ///
+    /// iceoryx2 connects to new publishers and drops gone ones inside a receive, and
+    /// that allocates: a receive that meets a change of the topic's publishers counts
+    /// as a port change ([`port_changes`]). The count is read before and after, and a
+    /// change seen only after also marks the next receive (iceoryx2 may have checked
+    /// before it happened), so no window is left uncounted.
     pub fn receive_sample(&self) -> Result<Option<Sample<Service, T, ()>>, BusError> {
+        let publishers = || self.factory.dynamic_config().number_of_publishers();
+        let before = publishers();
+        let last = self.publishers.replace(Some(before));
+        let mut changed = self.change_pending.replace(false) || last.is_some_and(|n| n != before);
         let s = self.subscriber.receive().map_err(|e| self.io("receive", e))?;
+        let after = publishers();
+        if after != before {
+            self.publishers.set(Some(after));
+            self.change_pending.set(true);
+            changed = true;
+        }
+        if changed {
+            PORT_CHANGES.with(|c| c.set(c.get() + 1));
+        }
         if s.is_some() {
             self.received.set(self.received.get() + 1);
         }

@@ -343,6 +343,7 @@ impl Warm {
     pub fn save<N: Checkpointed>(&mut self, stamp_ns: u64, node: &N) {
         let Some(w) = &mut self.writer else { return };
         if let Err(e) = w.save(stamp_ns, &node.checkpoint()) {
+            crate::hot::fault();
             self.failures += 1;
             if self.failures.is_power_of_two() {
                 tracing::warn!(

@@ -13,9 +13,17 @@
 //! iceoryx2 allocates when it connects or drops a port: the publish that first meets a
 //! new subscriber or listener (a peer started, e.g. restarted) or finds one gone (a peer
 //! stopped, e.g. the sim at the end of a flight before the last estimates reach the
-//! bridge). Those steps are topology changes, not the steady state: a step in which
+//! bridge), and the receive that first meets a new or gone publisher (the estimator's,
+//! when the sim stops while it still steps). Those steps are topology changes, not the steady state: a step in which
 //! [`aerobat_bus::port_changes`] moved has its allocations reported apart,
 //! `...; A heap allocations; B more in C steps where a peer's port connected or dropped`.
+//!
+//! A step that handles a fault (a refused input, a bus error, a warning: the shell calls
+//! [`fault`], as [`crate::Health`]'s refusal and error counters, [`crate::log_sparse`] and
+//! [`crate::Warnings`] do) is not the steady state either: formatting the error's message
+//! allocates. Its allocations are reported apart too,
+//! `...; D more in E steps that handled a fault`, so a loaded machine that makes the
+//! estimator refuse a late frame does not hide, or fake, a steady-state allocation.
 //!
 //! The allocator forwards to the system allocator; counting costs one thread-local read
 //! per allocation outside a step.
@@ -34,6 +42,15 @@ thread_local! {
     static IN_STEP: Cell<bool> = const { Cell::new(false) };
     /// Allocations this thread made inside counted steps.
     static ALLOCS: Cell<u64> = const { Cell::new(0) };
+    /// Faults this thread's shell handled ([`fault`]).
+    static FAULTS: Cell<u64> = const { Cell::new(0) };
+}
+
+/// Marks the current step of this thread as one that handles a fault (a refused input,
+/// an error, a warning): its allocations are then counted apart from the steady state's.
+/// Cheap (one thread-local increment); harmless outside a step.
+pub fn fault() {
+    FAULTS.with(|c| c.set(c.get() + 1));
 }
 
 /// Set by the first allocation through [`CountingAllocator`]: a report can tell "none
@@ -118,6 +135,10 @@ pub struct HotPath {
     reconnect_allocs: u64,
     /// Counted steps that connected or dropped a port.
     reconnect_steps: u64,
+    /// Allocations made in counted steps that handled a fault (and changed no port).
+    fault_allocs: u64,
+    /// Counted steps that handled a fault (and changed no port).
+    fault_steps: u64,
 }
 
 impl HotPath {
@@ -135,6 +156,8 @@ impl HotPath {
             base: ALLOCS.with(Cell::get),
             reconnect_allocs: 0,
             reconnect_steps: 0,
+            fault_allocs: 0,
+            fault_steps: 0,
         }
     }
 
@@ -151,13 +174,21 @@ impl HotPath {
         if self.steps <= self.warmup {
             return f();
         }
-        let (allocs, changes) = (ALLOCS.with(Cell::get), aerobat_bus::port_changes());
+        let (allocs, changes, faults) = (
+            ALLOCS.with(Cell::get),
+            aerobat_bus::port_changes(),
+            FAULTS.with(Cell::get),
+        );
         IN_STEP.with(|c| c.set(true));
         let r = f();
         IN_STEP.with(|c| c.set(false));
+        let made = ALLOCS.with(Cell::get) - allocs;
         if aerobat_bus::port_changes() != changes {
-            self.reconnect_allocs += ALLOCS.with(Cell::get) - allocs;
+            self.reconnect_allocs += made;
             self.reconnect_steps += 1;
+        } else if FAULTS.with(Cell::get) != faults {
+            self.fault_allocs += made;
+            self.fault_steps += 1;
         }
         r
     }
@@ -168,15 +199,21 @@ impl HotPath {
     }
 
     /// Heap allocations in the counted steps (of this thread, since [`HotPath::new`]),
-    /// without those of steps that connected or dropped a port.
+    /// without those of steps that connected or dropped a port or handled a fault.
     pub fn allocations(&self) -> u64 {
-        ALLOCS.with(Cell::get) - self.base - self.reconnect_allocs
+        ALLOCS.with(Cell::get) - self.base - self.reconnect_allocs - self.fault_allocs
     }
 
     /// Heap allocations in counted steps that connected or dropped a port, and how many
     /// such steps there were.
     pub fn reconnect_allocations(&self) -> (u64, u64) {
         (self.reconnect_allocs, self.reconnect_steps)
+    }
+
+    /// Heap allocations in counted steps that handled a fault ([`fault`]) and changed no
+    /// port, and how many such steps there were.
+    pub fn fault_allocations(&self) -> (u64, u64) {
+        (self.fault_allocs, self.fault_steps)
     }
 
     /// Logs the count (info; a warning when the path allocated), or that nothing was
@@ -190,10 +227,13 @@ impl HotPath {
             );
             return;
         }
-        let reconnects = match self.reconnect_allocations() {
+        let mut reconnects = match self.reconnect_allocations() {
             (0, 0) => String::new(),
             (n, k) => format!("; {n} more in {k} steps where a peer's port connected or dropped"),
         };
+        if let (n, k @ 1..) = self.fault_allocations() {
+            reconnects += &format!("; {n} more in {k} steps that handled a fault");
+        }
         if allocs == 0 {
             tracing::info!(
                 "{service} {what}: {steps} steps after a warm-up of {warmup}, 0 heap allocations{reconnects}"
@@ -221,5 +261,19 @@ mod tests {
         }
         assert_eq!(hot.counted_steps(), 7);
         assert!(!IN_STEP.with(Cell::get), "the flag is cleared after a step");
+    }
+
+    #[test]
+    fn given_steps_when_one_handles_a_fault_then_it_is_counted_apart() {
+        let mut hot = HotPath::new("test", "path", 0);
+        hot.step(|| ());
+        hot.step(fault);
+        hot.step(|| ());
+        assert_eq!(hot.counted_steps(), 3);
+        assert_eq!(
+            hot.fault_allocations().1,
+            1,
+            "exactly the step that called fault()"
+        );
     }
 }

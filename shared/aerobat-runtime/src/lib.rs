@@ -303,8 +303,10 @@ pub fn monotonic_ns() -> u64 {
 }
 
 /// Logs on the 1st, 2nd, 4th, 8th... occurrence of a repeated problem (`count` is how
-/// many so far): no flood of warnings at 1 kHz, and the count says how often.
+/// many so far): no flood of warnings at 1 kHz, and the count says how often. Marks the
+/// hot-path step as one that handled a fault ([`hot::fault`]).
 pub fn log_sparse(count: u64, what: &str, why: &dyn std::fmt::Display) {
+    hot::fault();
     if count.is_power_of_two() {
         tracing::warn!(count, "{what}: {why}");
     }
@@ -321,8 +323,9 @@ impl Warnings {
     /// Warnings logged at warn level.
     pub const LOUD: u64 = 10;
 
-    /// Logs one warning.
+    /// Logs one warning (and marks the hot-path step as a fault's, [`hot::fault`]).
     pub fn warn(&mut self, what: std::fmt::Arguments) {
+        hot::fault();
         self.count += 1;
         if self.count <= Self::LOUD {
             tracing::warn!("{what}");
@@ -612,6 +615,7 @@ impl Health {
     /// rejected, but its stamp is not taken as the newest input (a refused message's
     /// stamp may be anything: it must not become the health stamp).
     pub fn received_refused(&mut self) {
+        hot::fault();
         self.msg.received += 1;
         self.msg.rejected += 1;
         self.newest_input_wall = Some(Instant::now());
@@ -620,12 +624,15 @@ impl Health {
     pub fn published(&mut self) {
         self.msg.published += 1;
     }
-    /// One input refused (invalid).
+    /// One input refused (invalid). This and the other fault counters mark the hot-path
+    /// step as one that handled a fault ([`hot::fault`]).
     pub fn rejected(&mut self) {
+        hot::fault();
         self.msg.rejected += 1;
     }
     /// One error (bus, I/O).
     pub fn error(&mut self) {
+        hot::fault();
         self.msg.errors += 1;
     }
     /// Sets the status (`HEALTH_*` of `aerobat-messages`).

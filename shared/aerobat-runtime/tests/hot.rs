@@ -57,6 +57,27 @@ fn a_step_that_only_reuses_memory_counts_nothing_and_other_threads_do_not_count(
 }
 
 #[test]
+fn allocations_of_a_step_that_handles_a_fault_are_counted_apart() {
+    // GIVEN a hot path without warm-up
+    let mut hot = HotPath::new("test", "path", 0);
+    let mut kept: Vec<String> = Vec::with_capacity(64);
+    // WHEN 10 steps each format one error message (1 allocation) and only every other
+    // one reports the fault, as the shells do when they refuse an input
+    for i in 0..10u64 {
+        hot.step(|| {
+            kept.push(black_box(format!("frame {i} refused")));
+            if i % 2 == 0 {
+                aerobat_runtime::hot::fault();
+            }
+        });
+    }
+    // THEN the 5 faulted steps' 5 allocations are apart, the other 5 stay in the count
+    assert_eq!(hot.fault_allocations(), (5, 5));
+    assert_eq!(hot.allocations(), 5);
+    assert_eq!(kept.len(), 10);
+}
+
+#[test]
 fn a_step_whose_publish_connects_a_new_listener_is_reported_apart_from_the_steady_state() {
     use aerobat_bus::{Bus, BusConfig};
     use aerobat_messages::{Header, MotorCommand};
@@ -103,5 +124,50 @@ fn a_step_whose_publish_connects_a_new_listener_is_reported_apart_from_the_stead
         step(&mut hot);
     }
     assert_eq!(hot.reconnect_allocations().1, 2, "the dropped port is a change");
+    assert_eq!(hot.allocations(), 0);
+}
+
+#[test]
+fn a_step_whose_receive_meets_a_new_or_gone_publisher_is_reported_apart() {
+    use aerobat_bus::{Bus, BusConfig};
+    use aerobat_messages::{Header, MotorCommand};
+    // GIVEN a subscriber receiving from one publisher, warmed up
+    let bus = Bus::new(BusConfig::isolated("hot_receive_reconnect")).unwrap();
+    let subscriber = bus.subscriber::<MotorCommand>().unwrap();
+    let first = bus.publisher::<MotorCommand>().unwrap();
+    let cmd = |seq| MotorCommand {
+        header: Header::new(seq, seq),
+        ..Default::default()
+    };
+    let mut hot = HotPath::new("test", "path", 10);
+    let mut seq = 0;
+    let mut step = |hot: &mut HotPath, publisher: &aerobat_bus::Publisher<MotorCommand>| {
+        seq += 1;
+        publisher.publish(&cmd(seq)).unwrap();
+        hot.step(|| while subscriber.receive().unwrap().is_some() {});
+    };
+    for _ in 0..50 {
+        step(&mut hot, &first);
+    }
+    assert_eq!(hot.allocations(), 0, "steady receiving allocates nothing");
+    // WHEN a second publisher appears (made outside any step) and the next receive
+    // connects to it, and later the first one goes away
+    let second = bus.publisher::<MotorCommand>().unwrap();
+    step(&mut hot, &second);
+    for _ in 0..20 {
+        step(&mut hot, &second);
+    }
+    drop(first);
+    for _ in 0..20 {
+        step(&mut hot, &second);
+    }
+    // THEN the steps that met the change are reported apart (iceoryx2 allocated in
+    // them: the oracle that the case is real), the steady-state count stays 0
+    let (allocs, steps) = hot.reconnect_allocations();
+    assert!(
+        allocs > 0,
+        "connecting to a publisher allocated nothing: the case is not exercised"
+    );
+    assert!((1..=4).contains(&steps), "{steps} steps reported apart");
     assert_eq!(hot.allocations(), 0);
 }
