@@ -9,7 +9,7 @@
 //! is logged at the clock with a warning instead of being held back), then flushed per
 //! `recorder.flush_interval_s` on the monotonic clock. The
 //! health topic interleaves one publisher per service, so its MCAP sequence is the
-//! recorder's own count (the payload keeps each service's `seq`) and its gaps are
+//! recorder's own count in write order (the payload keeps each service's `seq`) and its gaps are
 //! counted per service. Topics named in `recorder.keep_every` are thinned: every message
 //! is received and counted for gaps, only those whose `seq` is a multiple of N are
 //! written (the sidecar's `received` and `recorded` then differ by design).
@@ -88,6 +88,9 @@ struct Sink {
     fox_ids: Vec<TopicId>,
     /// Messages written per Foxglove topic (their MCAP sequence numbers).
     fox_seq: Vec<u64>,
+    /// Messages written per tap numbering its own sequence ([`Tap::local_seq`]), by tap
+    /// index: numbered in write order, after the drain's sort by stamp.
+    local_seq: Vec<u64>,
     /// The Foxglove view (built from every message recorded) and the live server.
     view: view::View,
     live: Option<live::Live>,
@@ -204,6 +207,7 @@ impl Sink {
             ids: Vec::new(),
             fox_ids: Vec::new(),
             fox_seq: vec![0; view::FOXGLOVE_TOPICS.len()],
+            local_seq: Vec::new(),
             view: view_of(stack),
             live,
             error: None,
@@ -490,7 +494,16 @@ impl Sink {
                 }
             };
             if !self.ids.is_empty() {
-                record(self.ids[p.tap], p.seq, bytes);
+                let seq = if taps[p.tap].local_seq() {
+                    if self.local_seq.len() < taps.len() {
+                        self.local_seq.resize(taps.len(), 0);
+                    }
+                    self.local_seq[p.tap] += 1;
+                    self.local_seq[p.tap] - 1
+                } else {
+                    p.seq
+                };
+                record(self.ids[p.tap], seq, bytes);
             }
             if !fox_ids.is_empty() || live.is_some() {
                 self.view.feed(service, p.stamp_ns, bytes, &mut |o| {

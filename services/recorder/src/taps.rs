@@ -10,7 +10,8 @@ use aerobat_recording::TopicStats;
 pub struct Pending {
     /// `header.stamp_ns`.
     pub stamp_ns: u64,
-    /// The sequence number written to MCAP.
+    /// The payload's `header.seq` (the MCAP sequence, unless the tap numbers its own:
+    /// [`Tap::local_seq`]).
     pub seq: u64,
     /// Index of the tap (= of the topic in `TOPICS`).
     pub tap: usize,
@@ -73,14 +74,16 @@ pub trait Tap {
     fn drain_into(&mut self, index: usize, batch: &mut Batch) -> Result<usize, BusError>;
     /// The counters.
     fn stats(&self) -> &TapStats;
+    /// Whether the MCAP sequence is the recorder's own count, in write order (health:
+    /// interleaved publishers; the payload keeps each publisher's own `seq`).
+    fn local_seq(&self) -> bool;
 }
 
 struct TapOf<T: BusMessage> {
     sub: Subscriber<T>,
     /// Publisher stream of a message (health: the service id; others: 0).
     stream: fn(&T) -> u32,
-    /// Write the recorder's own count as the MCAP sequence (health: interleaved
-    /// publishers; the payload keeps each publisher's own `seq`).
+    /// [`Tap::local_seq`].
     local_seq: bool,
     /// Record only the messages whose `seq` is a multiple of this (`recorder.keep_every`).
     keep_every: u64,
@@ -93,8 +96,7 @@ impl<T: BusMessage> Tap for TapOf<T> {
     }
 
     fn drain_into(&mut self, index: usize, batch: &mut Batch) -> Result<usize, BusError> {
-        let (stream, local_seq, keep_every, stats) =
-            (self.stream, self.local_seq, self.keep_every, &mut self.stats);
+        let (stream, keep_every, stats) = (self.stream, self.keep_every, &mut self.stats);
         self.sub.drain(|m| {
             let key = stream(m);
             let i = match stats.streams.iter().position(|(k, _)| *k == key) {
@@ -112,11 +114,7 @@ impl<T: BusMessage> Tap for TapOf<T> {
             let bytes = aerobat_messages::as_bytes(m);
             batch.items.push(Pending {
                 stamp_ns: m.header().stamp_ns,
-                seq: if local_seq {
-                    stats.received - 1
-                } else {
-                    m.header().seq
-                },
+                seq: m.header().seq,
                 tap: index,
                 start: batch.bytes.len(),
                 len: bytes.len(),
@@ -127,6 +125,10 @@ impl<T: BusMessage> Tap for TapOf<T> {
 
     fn stats(&self) -> &TapStats {
         &self.stats
+    }
+
+    fn local_seq(&self) -> bool {
+        self.local_seq
     }
 }
 

@@ -595,3 +595,63 @@ fn below_the_free_space_floor_the_recorder_finishes_the_file_and_keeps_running()
     // AND no other file was written
     assert_eq!(parts_in(&recordings).len(), 1);
 }
+
+#[test]
+fn interleaved_health_publishers_are_numbered_in_the_order_they_are_written() {
+    // GIVEN a recorder, the IMU as the stack's clock, and two services' health
+    // publishers on the one health topic
+    let dir = tempfile::tempdir().unwrap();
+    let bus = Bus::new(BusConfig::isolated("rechealth")).unwrap();
+    let prefix = bus.prefix().to_string();
+    let config = write_config(dir.path(), &prefix, dir.path(), "health.mcap", "");
+    let imu_pub = bus.publisher::<Imu>().unwrap();
+    let (a, b) = (
+        bus.publisher::<ServiceHealth>().unwrap(),
+        bus.publisher::<ServiceHealth>().unwrap(),
+    );
+    let child = start(&config, &prefix);
+    wait_subscribed(&imu_pub);
+    wait_subscribed(&a);
+    // WHEN every 10 ms service 1 reports, then service 2 with a stamp 5 ms older (its
+    // newest input lags), so a drain holds them out of stamp order
+    let health = |service_id, seq, stamp_ns| ServiceHealth {
+        header: Header::new(stamp_ns, seq),
+        service_id,
+        ..ServiceHealth::default()
+    };
+    let mut sent = 0;
+    for k in 0..600u64 {
+        imu_pub
+            .publish(&Imu {
+                header: Header::new(k * MS, k),
+                accel: [0.0, 0.0, 9.81],
+                ..Imu::default()
+            })
+            .unwrap();
+        if k % 10 == 9 {
+            a.publish(&health(SERVICE_SIM, k / 10, k * MS)).unwrap();
+            b.publish(&health(SERVICE_ESTIMATOR, k / 10, (k - 5) * MS))
+                .unwrap();
+            sent += 2;
+            std::thread::sleep(Duration::from_millis(3));
+        }
+    }
+    let (status, stderr) = stop(child);
+    // THEN every report is there, and in the file's (log-time) order the MCAP sequence
+    // counts 0, 1, 2, ... with no gap and no step back, and nothing warned about it
+    assert!(status.success(), "exit {status}: {stderr}");
+    let rec = aerobat_recording::open(dir.path().join("health.mcap")).unwrap();
+    let recorded: Vec<_> = rec.topic_messages(ServiceHealth::TOPIC.service).collect();
+    let ours = recorded
+        .iter()
+        .filter_map(|m| decode::<ServiceHealth>(&m.payload))
+        .filter(|h| [SERVICE_SIM, SERVICE_ESTIMATOR].contains(&h.service_id))
+        .count();
+    assert_eq!(ours, sent, "the recorder's own reports come on top");
+    let seqs: Vec<u64> = recorded.iter().map(|m| m.seq).collect();
+    assert_eq!(seqs, (0..seqs.len() as u64).collect::<Vec<_>>());
+    assert!(!stderr.contains("sequence"), "{stderr}");
+    let side: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("health.mcap.json")).unwrap()).unwrap();
+    assert_eq!(side["gaps"], 0, "{side}");
+}
