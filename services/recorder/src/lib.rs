@@ -64,6 +64,18 @@ use taps::{Batch, Tap};
 /// the sim publishes last in each step.
 const CLOCK_TAP: usize = 0;
 
+/// How far behind the stack's clock a drain records (ns): messages stamped later wait
+/// for a later drain. In real time a service may run behind the clock's topics on a
+/// loaded machine (the controller's 100 Hz attitude command behind the bridge's 1 kHz
+/// motor command, the estimate behind the IMU at start-up, seen 5 ms); drained after
+/// the clock passed its stamp, its message would have to be logged late (clamped).
+/// Costs the file and the live view this much latency, nothing else.
+pub const HOLD_BACK_NS: u64 = 50_000_000;
+
+/// Messages a drain may hold back for later ones, count: past it (the clock stopped, the
+/// sim gone, while other topics go on) everything is written at once.
+const MAX_HELD: usize = 100_000;
+
 /// How far ahead of the stack's clock a stamp may be and still be held back for a later
 /// drain (ns). A message stamped further ahead (a bad or foreign stamp) is logged at the
 /// clock at once with a warning: held, it would wait for the end of the file, or be
@@ -398,10 +410,11 @@ impl Sink {
     }
 
     /// Drains every tap into `batch` (after the messages `held` back last time), records
-    /// in stamp order what is not newer than the newest IMU stamp of this drain (the
-    /// sim's clock: topics drained after the IMU may already be a step ahead; they wait
-    /// for the next drain, so log times stay in order), holds back the rest (none when
-    /// `last` or when no IMU sample came), flushes when due.
+    /// in stamp order what is not newer than the stack's clock of this drain less
+    /// [`HOLD_BACK_NS`] (the clock: topics drained after the IMU may already be a step
+    /// ahead, slower services a few steps behind; they wait for a later drain, so log
+    /// times stay in order), holds back the rest (none when `last`, before the first IMU
+    /// sample, or past [`MAX_HELD`]), flushes when due.
     fn drain(&mut self, taps: &mut [Box<dyn Tap>], b: &mut Batches, health: &mut Health, last: bool) {
         // before anything of this drain is written: below the floor nothing more is
         self.check_floor(taps, health, monotonic_ns());
@@ -465,9 +478,19 @@ impl Sink {
             }
         }
         batch.items.sort_by_key(|p| p.stamp_ns);
-        let cut = match clock {
-            Some(w) if !last => batch.items.partition_point(|p| p.stamp_ns <= w),
+        // a drain between two IMU samples keeps the clock it had: writing what it holds
+        // would log the slow services' late messages out of order (unless the clock
+        // stopped while messages pile up: the sim gone, a bound on memory)
+        let cut = match clock.or(self.clock) {
+            Some(w) if !last => batch
+                .items
+                .partition_point(|p| p.stamp_ns <= w.saturating_sub(HOLD_BACK_NS)),
             _ => batch.items.len(),
+        };
+        let cut = if batch.items.len() - cut > MAX_HELD {
+            batch.items.len()
+        } else {
+            cut
         };
         for p in &batch.items[cut..] {
             held.push_from(batch, p);

@@ -596,20 +596,25 @@ fn below_the_free_space_floor_the_recorder_finishes_the_file_and_keeps_running()
     assert_eq!(parts_in(&recordings).len(), 1);
 }
 
+/// A temporary folder, an isolated bus `name` and a recorder config writing `file` there.
+fn isolated_recorder(name: &str, file: &str) -> (tempfile::TempDir, Bus, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let bus = Bus::new(BusConfig::isolated(name)).unwrap();
+    let config = write_config(dir.path(), bus.prefix(), dir.path(), file, "");
+    (dir, bus, config)
+}
+
 #[test]
 fn interleaved_health_publishers_are_numbered_in_the_order_they_are_written() {
     // GIVEN a recorder, the IMU as the stack's clock, and two services' health
     // publishers on the one health topic
-    let dir = tempfile::tempdir().unwrap();
-    let bus = Bus::new(BusConfig::isolated("rechealth")).unwrap();
-    let prefix = bus.prefix().to_string();
-    let config = write_config(dir.path(), &prefix, dir.path(), "health.mcap", "");
+    let (dir, bus, config) = isolated_recorder("rechealth", "health.mcap");
     let imu_pub = bus.publisher::<Imu>().unwrap();
     let (a, b) = (
         bus.publisher::<ServiceHealth>().unwrap(),
         bus.publisher::<ServiceHealth>().unwrap(),
     );
-    let child = start(&config, &prefix);
+    let child = start(&config, bus.prefix());
     wait_subscribed(&imu_pub);
     wait_subscribed(&a);
     // WHEN every 10 ms service 1 reports, then service 2 with a stamp 5 ms older (its
@@ -654,4 +659,60 @@ fn interleaved_health_publishers_are_numbered_in_the_order_they_are_written() {
     let side: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("health.mcap.json")).unwrap()).unwrap();
     assert_eq!(side["gaps"], 0, "{side}");
+}
+
+#[test]
+fn a_service_running_a_few_steps_behind_the_clock_is_logged_at_its_stamps() {
+    // GIVEN a recorder, the IMU and the motor commands as the stack's clock
+    let (dir, bus, config) = isolated_recorder("reclag", "lag.mcap");
+    let imu_pub = bus.publisher::<Imu>().unwrap();
+    let motor_pub = bus.publisher::<MotorCommand>().unwrap();
+    let cmd_pub = bus.publisher::<AttitudeCommand>().unwrap();
+    let child = start(&config, bus.prefix());
+    wait_subscribed(&imu_pub);
+    wait_subscribed(&cmd_pub);
+    // WHEN the attitude command of each 10 ms period comes 8 ms late, after the clock's
+    // topics passed its stamp (a descheduled controller on a loaded real-time stack),
+    // and the recorder drains (every 5 ms) in between
+    let mut sent = 0;
+    for k in 0..800u64 {
+        imu_pub
+            .publish(&Imu {
+                header: Header::new(k * MS, k),
+                ..Imu::default()
+            })
+            .unwrap();
+        motor_pub
+            .publish(&MotorCommand {
+                header: Header::new(k * MS, k),
+                ..MotorCommand::default()
+            })
+            .unwrap();
+        if k % 10 == 8 {
+            let c = AttitudeCommand {
+                header: Header::new((k - 8) * MS, k / 10),
+                q_d: [1.0, 0.0, 0.0, 0.0],
+                sigma: 1.0,
+                ..AttitudeCommand::default()
+            };
+            cmd_pub.publish(&c).unwrap();
+            sent += 1;
+        }
+        if k % 4 == 0 {
+            std::thread::sleep(Duration::from_millis(3));
+        }
+    }
+    let (status, stderr) = stop(child);
+    // THEN every command is logged at its own stamp (no log time clamped), in order
+    assert!(status.success(), "exit {status}: {stderr}");
+    let rec = aerobat_recording::open(dir.path().join("lag.mcap")).unwrap();
+    let cmds: Vec<_> = rec.topic_messages(AttitudeCommand::TOPIC.service).collect();
+    assert_eq!(cmds.len(), sent);
+    for m in &cmds {
+        assert_eq!(m.log_time_ns, m.publish_time_ns, "seq {}", m.seq);
+    }
+    let side: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("lag.mcap.json")).unwrap()).unwrap();
+    assert_eq!(side["log_time_clamped"], 0, "{side}");
+    assert!(!stderr.contains("older than"), "{stderr}");
 }
