@@ -303,14 +303,17 @@ use std::os::fd::FromRawFd;
 
 /// Carries bytes both ways until `stop`, connecting (again) to `tcp` whenever it is down
 /// (SITL not started yet, or rebooting after the settings' `save`). While no one holds
-/// the terminal's other end, reading the master fails (EIO): nothing to carry.
+/// the terminal's other end, reading the master fails (EIO): nothing to carry. Both ends
+/// are non-blocking: a chunk is written whole ([`write_fully`]), never cut at a full
+/// buffer, and the loop waits in `poll` for either end, not in a fixed sleep.
 fn relay(
     mut master: std::fs::File,
     tcp: &str,
     stop: &std::sync::atomic::AtomicBool,
     counts: &[std::sync::atomic::AtomicU64; 2],
 ) {
-    use std::io::{Read, Write};
+    use std::io::Read;
+    use std::os::fd::AsRawFd;
     use std::sync::atomic::Ordering::Relaxed;
     let mut sock: Option<std::net::TcpStream> = None;
     let mut buf = [0u8; 4096];
@@ -318,31 +321,65 @@ fn relay(
         if sock.is_none() {
             sock = std::net::TcpStream::connect(tcp)
                 .ok()
-                .filter(|s| s.set_nonblocking(true).is_ok());
+                .filter(|s| s.set_nonblocking(true).is_ok() && s.set_nodelay(true).is_ok());
             if sock.is_none() {
                 std::thread::sleep(std::time::Duration::from_millis(50));
                 continue;
             }
         }
         let s = sock.as_mut().unwrap();
-        if let Ok(n @ 1..) = master.read(&mut buf) {
-            if s.write_all(&buf[..n]).is_err() {
-                sock = None;
-                continue;
+        let mut fds = [master.as_raw_fd(), s.as_raw_fd()].map(|fd| libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        });
+        // SAFETY: two valid pollfd entries owned by this frame.
+        unsafe { libc::poll(fds.as_mut_ptr(), 2, 5) };
+        match master.read(&mut buf) {
+            Ok(n @ 1..) => {
+                if write_fully(s, &buf[..n], stop).is_err() {
+                    sock = None;
+                    continue;
+                }
+                counts[0].fetch_add(n as u64, Relaxed);
             }
-            counts[0].fetch_add(n as u64, Relaxed);
+            // EIO (no one holds the terminal yet): do not spin on it
+            Err(e) if e.kind() != std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(std::time::Duration::from_millis(5))
+            }
+            _ => {}
         }
         match s.read(&mut buf) {
             Ok(0) => sock = None,
             Ok(n) => {
-                let _ = master.write_all(&buf[..n]);
+                // a failure here is the terminal closed (EIO): the bytes have no reader
+                let _ = write_fully(&mut master, &buf[..n], stop);
                 counts[1].fetch_add(n as u64, Relaxed);
             }
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
             Err(_) => sock = None,
         }
-        std::thread::sleep(std::time::Duration::from_millis(1));
     }
+}
+
+/// Writes all of `bytes` to a non-blocking `w`, waiting out a full buffer (until `stop`).
+fn write_fully(
+    w: &mut impl std::io::Write,
+    mut bytes: &[u8],
+    stop: &std::sync::atomic::AtomicBool,
+) -> std::io::Result<()> {
+    use std::io::ErrorKind::{Interrupted, WouldBlock, WriteZero};
+    while !bytes.is_empty() && !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        match w.write(bytes) {
+            Ok(0) => return Err(WriteZero.into()),
+            Ok(n) => bytes = &bytes[n..],
+            Err(e) if matches!(e.kind(), WouldBlock | Interrupted) => {
+                std::thread::sleep(std::time::Duration::from_micros(200))
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
 }
 
 /// Puts this thread (and what it starts from now on: the relay, `fly`, the firmware) in
