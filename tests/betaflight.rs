@@ -405,8 +405,8 @@ fn fly_betaflight(mission: &str, out: &Path) -> Command {
 }
 
 #[test]
-#[ignore = "through the serial relay 5 of 9 local flights failed, those read lost control \
-            mid-flight (tracking 1.4-6 m; earlier CI runs: SITL hung at start-up); README; run it with --ignored"]
+#[ignore = "through the serial relay 7 of 11 local flights failed, those read lost control \
+            mid-flight (tracking 0.7-6 m; earlier CI runs: SITL hung at start-up); README; run it with --ignored"]
 fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
     if !have_betaflight() {
         return;
