@@ -382,6 +382,19 @@ fn write_fully(
     Ok(())
 }
 
+/// The shipped `config/stack.toml` (its relative paths made absolute: the copy lives
+/// elsewhere) followed by `extra` (tables it does not have).
+fn shipped_config_with(extra: &str) -> String {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    let text = std::fs::read_to_string(dir.join("stack.toml")).unwrap();
+    let abs = |rel: &str| format!("\"{}\"", dir.join(rel).display());
+    let text = text
+        .replace("\"vehicles/", abs("vehicles/").trim_end_matches('"'))
+        .replace("\"missions/", abs("missions/").trim_end_matches('"'))
+        .replace("\"../recordings\"", &abs("../recordings"));
+    format!("{text}\n{extra}")
+}
+
 /// Puts this thread (and what it starts from now on: the relay, `fly`, the firmware) in
 /// a network namespace of its own with loopback up; false when not allowed.
 fn own_network_namespace() -> bool {
@@ -405,8 +418,8 @@ fn fly_betaflight(mission: &str, out: &Path) -> Command {
 }
 
 #[test]
-#[ignore = "through the serial relay 7 of 11 local flights failed, those read lost control \
-            mid-flight (tracking 0.7-6 m; earlier CI runs: SITL hung at start-up); README; run it with --ignored"]
+#[ignore = "with the shipped config 2 of 5 local flights failed at start-up (RX_FAILSAFE \
+            never cleared; SITL SIGSEGV before take-off), none in flight; README; run it with --ignored"]
 fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
     if !have_betaflight() {
         return;
@@ -420,12 +433,17 @@ fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
         dir.path().join("summary.json"),
         dir.path().join("stack.toml"),
     );
-    // GIVEN the bridge's MSP on a serial device (a pseudo-terminal, as a flight
-    // controller's USB port is) whose far end is SITL's MSP port
+    // GIVEN the shipped stack config with the bridge's MSP on a serial device (a
+    // pseudo-terminal, as a flight controller's USB port is) whose far end is SITL's
+    // MSP port (a config of that line alone, on the defaults, lost control mid-flight
+    // in 7 of 11 flights)
     let relay = SerialRelay::start("127.0.0.1:5761");
     std::fs::write(
         &cfg,
-        format!("[bridge.betaflight]\nmsp = \"serial:{}:115200\"\n", relay.device),
+        shipped_config_with(&format!(
+            "[bridge.betaflight]\nmsp = \"serial:{}:115200\"\n",
+            relay.device
+        )),
     )
     .unwrap();
     // WHEN the step mission is flown
