@@ -14,7 +14,9 @@
 
 mod common;
 
-use aerobat_messages::{AutopilotState, AutopilotStatus, Imu, SimTruth, StateEstimate, AP_VALID_IMU_NEW};
+use aerobat_messages::{
+    AutopilotState, AutopilotStatus, Imu, MotorCommand, SimTruth, StateEstimate, AP_VALID_IMU_NEW,
+};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -67,30 +69,8 @@ fn bridge_log(out: &Path) -> String {
 /// sim's truth at both waypoints and on the ground; the firmware's own armed and
 /// failsafe state from MSP in the recording), on `fly`'s output.
 fn assert_flown(run: &std::process::Output, out: &Path, summary: &Path) {
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(
-        run.status.success(),
-        "fly failed:\n{stdout}\n{stderr}\n{}",
-        bridge_log(out)
-    );
-    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(summary).unwrap()).unwrap();
-
-    // the plan was tracked within 0.3 m, the vehicle landed without a crash and no
-    // failsafe was entered
-    let max = s["tracking_max_m"].as_f64().unwrap();
-    let rms = s["tracking_rms_m"].as_f64().unwrap();
-    assert!(
-        max <= 0.3,
-        "tracking max {max} m (RMS {rms} m) > 0.3 m:\n{stdout}"
-    );
-    eprintln!("tracking max {max:.3} m, RMS {rms:.3} m");
-    assert_eq!(s["landed"], true, "{stdout}");
-    assert_eq!(s["crashes"].as_u64(), Some(0), "{stdout}");
-    assert_eq!(s["failsafe_episodes"].as_u64(), Some(0), "{stdout}");
-
+    let rec = assert_flown_safely(run, out, summary);
     // the sim's truth reached the mission's waypoints: 1.5 m up, then 1 m sideways
-    let rec = aerobat_recording::open(out).expect("recording opens");
     let truth = common::recorded::<SimTruth>(&rec);
     let at_top = truth
         .iter()
@@ -102,9 +82,39 @@ fn assert_flown(run: &std::process::Output, out: &Path, summary: &Path) {
         at_top && stepped,
         "the flight did not reach (0, 0, 1.5) and (0, 1, 1.5)"
     );
+}
+
+/// What every Betaflight flight must show, whatever its mission: `fly` succeeded, the
+/// plan was tracked within 0.3 m, the vehicle landed without a crash, no failsafe (by
+/// the summary and by the firmware's own MSP status in the recording, which was armed).
+/// Returns the recording.
+fn assert_flown_safely(
+    run: &std::process::Output,
+    out: &Path,
+    summary: &Path,
+) -> aerobat_recording::Recording {
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        run.status.success(),
+        "fly failed:\n{stdout}\n{stderr}\n{}",
+        bridge_log(out)
+    );
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(summary).unwrap()).unwrap();
+    let max = s["tracking_max_m"].as_f64().unwrap();
+    let rms = s["tracking_rms_m"].as_f64().unwrap();
+    assert!(
+        max <= 0.3,
+        "tracking max {max} m (RMS {rms} m) > 0.3 m:\n{stdout}"
+    );
+    eprintln!("tracking max {max:.3} m, RMS {rms:.3} m");
+    assert_eq!(s["landed"], true, "{stdout}");
+    assert_eq!(s["crashes"].as_u64(), Some(0), "{stdout}");
+    assert_eq!(s["failsafe_episodes"].as_u64(), Some(0), "{stdout}");
+    let rec = aerobat_recording::open(out).expect("recording opens");
+    let truth = common::recorded::<SimTruth>(&rec);
     let last = truth.last().unwrap();
     assert!(last.pos[2] < 0.05, "ended at height {} m", last.pos[2]);
-
     // the firmware itself (read over MSP) was armed by the bridge and never in
     // failsafe: its status is on the bus and in the recording
     let status = common::recorded::<AutopilotStatus>(&rec);
@@ -113,6 +123,7 @@ fn assert_flown(run: &std::process::Output, out: &Path, summary: &Path) {
     assert!(status
         .iter()
         .all(|a| a.autopilot_failsafe == 0 && a.failsafe == 0));
+    rec
 }
 
 /// `aerobat fly --autopilot betaflight` of the step mission, in a network namespace of
@@ -469,33 +480,128 @@ fn betaflight_sitl_flies_the_step_with_msp_over_a_serial_port() {
     );
 }
 
-#[test]
-fn an_inverted_mission_for_betaflight_is_refused_before_the_firmware_starts() {
-    if !have_betaflight() {
-        return;
-    }
+/// `aerobat fly --autopilot betaflight` of `mission` (the shipped config), which must be
+/// refused before anything starts: exit 2, and no firmware log or recording in the
+/// output folder. Returns the error text.
+fn refused_before_the_firmware_starts(mission: &str) -> String {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("flip.mcap");
-    // GIVEN Betaflight as the backend (ANGLE mode: no negative collective) and the
-    // 180 deg flip, whose second segment is flown inverted
-    // WHEN it is flown
-    let run = fly_betaflight("config/missions/flip-180.toml", &out)
+    let run = fly_betaflight(mission, &dir.path().join("refused.mcap"))
         .output()
         .unwrap();
-    // THEN exit 2 with the planner's reason naming the segment and the backend, and
-    // nothing was started: no firmware log, no recording
-    let err = String::from_utf8_lossy(&run.stderr);
+    let err = String::from_utf8_lossy(&run.stderr).into_owned();
     assert_eq!(run.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("segment 1") && err.contains("negative collective") && err.contains("`betaflight`"),
-        "{err}"
-    );
     let started: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
         .flatten()
         .map(|e| e.file_name())
         .collect();
     assert!(started.is_empty(), "files of a started flight: {started:?}");
+    err
+}
+
+#[test]
+fn an_inverted_mission_for_betaflight_is_refused_before_the_firmware_starts() {
+    if !have_betaflight() {
+        return;
+    }
+    // GIVEN Betaflight as the backend (ANGLE mode: no negative collective) and the
+    // 180 deg flip, whose second segment is flown inverted
+    // WHEN it is flown
+    let err = refused_before_the_firmware_starts("config/missions/flip-180.toml");
+    // THEN exit 2 with the planner's reason naming the segment and the backend, and
+    // nothing was started: no firmware log, no recording
+    assert!(
+        err.contains("segment 1") && err.contains("negative collective") && err.contains("`betaflight`"),
+        "{err}"
+    );
+}
+
+#[test]
+fn betaflight_sitl_in_3d_mode_dives_faster_than_gravity_on_reversed_motors() {
+    if !have_betaflight() {
+        return;
+    }
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _ = own_network_namespace();
+    let dir = tempfile::tempdir().unwrap();
+    let (out, summary, cfg) = (
+        dir.path().join("dive.mcap"),
+        dir.path().join("summary.json"),
+        dir.path().join("stack.toml"),
+    );
+    // GIVEN the shipped config with Betaflight in 3D mode (reversible motors) on the
+    // variable-pitch vehicle, whose rotors give thrust both ways
+    std::fs::write(
+        &cfg,
+        shipped_config_with("[bridge.betaflight.profile]\nthree_d = true\n"),
+    )
+    .unwrap();
+    // WHEN the dive is flown: free fall at 1.8 m, then faster than gravity to a free
+    // fall at 1.2 m, caught at 0.6 m
+    let run = fly_betaflight("tests/missions/betaflight-dive.toml", &out)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--summary")
+        .arg(&summary)
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    // THEN it flies as the one-way flights do: within 0.3 m, landed, no failsafe, the
+    // firmware armed and never in failsafe by its own MSP status
+    let rec = assert_flown_safely(&run, &out, &summary);
+    // AND the firmware's own mixer reversed all four motors together: its outputs
+    // (the sim's motor commands in hardware in the loop) all below zero at once
+    let motors = common::recorded::<MotorCommand>(&rec);
+    let reversed = motors
+        .iter()
+        .filter(|m| m.thrust.iter().all(|f| *f < -0.2))
+        .count();
+    assert!(reversed >= 50, "{reversed} ms with all four motors below -0.2 N");
+    // AND the physics agrees, independently of any thrust bookkeeping: the true
+    // vertical acceleration (velocity change over 20 ms) went below -g, which only a
+    // downward push gives (drag slows a fall), while the vehicle stayed level
+    let truth = common::recorded::<SimTruth>(&rec);
+    let mut fastest = f64::INFINITY;
+    for w in truth.windows(21) {
+        let dt = (w[20].header.stamp_ns - w[0].header.stamp_ns) as f64 * 1e-9;
+        if dt > 0.0 {
+            fastest = fastest.min((w[20].vel[2] - w[0].vel[2]) / dt);
+        }
+    }
+    assert!(
+        fastest < -9.81 - 1.0,
+        "fastest vertical acceleration {fastest:.2} m/s^2"
+    );
+    let tilt = truth
+        .iter()
+        .map(|t| {
+            // the body z axis from vertical: R33 = 1 - 2 (x^2 + y^2) either way round
+            let [_, x, y, _] = t.q;
+            (1.0 - 2.0 * (x * x + y * y)).clamp(-1.0, 1.0).acos().to_degrees()
+        })
+        .fold(0.0f64, f64::max);
+    assert!(tilt < 30.0, "tilted {tilt:.0} deg");
+    eprintln!("fastest vertical acceleration {fastest:.2} m/s^2, {reversed} ms all reversed, tilt max {tilt:.1} deg");
+}
+
+#[test]
+fn the_dive_without_3d_mode_is_refused_before_the_firmware_starts() {
+    if !have_betaflight() {
+        return;
+    }
+    // GIVEN Betaflight without 3D mode (its mixer clips each motor at idle) and the
+    // dive, whose middle segment needs a negative collective
+    // WHEN it is flown
+    let err = refused_before_the_firmware_starts("tests/missions/betaflight-dive.toml");
+    // THEN exit 2 with the planner's reason: the motor bounds passed in the dive's
+    // segment, below 0 N, which the backend cannot give; and nothing started
+    assert!(
+        err.contains("motor bounds")
+            && err.contains("segment 2")
+            && err.contains("negative collective")
+            && err.contains("`betaflight`"),
+        "{err}"
+    );
 }
 
 /// The least-squares slope of `y` on `x`.

@@ -25,7 +25,7 @@
 //! 3. **Sticks** (`bridge.betaflight.rc`, SITL's UDP RC input) every period, from the
 //!    newest setpoint of the attitude stream: arming through AUX1 only when the stream may
 //!    engage (a take-off this process saw) and Betaflight reports no arming-disable flag,
-//!    throttle low while arming; then the mapped sticks. A stale command is the stream's
+//!    throttle low while arming (mid-stick in 3D mode); then the mapped sticks. A stale command is the stream's
 //!    level descent (level sticks, the descent collective), continued under `Land`
 //!    (Betaflight has no land mode) until motion capture shows the vehicle on the ground
 //!    (`bridge.landed_height_m`), then disarmed. An idle command disarms. A flight
@@ -647,7 +647,7 @@ impl Io {
             tracing::info!("on the ground after a failsafe descent: disarming");
             self.armed_by_us = false;
             self.orphan = false;
-            return (Sticks::IDLE, false);
+            return (self.map.idle(), false);
         }
         if self.orphan {
             return (self.level_descent(sp), true);
@@ -660,7 +660,7 @@ impl Io {
         if !want {
             self.armed_by_us = false;
             self.arm_since_ns = None;
-            return (Sticks::IDLE, false);
+            return (self.map.idle(), false);
         }
         if armed && self.armed_by_us {
             return (self.mapped(sp), true);
@@ -671,10 +671,10 @@ impl Io {
         let blocked = flags & !msp::ARMING_DISABLED_ARM_SWITCH != 0;
         if blocked {
             self.arm_since_ns = None;
-            return (Sticks::IDLE, false);
+            return (self.map.idle(), false);
         }
         if now < self.arm_off_until_ns {
-            return (Sticks::IDLE, false);
+            return (self.map.idle(), false);
         }
         let since = *self.arm_since_ns.get_or_insert(now);
         if flags & msp::ARMING_DISABLED_ARM_SWITCH != 0 && now - since > 200_000_000 {
@@ -682,20 +682,20 @@ impl Io {
             // receiver task, which leaves the switch latched for another round
             self.arm_since_ns = None;
             self.arm_off_until_ns = now + ARM_SWITCH_OFF_NS;
-            return (Sticks::IDLE, false);
+            return (self.map.idle(), false);
         }
-        (Sticks::IDLE, true)
+        (self.map.idle(), true)
     }
 
     fn mapped(&self, sp: Option<&AttitudeSetpoint>) -> Sticks {
         let Some(sp) = sp else {
-            return Sticks::IDLE;
+            return self.map.idle();
         };
         let q_d = Quat::from_array(sp.q);
         let q = self.attitude.unwrap_or(q_d);
         self.map
             .sticks(&q_d, &Vec3::from(sp.omega), sp.f_total, &q)
-            .unwrap_or(Sticks::IDLE)
+            .unwrap_or_else(|_| self.map.idle())
     }
 
     /// Level sticks with the stream's descent collective when it gives one, else a slow

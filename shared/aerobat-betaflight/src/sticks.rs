@@ -6,7 +6,7 @@
 //! curve of the stick deflection `x = (rc - 1500) / 500`. With ACTUAL rates
 //! (`fc/rc.c`, `applyActualRates`) the curve is `c x + (m - c) |x| x (1 - e) + ...`;
 //! with the centre rate `c` equal to the maximum `m` and expo 0 it is `m x`, so the target
-//! angle is `angle_limit * x`: linear. [`cli_script`] sets exactly that. The angles are
+//! angle is `angle_limit * x`: linear. [`FirmwareProfile::cli_script`] sets exactly that. The angles are
 //! Betaflight's roll and pitch (`imu.c`): the Z-Y-X Euler roll and pitch of the attitude
 //! in forward-left-up axes (roll right, pitch nose down positive), so `x = angle /
 //! angle_limit` for the Euler angles of the commanded attitude `q_d`.
@@ -25,6 +25,26 @@
 //! vehicle's `f_max` in hardware in the loop, where the physics makes thrust linear in
 //! `s`), which inverts to the stick. Check: the reference's 0.58 kg vehicle with 3 N
 //! motors hovers at `s = 5.69 / 12 = 0.474`, stick 1471: 1472 was observed.
+//!
+//! **3D mode** ([`FirmwareProfile::three_d`]: reversible motors, `feature 3D`). The
+//! throttle stick is signed about mid-stick (`fc/rc.c`: `rcCommand` is the stick itself,
+//! no `min_check`). In `flight/mixer.c` (`calculateThrottleAndCurrentMotorEndpoints`,
+//! not switched mode), with `d_t` = `3d_deadband_throttle`:
+//! * a stick at or above `1500 + d_t` runs every motor forward, `out = db_high + t (2000
+//!   - db_high)` with `t = (rc - 1500 - d_t) / (500 - d_t)`;
+//! * at or below `1500 - d_t` every motor in reverse, `out = db_low - t (db_low - 1000)`
+//!   with `t = (1500 - d_t - rc) / (500 - d_t)`, and the mix's sign flipped so that the
+//!   moments keep their sense;
+//! * between the two the motors keep the last direction at zero throttle.
+//!
+//! `drivers/pwm_output.c` (`analogInitEndpoints`) puts the outputs in `[3d_limit_low,
+//! 3d_limit_high] = [1000, 2000]`, and the SITL packet carries `s = (out - 3d_neutral) /
+//! 500` in [-1, 1]. [`FirmwareProfile::cli_script`] sets `3d_neutral = 1500` and the motor
+//! deadband `db_low, db_high = 1500 -+ deadband_3d_us`, so the map is odd in the thrust:
+//! a collective `F` gives every motor `s = F / (4 f_full)`, forward or reversed.
+//! **Each motor runs in the collective's direction**: the mixer clips a motor that the
+//! mix would turn the other way at the deadband, which a plan must respect
+//! (`aerobat_nodes::autopilot::Capabilities::motors_follow_collective`).
 
 use crate::WireError;
 use aerobat_math::{Quat, Vec3};
@@ -38,7 +58,11 @@ pub const YAW_GAIN_PER_S: f64 = 3.0;
 /// Mid-stick, us (`rxConfig()->midrc`, default 1500).
 pub const MID_RC: f64 = 1500.0;
 
-/// The Betaflight settings the maps rely on (all written by [`cli_script`]).
+/// `3d_deadband_throttle`: half the mid-stick band of 3D mode, us (sticks within
+/// `1500 -+ 50` keep the motors' direction at zero throttle, and are "throttle low").
+pub const THROTTLE_DEADBAND_3D_US: u16 = 50;
+
+/// The Betaflight settings the maps rely on (all written by [`FirmwareProfile::cli_script`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FirmwareProfile {
@@ -77,6 +101,15 @@ pub struct FirmwareProfile {
     pub pid_pitch: [u8; 3],
     /// `p_yaw, i_yaw, d_yaw`, as [`FirmwareProfile::pid_roll`].
     pub pid_yaw: [u8; 3],
+    /// Betaflight's 3D mode (`feature 3D`): reversible motors, the throttle stick signed
+    /// about mid-stick (module docs). Needs motors that reverse (variable pitch, or
+    /// bidirectional ESCs); in hardware in the loop `sim.hil_reversible` must match.
+    pub three_d: bool,
+    /// 3D mode: the motor outputs `1500 -+ deadband_3d_us` next to neutral that the
+    /// mixer does not go inside (`3d_deadband_low`, `3d_deadband_high`), us (0..=100): the
+    /// least output, as a fraction `deadband_3d_us / 500` of full thrust, in either
+    /// direction.
+    pub deadband_3d_us: u16,
 }
 
 impl Default for FirmwareProfile {
@@ -94,6 +127,8 @@ impl Default for FirmwareProfile {
             pid_roll: [120, 120, 60],
             pid_pitch: [120, 120, 60],
             pid_yaw: [250, 120, 0],
+            three_d: false,
+            deadband_3d_us: 25,
         }
     }
 }
@@ -138,6 +173,9 @@ impl FirmwareProfile {
         }
         if !(1000..2000).contains(&self.min_check) {
             return bad("min_check", format!("{}: 1000..2000 us", self.min_check));
+        }
+        if self.deadband_3d_us > 100 {
+            return bad("deadband_3d_us", format!("{}: 0..=100 us", self.deadband_3d_us));
         }
         if self.out_low() >= f64::from(self.max_throttle) {
             return bad(
@@ -234,8 +272,29 @@ impl FirmwareProfile {
         ] {
             v.push(line.into());
         }
+        v.extend(self.three_d_lines());
         v.push(format!("set craft_name = {}", self.marker_of(&v)));
         v
+    }
+
+    /// The 3D-mode lines: `feature 3D` with a neutral of 1500 us and the deadbands of
+    /// [`FirmwareProfile::deadband_3d_us`] and [`THROTTLE_DEADBAND_3D_US`], or `feature
+    /// -3D` (a flight controller left in 3D mode by hand gets the one-way map back).
+    fn three_d_lines(&self) -> Vec<String> {
+        if !self.three_d {
+            return vec!["feature -3D".into()];
+        }
+        let d = self.deadband_3d_us;
+        vec![
+            "feature 3D".into(),
+            "set 3d_neutral = 1500".into(),
+            format!("set 3d_deadband_low = {}", 1500 - d),
+            format!("set 3d_deadband_high = {}", 1500 + d),
+            format!("set 3d_deadband_throttle = {THROTTLE_DEADBAND_3D_US}"),
+            "set 3d_limit_low = 1000".into(),
+            "set 3d_limit_high = 2000".into(),
+            "set 3d_switched_mode = OFF".into(),
+        ]
     }
 
     /// The craft name that marks a flight controller configured with this profile:
@@ -285,8 +344,12 @@ impl ThrottleMap {
     }
 
     /// The throttle stick for a collective thrust `f` (N; below the armed idle or NaN:
-    /// `min_check`, which keeps the idle; above full: 2000), us.
+    /// `min_check`, which keeps the idle; above full: 2000), us. In 3D mode the stick is
+    /// signed about mid-stick, full reverse at 1000 ([`ThrottleMap::stick_3d`]).
     pub fn stick(&self, f: f64) -> u16 {
+        if self.profile.three_d {
+            return self.stick_3d(f);
+        }
         let p = &self.profile;
         let s = if f.is_finite() {
             (f / (4.0 * self.full_thrust_n)).clamp(0.0, 1.0)
@@ -299,9 +362,49 @@ impl ThrottleMap {
         (mc + t * (2000.0 - mc)).round().clamp(1000.0, 2000.0) as u16
     }
 
-    /// The collective thrust of a throttle stick (the forward map, N).
+    /// 3D mode (module docs): every motor at `s = f / (4 f_full)` of full thrust, forward
+    /// for `f > 0` and reversed for `f < 0`, through the motor deadband; 0 or NaN: mid-stick
+    /// (zero throttle, the motors keep their direction; "throttle low" for arming).
+    fn stick_3d(&self, f: f64) -> u16 {
+        if !f.is_finite() || f == 0.0 {
+            return MID_RC as u16;
+        }
+        let s = (f.abs() / (4.0 * self.full_thrust_n)).min(1.0);
+        let d = f64::from(self.profile.deadband_3d_us);
+        let dt = f64::from(THROTTLE_DEADBAND_3D_US);
+        // |out - 1500| = 500 s, above the motor deadband d
+        let t = ((500.0 * s - d) / (500.0 - d)).clamp(0.0, 1.0);
+        let offset = dt + t * (500.0 - dt);
+        let rc = if f > 0.0 { MID_RC + offset } else { MID_RC - offset };
+        // the band's edges belong to their direction (the firmware's `>=` and `<=`)
+        rc.round().clamp(1000.0, 2000.0) as u16
+    }
+
+    /// The stick of no thrust, us: `min_check`'s side of the idle (1000), or mid-stick
+    /// in 3D mode. What a disarmed or arming vehicle gets.
+    pub fn idle_stick(&self) -> u16 {
+        if self.profile.three_d {
+            MID_RC as u16
+        } else {
+            1000
+        }
+    }
+
+    /// The collective thrust of a throttle stick (the forward map, N; in 3D mode signed,
+    /// 0 inside the mid-stick band).
     pub fn thrust(&self, rc: u16) -> f64 {
         let p = &self.profile;
+        if p.three_d {
+            let x = f64::from(rc) - MID_RC;
+            let dt = f64::from(THROTTLE_DEADBAND_3D_US);
+            if x.abs() < dt {
+                return 0.0;
+            }
+            let t = ((x.abs() - dt) / (500.0 - dt)).clamp(0.0, 1.0);
+            let d = f64::from(p.deadband_3d_us);
+            let s = (d + t * (500.0 - d)) / 500.0;
+            return x.signum() * 4.0 * self.full_thrust_n * s;
+        }
         let mc = f64::from(p.min_check);
         let t = ((f64::from(rc) - mc) / (2000.0 - mc)).clamp(0.0, 1.0);
         let output = p.out_low() + t * (f64::from(p.max_throttle) - p.out_low());
@@ -323,7 +426,8 @@ pub struct Sticks {
 }
 
 impl Sticks {
-    /// Centred sticks, throttle low (`1000`): what a disarmed or arming vehicle gets.
+    /// Centred sticks, throttle low (`1000`): what a disarmed or arming vehicle gets
+    /// without 3D mode ([`StickMap::idle`] for either).
     pub const IDLE: Sticks = Sticks {
         roll: 1500,
         pitch: 1500,
@@ -378,6 +482,15 @@ impl StickMap {
         &self.throttle
     }
 
+    /// Centred sticks at the throttle of no thrust ([`ThrottleMap::idle_stick`]): what a
+    /// disarmed or arming vehicle gets.
+    pub fn idle(&self) -> Sticks {
+        Sticks {
+            throttle: self.throttle.idle_stick(),
+            ..Sticks::IDLE
+        }
+    }
+
     /// The sticks for the attitude `q_d` (Eq. 1), the body rate `omega_d` (rad/s, its z
     /// component is the yaw-rate feed-forward) and the collective `f_total` (N), with the
     /// vehicle's current attitude `q` for the heading loop. Refuses non-finite input.
@@ -423,6 +536,88 @@ mod tests {
         (out - f64::from(p.min_command)) / 1000.0
     }
 
+    /// The 3D throttle path transcribed from the firmware (rc.c: `rcCommand` is the
+    /// stick; mixer.c `calculateThrottleAndCurrentMotorEndpoints`, not switched mode, and
+    /// `applyMixToMotors` with no mix; pwm_output.c `analogInitEndpoints`; sitl.c's 3D
+    /// scale): stick to the SITL motor output `s`, or None inside the mid-stick band
+    /// (zero throttle in the last direction).
+    fn firmware_motor_output_3d(p: &FirmwareProfile, rc: u16) -> Option<f64> {
+        let rc = f64::from(rc).clamp(1000.0, 2000.0);
+        let dt = f64::from(THROTTLE_DEADBAND_3D_US);
+        let (band_low, band_high) = (1500.0 - dt, 1500.0 + dt);
+        let d = f64::from(p.deadband_3d_us);
+        let (db_low, db_high) = (1500.0 - d, 1500.0 + d);
+        let out = if rc <= band_low {
+            let t = (band_low - rc) / (band_low - 1000.0);
+            db_low + (1000.0 - db_low) * t
+        } else if rc >= band_high {
+            let t = (rc - band_high) / (2000.0 - band_high);
+            db_high + (2000.0 - db_high) * t
+        } else {
+            return None;
+        };
+        Some((out - 1500.0) / 500.0)
+    }
+
+    fn three_d() -> FirmwareProfile {
+        FirmwareProfile {
+            three_d: true,
+            ..FirmwareProfile::default()
+        }
+    }
+
+    #[test]
+    fn three_d_mode_hovers_forward_and_pushes_down_reversed() {
+        // GIVEN 3D mode and the reference's 3 N motors
+        let p = three_d();
+        let m = ThrottleMap::new(&p, 3.0).unwrap();
+        // WHEN its weight is asked for: THEN every motor forward at 5.69 / 12 of full
+        let s = firmware_motor_output_3d(&p, m.stick(0.58 * 9.81)).unwrap();
+        assert!((s - 0.58 * 9.81 / 12.0).abs() < 0.0015, "s {s}");
+        // AND a negative collective reverses every motor by as much
+        let s = firmware_motor_output_3d(&p, m.stick(-4.0)).unwrap();
+        assert!((s + 4.0 / 12.0).abs() < 0.0015, "s {s}");
+        // AND no thrust (and NaN) is mid-stick: throttle low, the arming position
+        assert_eq!(
+            (m.stick(0.0), m.stick(f64::NAN), m.idle_stick()),
+            (1500, 1500, 1500)
+        );
+        assert!(firmware_motor_output_3d(&p, 1500).is_none());
+        // AND a collective too small to leave the motor deadband sits on its band edge
+        assert_eq!(m.stick(0.1), 1550);
+        assert_eq!(m.stick(-0.1), 1450);
+        // AND without 3D mode the idle stick stays 1000
+        let one_way = ThrottleMap::new(&FirmwareProfile::default(), 3.0).unwrap();
+        assert_eq!(one_way.idle_stick(), 1000);
+    }
+
+    #[test]
+    fn three_d_script_sets_the_deadbands_the_map_assumes() {
+        // GIVEN 3D mode with a 25 us motor deadband; WHEN scripted
+        let s = three_d().cli_script();
+        // THEN 3D on, neutral 1500, the deadbands about it, not switched
+        for want in [
+            "feature 3D",
+            "set 3d_neutral = 1500",
+            "set 3d_deadband_low = 1475",
+            "set 3d_deadband_high = 1525",
+            "set 3d_deadband_throttle = 50",
+            "set 3d_switched_mode = OFF",
+        ] {
+            assert!(s.iter().any(|l| l == want), "{want}");
+        }
+        // AND the one-way profile turns 3D off, with another marker
+        let one_way = FirmwareProfile::default();
+        assert!(one_way.cli_script().iter().any(|l| l == "feature -3D"));
+        assert_ne!(one_way.marker(), three_d().marker());
+        // AND a deadband beyond 100 us is refused, naming the field
+        let wide = FirmwareProfile {
+            deadband_3d_us: 150,
+            ..three_d()
+        };
+        assert!(wide.validate().unwrap_err().0.ends_with("deadband_3d_us"));
+    }
+
     #[test]
     fn hover_of_the_reference_vehicle() {
         // GIVEN the reference's vehicle: 0.58 kg, 3 N per motor, default settings
@@ -448,6 +643,21 @@ mod tests {
             // THEN every motor gives F / 4 within one stick count (0.001 of 12 N)
             prop_assert!((4.0 * 3.0 * s - f).abs() < 0.012, "f {} -> {}", f, 12.0 * s);
             prop_assert!((m.thrust(m.stick(f)) - f).abs() < 0.012);
+        }
+
+        #[test]
+        fn three_d_stick_inverts_the_firmware_path(mag in 0.7f64..11.5, up in any::<bool>()) {
+            // GIVEN a collective of either sign beyond the motor deadband (4 x 0.15 N)
+            let f = if up { mag } else { -mag };
+            let p = three_d();
+            let m = ThrottleMap::new(&p, 3.0).unwrap();
+            // WHEN mapped to a stick and run through the firmware's 3D path
+            let s = firmware_motor_output_3d(&p, m.stick(f));
+            // THEN every motor gives F / 4 with F's sign, within half a stick count
+            // (475 us of output over 450 counts of stick: 0.0127 N of 12 N)
+            let s = s.unwrap_or(f64::NAN);
+            prop_assert!((12.0 * s - f).abs() < 0.015, "f {} -> {}", f, 12.0 * s);
+            prop_assert!((m.thrust(m.stick(f)) - f).abs() < 0.015);
         }
 
         #[test]

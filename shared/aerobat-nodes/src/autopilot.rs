@@ -16,7 +16,13 @@
 //!   above 0 (what a multirotor mixer that clips at 0 can give).
 //! * [`Capabilities`]: what a backend can fly; a mission that needs a negative collective
 //!   (sigma = -1 segments, free fall with a flip) on a backend without it is refused
-//!   before take-off ([`Capabilities::check_mission`]).
+//!   before take-off ([`Capabilities::check_mission`]), as is (by the planner) a flight
+//!   that tilts beyond what the backend can be asked (Betaflight's ANGLE mode,
+//!   [`Capabilities::max_tilt_deg`]) and, on a mixer that reverses all motors together
+//!   (Betaflight's 3D mode), one that asks a motor for thrust against the collective
+//!   ([`Capabilities::check_motor_directions`]). A vertical dive faster than gravity
+//!   needs a negative collective with sigma = +1 (upright; the planner's and the
+//!   controller's attitude where the force points straight down).
 //!
 //! * [`StackClock`]: the stack's clock (the sim's, or the sensors') as the bridge sees it
 //!   from the stamps it receives, for stamping what the autopilot sends: its IMU
@@ -81,6 +87,20 @@ pub struct Capabilities {
     /// True when it can give a negative collective thrust (reversible thrust map,
     /// variable-pitch or 3D motors).
     pub negative_collective: bool,
+    /// The largest tilt (body z from vertical) it can be asked for, deg: 180 for
+    /// attitude setpoints of any tilt, Betaflight's `angle_limit` in ANGLE mode (the
+    /// planner refuses a flight that tilts further).
+    pub max_tilt_deg: f64,
+    /// True when every motor runs in the collective's direction: a mixer that reverses
+    /// the motors all together (Betaflight's 3D mode clips a motor that the mix would
+    /// turn the other way at its deadband). A plan that asks one motor for thrust
+    /// against the collective's sign is refused.
+    pub motors_follow_collective: bool,
+    /// The fraction of full thrust next to zero that a motor cannot be set to, in
+    /// either direction (Betaflight's 3D motor deadband, `deadband_3d_us / 500`; 0
+    /// elsewhere): within it every request is off by up to that much whatever its sign,
+    /// so a motor against the collective by less is not refused.
+    pub motor_deadband: f64,
     /// Setpoint rate it streams at, Hz (0: one per estimate, motor level).
     pub stream_rate_hz: f64,
 }
@@ -96,19 +116,36 @@ impl Capabilities {
             BackendKind::Sim => Self {
                 attitude_level: false,
                 negative_collective: motors_reverse,
+                max_tilt_deg: 180.0,
+                motors_follow_collective: false,
+                motor_deadband: 0.0,
                 stream_rate_hz: 0.0,
             },
             BackendKind::Mavlink => Self {
                 attitude_level: true,
                 negative_collective: motors_reverse && cfg.mavlink.thrust_map.negative_collective(),
+                max_tilt_deg: 180.0,
+                motors_follow_collective: false,
+                motor_deadband: 0.0,
                 stream_rate_hz: cfg.mavlink.stream_rate_hz,
             },
-            // sticks for ANGLE mode: Betaflight's mixer clips each motor at idle
-            BackendKind::Betaflight => Self {
-                attitude_level: true,
-                negative_collective: false,
-                stream_rate_hz: cfg.betaflight.rc_rate_hz,
-            },
+            // sticks for ANGLE mode (tilts up to angle_limit); without 3D mode the
+            // mixer clips each motor at idle, with it all motors reverse together
+            BackendKind::Betaflight => {
+                let p = &cfg.betaflight.profile;
+                Self {
+                    attitude_level: true,
+                    negative_collective: motors_reverse && p.three_d,
+                    max_tilt_deg: f64::from(p.angle_limit_deg),
+                    motors_follow_collective: p.three_d,
+                    motor_deadband: if p.three_d {
+                        f64::from(p.deadband_3d_us) / 500.0
+                    } else {
+                        0.0
+                    },
+                    stream_rate_hz: cfg.betaflight.rc_rate_hz,
+                }
+            }
         }
     }
 
@@ -120,6 +157,28 @@ impl Capabilities {
             return Err(format!(
                 "inverted (sigma -1) needs a negative collective, which backend `{backend}` cannot give"
             ));
+        }
+        Ok(())
+    }
+
+    /// With [`Capabilities::motors_follow_collective`], refuses predicted motor thrusts
+    /// `(t, [f_1..f_4])` (s, N) where a motor pushes against the collective's sign by more
+    /// than `tolerance_n` (N); the error names the time, the motor and both thrusts.
+    pub fn check_motor_directions(&self, motors: &[(f64, [f64; 4])], tolerance_n: f64) -> Result<(), String> {
+        if !self.motors_follow_collective {
+            return Ok(());
+        }
+        for (t, f) in motors {
+            let total: f64 = f.iter().sum();
+            let sign = if total >= 0.0 { 1.0 } else { -1.0 };
+            if let Some(k) = (0..4).find(|&k| sign * f[k] < -tolerance_n) {
+                return Err(format!(
+                    "at {t:.3} s motor {} asks {:+.2} N against a collective of {total:+.2} N: \
+                     the mixer runs every motor in the collective's direction",
+                    k + 1,
+                    f[k]
+                ));
+            }
         }
         Ok(())
     }

@@ -654,6 +654,21 @@ impl StackConfig {
                     .into(),
             ));
         }
+        let bf = &self.bridge.betaflight.profile;
+        if self.sim.hil == crate::sim::HilMode::Betaflight
+            && self.bridge.backend == crate::bridge::BackendKind::Betaflight
+            && self.sim.hil_reversible != bf.three_d
+        {
+            return Err((
+                "sim.hil_reversible".into(),
+                format!(
+                    "{}: the firmware's outputs are {} with bridge.betaflight.profile.three_d = {}; set both alike",
+                    self.sim.hil_reversible,
+                    if bf.three_d { "signed (3D mode)" } else { "one-way" },
+                    bf.three_d
+                ),
+            ));
+        }
         self.sim.validate()?;
         // [sim]'s sensor models are checked here too (not only when the sim node is
         // built): a file without `[estimator.noise]` gives them to the estimator, and a

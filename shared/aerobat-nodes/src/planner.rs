@@ -798,6 +798,7 @@ impl PlannerNode {
         let (joined, infos) = join_pieces(&pieces).map_err(|r| refuse(PLAN_INVALID, r))?;
         self.limits(&joined, &infos)
             .map_err(|why| refuse(PLAN_INFEASIBLE, why))?;
+        self.backend_limits(&joined)?;
         Ok((joined, infos, start_ns, notes.join("; ")))
     }
 
@@ -978,7 +979,38 @@ impl PlannerNode {
         let (joined, infos) = join_pieces(&pieces).map_err(|r| refuse(PLAN_INVALID, r))?;
         self.limits(&joined, &infos)
             .map_err(|why| refuse(PLAN_INFEASIBLE, why))?;
+        self.backend_limits(&joined)?;
         Ok((joined, infos, start_ns, notes.join("; ")))
+    }
+
+    /// What the backend can be asked, along the whole flight's predicted states
+    /// ([`LIMIT_SAMPLES`] points per segment, the attitude the controller holds): a tilt
+    /// within [`Capabilities::max_tilt_deg`] and, where the motors all run in the
+    /// collective's direction ([`Capabilities::motors_follow_collective`]), each motor with
+    /// the collective's sign.
+    fn backend_limits(&self, tr: &Trajectory) -> Result<(), Refusal> {
+        let caps = &self.caps;
+        if caps.max_tilt_deg >= 180.0 && !caps.motors_follow_collective {
+            return Ok(());
+        }
+        let states = aerobat_planner::predicted_states(tr, &self.vehicle, LIMIT_SAMPLES + 1)
+            .map_err(|e| refuse(PLAN_INVALID, e.to_string()))?;
+        let backend = self.backend;
+        for (t, st) in &states {
+            let tilt = st.q.body_z().z.clamp(-1.0, 1.0).acos().to_degrees();
+            if tilt > caps.max_tilt_deg {
+                return Err(refuse(PLAN_INFEASIBLE, format!(
+                    "the flight tilts {tilt:.0} deg at t = {t:.2} s, over the {} deg that backend `{backend}` can be asked",
+                    caps.max_tilt_deg
+                )));
+            }
+        }
+        let motors: Vec<(f64, [f64; 4])> = states.iter().map(|(t, st)| (*t, st.motors)).collect();
+        // within the deadband a motor is off by as much either way (and next to a
+        // free-fall node, where every thrust is near zero, rounding picks the sign)
+        let tolerance = caps.motor_deadband * self.vehicle.actuator.f_max + 1e-6;
+        caps.check_motor_directions(&motors, tolerance)
+            .map_err(|why| refuse(PLAN_INFEASIBLE, format!("backend `{backend}`: {why}")))
     }
 
     /// The geofence and the speed limit along the whole flight, [`LIMIT_SAMPLES`] points
@@ -1199,8 +1231,17 @@ impl PlannerNode {
         } else {
             ex.min
         };
+        // below 0 N where the vehicle's motors could reverse: the backend is the limit
+        let why = if e.thrust < 0.0 && !self.caps.negative_collective {
+            format!(
+                " (below 0 N: backend `{}` gives no negative collective)",
+                self.backend
+            )
+        } else {
+            String::new()
+        };
         Some(format!(
-            "mission passes the motor bounds: {:+.2} N, motor {}, segment {}",
+            "mission passes the motor bounds: {:+.2} N, motor {}, segment {}{why}",
             e.thrust,
             e.motor + 1,
             e.segment

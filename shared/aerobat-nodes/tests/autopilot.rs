@@ -167,6 +167,9 @@ fn a_negative_collective_mission_is_refused_on_a_backend_without_it() {
     let no = Capabilities {
         attitude_level: true,
         negative_collective: false,
+        max_tilt_deg: 180.0,
+        motors_follow_collective: false,
+        motor_deadband: 0.0,
         stream_rate_hz: 100.0,
     };
     let why = no.check_mission("mavlink", true).unwrap_err();
@@ -180,6 +183,37 @@ fn a_negative_collective_mission_is_refused_on_a_backend_without_it() {
         ..no
     };
     assert!(yes.check_mission("mavlink", true).is_ok());
+}
+
+#[test]
+fn betaflight_in_3d_mode_gives_a_negative_collective_within_its_angle_limit() {
+    use aerobat_nodes::bridge::{BackendKind, BridgeConfig};
+    // GIVEN the Betaflight backend with and without 3D mode, and a vehicle whose motors
+    // reverse (variable pitch, f_min = -3 N) or do not (fixed pitch, 0.15 N)
+    let mut cfg = BridgeConfig {
+        backend: BackendKind::Betaflight,
+        ..BridgeConfig::default()
+    };
+    let one_way = Capabilities::of(&cfg, -3.0);
+    cfg.betaflight.profile.three_d = true;
+    let three_d = Capabilities::of(&cfg, -3.0);
+    let fixed = Capabilities::of(&cfg, 0.15);
+    // THEN only 3D mode with reversing motors gives a negative collective
+    assert!(!one_way.negative_collective && three_d.negative_collective && !fixed.negative_collective);
+    assert!(three_d.check_mission("betaflight", true).is_ok());
+    assert!(one_way.check_mission("betaflight", true).is_err());
+    // AND either flies tilts up to ANGLE mode's angle limit only
+    assert_eq!((one_way.max_tilt_deg, three_d.max_tilt_deg), (60.0, 60.0));
+    // AND 3D mode's motor deadband is 25 us of the 500 us each way
+    assert_eq!((one_way.motor_deadband, three_d.motor_deadband), (0.0, 0.05));
+    // AND in 3D mode a motor against the collective's sign is refused, naming it
+    let mixed = [(0.0, [1.0, 1.0, 1.0, 1.0]), (0.5, [-0.4, 0.3, -0.4, -0.4])];
+    let why = three_d.check_motor_directions(&mixed, 0.0).unwrap_err();
+    assert!(why.contains("motor 2") && why.contains("0.500 s"), "{why}");
+    // AND all motors reversed together pass, as does anything without 3D mode
+    let reversed = [(0.0, [-0.4, -0.3, -0.4, -0.4])];
+    assert!(three_d.check_motor_directions(&reversed, 0.0).is_ok());
+    assert!(one_way.check_motor_directions(&mixed, 0.0).is_ok());
 }
 
 proptest! {

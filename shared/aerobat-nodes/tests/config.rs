@@ -75,6 +75,15 @@ fn bad_stack_configs_name_the_file_and_the_field() {
             "bridge.betaflight.msp",
         ),
         ("[sim]\nhil = \"px5\"\n", "hil"),
+        (
+            "[stack]\nclock = \"realtime\"\n[sim]\nhil = \"betaflight\"\n[bridge]\nbackend = \"betaflight\"\n\
+             [bridge.betaflight.profile]\nthree_d = true\n",
+            "sim.hil_reversible",
+        ),
+        (
+            "[bridge]\nbackend = \"betaflight\"\n[bridge.betaflight.profile]\ndeadband_3d_us = 101\n",
+            "bridge.betaflight.profile.deadband_3d_us",
+        ),
         ("[stack]\nrealtime_priority = 120\n", "stack.realtime_priority"),
         (
             "[recorder.keep_every]\n\"aerobat/imu\" = 10\n",

@@ -678,6 +678,61 @@ fn an_inverted_mission_on_a_backend_without_negative_thrust_is_refused_before_ta
     ok(&out);
 }
 
+const THREE_D: &str = "[bridge.betaflight.profile]\nthree_d = true\n";
+
+#[test]
+fn betaflight_in_3d_mode_plans_the_dive_but_nothing_beyond_its_mixer_and_angle_limit() {
+    let text = std::fs::read_to_string(root().join("tests/missions/betaflight-dive.toml")).unwrap();
+    let dive = Mission::from_toml_str(&text).unwrap();
+    // GIVEN Betaflight in 3D mode on the variable-pitch vehicle
+    let mut n = PlannerNode::from_stack(&stack_with("betaflight", THREE_D)).unwrap();
+    // WHEN asked for the dive; THEN planned, and (by hand-written evaluation of the
+    // message's polynomials) it falls faster than gravity while level: a + g points down,
+    // which an upright vehicle flies only with a negative collective
+    let out = n.on_request(&request(&dive, 1, 0));
+    let tr = ok(&out);
+    let g = vehicle("acl-variable-pitch").vehicle.gravity;
+    let mut lowest = f64::INFINITY;
+    for s in tr.used_segments() {
+        for k in 0..=200 {
+            let t = s.duration * k as f64 / 200.0;
+            assert!(eval(s, 0, 2, t).abs() < 1e-6 && eval(s, 1, 2, t).abs() < 1e-6);
+            lowest = lowest.min(eval(s, 2, 2, t) + g);
+        }
+    }
+    assert!(lowest < -5.0, "a + g at least {lowest} m/s^2");
+    // AND without 3D mode the same dive is refused as passing the motor bounds below
+    // 0 N, naming the backend
+    let mut one_way = PlannerNode::from_stack(&stack_with("betaflight", "")).unwrap();
+    let out = one_way.on_request(&request(&dive, 1, 0));
+    assert_eq!(out.status.status, PLAN_INFEASIBLE, "{}", out.reason);
+    assert!(
+        out.reason.contains("negative collective") && out.reason.contains("`betaflight`"),
+        "{}",
+        out.reason
+    );
+    // AND the 180 deg flip, whose negative collective 3D mode gives, is refused for its
+    // tilt: ANGLE mode cannot be asked beyond angle_limit (60 deg)
+    let out = n.on_request(&request(&mission("flip-180"), 2, 0));
+    assert_eq!(out.status.status, PLAN_INFEASIBLE, "{}", out.reason);
+    assert!(
+        out.reason.contains("tilts") && out.reason.contains("60 deg"),
+        "{}",
+        out.reason
+    );
+    // AND a minimum-time yaw turn, whose plan drives two motors below 0 N under a
+    // positive collective, is refused: the 3D mixer reverses all motors together
+    let turn = Mission::from_toml_str(
+        "name = \"turn\"\n[timing]\nmode = \"minimum-time\"\n\
+         [[waypoint]]\nposition = [0.0, 0.0, 1.0]\n\
+         [[waypoint]]\nposition = [0.0, 0.0, 1.0]\nyaw_deg = 180.0\n",
+    )
+    .unwrap();
+    let out = n.on_request(&request(&turn, 3, 0));
+    assert_eq!(out.status.status, PLAN_INFEASIBLE, "{}", out.reason);
+    assert!(out.reason.contains("collective's direction"), "{}", out.reason);
+}
+
 #[test]
 fn without_negative_thrust_every_plan_keeps_the_motors_at_or_above_zero() {
     // GIVEN a minimum-time half turn in yaw on the spot: the yaw moment is a thrust

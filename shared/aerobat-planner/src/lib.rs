@@ -33,8 +33,8 @@ mod trajectory;
 #[cfg(feature = "optimiser")]
 pub use mintime::minimum_time;
 pub use mintime::{
-    predicted_flat_state, predicted_motor_thrusts, thrust_extremes, thrust_extremes_with, MinTimeOptions,
-    MinTimeSolution, MotorExtreme, ThrustCheck, ThrustExtremes,
+    predicted_flat_state, predicted_motor_thrusts, predicted_states, thrust_extremes, thrust_extremes_with,
+    MinTimeOptions, MinTimeSolution, MotorExtreme, ThrustCheck, ThrustExtremes,
 };
 pub use mission::{Mission, MissionError, Timing, TimingMode};
 pub use spec::{AttitudeConstraint, Node, PathSpec, Waypoint};

@@ -111,11 +111,12 @@ mod qp;
 #[cfg(feature = "optimiser")]
 use crate::PathSpec;
 use crate::{PlanError, Trajectory};
+use aerobat_model::flatness::FlatnessError;
 use aerobat_model::VehicleParams;
 #[cfg(feature = "optimiser")]
 use eval::Bounds;
 pub use eval::ThrustCheck;
-use eval::{analyse, check_trajectory, Analysis, Extreme, Motors, Tables};
+use eval::{analyse, check_trajectory, Analysis, Extreme, Tables};
 #[cfg(feature = "optimiser")]
 use eval::{analyse_for, Scope};
 
@@ -255,6 +256,19 @@ pub fn predicted_motor_thrusts(
     vehicle: &VehicleParams,
     samples_per_segment: usize,
 ) -> Result<Vec<(f64, [f64; 4])>, PlanError> {
+    let states = predicted_states(traj, vehicle, samples_per_segment)?;
+    Ok(states.into_iter().map(|(t, s)| (t, s.motors)).collect())
+}
+
+/// The whole inverted state (attitude, rates, thrusts) `(t, state)` at the samples of
+/// [`predicted_motor_thrusts`], as the continuous check evaluates it: where the force
+/// points straight down (a vertical path falling faster than gravity) the attitude the
+/// controller holds, upright with negative thrust for sigma = +1 (module docs).
+pub fn predicted_states(
+    traj: &Trajectory,
+    vehicle: &VehicleParams,
+    samples_per_segment: usize,
+) -> Result<Vec<(f64, aerobat_model::flatness::FlatState)>, PlanError> {
     vehicle
         .validate()
         .map_err(|e| PlanError::Vehicle(e.to_string()))?;
@@ -274,10 +288,10 @@ pub fn predicted_motor_thrusts(
             } else {
                 i as f64 / (n - 1) as f64
             };
-            match tab.motors(s, tau, vehicle) {
-                Motors::Ok(m, used) => out.push((tab.time(s, used), m)),
-                Motors::Skipped => {}
-                Motors::Invalid => return Err(PlanError::NotFinite),
+            match tab.state(s, tau, vehicle) {
+                Ok(st) if st.motors.iter().all(|f| f.is_finite()) => out.push((tab.time(s, tau), st)),
+                Err(FlatnessError::FreeFall(_)) => {}
+                _ => return Err(PlanError::NotFinite),
             }
         }
     }

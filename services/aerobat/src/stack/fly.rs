@@ -516,6 +516,8 @@ fn with_firmware(cfg: &mut aerobat_nodes::StackConfig, fw: &FirmwareArgs) {
     } else if fw.bin.is_some() {
         cfg.sim.hil = aerobat_nodes::sim::HilMode::Betaflight;
         cfg.bridge.backend = aerobat_nodes::bridge::BackendKind::Betaflight;
+        // 3D mode's outputs are signed about neutral
+        cfg.sim.hil_reversible = cfg.bridge.betaflight.profile.three_d;
         // the simulated IMU keeps its in-flight vibration (sim.imu) at rest, where a real
         // vehicle with motors off has none: Betaflight's boot gyro calibration would
         // restart on it until chance lets it pass
